@@ -1,0 +1,1 @@
+"""hitme stage: annotate (see README)."""

@@ -1,0 +1,1 @@
+"""hitme stage: estimate (see README)."""

@@ -1,0 +1,1 @@
+"""Experiment-grid design, evaluation, validation and rendering (paper §3.2-3.3)."""

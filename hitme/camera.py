@@ -1,0 +1,271 @@
+r"""Camera files and every conversion between frames (DESIGN.md, "Frames and units").
+
+Frames
+------
+G
+    The grid (floor): origin at vertex (0, 0), x and y along the grid lines, z up, metres.
+CV
+    OpenCV's camera frame: x right, y down, z forward along the optical axis.
+P
+    The paper's camera frame (§1.1, the tracker's output): x right, y forward (depth),
+    z up, so :math:`P = (x_{cv}, z_{cv}, -y_{cv})`.
+
+Every conversion between these frames, and between pixels and rays, is in this module.
+The camera file is OpenCV FileStorage YAML with ``camera_matrix``, ``distortion_coefficients``,
+``image_width``, ``image_height`` and optionally the pose ``rvec``, ``tvec`` (G -> CV).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hitme.errors import InputError
+
+# Rows map CV coordinates to P coordinates: P = M @ CV.
+_CV_TO_P = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def cv_to_paper(points_cv: ArrayLike) -> NDArray[np.float64]:
+    """Map points (or vectors) of shape ``(..., 3)`` from OpenCV's camera frame to frame P.
+
+    Examples
+    --------
+    >>> cv_to_paper([1.0, 2.0, 3.0]).tolist()   # right 1, down 2, forward 3
+    [1.0, 3.0, -2.0]
+    """
+    p = np.asarray(points_cv, dtype=np.float64)
+    if p.shape[-1:] != (3,):
+        raise ValueError(f"points must have shape (..., 3), got {p.shape}")
+    return p @ _CV_TO_P.T
+
+
+def paper_to_cv(points_p: ArrayLike) -> NDArray[np.float64]:
+    """Inverse of :func:`cv_to_paper`.
+
+    Examples
+    --------
+    >>> paper_to_cv(cv_to_paper([1.0, 2.0, 3.0])).tolist()
+    [1.0, 2.0, 3.0]
+    """
+    p = np.asarray(points_p, dtype=np.float64)
+    if p.shape[-1:] != (3,):
+        raise ValueError(f"points must have shape (..., 3), got {p.shape}")
+    return p @ _CV_TO_P
+
+
+@dataclass(frozen=True)
+class RobotPose:
+    """Where the robot's camera (frame P) sits on the grid.
+
+    Attributes
+    ----------
+    position_m : ndarray, shape (3,)
+        The camera centre in frame G.
+    yaw_rad : float
+        Heading of P's forward axis (y_P) in the floor plane, counter-clockwise from x_G.
+    pitch_rad : float
+        Rotation about P's x axis; positive tilts the optical axis up.
+    roll_rad : float
+        Rotation about P's forward axis; positive turns P's x axis down.
+    """
+
+    position_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    yaw_rad: float = np.pi / 4
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+
+    def rotation_g_from_p(self) -> NDArray[np.float64]:
+        """The 3x3 matrix whose columns are P's axes expressed in G."""
+        cy, sy = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+        # Level camera: forward along the heading, up along z_G, right = forward x up.
+        level = np.array([[sy, cy, 0.0], [-cy, sy, 0.0], [0.0, 0.0, 1.0]])
+        cp, sp = np.cos(self.pitch_rad), np.sin(self.pitch_rad)
+        pitch = np.array([[1.0, 0.0, 0.0], [0.0, cp, -sp], [0.0, sp, cp]])
+        cr, sr = np.cos(self.roll_rad), np.sin(self.roll_rad)
+        roll = np.array([[cr, 0.0, sr], [0.0, 1.0, 0.0], [-sr, 0.0, cr]])
+        return level @ pitch @ roll
+
+    def paper_to_grid(self, points_p: ArrayLike) -> NDArray[np.float64]:
+        """Map points of shape ``(..., 3)`` from frame P to frame G."""
+        p = np.asarray(points_p, dtype=np.float64)
+        if p.shape[-1:] != (3,):
+            raise ValueError(f"points must have shape (..., 3), got {p.shape}")
+        return p @ self.rotation_g_from_p().T + np.asarray(self.position_m, dtype=np.float64)
+
+    def grid_to_paper(self, points_g: ArrayLike) -> NDArray[np.float64]:
+        """Map points of shape ``(..., 3)`` from frame G to frame P."""
+        p = np.asarray(points_g, dtype=np.float64)
+        if p.shape[-1:] != (3,):
+            raise ValueError(f"points must have shape (..., 3), got {p.shape}")
+        return (p - np.asarray(self.position_m, dtype=np.float64)) @ self.rotation_g_from_p()
+
+    def vectors_paper_to_grid(self, vectors_p: ArrayLike) -> NDArray[np.float64]:
+        """Rotate vectors (velocities) of shape ``(..., 3)`` from P to G."""
+        return np.asarray(vectors_p, dtype=np.float64) @ self.rotation_g_from_p().T
+
+    def vectors_grid_to_paper(self, vectors_g: ArrayLike) -> NDArray[np.float64]:
+        """Rotate vectors of shape ``(..., 3)`` from G to P."""
+        return np.asarray(vectors_g, dtype=np.float64) @ self.rotation_g_from_p()
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """An OpenCV camera: intrinsics, distortion, image size, and optionally its pose on G.
+
+    Attributes
+    ----------
+    camera_matrix : ndarray, shape (3, 3)
+    distortion : ndarray, shape (5,)
+        ``k1, k2, p1, p2, k3`` (paper eqs. 5-6).
+    width, height : int
+        Image size, pixels.
+    rvec, tvec : ndarray, shape (3,), optional
+        Pose G -> CV: ``X_cv = R(rvec) X_g + tvec``.
+    """
+
+    camera_matrix: NDArray[np.float64]
+    distortion: NDArray[np.float64]
+    width: int
+    height: int
+    rvec: NDArray[np.float64] | None = None
+    tvec: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        K = np.asarray(self.camera_matrix, dtype=np.float64)
+        if K.shape != (3, 3):
+            raise ValueError(f"camera_matrix must have shape (3, 3), got {K.shape}")
+        d = np.asarray(self.distortion, dtype=np.float64).ravel()
+        if d.shape not in {(4,), (5,), (8,), (12,), (14,)}:
+            raise ValueError(f"distortion must have 4, 5, 8, 12 or 14 coefficients, got {d.shape}")
+        object.__setattr__(self, "camera_matrix", K)
+        object.__setattr__(self, "distortion", d)
+        for name in ("rvec", "tvec"):
+            v = getattr(self, name)
+            if v is not None:
+                v = np.asarray(v, dtype=np.float64).ravel()
+                if v.shape != (3,):
+                    raise ValueError(f"{name} must have shape (3,), got {v.shape}")
+                object.__setattr__(self, name, v)
+
+    @property
+    def has_pose(self) -> bool:
+        return self.rvec is not None and self.tvec is not None
+
+    def rotation(self) -> NDArray[np.float64]:
+        """``R`` of the pose G -> CV."""
+        if not self.has_pose:
+            raise InputError("camera has no pose (rvec, tvec)")
+        return cv2.Rodrigues(self.rvec)[0]
+
+    def centre_g(self) -> NDArray[np.float64]:
+        """The camera centre in frame G."""
+        R = self.rotation()
+        return -R.T @ self.tvec
+
+    def grid_to_camera(self, points_g: ArrayLike) -> NDArray[np.float64]:
+        """Points ``(N, 3)`` in G to OpenCV camera coordinates."""
+        p = np.asarray(points_g, dtype=np.float64)
+        return p @ self.rotation().T + self.tvec
+
+    def project(self, points_g: ArrayLike) -> NDArray[np.float64]:
+        """Project points ``(N, 3)`` in G to distorted pixels ``(N, 2)`` (eqs. 4-8)."""
+        p = np.asarray(points_g, dtype=np.float64).reshape(-1, 3)
+        px, _ = cv2.projectPoints(p, self.rvec, self.tvec, self.camera_matrix, self.distortion)
+        return px.reshape(-1, 2)
+
+    def undistort_to_normalised(self, pixels: ArrayLike) -> NDArray[np.float64]:
+        """Distorted pixels ``(N, 2)`` to normalised image coordinates ``(N, 2)``."""
+        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)
+        und = cv2.undistortPointsIter(
+            px, self.camera_matrix, self.distortion, None, None,
+            (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12),
+        )
+        return und.reshape(-1, 2)
+
+    def rays_g(self, pixels: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Back-project pixels ``(N, 2)`` to rays in G: origin ``(3,)`` and unit directions ``(N, 3)``."""
+        n = self.undistort_to_normalised(pixels)
+        d_cv = np.column_stack([n, np.ones(len(n))])
+        d_g = d_cv @ self.rotation()
+        d_g /= np.linalg.norm(d_g, axis=1, keepdims=True)
+        return self.centre_g(), d_g
+
+    def pixels_to_plane(self, pixels: ArrayLike, z_m: ArrayLike = 0.0) -> NDArray[np.float64]:
+        """Intersect the rays of pixels ``(N, 2)`` with the horizontal plane(s) ``z = z_m``.
+
+        Returns points ``(N, 3)`` in G. This is the parallax-correct floor mapping: a ball
+        centre seen at a pixel lies on the plane ``z = D/2`` at contact, not on the floor.
+        """
+        c, d = self.rays_g(pixels)
+        z = np.broadcast_to(np.asarray(z_m, dtype=np.float64), (len(d),))
+        s = (z - c[2]) / d[:, 2]
+        return c + s[:, None] * d
+
+
+def load_camera(path: str | os.PathLike) -> CameraModel:
+    """Read a camera file (OpenCV FileStorage YAML, DESIGN.md).
+
+    Raises
+    ------
+    InputError
+        Missing file, unreadable YAML, or missing / malformed keys, naming the file.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("no such camera file", str(p))
+    try:
+        fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
+    except cv2.error:
+        raise InputError("not an OpenCV FileStorage YAML file", str(p)) from None
+    try:
+        if not fs.isOpened():
+            raise InputError("not an OpenCV FileStorage YAML file", str(p))
+
+        def mat(key: str, required: bool = True):
+            node = fs.getNode(key)
+            if node.empty():
+                if required:
+                    raise InputError(f"missing key {key}", str(p))
+                return None
+            m = node.mat()
+            if m is None:
+                raise InputError(f"key {key} is not a matrix", str(p))
+            return m
+
+        K = mat("camera_matrix")
+        dist = mat("distortion_coefficients")
+        w, h = fs.getNode("image_width"), fs.getNode("image_height")
+        if w.empty() or h.empty():
+            raise InputError("missing key image_width or image_height", str(p))
+        rvec, tvec = mat("rvec", False), mat("tvec", False)
+        try:
+            return CameraModel(K, dist, int(w.real()), int(h.real()), rvec, tvec)
+        except ValueError as exc:
+            raise InputError(str(exc), str(p)) from None
+    finally:
+        fs.release()
+
+
+def save_camera(path: str | os.PathLike, camera: CameraModel) -> None:
+    """Write a camera file atomically (OpenCV FileStorage YAML)."""
+    from hitme.fileio import atomic_path
+
+    dest = Path(path)
+    with atomic_path(dest) as tmp:
+        yml = tmp.with_suffix(".yaml")
+        fs = cv2.FileStorage(str(yml), cv2.FILE_STORAGE_WRITE)
+        fs.write("camera_matrix", camera.camera_matrix)
+        fs.write("distortion_coefficients", camera.distortion.reshape(1, -1))
+        fs.write("image_width", int(camera.width))
+        fs.write("image_height", int(camera.height))
+        if camera.has_pose:
+            fs.write("rvec", camera.rvec.reshape(3, 1))
+            fs.write("tvec", camera.tvec.reshape(3, 1))
+        fs.release()
+        os.replace(yml, tmp)

@@ -1,0 +1,40 @@
+"""The project's base exception.
+
+Library code raises a subclass of :class:`HitmeError` (each stage defines its own, e.g.
+``grid.errors.GridError``); the console entry point (:func:`hitme.cli.run`) turns it into
+one line on stderr and exit code 2. Any other exception is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+
+class HitmeError(Exception):
+    """A problem the user can fix: bad input, bad arguments, an estimation that failed.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong, in one line.
+    source : str, optional
+        The file or argument the problem is in; printed first.
+    """
+
+    def __init__(self, message: str, source: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.source = source
+
+    def __str__(self) -> str:
+        return f"{self.source}: {self.message}" if self.source else self.message
+
+
+class InputError(HitmeError):
+    """A file or value given by the user is unreadable or inconsistent."""
+
+
+class EstimationError(HitmeError):
+    """A fit or solve could not produce a result (too few points, degenerate geometry)."""
+
+
+class OverwriteError(HitmeError):
+    """An output file exists and the user did not ask to replace it."""

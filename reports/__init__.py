@@ -1,0 +1,1 @@
+"""hitme stage: reports (see README)."""

@@ -1,0 +1,1 @@
+"""hitme stage: simulate (see README)."""

@@ -1,0 +1,1 @@
+"""hitme stage: track (see README)."""
