@@ -182,10 +182,14 @@ class CameraModel:
     def undistort_to_normalised(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """Distorted pixels ``(N, 2)`` to normalised image coordinates ``(N, 2)``."""
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)
-        und = cv2.undistortPointsIter(
-            px, self.camera_matrix, self.distortion, None, None,
-            (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12),
-        )
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
+        eye = np.eye(3)
+        # OpenCV 4 exposes the iterative solver as undistortPointsIter; OpenCV 5 folded the
+        # criteria into undistortPoints. The default 5 iterations are too few for wide lenses.
+        if hasattr(cv2, "undistortPointsIter"):
+            und = cv2.undistortPointsIter(px, self.camera_matrix, self.distortion, eye, eye, criteria)
+        else:
+            und = cv2.undistortPoints(px, self.camera_matrix, self.distortion, None, eye, eye, criteria)
         return und.reshape(-1, 2)
 
     def rays_g(self, pixels: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -221,7 +225,8 @@ def load_camera(path: str | os.PathLike) -> CameraModel:
         raise InputError("no such camera file", str(p))
     try:
         fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    except cv2.error:
+    except (cv2.error, SystemError):
+        # OpenCV reports a parse failure as cv2.error, or as SystemError from the binding.
         raise InputError("not an OpenCV FileStorage YAML file", str(p)) from None
     try:
         if not fs.isOpened():

@@ -1,0 +1,163 @@
+"""The shared core: ballistics (eq. 10), frames and camera files, file I/O, the CLI edge."""
+
+from __future__ import annotations
+
+import math
+
+import click
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hitme.ballistics import flight_position, flight_velocity, launch_velocity
+from hitme.camera import CameraModel, RobotPose, cv_to_paper, load_camera, paper_to_cv, save_camera
+from hitme.cli import run
+from hitme.errors import InputError, OverwriteError
+from hitme.fileio import atomic_path, check_writable, read_table, write_text_atomic
+
+finite = st.floats(-5, 5, allow_nan=False)
+
+
+@settings(max_examples=100, deadline=None)
+@given(x0=st.tuples(finite, finite), x1=st.tuples(finite, finite), tau=st.floats(0.05, 3))
+def test_flight_hits_both_bounces_and_obeys_gravity(x0, x1, tau):
+    a = np.r_[x0, 0.0]
+    b = np.r_[x1, 0.0]
+    np.testing.assert_allclose(flight_position(a, b, tau, 0.0), a, atol=1e-12)
+    np.testing.assert_allclose(flight_position(a, b, tau, tau), b, atol=1e-9)
+    # Velocity is the time derivative of position (central difference is exact for a parabola).
+    t, h = 0.3 * tau, 1e-4
+    dv = (flight_position(a, b, tau, t + h) - flight_position(a, b, tau, t - h)) / (2 * h)
+    np.testing.assert_allclose(dv, flight_velocity(a, b, tau, t), atol=1e-7)
+    np.testing.assert_allclose(flight_velocity(a, b, tau, 0.0), launch_velocity(a, b, tau))
+    # Symmetric flight: the vertical velocity at landing is minus the launch one.
+    assert flight_velocity(a, b, tau, tau)[2] == pytest.approx(-launch_velocity(a, b, tau)[2])
+
+
+def test_ballistics_broadcasts_and_checks_shape():
+    x0 = np.zeros((4, 3))
+    x1 = np.tile([1.0, 2.0, 0.0], (4, 1))
+    v = flight_velocity(x0, x1, np.full(4, 0.5), np.linspace(0, 0.5, 4))
+    assert v.shape == (4, 3)
+    with pytest.raises(ValueError, match=r"\(\.\.\., 3\)"):
+        flight_velocity([0, 0], [1, 1], 1.0, 0.0)
+
+
+@settings(max_examples=50, deadline=None)
+@given(p=st.tuples(finite, finite, finite))
+def test_cv_paper_round_trip(p):
+    np.testing.assert_allclose(paper_to_cv(cv_to_paper(p)), p)
+    x_cv, y_cv, z_cv = p
+    np.testing.assert_allclose(cv_to_paper(p), [x_cv, z_cv, -y_cv])
+
+
+@settings(max_examples=50, deadline=None)
+@given(yaw=st.floats(-math.pi, math.pi), pitch=st.floats(-1, 1), roll=st.floats(-1, 1),
+       p=st.tuples(finite, finite, finite))
+def test_robot_pose_is_a_rigid_motion(yaw, pitch, roll, p):
+    pose = RobotPose(np.array([0.5, -1.0, 0.1]), yaw, pitch, roll)
+    R = pose.rotation_g_from_p()
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    np.testing.assert_allclose(pose.grid_to_paper(pose.paper_to_grid(p)), p, atol=1e-12)
+
+
+def test_robot_pose_axes():
+    pose = RobotPose(np.zeros(3), yaw_rad=math.pi / 2)  # looking along +y_G
+    np.testing.assert_allclose(pose.paper_to_grid([0, 1, 0]), [0, 1, 0], atol=1e-12)  # forward
+    np.testing.assert_allclose(pose.paper_to_grid([1, 0, 0]), [1, 0, 0], atol=1e-12)  # right
+    np.testing.assert_allclose(pose.paper_to_grid([0, 0, 1]), [0, 0, 1], atol=1e-12)  # up
+    up = RobotPose(np.zeros(3), yaw_rad=0.0, pitch_rad=0.3)
+    assert up.paper_to_grid([0, 1, 0])[2] == pytest.approx(math.sin(0.3))
+
+
+def _camera() -> CameraModel:
+    K = np.array([[900.0, 0, 640], [0, 900.0, 360], [0, 0, 1]])
+    dist = np.array([-0.12, 0.03, 0.001, -0.0005, 0.0])
+    # A camera 3 m above (2, 2), looking down, slightly tilted.
+    R = cv2.Rodrigues(np.array([math.pi - 0.1, 0.05, 0.0]))[0]
+    C = np.array([2.0, 2.2, 3.0])
+    rvec = cv2.Rodrigues(R)[0].ravel()
+    return CameraModel(K, dist, 1280, 720, rvec, -R @ C)
+
+
+def test_camera_project_and_back_to_plane_round_trip():
+    cam = _camera()
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(1, 3, 50), rng.uniform(1, 3, 50), rng.uniform(0, 0.5, 50)])
+    px = cam.project(pts)
+    back = cam.pixels_to_plane(px, pts[:, 2])
+    np.testing.assert_allclose(back, pts, atol=1e-7)
+    np.testing.assert_allclose(cam.centre_g(), [2.0, 2.2, 3.0], atol=1e-12)
+
+
+def test_camera_file_round_trip(tmp_path):
+    cam = _camera()
+    path = tmp_path / "cam.yaml"
+    save_camera(path, cam)
+    back = load_camera(path)
+    np.testing.assert_allclose(back.camera_matrix, cam.camera_matrix)
+    np.testing.assert_allclose(back.distortion, cam.distortion)
+    np.testing.assert_allclose(back.rvec, cam.rvec)
+    np.testing.assert_allclose(back.tvec, cam.tvec)
+    assert (back.width, back.height) == (1280, 720)
+    assert "camera_matrix" in path.read_text()
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("%YAML:1.0\n---\nimage_width: 10\n", "camera_matrix"),
+    ("not yaml at all: [", "FileStorage"),
+])
+def test_camera_file_errors(tmp_path, text, needle):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=needle) as info:
+        load_camera(path)
+    assert str(path) in str(info.value)
+
+
+def test_check_writable_and_atomic(tmp_path):
+    p = tmp_path / "out.csv"
+    write_text_atomic(p, "a\n")
+    with pytest.raises(OverwriteError, match="--force"):
+        check_writable(p)
+    assert check_writable(p, force=True) == p
+    with pytest.raises(RuntimeError), atomic_path(p) as tmp:
+        tmp.write_text("partial")
+        raise RuntimeError("boom")
+    assert p.read_text() == "a\n"
+    assert [f.name for f in tmp_path.iterdir()] == ["out.csv"]
+
+
+def test_read_table_errors(tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_text("t_s,x_m\n0,1\n0.1,\n")
+    with pytest.raises(InputError, match=r"x_m has an empty or NaN value at data row 2"):
+        read_table(p, ["t_s", "x_m"])
+    assert len(read_table(p, ["t_s", "x_m"], allow_nan=True)) == 2
+    with pytest.raises(InputError, match="missing column"):
+        read_table(p, ["t_s", "y_m"])
+    p.write_text("t_s,x_m\n0,abc\n")
+    with pytest.raises(InputError, match="non-numeric value 'abc'"):
+        read_table(p, ["t_s", "x_m"])
+    with pytest.raises(InputError, match="no such file"):
+        read_table(tmp_path / "none.csv", ["t_s"])
+    p.write_text("")
+    with pytest.raises(InputError, match="not a readable CSV"):
+        read_table(p, ["t_s"])
+    df = pd.DataFrame({"t_s": [0.0], "x_m": [1.0]})
+    df.to_csv(p, index=False)
+    assert read_table(p, ["t_s", "x_m"])["x_m"].dtype == float
+
+
+def test_cli_edge_turns_library_errors_into_one_line(capsys):
+    @click.command()
+    def boom():
+        raise InputError("has no rows", "run.csv")
+
+    assert run(boom, "tool", []) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err == "tool: error: run.csv: has no rows\n"
