@@ -22,6 +22,7 @@ from grid.design import (
     optimal_cells,
     optimal_size,
 )
+from grid.render_cli import render
 from grid.validate import Noise, plot_validation, validate_bound
 from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, dumps_json, echo_json, run
 from hitme.fileio import atomic_path, check_writable
@@ -237,6 +238,9 @@ def validate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
         f"  share above own eq. 12 {100 * s['share_above_own_bound']:.3f} %",
         f"  share above strict     {100 * s['share_above_worst_case']:.3f} %",
     ]))
+
+
+cli.add_command(render)
 
 
 def main() -> None:

@@ -1,0 +1,508 @@
+"""The floor grid and its tags: the ``grid.json`` contract (DESIGN.md, "File contracts").
+
+``grid.json`` is ``{"family": "tag36h11", "size_m": L, "cells": n, "tags": [{"id": int,
+"corners_m": [[x, y], [x, y], [x, y], [x, y]]}, ...]}``. ``corners_m`` are the floor coordinates
+(frame G, metres) of the outer corners of each tag's black border, in the order top-left,
+top-right, bottom-right, bottom-left of the tag as it appears upright in the official AprilTag
+image set. Seen from above (z up, x to the right, y away from the viewer) that order runs
+clockwise. More top-level keys may be present; they are kept in :attr:`GridSpec.extra`.
+
+This module is pure data: it reads, validates, writes and lays out grids. Drawing tags is
+:mod:`hitme.tags`; drawing the floor is :mod:`grid.floor`.
+
+Layout (:func:`layout_grid`)
+----------------------------
+A tag is anchored at every ``tag_every``-th grid vertex ``(i, j)``, with ``i`` and ``j``
+multiples of ``tag_every`` in ``[0, cells]``. The tag is centred on its vertex, upright seen
+from above, except near the grid's edge, where it is moved inwards just enough to lie, with a
+white quiet zone of :data:`QUIET_BITS` bits around its black border, inside ``[0, L]^2``. The
+robot's vertex, the origin, gets no tag unless ``origin_tag`` is true. Tags are numbered from 0
+row by row, x fastest, from the row nearest the origin.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hitme.errors import InputError
+from hitme.fileio import write_text_atomic
+
+
+@dataclass(frozen=True)
+class TagFamily:
+    """Geometry of one AprilTag family.
+
+    Attributes
+    ----------
+    name : str
+        The AprilTag name, e.g. ``"tag36h11"``.
+    data_bits : int
+        Bits across the data area (6 for tag36h11).
+    codes : int
+        Number of ids, ``0 .. codes - 1``.
+    """
+
+    name: str
+    data_bits: int
+    codes: int
+
+    @property
+    def border_bits(self) -> int:
+        """Bits across the black border, outer edge to outer edge (data + 2)."""
+        return self.data_bits + 2
+
+
+FAMILIES: dict[str, TagFamily] = {
+    "tag36h11": TagFamily("tag36h11", 6, 587),
+    "tag25h9": TagFamily("tag25h9", 5, 35),
+    "tag16h5": TagFamily("tag16h5", 4, 30),
+}
+"""The families both detection back ends know (pupil-apriltags and cv2.aruco)."""
+
+QUIET_BITS = 2
+"""White margin kept around every tag's black border, in bits of that tag."""
+
+DEFAULT_LINE_WIDTH_M = 0.002
+"""Width of the printed grid lines unless grid.json's ``line_width_m`` says otherwise."""
+
+# Tolerances of the validation: a grid.json may come from a tape measure, not only from
+# layout_grid, so squareness is checked to 1 % and containment to 0.1 mm.
+_SQUARE_RTOL = 0.01
+_OUTSIDE_TOL_M = 1e-4
+
+
+def get_family(name: str) -> TagFamily:
+    """Look up a family by name.
+
+    Raises
+    ------
+    ValueError
+        For a family neither back end supports.
+
+    Examples
+    --------
+    >>> get_family("tag36h11").border_bits
+    8
+    """
+    try:
+        return FAMILIES[name]
+    except KeyError:
+        known = ", ".join(FAMILIES)
+        raise ValueError(f"unknown tag family {name!r} (known: {known})") from None
+
+
+@dataclass(frozen=True)
+class GridTag:
+    """One tag on the floor.
+
+    Attributes
+    ----------
+    id : int
+        The tag's id in its family.
+    corners_m : ndarray, shape (4, 2)
+        Floor coordinates (frame G, metres) of the black border's outer corners, in the order
+        top-left, top-right, bottom-right, bottom-left of the upright official tag image.
+    """
+
+    id: int
+    corners_m: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        corners = np.array(self.corners_m, dtype=np.float64)
+        if corners.shape != (4, 2):
+            raise ValueError(f"corners_m must have shape (4, 2), got {corners.shape}")
+        corners.setflags(write=False)
+        object.__setattr__(self, "corners_m", corners)
+        object.__setattr__(self, "id", int(self.id))
+
+    @property
+    def centre_m(self) -> NDArray[np.float64]:
+        """The tag's centre on the floor, shape (2,)."""
+        return self.corners_m.mean(axis=0)
+
+    @property
+    def size_m(self) -> float:
+        """Mean side length of the black border, metres."""
+        return float(np.mean(_side_lengths(self.corners_m)))
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """A floor grid of ``cells`` x ``cells`` square cells over ``[0, size_m]^2``, with tags.
+
+    Attributes
+    ----------
+    family : str
+        Tag family of every tag.
+    size_m : float
+        Side L of the square grid, metres.
+    cells : int
+        Number of cells n along each side (cell side L / n).
+    tags : tuple of GridTag
+        The tags, in file order.
+    extra : dict
+        Any other top-level keys of grid.json, kept and written back unchanged.
+    """
+
+    family: str
+    size_m: float
+    cells: int
+    tags: tuple[GridTag, ...]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tags", tuple(self.tags))
+        object.__setattr__(self, "size_m", float(self.size_m))
+        object.__setattr__(self, "cells", int(self.cells))
+
+    @property
+    def cell_m(self) -> float:
+        """Side of one cell, L / n, metres."""
+        return self.size_m / self.cells
+
+    @property
+    def line_width_m(self) -> float:
+        """Width of the printed grid lines, metres."""
+        return float(self.extra.get("line_width_m", DEFAULT_LINE_WIDTH_M))
+
+    def tag_corners_m(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """All tags as arrays.
+
+        Returns
+        -------
+        ids : ndarray, shape (T,)
+        corners : ndarray, shape (T, 4, 2)
+            Floor coordinates in the order TL, TR, BR, BL (DESIGN.md).
+
+        Examples
+        --------
+        >>> spec = layout_grid(4.0, 40)
+        >>> ids, corners = spec.tag_corners_m()
+        >>> ids.shape, corners.shape
+        ((80,), (80, 4, 2))
+        """
+        ids = np.array([t.id for t in self.tags], dtype=np.int64)
+        corners = np.array([t.corners_m for t in self.tags], dtype=np.float64).reshape(-1, 4, 2)
+        return ids, corners
+
+    def tag(self, tag_id: int) -> GridTag:
+        """The tag with this id.
+
+        Raises
+        ------
+        KeyError
+            When the grid has no such tag.
+        """
+        for t in self.tags:
+            if t.id == tag_id:
+                return t
+        raise KeyError(tag_id)
+
+    def to_json(self) -> dict[str, Any]:
+        """The grid.json document (contract keys first, then ``extra``)."""
+        doc: dict[str, Any] = {
+            "family": self.family,
+            "size_m": self.size_m,
+            "cells": self.cells,
+            "tags": [
+                {"id": t.id, "corners_m": [[float(x), float(y)] for x, y in t.corners_m]}
+                for t in self.tags
+            ],
+        }
+        for key, value in self.extra.items():
+            if key not in doc:
+                doc[key] = value
+        return doc
+
+
+def upright_square(centre_m: ArrayLike, side_m: float) -> NDArray[np.float64]:
+    """Corners TL, TR, BR, BL of an upright square tag seen from above (x right, y up).
+
+    Examples
+    --------
+    >>> upright_square([1.0, 2.0], 0.2).tolist()
+    [[0.9, 2.1], [1.1, 2.1], [1.1, 1.9], [0.9, 1.9]]
+    """
+    cx, cy = np.asarray(centre_m, dtype=np.float64)
+    h = side_m / 2.0
+    return np.array([[cx - h, cy + h], [cx + h, cy + h], [cx + h, cy - h], [cx - h, cy - h]])
+
+
+def layout_grid(
+    size_m: float,
+    cells: int,
+    tag_size_m: float = 0.12,
+    tag_every: int = 5,
+    family: str = "tag36h11",
+    origin_tag: bool = False,
+) -> GridSpec:
+    """Lay tags out on a square grid (see the module docstring for the rule).
+
+    Parameters
+    ----------
+    size_m : float
+        Grid side L, metres.
+    cells : int
+        Cells along each side.
+    tag_size_m : float
+        Side of each tag's black border, metres.
+    tag_every : int
+        A tag at every ``tag_every``-th vertex in x and y.
+    family : str
+        Tag family.
+    origin_tag : bool
+        Also put a tag at the robot's vertex (the origin).
+
+    Raises
+    ------
+    ValueError
+        Non-positive sizes, tags (with their quiet zones) that overlap or do not fit in the
+        grid, or more tags than the family has ids. The message says which.
+
+    Examples
+    --------
+    >>> spec = layout_grid(4.0, 40)
+    >>> len(spec.tags), spec.cell_m
+    (80, 0.1)
+    >>> spec.tags[0].corners_m.round(3).tolist()   # vertex (5, 0), moved in from the edge
+    [[0.44, 0.15], [0.56, 0.15], [0.56, 0.03], [0.44, 0.03]]
+    """
+    fam = get_family(family)
+    if not (math.isfinite(size_m) and size_m > 0):
+        raise ValueError(f"grid size must be > 0 m, got {size_m}")
+    if int(cells) != cells or cells < 1:
+        raise ValueError(f"cells must be a whole number >= 1, got {cells}")
+    if int(tag_every) != tag_every or tag_every < 1:
+        raise ValueError(f"tag_every must be a whole number >= 1, got {tag_every}")
+    if not (math.isfinite(tag_size_m) and tag_size_m > 0):
+        raise ValueError(f"tag size must be > 0 m, got {tag_size_m}")
+    cell_m = size_m / cells
+    quiet_m = QUIET_BITS * tag_size_m / fam.border_bits
+    footprint_m = tag_size_m + 2 * quiet_m
+    if footprint_m > size_m:
+        raise ValueError(
+            f"a tag of {tag_size_m:g} m with its quiet zone ({footprint_m:g} m) is larger than "
+            f"the {size_m:g} m grid"
+        )
+    half = tag_size_m / 2.0
+    # The layout is a tensor grid: the same clamped coordinates along x and y, so the smallest
+    # gap between two tags is the smallest step between those coordinates minus a tag side.
+    coords = np.clip(np.arange(0, cells + 1, tag_every) * cell_m, quiet_m + half,
+                     size_m - quiet_m - half)
+    spacing = tag_every * cell_m
+    gap = float(np.diff(coords).min()) - tag_size_m if len(coords) > 1 else math.inf
+    if gap < 2 * quiet_m - 1e-12:
+        raise ValueError(
+            f"tags of {tag_size_m:g} m with {QUIET_BITS}-bit quiet zones ({footprint_m:g} m) do "
+            f"not fit at a spacing of {tag_every} cell(s) x {cell_m:g} m = {spacing:g} m"
+        )
+    count = len(coords) ** 2 - (0 if origin_tag else 1)
+    if count > fam.codes:
+        raise ValueError(
+            f"the layout needs {count} tags but {fam.name} has only {fam.codes} ids "
+            f"(raise tag_every)"
+        )
+    if count < 1:
+        raise ValueError("the layout places no tag (grid too small for tag_every)")
+    tags: list[GridTag] = []
+    for j, y in enumerate(coords):
+        for i, x in enumerate(coords):
+            if i == 0 and j == 0 and not origin_tag:
+                continue
+            tags.append(GridTag(len(tags), upright_square([x, y], tag_size_m)))
+    extra = {
+        "tag_size_m": float(tag_size_m),
+        "tag_every": int(tag_every),
+        "origin_tag": bool(origin_tag),
+        "quiet_zone_m": float(quiet_m),
+        "line_width_m": DEFAULT_LINE_WIDTH_M,
+    }
+    spec = GridSpec(fam.name, float(size_m), int(cells), tuple(tags), extra)
+    check_grid(spec)
+    return spec
+
+
+def _side_lengths(corners: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.linalg.norm(np.roll(corners, -1, axis=-2) - corners, axis=-1)
+
+
+def _signed_area(corners: NDArray[np.float64]) -> NDArray[np.float64]:
+    x, y = corners[..., 0], corners[..., 1]
+    return 0.5 * (x * np.roll(y, -1, axis=-1) - np.roll(x, -1, axis=-1) * y).sum(axis=-1)
+
+
+def _convex_overlap(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+    """True when two convex quads share interior (separating axis theorem)."""
+    for poly in (a, b):
+        edges = np.roll(poly, -1, axis=0) - poly
+        normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+        for n in normals:
+            pa, pb = a @ n, b @ n
+            slack = 1e-9 * max(1.0, float(np.abs(pa).max()), float(np.abs(pb).max()))
+            if pa.max() <= pb.min() + slack or pb.max() <= pa.min() + slack:
+                return False
+    return True
+
+
+def check_grid(spec: GridSpec, source: str | None = None) -> None:
+    """Validate a grid: the checks :func:`load_grid` runs, for grids built in code.
+
+    Raises
+    ------
+    InputError
+        Unknown family, bad size or cell count, an id out of the family's range, a duplicate
+        id, a tag outside the grid, a tag that is not a square seen from above in the
+        documented corner order, or two overlapping tags. One line, naming ``source``.
+    """
+    if spec.family not in FAMILIES:
+        raise InputError(
+            f"unknown tag family {spec.family!r} (known: {', '.join(FAMILIES)})", source
+        )
+    fam = FAMILIES[spec.family]
+    if not (math.isfinite(spec.size_m) and spec.size_m > 0):
+        raise InputError(f"size_m must be a number > 0, got {spec.size_m}", source)
+    if spec.cells < 1:
+        raise InputError(f"cells must be a whole number >= 1, got {spec.cells}", source)
+    seen: dict[int, int] = {}
+    size = spec.size_m
+    for k, tag in enumerate(spec.tags):
+        if not 0 <= tag.id < fam.codes:
+            raise InputError(
+                f"tag #{k}: id {tag.id} is outside {fam.name}'s ids 0..{fam.codes - 1}", source
+            )
+        if tag.id in seen:
+            raise InputError(
+                f"duplicate tag id {tag.id} (tags #{seen[tag.id]} and #{k})", source
+            )
+        seen[tag.id] = k
+        c = tag.corners_m
+        if not np.isfinite(c).all():
+            raise InputError(f"tag {tag.id}: corners_m has a non-finite value", source)
+        outside = (c < -_OUTSIDE_TOL_M) | (c > size + _OUTSIDE_TOL_M)
+        if outside.any():
+            x, y = c[int(np.flatnonzero(outside.any(axis=1))[0])]
+            raise InputError(
+                f"tag {tag.id}: corner ({x:g}, {y:g}) m lies outside the grid "
+                f"[0, {size:g}] x [0, {size:g}] m",
+                source,
+            )
+        sides = _side_lengths(c)
+        diagonals = np.linalg.norm(c[2:] - c[:2], axis=1)
+        side = sides.mean()
+        if (
+            side <= 0
+            or np.ptp(sides) > _SQUARE_RTOL * side
+            or np.abs(diagonals - math.sqrt(2) * side).max() > _SQUARE_RTOL * side
+        ):
+            raise InputError(
+                f"tag {tag.id} is not a square (sides {', '.join(f'{s:.4g}' for s in sides)} m, "
+                f"diagonals {', '.join(f'{d:.4g}' for d in diagonals)} m)",
+                source,
+            )
+        if _signed_area(c) > 0:
+            raise InputError(
+                f"tag {tag.id}: corners run counter-clockwise seen from above; grid.json wants "
+                f"top-left, top-right, bottom-right, bottom-left (clockwise), or the tag is "
+                f"mirrored",
+                source,
+            )
+    if len(spec.tags) > 1:
+        _, corners = spec.tag_corners_m()
+        lo, hi = corners.min(axis=1), corners.max(axis=1)
+        boxes = (lo[:, None, :] < hi[None, :, :]) & (lo[None, :, :] < hi[:, None, :])
+        candidates = np.argwhere(np.triu(boxes.all(axis=2), k=1))
+        for a, b in candidates:
+            if _convex_overlap(corners[a], corners[b]):
+                raise InputError(
+                    f"tags {spec.tags[a].id} and {spec.tags[b].id} overlap", source
+                )
+
+
+def _number(value: Any, what: str, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"{what} must be a number, got {value!r}", source)
+    return float(value)
+
+
+def parse_grid(doc: Any, source: str | None = None) -> GridSpec:
+    """Build and validate a :class:`GridSpec` from a decoded grid.json document.
+
+    Raises
+    ------
+    InputError
+        Missing or mistyped keys, and everything :func:`check_grid` rejects.
+    """
+    src = source or "grid.json"
+    if not isinstance(doc, dict):
+        raise InputError("grid.json must hold a JSON object", src)
+    missing = [k for k in ("family", "size_m", "cells", "tags") if k not in doc]
+    if missing:
+        raise InputError(f"missing key(s) {', '.join(missing)}", src)
+    if not isinstance(doc["family"], str):
+        raise InputError(f"family must be a string, got {doc['family']!r}", src)
+    size_m = _number(doc["size_m"], "size_m", src)
+    cells = doc["cells"]
+    if isinstance(cells, bool) or not isinstance(cells, int):
+        raise InputError(f"cells must be a whole number, got {cells!r}", src)
+    if not isinstance(doc["tags"], list):
+        raise InputError("tags must be a list", src)
+    tags = []
+    for k, item in enumerate(doc["tags"]):
+        if not isinstance(item, dict) or "id" not in item or "corners_m" not in item:
+            raise InputError(f"tag #{k} must be an object with id and corners_m", src)
+        tag_id = item["id"]
+        if isinstance(tag_id, bool) or not isinstance(tag_id, int):
+            raise InputError(f"tag #{k}: id must be a whole number, got {tag_id!r}", src)
+        corners = item["corners_m"]
+        if not (
+            isinstance(corners, list)
+            and len(corners) == 4
+            and all(isinstance(p, list) and len(p) == 2 for p in corners)
+        ):
+            raise InputError(f"tag {tag_id}: corners_m must be four [x, y] pairs", src)
+        xy = [[_number(v, f"tag {tag_id} corners_m", src) for v in p] for p in corners]
+        tags.append(GridTag(tag_id, np.array(xy)))
+    extra = {k: v for k, v in doc.items() if k not in ("family", "size_m", "cells", "tags")}
+    spec = GridSpec(doc["family"], size_m, cells, tuple(tags), extra)
+    check_grid(spec, src)
+    return spec
+
+
+def load_grid(path: str | os.PathLike) -> GridSpec:
+    """Read and validate ``grid.json``.
+
+    Raises
+    ------
+    InputError
+        Unreadable file, invalid JSON, or a grid :func:`parse_grid` rejects; one line that
+        names the file.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("no such file", str(p)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read it ({type(exc).__name__})", str(p)) from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON ({exc.msg} at line {exc.lineno})", str(p)) from None
+    return parse_grid(doc, str(p))
+
+
+def save_grid(path: str | os.PathLike, spec: GridSpec) -> None:
+    """Validate ``spec`` and write it to ``path`` atomically (replaces an existing file).
+
+    Callers that must not overwrite check first with :func:`hitme.fileio.check_writable`.
+    """
+    check_grid(spec, str(path))
+    write_text_atomic(path, json.dumps(spec.to_json(), indent=2) + "\n")

@@ -1,0 +1,175 @@
+"""grid.json: layout, round trip and validation (issue 3)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hitme.errors import InputError
+from hitme.gridfile import (
+    GridSpec,
+    GridTag,
+    get_family,
+    layout_grid,
+    load_grid,
+    save_grid,
+    upright_square,
+)
+
+
+def _doc(tags, size_m=1.0, cells=10, family="tag36h11"):
+    return {"family": family, "size_m": size_m, "cells": cells, "tags": tags}
+
+
+def _write(tmp_path, doc, name="grid.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def _tag(tag_id, centre, side=0.1):
+    return {"id": tag_id, "corners_m": upright_square(centre, side).tolist()}
+
+
+def test_layout_paper_grid_places_tags_on_vertices_and_skips_origin():
+    spec = layout_grid(4.0, 40, tag_size_m=0.12, tag_every=5)
+    ids, corners = spec.tag_corners_m()
+    assert len(ids) == 9 * 9 - 1
+    assert ids.tolist() == list(range(80))
+    centres = corners.mean(axis=1)
+    # interior vertices: the tag is centred on the vertex
+    interior = (centres > 0.2).all(axis=1) & (centres < 3.8).all(axis=1)
+    assert interior.sum() == 7 * 7
+    np.testing.assert_allclose(centres[interior] / 0.5, np.round(centres[interior] / 0.5), atol=1e-12)
+    # no tag covers the robot's vertex, and nothing lies within the quiet zone of the edge
+    quiet = 2 * 0.12 / 8
+    assert corners.min() == pytest.approx(quiet)
+    assert corners.max() == pytest.approx(4.0 - quiet)
+    assert not any(np.allclose(c.mean(axis=0), [0.09, 0.09]) for c in corners)
+    # TL, TR, BR, BL seen from above with y up: TL has the smallest x and the largest y
+    tl, tr, br, bl = corners[0]
+    assert tl[0] < tr[0] and tl[1] > bl[1] and br[0] > bl[0] and tr[1] > br[1]
+
+
+def test_layout_origin_tag_on_request():
+    spec = layout_grid(4.0, 40, origin_tag=True)
+    assert len(spec.tags) == 81
+    np.testing.assert_allclose(spec.tags[0].centre_m, [0.09, 0.09])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"tag_size_m": 0.12, "tag_every": 1}, "do not fit at a spacing"),
+        ({"tag_size_m": 0.45, "tag_every": 5}, "do not fit at a spacing"),
+        ({"tag_size_m": 5.0}, "larger than the"),
+        ({"family": "tag99h1"}, "unknown tag family"),
+        ({"tag_every": 1, "tag_size_m": 0.02, "family": "tag16h5"}, "has only 30 ids"),
+    ],
+)
+def test_layout_rejects_impossible_layouts(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        layout_grid(4.0, 40, **kwargs)
+
+
+def test_round_trip_keeps_corners_and_extra_keys(tmp_path):
+    spec = layout_grid(2.0, 20, tag_size_m=0.1, tag_every=4, family="tag25h9")
+    spec = GridSpec(spec.family, spec.size_m, spec.cells, spec.tags, {**spec.extra, "lab": "B12"})
+    path = tmp_path / "grid.json"
+    save_grid(path, spec)
+    back = load_grid(path)
+    assert back.family == "tag25h9" and back.size_m == 2.0 and back.cells == 20
+    ids0, c0 = spec.tag_corners_m()
+    ids1, c1 = back.tag_corners_m()
+    assert ids0.tolist() == ids1.tolist()
+    np.testing.assert_array_equal(c0, c1)
+    assert back.extra["lab"] == "B12" and back.extra["tag_every"] == 4
+    assert not list(tmp_path.glob(".*tmp"))  # the atomic write left no temporary file
+
+
+def test_save_refuses_an_invalid_grid_and_writes_nothing(tmp_path):
+    bad = GridSpec("tag36h11", 1.0, 10, (GridTag(0, upright_square([2.0, 0.5], 0.1)),))
+    path = tmp_path / "grid.json"
+    with pytest.raises(InputError, match="outside the grid"):
+        save_grid(path, bad)
+    assert not path.exists()
+
+
+@pytest.mark.parametrize(
+    ("tags", "message"),
+    [
+        ([_tag(3, [0.3, 0.3]), _tag(3, [0.7, 0.7])], "duplicate tag id 3"),
+        ([_tag(1, [0.98, 0.5])], "tag 1: corner .* outside the grid"),
+        (
+            [{"id": 2, "corners_m": [[0.1, 0.3], [0.3, 0.3], [0.3, 0.1], [0.1, 0.15]]}],
+            "tag 2 is not a square",
+        ),
+        (
+            [{"id": 2, "corners_m": [[0.1, 0.1], [0.3, 0.1], [0.3, 0.3], [0.1, 0.3]]}],
+            "counter-clockwise",
+        ),
+        ([_tag(4, [0.3, 0.3]), _tag(5, [0.35, 0.32])], "tags 4 and 5 overlap"),
+        ([_tag(600, [0.3, 0.3])], "outside tag36h11's ids"),
+        ([{"id": 1, "corners_m": [[0, 0], [1, 1]]}], "four \\[x, y\\] pairs"),
+        ([{"id": "a", "corners_m": []}], "id must be a whole number"),
+    ],
+)
+def test_load_rejects_bad_tags_with_one_line_naming_the_file(tmp_path, tags, message):
+    path = _write(tmp_path, _doc(tags))
+    with pytest.raises(InputError, match=message) as info:
+        load_grid(path)
+    text = str(info.value)
+    assert text.startswith(str(path)) and "\n" not in text
+
+
+def test_rotated_tags_that_touch_are_not_an_overlap(tmp_path):
+    # a tag rotated by 45 degrees next to an upright one, sharing no interior
+    c = np.array([0.5, 0.5])
+    r = 0.05 * np.sqrt(2)
+    diamond = [[c[0] - r, c[1]], [c[0], c[1] + r], [c[0] + r, c[1]], [c[0], c[1] - r]]
+    upright = upright_square([0.5 + r + 0.05, 0.5], 0.1)
+    load_grid(_write(tmp_path, _doc([{"id": 0, "corners_m": diamond}, _tag(1, upright.mean(0))])))
+    shifted = upright_square([0.5 + r + 0.04, 0.5], 0.1)
+    with pytest.raises(InputError, match="overlap"):
+        load_grid(
+            _write(tmp_path, _doc([{"id": 0, "corners_m": diamond}, _tag(1, shifted.mean(0))]))
+        )
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("{not json", "not valid JSON"),
+        ("[]", "must hold a JSON object"),
+        (json.dumps({"family": "tag36h11", "cells": 4, "tags": []}), "missing key.*size_m"),
+        (json.dumps(_doc([], size_m=-1)), "size_m must be a number > 0"),
+        (json.dumps(_doc([], size_m="4")), "size_m must be a number"),
+        (json.dumps(_doc([], cells=2.5)), "cells must be a whole number"),
+        (json.dumps(_doc([], family="tagXYZ")), "unknown tag family"),
+    ],
+)
+def test_load_rejects_bad_documents(tmp_path, text, message):
+    path = tmp_path / "grid.json"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message):
+        load_grid(path)
+
+
+def test_load_missing_file(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        load_grid(tmp_path / "nope.json")
+
+
+def test_family_table_matches_opencv():
+    import cv2
+
+    for name, dictionary in [
+        ("tag36h11", cv2.aruco.DICT_APRILTAG_36h11),
+        ("tag25h9", cv2.aruco.DICT_APRILTAG_25h9),
+        ("tag16h5", cv2.aruco.DICT_APRILTAG_16h5),
+    ]:
+        d = cv2.aruco.getPredefinedDictionary(dictionary)
+        assert get_family(name).data_bits == d.markerSize
+        assert get_family(name).codes == d.bytesList.shape[0]
