@@ -1,0 +1,65 @@
+"""``simulate``: the console script (thin: parse, build the configuration, one library call)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import click
+
+from hitme.cli import PositiveInt, echo_json, progress, run
+from simulate.config import PRESETS, load_config, preset
+
+
+@click.group()
+def cli() -> None:
+    """Synthetic experiments with exact ground truth (overhead and webcam footage)."""
+
+
+@cli.command()
+@click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Folder to write the experiment into (created if missing).")
+@click.option("--seed", type=int, default=None, help="Random seed (default: the preset's, 1).")
+@click.option("--throws", type=PositiveInt(1), default=None,
+              help="Number of throws (default: the preset's).")
+@click.option("--preset", "preset_name", type=click.Choice(PRESETS), default="small",
+              show_default=True, help="Starting configuration.")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="TOML file overriding preset values (see docs/simulate.md).")
+@click.option("--force", is_flag=True, help="Replace existing output files.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def experiment(outdir: Path, seed: int | None, throws: int | None, preset_name: str,
+               config_path: Path | None, force: bool, as_json: bool) -> None:
+    """Film a synthetic experiment and write its videos, cameras and exact truth into OUTDIR.
+
+    Writes overhead.mp4, webcam.mp4, grid.json, overhead_camera.yaml, webcam_camera.yaml,
+    truth_bounces.csv, truth_trajectory.csv, frames_overhead.csv, frames_webcam.csv and
+    scene.json.
+
+    Example:
+
+        simulate experiment -o exp1 --preset small --seed 3 --throws 3
+    """
+    from simulate.experiment import run_experiment
+
+    cfg = preset(preset_name)
+    if config_path is not None:
+        cfg = load_config(config_path, cfg)
+    if seed is not None:
+        cfg = dataclasses.replace(cfg, seed=seed)
+    if throws is not None:
+        cfg = dataclasses.replace(cfg, throws=dataclasses.replace(cfg.throws, count=throws))
+    result = run_experiment(cfg, outdir, force=force, progress=progress)
+    summary = {"outdir": str(result.outdir), "preset": cfg.preset, "seed": cfg.seed,
+               "duration_s": round(result.duration_s, 3), "bounces": result.n_bounces,
+               "frames": result.n_frames, "files": list(result.files)}
+    if as_json:
+        echo_json(summary)
+    else:
+        frames = ", ".join(f"{k} {v}" for k, v in result.n_frames.items())
+        click.echo(f"wrote {len(result.files)} files to {result.outdir}: "
+                   f"{result.duration_s:.2f} s, {result.n_bounces} bounces, frames: {frames}")
+
+
+def main() -> None:
+    raise SystemExit(run(cli, "simulate"))
