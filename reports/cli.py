@@ -1,0 +1,114 @@
+"""``report``: score tracker runs against the truth (thin CLI over :mod:`reports.compare`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+import hitme
+from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run, warn
+from reports.compare import CompareConfig, OutputRequest, compare, render_outputs, write_outputs
+from reports.geometry import parse_pose
+from reports.metrics import SPEC_BY_KEY, TABLE4_KEYS
+from reports.tables import fmt_cell
+
+PROG = "report"
+
+
+@click.group()
+@click.version_option(hitme.__version__, prog_name="report")
+def cli() -> None:
+    """Table 4-style accuracy reports for ball trackers."""
+
+
+@cli.command("compare")
+@click.argument("runs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--truth", type=click.Path(path_type=Path), help="truth.csv (samples, frame G).")
+@click.option("--bounces", type=click.Path(path_type=Path), help="bounces.csv (flights).")
+@click.option("--camera-pose", metavar="X,Y,Z,YAW[,PITCH,ROLL]",
+              help="Robot camera pose on the grid: metres and DEGREES. Default: the paper's "
+                   "set-up 0,0,0,45 (warned).")
+@click.option("--time-offset", type=float, default=None, metavar="S",
+              help="Truth clock = tracker clock + S (the search centre with --estimate-offset).")
+@click.option("--estimate-offset", is_flag=True,
+              help="Estimate each run's clock offset by least squares (reported with its SE).")
+@click.option("--offset-window", type=POSITIVE, default=0.5, show_default=True, metavar="S",
+              help="Half-width of the offset search window, seconds.")
+@click.option("--frame", type=click.Choice(["P", "G"]), default="P", show_default=True,
+              help="Frame of the runs: P (robot camera, paper §1.1) or G (grid).")
+@click.option("--units", type=click.Choice(["m", "mm"]), default="m", show_default=True,
+              help="Units of the runs' positions (velocities per second).")
+@click.option("--align", is_flag=True,
+              help="Fit the pose P->G by least squares (flagged in the report: hides error).")
+@click.option("--strict", is_flag=True, help="NaN rows are an error, not a warned drop.")
+@click.option("--ball-diameter", type=POSITIVE, default=None, metavar="M",
+              help="With --bounces: the ball centre is D/2 above the floor at each bounce "
+                   "(what a tracker measures). Default: the paper's model, centre on the floor.")
+@click.option("-o", "--output", "pdf", required=True, type=click.Path(path_type=Path),
+              help="The PDF report.")
+@click.option("--json", "json_path", type=click.Path(path_type=Path), default=None,
+              help="Also write the metrics JSON here ('-' for stdout).")
+@click.option("--table", "tables", multiple=True, type=click.Path(path_type=Path),
+              help="Also write the table: .tex, .md or .csv (repeatable).")
+@click.option("--preview", type=click.Path(path_type=Path), default=None,
+              help="Also write page 1 as PNG.")
+@click.option("--bootstrap", type=PositiveInt(0), default=1000, show_default=True,
+              help="Bootstrap replicates (resampled by throw; 0: no CIs).")
+@click.option("--seed", type=PositiveInt(0), default=0, show_default=True)
+@click.option("--confidence", type=NONNEGATIVE, default=0.95, show_default=True)
+@click.option("--force", is_flag=True, help="Replace existing output files.")
+def compare_cmd(runs, truth, bounces, camera_pose, time_offset, estimate_offset, offset_window,
+                frame, units, align, strict, ball_diameter, pdf, json_path, tables, preview,
+                bootstrap, seed, confidence, force) -> None:
+    """Score tracker RUNS (run.csv files) against the truth into a Table 4-style report.
+
+    \b
+    Example:
+      report compare run.csv --truth truth.csv --camera-pose 0,0,0.1,45 \\
+          --estimate-offset -o report.pdf --json metrics.json --table table.md
+    """
+    if not 0 < confidence < 1:
+        raise click.BadParameter("must be in (0, 1)", param_hint="--confidence")
+    stdout_json = json_path is not None and str(json_path) == "-"
+    request = OutputRequest(
+        pdf=pdf, json=None if stdout_json else json_path, tables=tuple(tables),
+        preview_png=preview, force=force,
+    )
+    inputs = (*runs, *(p for p in (truth, bounces) if p is not None))
+    request.check(inputs)
+    cfg = CompareConfig(
+        runs=tuple(runs), truth=truth, bounces=bounces,
+        camera_pose=parse_pose(camera_pose) if camera_pose else None,
+        time_offset_s=0.0 if time_offset is None else time_offset,
+        estimate_offset=estimate_offset, offset_window_s=offset_window, frame=frame,
+        units=units, align=align, strict=strict, ball_diameter_m=ball_diameter,
+        n_bootstrap=bootstrap, seed=seed,
+        confidence=confidence,
+    )
+    result = compare(cfg)
+    rendered = render_outputs(result, request)
+    write_outputs(rendered, force)
+    for w in result.warnings:
+        warn(PROG, w)
+    if stdout_json:
+        echo_json(result.to_json())
+        return
+    names = [r.name for r in result.runs]
+    click.echo(f"{'metric':28s} " + " ".join(f"{n:>28s}" for n in names))
+    for k in TABLE4_KEYS:
+        spec = SPEC_BY_KEY[k]
+        click.echo(f"{k + ' (' + spec.unit + ')':28s} "
+                   + " ".join(f"{fmt_cell(r.metrics[k], k):>28s}" for r in result.runs))
+    for r in result.runs:
+        click.echo(f"{r.name}: clock offset {r.offset.offset_s:+.4f} s"
+                   + (f" ± {r.offset.se_s:.4f}" if r.offset.method != "given" else "")
+                   + f", {r.associated.n} samples scored, {r.n_excluded} outside every flight")
+    click.echo(f"wrote {', '.join(str(p) for p in rendered)}")
+
+
+def main() -> None:
+    raise SystemExit(run(cli, PROG))
+
+
+__all__ = ["cli", "main"]

@@ -1,0 +1,446 @@
+"""``report compare``: score one or more tracker runs against the truth (the library entry).
+
+:func:`compare` validates every input, puts each run into frame G, finds its clock offset,
+associates its samples with the analytic truth, and computes the metrics of
+:mod:`reports.metrics`; it returns a :class:`CompareResult` and writes nothing.
+:func:`render_outputs` turns a result into the bytes of every requested file, and
+:func:`write_outputs` writes them — so a problem anywhere leaves no partial output.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field
+from itertools import combinations
+from pathlib import Path
+
+import numpy as np
+
+import hitme
+from hitme.ballistics import G_STANDARD
+from hitme.camera import RobotPose
+from hitme.fileio import check_writable, write_bytes_atomic
+from reports.association import (
+    BouncesTruth,
+    OffsetEstimate,
+    SampledTruth,
+    TruthAtTimes,
+    estimate_offset,
+    given_offset,
+    load_bounces_truth,
+    load_truth_csv,
+)
+from reports.errors import AssociationError, ReportError
+from reports.geometry import DEFAULT_POSE, Placement, fit_rigid, pose_angles_deg, pose_from_rigid
+from reports.metrics import (
+    DDOF,
+    METRICS,
+    TABLE4_KEYS,
+    Associated,
+    PairedDifference,
+    RunMetrics,
+    compute_metrics,
+    paired_difference,
+)
+from reports.runs import Run, backward_euler_velocity, load_run
+
+TABLE_FORMATS = {".tex": "latex", ".md": "markdown", ".csv": "csv"}
+ALIGN_ITERATIONS = 5
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """Every setting of a comparison (printed on the report's title page).
+
+    Attributes
+    ----------
+    runs : tuple of Path
+        The trackers' ``run.csv`` files.
+    truth, bounces : Path, optional
+        Exactly one: a ``truth.csv`` (samples) or a ``bounces.csv`` (flights).
+    camera_pose : RobotPose, optional
+        P -> G; the paper's set-up (:data:`reports.geometry.DEFAULT_POSE`) when omitted.
+    time_offset_s : float
+        Truth clock = tracker clock + offset (the search centre with ``estimate_offset``).
+    estimate_offset : bool
+        Estimate each run's offset within ``± offset_window_s``.
+    frame : {"P", "G"}
+        The runs' frame.
+    units : {"m", "mm"}
+    align : bool
+        Fit the pose P -> G by least squares (reported as such: it hides error).
+    strict : bool
+        NaN rows are an error rather than a warned drop.
+    ball_diameter_m : float, optional
+        With ``bounces``: model the ball centre at D/2 above the floor at each bounce (the
+        centre a tracker measures); the paper's model (centre on the floor) when omitted.
+    n_bootstrap, seed, confidence :
+        The throw bootstrap.
+    """
+
+    runs: tuple[Path, ...]
+    truth: Path | None = None
+    bounces: Path | None = None
+    camera_pose: RobotPose | None = None
+    time_offset_s: float = 0.0
+    estimate_offset: bool = False
+    offset_window_s: float = 0.5
+    frame: str = "P"
+    units: str = "m"
+    align: bool = False
+    strict: bool = False
+    ball_diameter_m: float | None = None
+    n_bootstrap: int = 1000
+    seed: int = 0
+    confidence: float = 0.95
+
+    def __post_init__(self) -> None:
+        if not self.runs:
+            raise ReportError("give at least one run.csv")
+        if (self.truth is None) == (self.bounces is None):
+            raise ReportError("give exactly one of --truth truth.csv or --bounces bounces.csv")
+        if self.ball_diameter_m is not None and self.bounces is None:
+            raise ReportError("--ball-diameter applies to --bounces only (a truth.csv has its "
+                              "model already: estimate truth --ball-diameter)")
+        if self.ball_diameter_m is not None and not self.ball_diameter_m > 0:
+            raise ReportError(f"--ball-diameter must be > 0, got {self.ball_diameter_m}")
+        if self.frame not in ("P", "G"):
+            raise ValueError(f"frame must be 'P' or 'G', got {self.frame!r}")
+        if not 0 < self.confidence < 1:
+            raise ValueError(f"confidence must be in (0, 1), got {self.confidence}")
+
+    def settings(self) -> dict:
+        """The settings as plain values (for the title page and the JSON)."""
+        pose = self.camera_pose
+        return {
+            "frame": self.frame,
+            "units": self.units,
+            "camera_pose": None if pose is None else {
+                "position_m": [float(v) for v in pose.position_m],
+                **dict(zip(("yaw_deg", "pitch_deg", "roll_deg"),
+                           pose_angles_deg(pose.rotation_g_from_p()), strict=True)),
+            },
+            "align": self.align,
+            "estimate_offset": self.estimate_offset,
+            **({"offset_search_centre_s": self.time_offset_s,
+                "offset_half_window_s": self.offset_window_s}
+               if self.estimate_offset else {"time_offset_s": self.time_offset_s}),
+            "strict": self.strict,
+            **({"ball_diameter_m": self.ball_diameter_m} if self.bounces is not None else {}),
+            "bootstrap_replicates": self.n_bootstrap,
+            "bootstrap_resampling_unit": "throw",
+            "bootstrap_seed": self.seed,
+            "confidence": self.confidence,
+            "variance_ddof": DDOF,
+        }
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One run, scored.
+
+    Attributes
+    ----------
+    name : str
+    run : Run
+    placement : Placement
+    offset : OffsetEstimate
+    truth_mode : str
+        How the truth was evaluated (``bounces``, ``exact`` or ``ballistic``).
+    velocity_source : str
+        ``"run"`` or ``"backward Euler"`` (§4.2).
+    n_excluded : int
+        Tracker samples outside every flight.
+    associated : Associated
+    metrics : RunMetrics
+    """
+
+    name: str
+    run: Run
+    placement: Placement
+    offset: OffsetEstimate
+    truth_mode: str
+    velocity_source: str
+    n_excluded: int
+    associated: Associated
+    metrics: RunMetrics
+    flight: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, np.int64))
+
+
+@dataclass(frozen=True)
+class CompareResult:
+    """A whole comparison: inputs, settings, each run's scores, paired differences."""
+
+    config: CompareConfig
+    inputs: tuple[tuple[str, str, str], ...]
+    runs: tuple[RunResult, ...]
+    paired: tuple[PairedDifference, ...]
+    warnings: tuple[str, ...]
+    version: str = hitme.__version__
+
+    def to_json(self) -> dict:
+        """The metrics JSON: per-run keys include the five Table 4 rows, SI units."""
+        runs = {}
+        for r in self.runs:
+            d = {k: r.metrics[k].value for k in TABLE4_KEYS}
+            d["ci95" if self.config.confidence == 0.95 else "ci"] = {
+                m.key: [r.metrics[m.key].ci_low, r.metrics[m.key].ci_high] for m in METRICS
+            }
+            d["metrics"] = {m.key: r.metrics[m.key].value for m in METRICS}
+            d.update(
+                file=str(r.run.path),
+                time_offset_s=r.offset.offset_s,
+                time_offset_se_s=r.offset.se_s,
+                time_offset_method=r.offset.method,
+                truth_mode=r.truth_mode,
+                velocity_source=r.velocity_source,
+                placement=r.placement.describe(),
+                n_rows_dropped=r.run.dropped_rows,
+                n_tracker_samples=r.run.n,
+                n_associated=r.associated.n,
+                n_excluded_outside_flights=r.n_excluded,
+            )
+            runs[r.name] = d
+        return {
+            "tool": "report compare",
+            "version": self.version,
+            "units": "SI (m, s, m/s)",
+            "frame": "G",
+            "ddof": DDOF,
+            "settings": self.config.settings(),
+            "inputs": [{"role": a, "path": b, "sha256": c} for a, b, c in self.inputs],
+            "runs": runs,
+            "paired_differences": [
+                {"a": p.run_a, "b": p.run_b, "throws": list(p.throws),
+                 **{k: {"value": p.values[k].value,
+                        "ci": [p.values[k].ci_low, p.values[k].ci_high],
+                        "verdict": p.verdict(k)} for k in TABLE4_KEYS}}
+                for p in self.paired
+            ],
+            "warnings": list(self.warnings),
+        }
+
+
+def sha256_of(path: str | os.PathLike) -> str:
+    """SHA-256 of a file's bytes, hex."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _unique_names(paths: tuple[Path, ...]) -> list[str]:
+    names = [p.stem for p in paths]
+    if len(set(names)) == len(names):
+        return names
+    names = [f"{p.parent.name}/{p.stem}" for p in paths]
+    return names if len(set(names)) == len(names) else [f"{i + 1}:{p.stem}" for i, p in
+                                                        enumerate(paths)]
+
+
+def _place(run: Run, cfg: CompareConfig, truth, warnings: list[str]):
+    """Pose, offset and association of one run; alternates with the fit when ``align``."""
+    if cfg.frame == "G":
+        camera = cfg.camera_pose.position_m if cfg.camera_pose is not None else np.zeros(3)
+        placement = Placement("G", None, "run in G", np.asarray(camera, float))
+        if cfg.camera_pose is None:
+            warnings.append(
+                f"{run.path}: run in frame G without --camera-pose; ranges and camera rays are "
+                "measured from the grid origin"
+            )
+    elif cfg.camera_pose is not None:
+        placement = Placement("P", cfg.camera_pose, "given", cfg.camera_pose.position_m)
+    else:
+        placement = Placement("P", DEFAULT_POSE, "default", DEFAULT_POSE.position_m)
+        if not cfg.align:
+            warnings.append(
+                f"{run.path}: no --camera-pose; assuming the paper's set-up (camera at grid "
+                "vertex (0, 0, 0), yaw 45 deg, level)"
+            )
+    iterations = ALIGN_ITERATIONS if cfg.align else 1
+    offset = given_offset(cfg.time_offset_s)
+    search = truth
+    if cfg.estimate_offset and isinstance(truth, BouncesTruth):
+        search = truth.as_sampled()
+    for _ in range(iterations):
+        pos_g = placement.to_grid(run.position_m)
+        if cfg.estimate_offset:
+            offset = estimate_offset(
+                search, run.t_s, pos_g, centre_s=cfg.time_offset_s,
+                half_window_s=cfg.offset_window_s,
+            )
+        at: TruthAtTimes = truth.evaluate(run.t_s + offset.offset_s)
+        if cfg.align:
+            m = at.in_flight
+            if m.sum() < 3:
+                break
+            rot, trans = fit_rigid(run.position_m[m], at.position_m[m])
+            pose = pose_from_rigid(rot, trans)
+            res = run.position_m[m] @ rot.T + trans - at.position_m[m]
+            rms = float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
+            placement = Placement(cfg.frame, pose, "aligned", pose.position_m, rms)
+    if cfg.align and placement.source != "aligned":
+        raise AssociationError("--align: fewer than 3 tracker samples inside a flight", str(run.path))
+    return placement, offset, at
+
+
+def _truth_g(truth) -> float:
+    """Gravity of the truth model (m/s^2)."""
+    return float(getattr(truth, "g", G_STANDARD))
+
+
+def _score_run(run: Run, name: str, cfg: CompareConfig, truth, warnings: list[str]) -> RunResult:
+    placement, offset, at = _place(run, cfg, truth, warnings)
+    m = at.in_flight
+    n_in = int(m.sum())
+    if n_in < 2:
+        t0, t1 = run.t_s[0] + offset.offset_s, run.t_s[-1] + offset.offset_s
+        s0, s1 = truth.span_s
+        raise AssociationError(
+            f"no overlap in time with the truth: run covers {t0:.3f}-{t1:.3f} s on the truth "
+            f"clock (offset {offset.offset_s:+.4g} s), truth flights cover {s0:.3f}-{s1:.3f} s; "
+            "check --time-offset or use --estimate-offset",
+            str(run.path),
+        )
+    n_excl = run.n - n_in
+    if n_excl > 0.5 * run.n:
+        warnings.append(
+            f"{run.path}: {n_excl} of {run.n} tracker samples are outside every flight and excluded"
+        )
+    pos_g = placement.to_grid(run.position_m)
+    if run.has_velocity:
+        vel_g, vsrc = placement.vectors_to_grid(run.velocity_mps), "run"
+    else:
+        vel_g, vsrc = backward_euler_velocity(run.t_s, pos_g), "backward Euler"
+    # An estimated clock offset is part of the truth's uncertainty at each tracker sample:
+    # x(t + δ) moves by v σ_δ and v(t + δ) by g σ_δ (vertically), added in quadrature.
+    sig_p, sig_v = at.sigma_position_m[m], at.sigma_velocity_mps[m]
+    if offset.se_s > 0:
+        sig_p = np.hypot(sig_p, at.velocity_mps[m] * offset.se_s)
+        sig_v = np.hypot(sig_v, np.array([0.0, 0.0, _truth_g(truth)]) * offset.se_s)
+    a = Associated(
+        t_s=run.t_s[m] + offset.offset_s,
+        throw=at.throw[m],
+        position_est_m=pos_g[m],
+        position_true_m=at.position_m[m],
+        velocity_est_mps=vel_g[m],
+        velocity_true_mps=at.velocity_mps[m],
+        sigma_position_m=sig_p,
+        sigma_velocity_mps=sig_v,
+        delta_v_mps=at.delta_v_mps[m],
+        camera_g_m=np.asarray(placement.camera_g_m, dtype=np.float64),
+    )
+    metrics = compute_metrics(a, n_boot=cfg.n_bootstrap, seed=cfg.seed, level=cfg.confidence)
+    if metrics.n_bootstrap == 0 and cfg.n_bootstrap:
+        warnings.append(f"{run.path}: only one throw; no bootstrap confidence intervals")
+    return RunResult(name, run, placement, offset, at.mode, vsrc, n_excl, a, metrics, at.flight[m])
+
+
+def compare(cfg: CompareConfig) -> CompareResult:
+    """Score every run of ``cfg`` against its truth.
+
+    Raises
+    ------
+    ReportError
+        Any bad input (each names its file); nothing has been written.
+    """
+    warnings: list[str] = []
+    if cfg.truth is not None:
+        truth: SampledTruth | BouncesTruth = load_truth_csv(cfg.truth)
+        inputs = [("truth", str(cfg.truth), sha256_of(cfg.truth))]
+        rec = truth.recorded_offset_s
+        if np.isfinite(rec) and not cfg.estimate_offset and abs(rec - cfg.time_offset_s) > 1e-6:
+            warnings.append(
+                f"{cfg.truth}: sampled with a clock offset of {rec:+.6g} s (t_truth_s - t_s) "
+                f"but the report uses {cfg.time_offset_s:+.6g} s; pass --time-offset {rec:.6g}?"
+            )
+    else:
+        truth = load_bounces_truth(cfg.bounces, 0.5 * (cfg.ball_diameter_m or 0.0))
+        inputs = [("bounces", str(cfg.bounces), sha256_of(cfg.bounces))]
+        if cfg.ball_diameter_m is None:
+            # The paper's model (§3.1) puts the ball on the floor at each bounce, but trackers
+            # report its centre: without the diameter every z is off by D/2.
+            warnings.append(
+                f"{cfg.bounces}: the truth puts the ball's centre on the floor at each bounce "
+                "(the paper's model); trackers report the centre, D/2 higher: pass --ball-diameter"
+            )
+    runs = []
+    for path, name in zip(cfg.runs, _unique_names(cfg.runs), strict=True):
+        run = load_run(path, units=cfg.units, strict=cfg.strict, name=name)
+        warnings.extend(run.warnings)
+        inputs.append(("run", str(path), sha256_of(path)))
+        runs.append(run)
+    results = tuple(_score_run(run, run.name, cfg, truth, warnings) for run in runs)
+    paired = tuple(
+        paired_difference(a.associated, b.associated, a.name, b.name, n_boot=cfg.n_bootstrap,
+                          seed=cfg.seed, level=cfg.confidence)
+        for a, b in combinations(results, 2)
+    )
+    return CompareResult(cfg, tuple(inputs), results, paired, tuple(warnings))
+
+
+@dataclass(frozen=True)
+class OutputRequest:
+    """Where to write: the PDF, optionally the JSON, tables (format by suffix), a page-1 PNG."""
+
+    pdf: Path
+    json: Path | None = None
+    tables: tuple[Path, ...] = ()
+    preview_png: Path | None = None
+    force: bool = False
+
+    def paths(self) -> list[Path]:
+        out = [self.pdf, *self.tables]
+        out += [p for p in (self.json, self.preview_png) if p is not None]
+        return out
+
+    def check(self, inputs: tuple[Path, ...] = ()) -> None:
+        """Refuse an existing output (without ``force``), an unknown table format, an output
+        that is also an input, or the same output twice."""
+        paths = self.paths()
+        resolved = [p.resolve() for p in paths]
+        if len(set(resolved)) != len(resolved):
+            raise ReportError("the same output file is named twice")
+        ins = {Path(p).resolve() for p in inputs}
+        for p, rp in zip(paths, resolved, strict=True):
+            if rp in ins:
+                raise ReportError("an output would overwrite an input", str(p))
+        for t in self.tables:
+            if t.suffix.lower() not in TABLE_FORMATS:
+                raise ReportError(
+                    f"unknown table format {t.suffix!r}: use .tex, .md or .csv", str(t)
+                )
+        for p in paths:
+            check_writable(p, self.force)
+
+
+def render_outputs(result: CompareResult, request: OutputRequest) -> dict[Path, bytes]:
+    """The bytes of every requested output, rendered in memory."""
+    from hitme.cli import dumps_json
+    from reports.pdf import render_pdf, render_title_png
+    from reports.tables import render_table
+
+    out: dict[Path, bytes] = {request.pdf: render_pdf(result)}
+    if request.json is not None:
+        out[request.json] = (dumps_json(result.to_json()) + "\n").encode()
+    for t in request.tables:
+        out[t] = render_table(result, TABLE_FORMATS[t.suffix.lower()]).encode()
+    if request.preview_png is not None:
+        out[request.preview_png] = render_title_png(result)
+    return out
+
+
+def write_outputs(rendered: dict[Path, bytes], force: bool = False) -> None:
+    """Write rendered outputs atomically, after checking all of them are writable."""
+    for p in rendered:
+        check_writable(p, force)
+    for p, data in rendered.items():
+        write_bytes_atomic(p, data)
+
+
+__all__ = [
+    "CompareConfig", "CompareResult", "OutputRequest", "RunResult", "compare",
+    "render_outputs", "write_outputs", "sha256_of",
+]

@@ -1,0 +1,171 @@
+"""The Table 4-style table as LaTeX (escaped), Markdown and CSV.
+
+One column per run, one row per metric of :data:`reports.metrics.METRICS` (Table 4's five
+rows first), each cell ``value [CI low, CI high]``; then the paired differences between
+runs. The CSV is tidy (one row per metric and run) so that other tools need no parsing.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+
+import pandas as pd
+
+from reports.metrics import DDOF, METRICS, SPEC_BY_KEY, TABLE4_KEYS, Metric
+
+_LATEX_SPECIAL = {
+    "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+    "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
+    "<": r"\textless{}", ">": r"\textgreater{}", "|": r"\textbar{}",
+}
+_LATEX_UNICODE = {"Δ": r"\ensuremath{\Delta}", "σ": r"\ensuremath{\sigma}", "−": "-",
+                  "–": "--", "±": r"\ensuremath{\pm}"}
+
+
+def latex_escape(text: str) -> str:
+    r"""Escape LaTeX's special characters (and the few Greek letters the labels use).
+
+    Examples
+    --------
+    >>> latex_escape("run_1 & 50% {x} ^2 Δv")
+    'run\\_1 \\& 50\\% \\{x\\} \\textasciicircum{}2 \\ensuremath{\\Delta}v'
+    >>> latex_escape("N far (> 2.5 m), mean |e|")
+    'N far (\\textgreater{} 2.5 m), mean \\textbar{}e\\textbar{}'
+    """
+    out = "".join(_LATEX_SPECIAL.get(c, c) for c in str(text))
+    for k, v in _LATEX_UNICODE.items():
+        out = out.replace(k, v)
+    return out
+
+
+def _latex_unit(unit: str) -> str:
+    return latex_escape(unit).replace(r"\textasciicircum{}2", r"\ensuremath{^2}")
+
+
+def fmt_value(x: float, key: str = "") -> str:
+    """A number for a table: 4 significant digits, counts as integers, NaN as 'n/a'.
+
+    Examples
+    --------
+    >>> fmt_value(0.123456), fmt_value(12.0, "n"), fmt_value(float("nan"))
+    ('0.1235', '12', 'n/a')
+    """
+    if x is None or not math.isfinite(x):
+        return "n/a"
+    if key == "n" or key.startswith("n_"):
+        return f"{int(round(x))}"
+    return f"{x:.4g}"
+
+
+def fmt_cell(m: Metric, key: str = "") -> str:
+    """``value [lo, hi]`` (no interval when it is undefined)."""
+    v = fmt_value(m.value, key)
+    if math.isfinite(m.ci_low) and math.isfinite(m.ci_high):
+        return f"{v} [{fmt_value(m.ci_low)}, {fmt_value(m.ci_high)}]"
+    return v
+
+
+def table_cells(result) -> tuple[list[str], list[list[str]], list[list[str]]]:
+    """Header, metric rows and paired-difference rows as plain strings."""
+    names = [r.name for r in result.runs]
+    header = ["group", "metric", "unit", *names]
+    rows = [
+        [m.group, m.label, m.unit, *[fmt_cell(r.metrics[m.key], m.key) for r in result.runs]]
+        for m in METRICS
+    ]
+    paired = []
+    for p in result.paired:
+        for k in TABLE4_KEYS:
+            spec = SPEC_BY_KEY[k]
+            paired.append([f"{p.run_a} − {p.run_b}", spec.label, spec.unit,
+                           fmt_cell(p.values[k]), p.verdict(k)])
+    return header, rows, paired
+
+
+def _caption(result) -> str:
+    level = int(round(100 * result.config.confidence))
+    return (
+        f"Tracker errors against the truth, frame G, SI units; [{level}% bootstrap CI, "
+        f"{result.config.n_bootstrap} replicates resampled by throw]; variances with ddof={DDOF}."
+    )
+
+
+def to_markdown(result) -> str:
+    """The table as GitHub Markdown."""
+    header, rows, paired = table_cells(result)
+
+    def line(cells):
+        return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
+
+    out = [f"<!-- {_caption(result)} -->", line(header[1:]),
+           line(["---"] + [":---:"] * (len(header) - 2))]
+    out += [line(r[1:]) for r in rows]
+    if paired:
+        out += ["", "Paired differences (same throws, joint bootstrap):", "",
+                line(["runs", "metric", "unit", "difference [CI]", "verdict"]),
+                line(["---"] * 5)]
+        out += [line(r) for r in paired]
+    return "\n".join(out) + "\n"
+
+
+def to_latex(result) -> str:
+    """The table as a LaTeX ``table`` with ``tabular`` (no package beyond LaTeX itself)."""
+    header, rows, paired = table_cells(result)
+    n = len(header) - 3
+    out = [
+        r"\begin{table}[ht]", r"\centering", r"\begin{tabular}{ll" + "c" * n + "}", r"\hline",
+        " & ".join(latex_escape(h) for h in ["metric", "unit", *header[3:]]) + r" \\",
+        r"\hline",
+    ]
+    group = None
+    for r in rows:
+        if r[0] != group:
+            if group is not None:
+                out.append(r"\hline")
+            group = r[0]
+        out.append(" & ".join([latex_escape(r[1]), _latex_unit(r[2]),
+                               *(latex_escape(c) for c in r[3:])]) + r" \\")
+    out.append(r"\hline")
+    if paired:
+        out.append(r"\multicolumn{" + str(n + 2) + r"}{l}{paired differences} \\")
+        out.append(r"\hline")
+        for r in paired:
+            cells = [latex_escape(f"{r[0]}: {r[1]}"), _latex_unit(r[2]),
+                     latex_escape(f"{r[3]} ({r[4]})")]
+            cells += [""] * (n - 1)
+            out.append(" & ".join(cells) + r" \\")
+        out.append(r"\hline")
+    out += [r"\end{tabular}", r"\caption{" + latex_escape(_caption(result)) + "}",
+            r"\end{table}"]
+    return "\n".join(out) + "\n"
+
+
+def to_csv(result) -> str:
+    """The table as tidy CSV: ``group,metric,label,unit,run,value,ci_low,ci_high``."""
+    records = []
+    for m in METRICS:
+        for r in result.runs:
+            v = r.metrics[m.key]
+            records.append((m.group, m.key, m.label, m.unit, r.name, v.value, v.ci_low, v.ci_high))
+    for p in result.paired:
+        for k in TABLE4_KEYS:
+            s, v = SPEC_BY_KEY[k], p.values[k]
+            records.append(("paired difference", k, s.label, s.unit, f"{p.run_a} - {p.run_b}",
+                            v.value, v.ci_low, v.ci_high))
+    table = pd.DataFrame(records, columns=["group", "metric", "label", "unit", "run", "value",
+                                           "ci_low", "ci_high"])
+    buf = io.StringIO()
+    table.to_csv(buf, index=False, float_format="%.9g")
+    return buf.getvalue()
+
+
+def render_table(result, fmt: str) -> str:
+    """``fmt`` is ``latex``, ``markdown`` or ``csv``."""
+    if fmt == "latex":
+        return to_latex(result)
+    if fmt == "markdown":
+        return to_markdown(result)
+    if fmt == "csv":
+        return to_csv(result)
+    raise ValueError(f"unknown table format {fmt!r}")
