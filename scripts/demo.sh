@@ -1,7 +1,51 @@
 #!/usr/bin/env bash
-# The main job on the bundled sample (data/sample/): every stage of the pipeline in turn.
+# The main job on the bundled sample (data/sample/, made by `simulate experiment --preset small
+# --seed 1`): the whole pipeline, from the overhead and webcam footage to a Table 4-style report.
 set -euo pipefail
 out=${1:-demo-out}
+sample=data/sample
+rm -rf "$out"   # the demo's own output folder, recreated on every run
 mkdir -p "$out"
-echo "== grid design --fps 30"
+
+# The robot camera's pose on the grid, from the scene (metres and degrees).
+pose=$(python - <<PY
+import json, math
+p = json.load(open("$sample/scene.json"))["robot_pose"]
+print(",".join(f"{v:.6g}" for v in (p["x_m"], p["y_m"], p["z_m"], math.degrees(p["yaw_rad"]),
+                                     math.degrees(p["pitch_rad"]), math.degrees(p["roll_rad"]))))
+PY
+)
+
+echo "== 1. grid design: the paper's optimum at 30 fps"
 grid design --fps 30
+
+echo
+echo "== 2. annotate: bounces from the overhead footage, rectified with the AprilTag grid"
+annotate bounces "$sample/overhead.mp4" --grid "$sample/grid.json" \
+    --camera "$sample/overhead_camera.yaml" --ball-diameter 0.17 -o "$out/bounces.csv"
+
+echo
+echo "== 3. track: the paper's tracker, and the gravity-aware filter with RTS smoothing"
+track run "$sample/webcam.mp4" --camera "$sample/webcam_camera.yaml" -o "$out/run_paper.csv"
+track run "$sample/webcam.mp4" --camera "$sample/webcam_camera.yaml" --filter gravity --smooth \
+    -o "$out/run_gravity.csv"
+
+echo
+echo "== 4. estimate: ballistic truth at the tracker's timestamps, with error bars"
+estimate truth "$out/bounces.csv" --at "$out/run_paper.csv" --ball-diameter 0.17 \
+    -o "$out/truth.csv"
+
+echo
+echo "== 5. report: Table 4 for both trackers against the annotated truth"
+report compare "$out/run_paper.csv" "$out/run_gravity.csv" --bounces "$out/bounces.csv" \
+    --ball-diameter 0.17 --camera-pose "$pose" --estimate-offset \
+    -o "$out/report.pdf" --json "$out/metrics.json" --table "$out/table.md" \
+    --preview "$out/report-page1.png"
+cat "$out/table.md"
+
+echo
+echo "== 6. avoid: the decision methods of §2 (Tables 1-3, 5000 trajectories)"
+avoid compare --trajectories 5000 --baseline-trajectories 500
+
+echo
+echo "demo outputs in $out/: bounces.csv run_paper.csv run_gravity.csv truth.csv report.pdf metrics.json table.md"
