@@ -491,6 +491,13 @@ class OffsetEstimate:
 TruthSource = SampledTruth | BouncesTruth
 
 
+REFINE_SAMPLES = 50_000
+"""Brent's refinement of the clock offset runs on at most about this many samples."""
+
+GAUSS_NEWTON_STEPS = 3
+"""Full-sample Gauss-Newton passes after the refinement."""
+
+
 def _cost(truth: TruthSource, t_s, pos_g, delta: float, min_n: int) -> float:
     at = truth.evaluate(t_s + delta, exact=False) if isinstance(truth, SampledTruth) else \
         truth.evaluate(t_s + delta)
@@ -588,8 +595,24 @@ def estimate_offset(
             f"{min_samples} tracker samples inside a flight (no overlap in time)"
         )
     i = int(np.nanargmin(costs))
-    delta = refine_offset(truth, t_s, pos, float(grid[i]), step, (float(grid[0]), float(grid[-1])),
-                          min_samples)
+    # Brent's method on an even subset (each cost evaluation is a full pass), then Gauss-Newton
+    # steps on every sample: r(d) = p_est - p_true(t + d) has dr/dd = -v_true, so
+    # d <- d + sum(v . r) / sum(v . v) reaches the all-sample optimum in one or two passes.
+    sub = slice(None, None, max(1, len(t_s) // REFINE_SAMPLES))
+    delta = refine_offset(truth, t_s[sub], pos[sub], float(grid[i]), step,
+                          (float(grid[0]), float(grid[-1])), min(min_samples, len(t_s[sub])))
+    for _ in range(GAUSS_NEWTON_STEPS):
+        at = truth.evaluate(t_s + delta, exact=False) if isinstance(truth, SampledTruth) else \
+            truth.evaluate(t_s + delta)
+        m = at.in_flight
+        v = at.velocity_mps[m]
+        vv = float(np.einsum("ij,ij->", v, v))
+        if not vv > 0:
+            break
+        step_gn = float(np.einsum("ij,ij->", v, pos[m] - at.position_m[m])) / vv
+        delta = float(np.clip(delta + step_gn, grid[0], grid[-1]))
+        if abs(step_gn) < 1e-9:
+            break
     at = truth.evaluate(t_s + delta, exact=False) if isinstance(truth, SampledTruth) else \
         truth.evaluate(t_s + delta)
     m = at.in_flight
