@@ -1,0 +1,138 @@
+"""Optional refinement of bounce times by the impact's sound (PyAV audio).
+
+A bounce is a sharp sound. Its onset on the video's audio track, less the sound's travel
+time from the contact point to the camera (``|x_b - C| / c``, the microphone taken at the
+camera centre), is a second, independent measurement of the contact time. Each onset is
+found near the video's bounce time as the first crossing of 20 % of the transient's peak
+by the rectified, 0.25 ms-smoothed signal above the noise floor, interpolated between
+samples.
+
+The audio and video clocks of a real camera can differ by a constant (muxing offset): the
+constant is estimated as the median audio-minus-video difference over all bounces and
+reported (or taken as 0 when the container's sync is trusted); the per-bounce differences
+about it are the disagreement. With an estimated offset the refined times are only as
+good, on average, as the video's; what the sound adds is the per-bounce precision. The refined time is the
+inverse-variance mean of the video time and the offset-corrected audio time, the audio's
+variance being the robust scatter of the disagreements (less the video's own variance).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import av
+import numpy as np
+from numpy.typing import NDArray
+
+SPEED_OF_SOUND_MPS = 343.0
+
+
+@dataclass(frozen=True)
+class AudioTrack:
+    """Mono samples (N,), the sample rate (Hz) and the time of sample 0 on the video clock."""
+
+    samples: NDArray[np.float32]
+    rate_hz: int
+    t0_s: float
+
+
+def read_audio(path: str | os.PathLike) -> AudioTrack | None:
+    """The first audio stream of ``path`` as mono float32, or None when there is none."""
+    with av.open(str(path)) as container:
+        if not container.streams.audio:
+            return None
+        stream = container.streams.audio[0]
+        chunks, t0 = [], None
+        for frame in container.decode(stream):
+            a = frame.to_ndarray().astype(np.float32)
+            if a.ndim == 2 and frame.format.is_planar:
+                a = a.mean(axis=0)
+            elif a.ndim == 2:
+                a = a.reshape(-1, len(frame.layout.channels)).mean(axis=1)
+            if t0 is None and frame.pts is not None:
+                t0 = float(frame.pts * frame.time_base)
+            chunks.append(a.ravel())
+        if not chunks:
+            return None
+        return AudioTrack(np.concatenate(chunks), int(stream.rate), t0 or 0.0)
+
+
+def onset_near(track: AudioTrack, t_s: float, window_s: float = 0.05) -> float:
+    """Onset time (video clock) of the strongest transient within ``window_s`` of ``t_s``."""
+    sr = track.rate_hz
+    i0 = int((t_s - window_s - track.t0_s) * sr)
+    i1 = int((t_s + window_s - track.t0_s) * sr)
+    if i0 < 0 or i1 > len(track.samples) or i1 - i0 < 32:
+        return float("nan")
+    seg = np.abs(track.samples[i0:i1].astype(np.float64))
+    k = max(int(0.00025 * sr), 1)
+    env = np.convolve(seg, np.ones(k) / k, mode="same")
+    peak_i = int(np.argmax(env))
+    floor = float(np.median(env[: max(peak_i // 2, 8)]))
+    peak = float(env[peak_i])
+    if peak < 5.0 * max(floor, 1e-6):
+        return float("nan")
+    level = floor + 0.2 * (peak - floor)
+    above = np.flatnonzero(env[:peak_i + 1] < level)
+    j = int(above[-1]) if len(above) else 0  # last sample below the level before the peak
+    frac = (level - env[j]) / max(env[j + 1] - env[j], 1e-12)
+    return track.t0_s + (i0 + j + frac - (k - 1) / 2) / sr
+
+
+@dataclass(frozen=True)
+class AudioRefinement:
+    """Per bounce: audio time (K,), disagreement (K,) about the offset, refined time (K,),
+    its sigma (K,); and the estimated audio-video offset and audio sigma."""
+
+    t_audio_s: NDArray[np.float64]
+    disagreement_s: NDArray[np.float64]
+    t_refined_s: NDArray[np.float64]
+    sigma_refined_s: NDArray[np.float64]
+    offset_s: float
+    sigma_audio_s: float
+
+
+def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_centre_g,
+                 offset_s: float | None = None, groups=None) -> AudioRefinement | None:
+    """Combine the video bounce times (K,) with the impact onsets; None if too few onsets.
+
+    ``offset_s`` is the audio-minus-video clock offset; None estimates it from the bounces.
+    ``groups`` (K,) labels bounces whose video times share errors (a throw's): the offset's
+    uncertainty counts each group once. An onset that disagrees with its video time by more
+    than 3 video sigmas plus 1 ms is some other sound and is not used.
+    """
+    t_v = np.asarray(t_video_s, dtype=np.float64)
+    s_v = np.asarray(sigma_video_s, dtype=np.float64)
+    delay = np.linalg.norm(np.asarray(contact_g) - np.asarray(camera_centre_g), axis=1)
+    delay = delay / SPEED_OF_SOUND_MPS
+    t_a = np.array([onset_near(track, t + d) for t, d in zip(t_v, delay, strict=True)]) - delay
+    ok = np.isfinite(t_a)
+    if ok.sum() < 3:
+        return None
+    diff = t_a - t_v
+    estimated = offset_s is None
+    offset = float(np.median(diff[ok])) if estimated else float(offset_s)
+    dis = diff - offset
+    ok &= np.abs(np.nan_to_num(dis, nan=np.inf)) < 3.0 * s_v + 1e-3
+    if ok.sum() < 3:
+        return None
+    if estimated:
+        offset = float(np.median(diff[ok]))
+        dis = diff - offset
+    mad = 1.4826 * float(np.median(np.abs(dis[ok])))
+    # The onsets' own scatter is far below the video's; it is not separable from the
+    # disagreement, so the audio sigma is bounded below by 0.1 ms (4.8 samples at 48 kHz).
+    var_a = max(mad**2 - float(np.median(s_v[ok] ** 2)), (0.1e-3) ** 2)
+    w_v, w_a = 1.0 / s_v**2, np.where(ok, 1.0 / var_a, 0.0)
+    t_ac = np.where(ok, t_a - offset, 0.0)
+    t_r = (w_v * t_v + w_a * t_ac) / (w_v + w_a)
+    # The offset is estimated from the same bounces: its error adds to every refined time.
+    n_eff = len(np.unique(np.asarray(groups)[ok])) if groups is not None else int(ok.sum())
+    s_off2 = 0.0
+    if estimated:
+        s_off2 = max((np.pi / 2) * mad**2 / ok.sum(), float(np.mean(s_v[ok] ** 2)) / n_eff)
+    s_r = np.sqrt(1.0 / (w_v + w_a) + np.where(ok, (w_a / (w_v + w_a)) ** 2 * s_off2, 0.0))
+    t_a = np.where(ok, t_a, np.nan)
+    return AudioRefinement(t_a, np.where(ok, dis, np.nan), t_r, s_r, offset,
+                           float(np.sqrt(var_a)))

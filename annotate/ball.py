@@ -1,0 +1,326 @@
+r"""Find the ball in each overhead frame: background model, colour, shape, sub-pixel centre.
+
+The detector works in the chroma planes of the decoded YUV 4:2:0 frame (half resolution,
+no colour conversion). A pixel's *ball score* is how far its chroma has moved, relative
+to a per-pixel background model, toward the ball's colour:
+
+.. math::
+
+    s = \hat u \cdot \big( (C_b, C_r) - (C_b, C_r)_{bg} \big), \qquad
+    \hat u = \frac{(C_b, C_r)_{ball} - (128, 128)}{\lVert \cdot \rVert}
+
+A shadow darkens the floor but moves its chroma toward grey, not toward the ball's
+colour, so it scores zero or less: *the shadow is not the ball*. Skin scores far lower
+than a saturated ball. The background is a running average, updated every few frames
+outside the ball's window, so a ball held still at the start is absorbed and re-found as
+soon as it moves.
+
+Sub-pixel centre and radius come from a *soft mask* :math:`w = \mathrm{clip}((s - s_{lo}) /
+(s_{hi} - s_{lo}), 0, 1)` with the two levels set relative to the blob's own peak score, so
+shading across the ball (its lit side scores higher) does not pull the centroid. The
+centroid of a motion-blurred ball is the mean of its positions over the exposure; the
+blob's covariance has the disc's :math:`r^2/4` across the blur and :math:`r^2/4 + \ell^2/12`
+along it (blur length :math:`\ell`), so the radius is :math:`2\sqrt{\lambda_{min}}` and the
+blur length is :math:`\sqrt{12(\lambda_{max} - \lambda_{min})}`.
+
+Chroma sample (i, j) of an H.264 / swscale 4:2:0 frame covers luma pixels 2i..2i+1,
+2j..2j+1; its centre is at luma (2i + 0.5, 2j + 0.5) (``CHROMA_SITING_PX``, pinned by a
+test that encodes a known disc through PyAV).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from annotate.video import Frame
+
+CHROMA_SITING_PX = (0.5, 0.5)
+"""Luma position of chroma sample (0, 0): chroma (i, j) is at luma (2i + 0.5, 2j + 0.5)."""
+
+def cbcr_from_rgb(r: float, g: float, b: float) -> tuple[float, float]:
+    """BT.601 limited-range chroma (Cb, Cr) of an 8-bit RGB colour (what H.264 stores).
+
+    Examples
+    --------
+    >>> [round(c) for c in cbcr_from_rgb(230, 200, 40)]
+    [53, 153]
+    >>> [round(c) for c in cbcr_from_rgb(128, 128, 128)]
+    [128, 128]
+    """
+    y = 0.299 * r + 0.587 * g + 0.114 * b
+    return 128.0 + 0.564 * (b - y) * 224 / 255, 128.0 + 0.713 * (r - y) * 224 / 255
+
+
+YELLOW_CBCR = cbcr_from_rgb(230, 200, 40)
+"""Chroma of a saturated yellow ball (sRGB 230, 200, 40)."""
+
+
+@dataclass(frozen=True)
+class BallConfig:
+    """Ball detector settings.
+
+    Attributes
+    ----------
+    ball_cbcr : (float, float)
+        The ball's chroma (Cb, Cr); yellow by default.
+    min_score : float
+        Chroma shift toward the ball colour, in code values, that a pixel needs to be a
+        candidate.
+    radius_px : float or None
+        Expected image radius at floor contact, pixels (from the camera), to reject blobs
+        far too small or too large; None accepts any blob of at least ``min_area_px``.
+    background_every : int
+        Update the background every this many frames.
+    background_rate : float
+        Running-average weight of each update.
+    """
+
+    ball_cbcr: tuple[float, float] = YELLOW_CBCR
+    min_score: float = 30.0
+    radius_px: float | None = None
+    background_every: int = 15
+    background_rate: float = 0.2
+    min_area_px: float = 12.0
+
+
+@dataclass(frozen=True)
+class BallObservation:
+    """The ball in one frame, in luma pixel coordinates (OpenCV convention).
+
+    Attributes
+    ----------
+    frame : int
+    t_s : float
+    u_px, v_px : float
+        Soft-mask centroid.
+    radius_px : float
+        ``2 sqrt(lambda_min)`` of the blob covariance.
+    blur_px : float
+        Blur length along the major axis.
+    area_px : float
+        Soft-mask area (luma pixels).
+    roundness : float
+        Soft-mask area over the area of a blurred disc of the measured radius and blur
+        (1 for an unoccluded ball; a hand over the ball lowers it).
+    peak_score : float
+    cov_uu_px2, cov_uv_px2, cov_vv_px2 : float
+        Second moments of the raw (unclipped) matte, luma px^2: the disc's r^2/4 plus the
+        motion blur's l^2/12 along the motion (used to measure the exposure).
+    """
+
+    frame: int
+    t_s: float
+    u_px: float
+    v_px: float
+    radius_px: float
+    blur_px: float
+    area_px: float
+    roundness: float
+    peak_score: float
+    cov_uu_px2: float = float("nan")
+    cov_uv_px2: float = float("nan")
+    cov_vv_px2: float = float("nan")
+
+
+class BallDetector:
+    """Stateful per-frame detector (the background model is its state).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from annotate.video import Frame
+    >>> h, w = 120, 160
+    >>> y = np.full((h, w), 200, np.uint8)
+    >>> cb = np.full((h // 2, w // 2), 128, np.uint8)
+    >>> cr = cb.copy()
+    >>> det = BallDetector(BallConfig())
+    >>> det.detect(Frame(0, 0.0, y, cb, cr)) is None
+    True
+    >>> jj, ii = np.mgrid[0:h // 2, 0:w // 2]
+    >>> disc = (ii - 40.0) ** 2 + (jj - 30.0) ** 2 < 8.0 ** 2
+    >>> cb2, cr2 = cb.copy(), cr.copy()
+    >>> cb2[disc], cr2[disc] = 43, 156
+    >>> obs = det.detect(Frame(1, 0.033, y, cb2, cr2))
+    >>> round(obs.u_px, 1), round(obs.v_px, 1)   # chroma (40, 30) -> luma (80.5, 60.5)
+    (80.5, 60.5)
+    """
+
+    def __init__(self, config: BallConfig) -> None:
+        self.config = config
+        d = np.asarray(config.ball_cbcr, dtype=np.float64) - 128.0
+        n = float(np.linalg.norm(d))
+        if n < 10:
+            raise ValueError("ball_cbcr is too close to grey to be told from the floor")
+        self._u = (d / n).astype(np.float32)
+        self._bg: NDArray[np.float32] | None = None  # (h, w, 2) Cb, Cr
+        self._count = 0
+        self._last: BallObservation | None = None
+
+    def _chromaticity(self, cb, cr, y):
+        """Ball-direction chromaticity: ``u . (Cb - 128, Cr - 128) / (Y - 16)``."""
+        c = (np.asarray(cb, np.float32) - 128.0) * self._u[0]
+        c += (np.asarray(cr, np.float32) - 128.0) * self._u[1]
+        return c / np.maximum(np.asarray(y, np.float32) - 16.0, 8.0)
+
+    def _score(self, cb, cr, bg):
+        s = (cb.astype(np.float32) - bg[..., 0]) * self._u[0]
+        s += (cr.astype(np.float32) - bg[..., 1]) * self._u[1]
+        return s
+
+    def detect(self, frame: Frame) -> BallObservation | None:
+        """Update the background with ``frame`` and return the ball in it, or None."""
+        if self._bg is None:
+            self._bg = self._planes(frame)
+            self._count = 1
+            return None
+        obs, window = None, None
+        if self._last is not None and frame.t_s - self._last.t_s < 0.1:
+            obs, window = self._search_near(frame, self._last)
+        if obs is None:
+            obs, window = self._search_all(frame, step=4 if self._last is None else 2)
+        self._last = obs if obs is not None else self._last
+        if obs is None and self._last is not None and frame.t_s - self._last.t_s >= 0.1:
+            self._last = None
+        self._update_background(frame, window)
+        return obs
+
+    def _blobs(self, s: NDArray[np.float32], scale: float):
+        """Connected components of ``s > min_score``; (stats, areas in luma px, ok mask)."""
+        cfg = self.config
+        _, mask = cv2.threshold(s, cfg.min_score, 255, cv2.THRESH_BINARY)
+        n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), 8)
+        areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * scale
+        ok = areas >= cfg.min_area_px
+        if cfg.radius_px is not None:
+            a0 = np.pi * cfg.radius_px**2
+            ok &= (areas > 0.15 * a0) & (areas < 8.0 * a0)
+        return stats[1:], areas, ok
+
+    def _search_all(self, frame: Frame, step: int):
+        """Coarse search of the whole frame on every ``step``-th chroma sample."""
+        cb, cr, bg = frame.cb, frame.cr, self._bg
+        s = self._score(cb[::step, ::step], cr[::step, ::step], bg[::step, ::step])
+        stats, areas, ok = self._blobs(s, 4.0 * step * step)
+        if not ok.any():
+            return None, None
+        k = int(np.argmax(np.where(ok, areas, -1.0)))
+        x, y, w, h = stats[k, :4]
+        return self._refine(frame, step * x, step * y, step * w + step, step * h + step)
+
+    def _search_near(self, frame: Frame, last: BallObservation):
+        """Search a window around the ball's last position (chroma coordinates)."""
+        hc, wc = frame.cb.shape
+        r = max(last.radius_px, 4.0) / 2 + last.blur_px / 2
+        half = int(2 * r + 16)
+        ci, cj = int(round((last.u_px - 0.5) / 2)), int(round((last.v_px - 0.5) / 2))
+        xa, xb = max(ci - half, 0), min(ci + half, wc)
+        ya, yb = max(cj - half, 0), min(cj + half, hc)
+        if xb - xa < 4 or yb - ya < 4:
+            return None, None
+        s = self._score(frame.cb[ya:yb, xa:xb], frame.cr[ya:yb, xa:xb], self._bg[ya:yb, xa:xb])
+        stats, areas, ok = self._blobs(s, 4.0)
+        if not ok.any():
+            return None, None
+        k = int(np.argmax(np.where(ok, areas, -1.0)))
+        x, y, w, h = stats[k, :4]
+        return self._refine(frame, xa + x, ya + y, w, h)
+
+    @staticmethod
+    def _planes(frame: Frame) -> NDArray[np.float32]:
+        """(h, w, 3) float32: Cb, Cr and the luma averaged to chroma resolution."""
+        h, w = frame.cb.shape
+        y2 = cv2.resize(frame.y[: 2 * h, : 2 * w], (w, h), interpolation=cv2.INTER_AREA)
+        return np.dstack([frame.cb, frame.cr, y2]).astype(np.float32)
+
+    def _refine(self, frame: Frame, x0: int, y0: int, w: int, h: int):
+        """Soft-mask moments in a window around a coarse blob (chroma coordinates)."""
+        cfg = self.config
+        hc, wc = frame.cb.shape
+        pad = max(4, (w + h) // 4)
+        xa, xb = max(x0 - pad, 0), min(x0 + w + pad, wc)
+        ya, yb = max(y0 - pad, 0), min(y0 + h + pad, hc)
+        cb, cr = frame.cb[ya:yb, xa:xb], frame.cr[ya:yb, xa:xb]
+        bg = self._bg[ya:yb, xa:xb]
+        s = self._score(cb, cr, bg)
+        window = (xa, ya, xb, yb)
+        core = s > cfg.min_score
+        if core.sum() < 2:
+            return None, window
+        # Alpha matte in chromaticity (chroma over luma): a shaded ball and a shadowed
+        # floor keep their chromaticity, so the dark side of the ball weighs as much as
+        # the lit side and the shadow stays out; each pixel's own background is used, so a
+        # ball half over beige paper and half over white is weighted evenly.
+        y = frame.y[2 * ya:2 * yb, 2 * xa:2 * xb].astype(np.float32)
+        y2 = 0.25 * (y[0::2, 0::2] + y[1::2, 0::2] + y[0::2, 1::2] + y[1::2, 1::2])
+        q = self._chromaticity(cb, cr, y2)
+        q_bg = self._chromaticity(bg[..., 0], bg[..., 1], bg[..., 2])
+        s_q = q - q_bg
+        ref = float(np.percentile(s_q[core], 90))
+        if ref <= 0:
+            return None, window
+        alpha = s_q / ref
+        peak = float(np.percentile(s[core], 90))
+        lo, hi = 0.3, 0.7
+        # Keep only the component that holds the core, so a neighbour does not leak in.
+        n, labels = cv2.connectedComponents((alpha > lo).astype(np.uint8), connectivity=8)
+        main = 1
+        if n > 2:
+            counts = np.bincount(labels.ravel(), weights=core.ravel().astype(float))
+            counts[0] = 0
+            main = int(np.argmax(counts))
+            alpha = np.where(labels == main, alpha, lo)
+        wgt = np.clip((alpha - lo) / (hi - lo), 0.0, 1.0)
+        # The raw matte (unclipped) keeps the motion blur's variance l^2 / 12 along the
+        # motion, which the clipped mask removes; its moments measure the exposure.
+        near = cv2.dilate((labels == main).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        raw = np.where(near, np.clip(s_q / ref, 0.0, 1.0), 0.0)
+        m00 = float(wgt.sum())
+        if m00 < 2.0:
+            return None, window
+        ii = np.arange(xa, xb, dtype=np.float64)[None, :]
+        jj = np.arange(ya, yb, dtype=np.float64)[:, None]
+        ci = float((wgt * ii).sum() / m00)
+        cj = float((wgt * jj).sum() / m00)
+        di, dj = ii - ci, jj - cj
+        cov = np.array([
+            [(wgt * di * di).sum(), (wgt * di * dj).sum()],
+            [(wgt * di * dj).sum(), (wgt * dj * dj).sum()],
+        ]) / m00
+        lam = np.linalg.eigvalsh(cov)
+        r00 = float(raw.sum())
+        ri, rj = (raw * ii).sum() / r00, (raw * jj).sum() / r00
+        raw_cov = 4.0 * np.array([(raw * (ii - ri) ** 2).sum(), (raw * (ii - ri) * (jj - rj)).sum(),
+                                  (raw * (jj - rj) ** 2).sum()]) / r00
+        # Chroma -> luma pixels: scale 2, offset by the chroma siting.
+        r = 2.0 * 2.0 * np.sqrt(max(lam[0], 1e-6))
+        blur = 2.0 * np.sqrt(max(12.0 * (lam[1] - lam[0]), 0.0))
+        area = 4.0 * m00
+        expected = np.pi * r * r + 2.0 * r * blur
+        obs = BallObservation(
+            frame.index, frame.t_s, 2.0 * ci + CHROMA_SITING_PX[0], 2.0 * cj + CHROMA_SITING_PX[1],
+            float(r), float(blur), area, float(area / expected) if expected > 0 else 0.0, peak,
+            *map(float, raw_cov),
+        )
+        return obs, window
+
+    def _update_background(self, frame: Frame, window) -> None:
+        cfg = self.config
+        self._count += 1
+        if self._count % cfg.background_every:
+            return
+        cb = frame.cb
+        cur = self._planes(frame)
+        if window is None:
+            cv2.accumulateWeighted(cur, self._bg, cfg.background_rate)
+            return
+        xa, ya, xb, yb = window
+        # Grow the excluded window by its own size: the blurred ball and the hand near it.
+        gx, gy = (xb - xa) // 2, (yb - ya) // 2
+        hc, wc = cb.shape
+        mask = np.full((hc, wc), 255, np.uint8)
+        mask[max(ya - gy, 0):min(yb + gy, hc), max(xa - gx, 0):min(xb + gx, wc)] = 0
+        cv2.accumulateWeighted(cur, self._bg, cfg.background_rate, mask)

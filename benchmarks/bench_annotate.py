@@ -1,0 +1,160 @@
+"""Accuracy, honesty of the error bars and speed of ``annotate bounces`` on simulated footage.
+
+For each seed, ``simulate experiment --preset hd`` (1920x1080, 30 fps, tilted near-overhead
+camera with radial and tangential distortion, motion blur, sensor noise, lighting gradient,
+H.264, frame-time jitter and drops, air drag, the ball held before release) is generated
+once into ``--dir`` (default under /tmp, never the repository) and reused. Each video is
+annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
+
+- bounce floor-point RMS error (mm) and time RMS error (ms), missed and spurious bounces; the
+  time error also before the audio refinement (the hd preset has impact sounds);
+- the fraction of errors within 2 sigma of the reported sigmas, per component;
+- speed: the whole command (a subprocess, as a user runs it) against merely decoding the
+  same file with PyAV to numpy (a subprocess too), measured side by side; the ratio of the
+  two is printed per seed and as a median.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_annotate.py --seeds 1-10 [--dir /tmp/hitme-bench-annotate]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from annotate.pipeline import AnnotateConfig, annotate_bounces
+
+BIN = Path(sys.executable).parent
+
+
+def match(bounces: pd.DataFrame, truth: pd.DataFrame, tol_s: float = 0.05):
+    """Pair each annotated bounce with the nearest true one.
+
+    Returns errors (M, 3) of (t, x, y), their z-scores (M, 3), the video-only time errors and
+    z-scores (M, 2) (the same as the first columns when the video has no audio), missed and
+    spurious counts.
+    """
+    used: set[int] = set()
+    errs, zs, spurious, video_only = [], [], 0, []
+    tt = truth["t_s"].to_numpy()
+    for _, r in bounces.iterrows():
+        j = int(np.argmin(np.abs(tt - r.t_s)))
+        if abs(tt[j] - r.t_s) > tol_s or j in used:
+            spurious += 1
+            continue
+        used.add(j)
+        e = np.array([r.t_s - tt[j], r.x_m - truth.x_m.iloc[j], r.y_m - truth.y_m.iloc[j]])
+        errs.append(e)
+        zs.append(e / np.array([r.sigma_t_s, r.sigma_x_m, r.sigma_y_m]))
+        audio = "t_video_s" in bounces
+        dt = (r.t_video_s if audio else r.t_s) - tt[j]
+        video_only.append([dt, dt / (r.sigma_t_video_s if audio else r.sigma_t_s)])
+    return (np.array(errs).reshape(-1, 3), np.array(zs).reshape(-1, 3),
+            np.array(video_only).reshape(-1, 2),
+            len(tt) - len(used), spurious)
+
+
+def ensure_seed(root: Path, seed: int) -> Path:
+    d = root / f"hd{seed}"
+    if not (d / "truth_bounces.csv").exists():
+        print(f"generating seed {seed} into {d} ...", file=sys.stderr, flush=True)
+        subprocess.run([str(BIN / "simulate"), "experiment", "--preset", "hd", "--seed",
+                        str(seed), "-o", str(d), "--force"], check=True,
+                       stdout=subprocess.DEVNULL)
+    return d
+
+
+def timed(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def parse_seeds(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out.extend(range(int(a), int(b or a) + 1))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1-10")
+    ap.add_argument("--dir", default=str(Path(tempfile.gettempdir()) / "hitme-bench-annotate"))
+    ap.add_argument("--no-timing", action="store_true", help="accuracy only")
+    args = ap.parse_args()
+    root = Path(args.dir)
+    root.mkdir(parents=True, exist_ok=True)
+    seeds = parse_seeds(args.seeds)
+    rows = []
+    all_err = {True: [], False: []}
+    all_z = {True: [], False: []}
+    all_tv = {True: [], False: []}
+    for seed in seeds:
+        d = ensure_seed(root, seed)
+        for with_cam in (True, False):
+            res = annotate_bounces(AnnotateConfig(
+                video=d / "overhead.mp4", grid=d / "grid.json",
+                camera=(d / "overhead_camera.yaml") if with_cam else None))
+            truth = pd.read_csv(d / "truth_bounces.csv")
+            e, z, tv, missed, spurious = match(res.bounces, truth)
+            all_tv[with_cam].append(tv)
+            all_err[with_cam].append(e)
+            all_z[with_cam].append(z)
+            row = {
+                "seed": seed, "camera": with_cam, "bounces": len(res.bounces),
+                "truth": len(truth), "missed": missed, "spurious": spurious,
+                "floor_rms_mm": 1e3 * float(np.sqrt(np.mean(e[:, 1] ** 2 + e[:, 2] ** 2))),
+                "time_rms_ms": 1e3 * float(np.sqrt(np.mean(e[:, 0] ** 2))),
+                "within_2sigma": float(np.mean(np.abs(z) < 2)),
+            }
+            if with_cam and not args.no_timing:
+                video = str(d / "overhead.mp4")
+                t_dec = timed([sys.executable, "-c",
+                               "import sys; from annotate.video import decode_only; "
+                               "decode_only(sys.argv[1])", video])
+                with tempfile.TemporaryDirectory() as tmp:
+                    t_cmd = timed([str(BIN / "annotate"), "bounces", video, "--grid",
+                                   str(d / "grid.json"), "--camera",
+                                   str(d / "overhead_camera.yaml"), "-o", f"{tmp}/b.csv"])
+                row |= {"decode_s": t_dec, "command_s": t_cmd, "ratio": t_cmd / t_dec}
+            rows.append(row)
+            print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
+                           for k, v in row.items()), flush=True)
+    table = pd.DataFrame(rows)
+    print()
+    for with_cam in (True, False):
+        e = np.concatenate(all_err[with_cam])
+        z = np.abs(np.concatenate(all_z[with_cam]))
+        sub = table[table.camera == with_cam]
+        label = "with --camera" if with_cam else "without --camera (calibrated from the tags)"
+        print(f"{label}: {len(seeds)} seeds, {int(sub.truth.sum())} true bounces, "
+              f"missed {int(sub.missed.sum())}, spurious {int(sub.spurious.sum())}")
+        print(f"  floor-point RMS {1e3 * np.sqrt(np.mean(e[:, 1]**2 + e[:, 2]**2)):.2f} mm "
+              f"(max {1e3 * np.max(np.hypot(e[:, 1], e[:, 2])):.2f} mm), "
+              f"time RMS {1e3 * np.sqrt(np.mean(e[:, 0]**2)):.2f} ms "
+              f"(max {1e3 * np.max(np.abs(e[:, 0])):.2f} ms)")
+        tv = np.concatenate(all_tv[with_cam])
+        print(f"  time RMS from the video alone (before the audio refinement) "
+              f"{1e3 * np.sqrt(np.mean(tv[:, 0]**2)):.2f} ms "
+              f"(max {1e3 * np.max(np.abs(tv[:, 0])):.2f} ms), "
+              f"within 2 sigma {np.mean(np.abs(tv[:, 1]) < 2):.1%}")
+        print(f"  within 2 sigma: t {np.mean(z[:, 0] < 2):.1%}, x {np.mean(z[:, 1] < 2):.1%}, "
+              f"y {np.mean(z[:, 2] < 2):.1%}, all {np.mean(z < 2):.1%}")
+    if "ratio" in table:
+        t = table.dropna(subset=["ratio"])
+        print(f"speed: command {t.command_s.median():.2f} s vs decode only {t.decode_s.median():.2f} s "
+              f"(medians); ratio median {t.ratio.median():.2f}, max {t.ratio.max():.2f}")
+
+
+if __name__ == "__main__":
+    main()

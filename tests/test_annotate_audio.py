@@ -1,0 +1,47 @@
+"""Impact-sound refinement of bounce times (annotate.audio)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from annotate.audio import SPEED_OF_SOUND_MPS, AudioTrack, onset_near, refine_times
+
+
+def _track(onsets, rate=48000, duration=4.0, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(duration * rate)) / rate
+    x = 0.002 * rng.standard_normal(len(t))
+    for t0 in onsets:
+        tau = t - t0
+        on = tau >= 0
+        x[on] += 0.2 * np.exp(-tau[on] / 0.01) * np.sin(2 * np.pi * 430 * tau[on])
+    return AudioTrack(x.astype(np.float32), rate, 0.0)
+
+
+def test_onset_is_found_to_a_fraction_of_a_millisecond():
+    onsets = [0.5123, 1.2071, 2.9002]
+    tr = _track(onsets)
+    for t0 in onsets:
+        assert abs(onset_near(tr, t0 + 0.01) - t0) < 2e-4
+
+
+def test_refinement_uses_sound_delay_and_offset():
+    rng = np.random.default_rng(1)
+    t_true = np.array([0.4, 0.9, 1.5, 2.2, 2.8, 3.3])
+    contact = np.c_[rng.uniform(0, 4, (6, 2)), np.zeros(6)]
+    cam = np.array([2.0, 0.9, 4.8])
+    delay = np.linalg.norm(contact - cam, axis=1) / SPEED_OF_SOUND_MPS
+    offset = 0.030  # the container's audio runs 30 ms late
+    tr = _track(t_true + delay + offset)
+    sigma_v = np.full(6, 0.002)
+    t_video = t_true + rng.normal(0, 0.002, 6)
+    ref = refine_times(tr, t_video, sigma_v, contact, cam)
+    assert abs(ref.offset_s - offset) < 0.003
+    assert np.sqrt(np.mean((ref.t_refined_s - t_true) ** 2)) < np.sqrt(np.mean((t_video - t_true) ** 2))
+    synced = refine_times(tr, t_video, sigma_v, contact, cam, offset_s=offset)
+    assert np.abs(synced.t_refined_s - t_true).max() < 5e-4
+
+
+def test_too_few_sounds_is_none():
+    tr = _track([])
+    assert refine_times(tr, [1.0, 2.0, 3.0], [0.001] * 3, np.zeros((3, 3)), np.zeros(3)) is None

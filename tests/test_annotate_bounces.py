@@ -1,0 +1,91 @@
+"""The bounce-event fit on synthetic observations from known drag flights (annotate.bounces)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from annotate_synth import drag_throw, limb_image, observe, tilted_camera
+
+from annotate.bounces import FitConfig, fit_throw, sphere_image, trajectory
+from hitme.ballistics import flight_position
+
+
+def test_sphere_image_matches_limb_fit():
+    cam = tilted_camera()
+    X = np.array([[0.3, 0.4, 0.085], [3.7, 3.6, 1.0], [2.0, 2.0, 0.5]])
+    uv, r = sphere_image(cam, X, 0.085)
+    uv_ref, r_ref = limb_image(cam, X, 0.085)
+    assert np.abs(uv - uv_ref).max() < 0.05
+    assert np.abs(r - r_ref).max() < 0.05 * r_ref.max()
+    # and the ellipse centre is not the projection of the centre far off the axis
+    assert np.abs(cam.project(X) - uv_ref).max() > 0.05
+
+
+def test_drag_free_flight_is_eq10():
+    p = np.array([0.1, 0.5, 0.5, 0.9, 1.5, 1.1, 0, 0, -3, 0.5, 0.2, 3.0, 0.0])
+    t = np.linspace(0.1, 0.9, 9)
+    x = trajectory(p, 2, t, FitConfig())
+    ref = flight_position([0.5, 0.5, 0.085], [1.5, 1.1, 0.085], 0.8, t - 0.1)
+    np.testing.assert_allclose(x, ref, atol=1e-12)
+
+
+def test_drag_term_matches_integrated_flight():
+    rng = np.random.default_rng(3)
+    events, pos, t_end = drag_throw(rng, n_bounces=2, tail_s=0.0)
+    t = np.linspace(events[0, 0], events[1, 0], 50)
+    p = np.r_[events.ravel(), np.zeros(6), 0.02134]
+    x = trajectory(p, 2, t, FitConfig())
+    assert np.abs(x - pos(t)).max() < 2e-4  # first order in drag: well under a millimetre
+    x0 = trajectory(np.r_[p[:-1], 0.0], 2, t, FitConfig())
+    assert np.abs(x0 - pos(t)).max() > 1e-3  # and drag matters at the millimetre level
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_recovers_bounces_to_sub_millimetre(seed):
+    rng = np.random.default_rng(seed)
+    cam = tilted_camera()
+    events, pos, t_end = drag_throw(rng)
+    track = observe(cam, pos, t_end, rng)
+    fit = fit_throw(track, cam, FitConfig(exposure_s=1 / 60))
+    assert len(fit.t_s) == 3
+    assert np.abs(fit.t_s - events[:, 0]).max() < 2e-3
+    assert np.abs(fit.xy_m - events[:, 1:]).max() < 3e-3
+    assert abs(fit.drag_per_m - 0.02134) < 0.01
+
+
+def test_release_from_hand_is_not_a_bounce():
+    rng = np.random.default_rng(5)
+    cam = tilted_camera()
+    events, pos, t_end = drag_throw(rng)
+    track = observe(cam, pos, t_end, rng)
+    # The hand holds the ball at its release point for 9 frames before t = 0.02 s.
+    held_t = 0.02 - np.arange(9, 0, -1) / 30
+    held_uv = np.repeat(sphere_image(cam, pos([0.0]), 0.085)[0], 9, axis=0)
+    from annotate.bounces import Track
+
+    tr = Track(np.r_[held_t, track.t_s], np.r_[held_uv + rng.normal(0, 0.3, (9, 2)), track.uv_px],
+               np.r_[np.full(9, track.r_px[0]), track.r_px], np.arange(len(track.t_s) + 9))
+    fit = fit_throw(tr, cam, FitConfig(exposure_s=1 / 60))
+    assert len(fit.t_s) == 3
+    assert np.abs(fit.t_s - events[:, 0]).max() < 2e-3
+    assert not fit.inliers[:8].any()  # the held frames are not flight
+    assert abs(fit.release_t_s - 0.02) < 0.1
+
+
+def test_covariance_matches_monte_carlo():
+    """The reported sigmas match the scatter of repeated noisy fits of one flight."""
+    cam = tilted_camera()
+    events, pos, t_end = drag_throw(np.random.default_rng(11), n_bounces=2)
+    errs, sig = [], []
+    for s in range(24):
+        rng = np.random.default_rng(100 + s)
+        fit = fit_throw(observe(cam, pos, t_end, rng, exposure=0.0),
+                        cam, FitConfig(exposure_s=0.0, detector_bias_px=0.0))
+        assert len(fit.t_s) == 2
+        errs.append(np.c_[fit.t_s - events[:, 0], fit.xy_m - events[:, 1:]])
+        sig.append(np.sqrt(np.array([np.diag(c) for c in fit.covariance])))
+    errs, sig = np.array(errs), np.array(sig)
+    ratio = errs.std(axis=0) / sig.mean(axis=0)  # (2 bounces, 3 components)
+    assert np.all(ratio > 0.5) and np.all(ratio < 1.6), ratio
+    z = np.abs(errs / sig)
+    assert 0.85 < (z < 2).mean() <= 1.0
