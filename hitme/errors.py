@@ -38,3 +38,7 @@ class EstimationError(HitmeError):
 
 class OverwriteError(HitmeError):
     """An output file exists and the user did not ask to replace it."""
+
+
+class VideoError(InputError):
+    """A video cannot be opened or decoded, has no video stream or broken timestamps."""

@@ -12,12 +12,11 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 
-import av
 import numpy as np
 from numpy.typing import NDArray
 
+from hitme.video import decoded_frames
 from track.errors import VideoError
 
 
@@ -39,19 +38,6 @@ class Frame:
     image_bgr: NDArray[np.uint8]
 
 
-def _open(path: Path):
-    if not path.is_file():
-        raise VideoError("no such video file", str(path))
-    try:
-        container = av.open(str(path))
-    except (av.error.FFmpegError, UnicodeDecodeError, ValueError) as exc:
-        raise VideoError(f"not a readable video ({type(exc).__name__})", str(path)) from None
-    if not container.streams.video:
-        container.close()
-        raise VideoError("has no video stream", str(path))
-    return container
-
-
 def read_frames(
     path: str | os.PathLike, *, start: int = 0, stop: int | None = None, step: int = 1
 ) -> Iterator[Frame]:
@@ -64,33 +50,19 @@ def read_frames(
     """
     if start < 0 or step < 1 or (stop is not None and stop < start):
         raise ValueError("need 0 <= start <= stop and step >= 1")
-    p = Path(path)
-    container = _open(p)
-    try:
-        stream = container.streams.video[0]
-        time_base = float(stream.time_base) if stream.time_base is not None else None
-        index = -1
-        try:
-            for frame in container.decode(stream):
-                index += 1
-                if stop is not None and index >= stop:
-                    break
-                if index < start or (index - start) % step:
-                    continue
-                if frame.pts is None or time_base is None:
-                    raise VideoError(f"frame {index} has no timestamp", str(p))
-                yield Frame(index, frame.pts * time_base, frame.to_ndarray(format="bgr24"))
-        except av.error.FFmpegError as exc:
-            raise VideoError(f"decoding failed after frame {index} ({exc})", str(p)) from None
-        if index < 0:
-            raise VideoError("has no decodable frame", str(p))
-    finally:
-        container.close()
+    for index, t_s, frame in decoded_frames(path, error=VideoError):
+        if stop is not None and index >= stop:
+            break
+        if index < start or (index - start) % step:
+            continue
+        # Named explicitly: PyAV's default array format is RGB, OpenCV's is BGR (§1.3).
+        yield Frame(index, t_s, frame.to_ndarray(format="bgr24"))
 
 
 def decode_only(path: str | os.PathLike) -> int:
     """Decode every frame to a BGR array and discard it; return the count.
 
-    The physical floor of any per-frame tool on this file (used by ``benchmarks/``).
+    The physical floor of any per-frame tool on this file (used by ``benchmarks/``); unlike
+    :func:`hitme.video.decode_only` it includes the conversion to BGR the tracker needs.
     """
     return sum(1 for _ in read_frames(path))
