@@ -289,24 +289,7 @@ def test_noisy_bounces_keep_the_truth_within_its_sigma_at_the_promised_rate():
     assert 0.93 < p2 < 0.97, p2
 
 
-@pytest.mark.skipif(not (SAMPLE / "bounces.csv").is_file(),
-                    reason=f"{SAMPLE}/bounces.csv (annotate's output) not there yet")
-def test_annotated_sample_bounces_cover_the_truth_at_the_promised_rate():
-    scene = json.loads((SAMPLE / "scene.json").read_text())
-    scene = scene.get("config", scene)
-    k = _scene_drag_constant(scene)
-    if k is None:
-        pytest.skip("scene.json has drag but not the ball's mass/density to compute k")
-    bounces = load_bounces(SAMPLE / "bounces.csv")
-    traj = pd.read_csv(SAMPLE / "truth_trajectory.csv")
-    rows = traj[traj["camera"] == traj["camera"].iloc[0]].reset_index(drop=True)
-    cfg = TruthConfig.for_ball(scene["ball"]["diameter_m"], drag_per_m=k)
-    truth = sample_truth(bounces, rows["t_s"].to_numpy(), config=cfg)
-    ref = rows.loc[truth["sample"]]
-    z = np.concatenate([(truth[c].to_numpy() - ref[c].to_numpy()) / truth[f"sigma_{c}"]
-                        .to_numpy() for c in ("x_m", "y_m", "z_m")])
-    share = float(np.mean(np.abs(z) < 2))
-    assert 0.85 <= share <= 1.0, f"{share:.1%} of position errors within 2σ"
+# The same check on *annotated* bounces lives in tests/test_pipeline_sample.py.
 
 
 @pytest.mark.parametrize("preset_name", ["small", "hd"])

@@ -1,0 +1,82 @@
+"""The stages chained on the committed sample (data/sample/, the simulator's exact truth).
+
+Each stage has its own tests; these check what only the chain shows: annotate's bounces
+against the simulator's exact ones, and the truth that estimate builds from *annotated*
+bounces staying within its own error bars at the promised rate.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from annotate.pipeline import AnnotateConfig, annotate_bounces
+from estimate.flights import load_bounces
+from estimate.truth import TruthConfig, sample_truth
+from hitme.fileio import write_csv_atomic
+
+SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
+
+
+@pytest.fixture(scope="module", params=["camera", "self-calibrated"])
+def annotated(request, tmp_path_factory) -> tuple[str, pd.DataFrame]:
+    camera = SAMPLE / "overhead_camera.yaml" if request.param == "camera" else None
+    result = annotate_bounces(AnnotateConfig(video=SAMPLE / "overhead.mp4",
+                                             grid=SAMPLE / "grid.json", camera=camera))
+    path = tmp_path_factory.mktemp("annotated") / "bounces.csv"
+    write_csv_atomic(path, result.bounces)
+    return request.param, load_bounces(path)
+
+
+def _matched(bounces: pd.DataFrame) -> pd.DataFrame:
+    truth = pd.read_csv(SAMPLE / "truth_bounces.csv")
+    m = bounces.merge(truth, on=["throw", "bounce"], suffixes=("", "_true"))
+    assert len(m) == len(truth) == len(bounces), "missed or spurious bounces"
+    return m
+
+
+def test_annotated_bounces_match_the_exact_ones(annotated):
+    mode, bounces = annotated
+    m = _matched(bounces)
+    floor = np.hypot(m.x_m - m.x_m_true, m.y_m - m.y_m_true)
+    floor_rms, time_rms = np.sqrt(np.mean(floor**2)), np.sqrt(np.mean((m.t_s - m.t_s_true) ** 2))
+    # 640x480 at 30 fps (the small preset; the 5 mm / 5 ms targets are for 1920x1080, measured
+    # by benchmarks/bench_annotate.py): measured 3.4 mm / 1.7 ms with the camera file,
+    # 5.3 mm / 1.2 ms self-calibrated.
+    assert floor_rms < (0.005 if mode == "camera" else 0.008), floor_rms
+    assert time_rms < 0.004, time_rms
+    assert set(m.source) == {"auto"}
+
+
+def test_annotated_sigmas_are_honest(annotated):
+    _, bounces = annotated
+    m = _matched(bounces)
+    z = np.concatenate([(m.x_m - m.x_m_true) / m.sigma_x_m, (m.y_m - m.y_m_true) / m.sigma_y_m,
+                        (m.t_s - m.t_s_true) / m.sigma_t_s])
+    assert np.mean(np.abs(z) < 2) >= 0.85
+    assert np.mean(np.abs(z) < 0.1) < 0.5  # not inflated into meaninglessness
+
+
+def test_truth_from_annotated_bounces_stays_within_its_sigma(annotated):
+    _, bounces = annotated
+    scene = json.loads((SAMPLE / "scene.json").read_text())
+    assert scene["drag"] is False  # the sample is drag-free, so eq. 10 is the exact model
+    traj = pd.read_csv(SAMPLE / "truth_trajectory.csv")
+    rows = traj[traj["camera"] == "overhead"].reset_index(drop=True)
+    truth = sample_truth(bounces, rows["t_s"].to_numpy(),
+                         config=TruthConfig.for_ball(scene["ball_diameter_m"]))
+    ref = rows.loc[truth["sample"]]
+    assert len(truth) > 100
+    z = np.concatenate([(truth[c].to_numpy() - ref[c].to_numpy()) / truth[f"sigma_{c}"].to_numpy()
+                        for c in ("x_m", "y_m", "z_m")])
+    share = float(np.mean(np.abs(z) < 2))
+    assert 0.85 <= share <= 1.0, f"{share:.1%} of position errors within 2σ"
+    err = np.linalg.norm(truth[["x_m", "y_m", "z_m"]].to_numpy() - ref[["x_m", "y_m", "z_m"]]
+                         .to_numpy(), axis=1)
+    assert float(np.sqrt(np.mean(err**2))) < 0.02  # centimetre truth from mm bounces
+    assert math.isfinite(float(truth["delta_v_bound_mps"].mean()))
