@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-REALDATA = REPO.parent / "shared" / "realdata"
+
+# CI lays shared/ beside the checkout; HITME_REALDATA points elsewhere.
+REALDATA = Path(os.environ.get("HITME_REALDATA", REPO.parent / "shared" / "realdata"))
 
 
 @pytest.fixture(scope="session")
