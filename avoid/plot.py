@@ -18,32 +18,23 @@ from numpy.typing import ArrayLike
 
 from avoid.decisions.optimal import closest_point, decide_optimal
 from avoid.decisions.parallelepiped import decide_parallelepiped
-from avoid.errors import AvoidError
 from avoid.trajectories import as_states, position_at
 from hitme.ballistics import G_STANDARD
-from hitme.fileio import atomic_path
+from hitme.fileio import atomic_path, check_figure_path
 
 GOLD = "#d4a017"
 PURPLE = "#7b3fa0"
 
 
 def check_plot_path(path: str | Path) -> Path:
-    """Check that ``path`` has an image suffix matplotlib can write (raise AvoidError).
+    """Check that ``path`` names a figure matplotlib can write, in an existing folder.
 
     Examples
     --------
     >>> check_plot_path("fig3.png").name
     'fig3.png'
     """
-    dest = Path(path)
-    formats = FigureCanvasAgg(Figure()).get_supported_filetypes()
-    fmt = dest.suffix.lstrip(".").lower()
-    if fmt not in formats:
-        raise AvoidError(f"cannot write a figure with suffix {dest.suffix!r}; use one of "
-                         f"{', '.join('.' + f for f in sorted(formats))}", source=str(dest))
-    if not dest.parent.is_dir():
-        raise AvoidError("the folder does not exist", source=str(dest))
-    return dest
+    return check_figure_path(path, force=True)
 
 
 def plot_decisions(

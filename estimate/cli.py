@@ -14,7 +14,7 @@ from estimate.errors import SamplesError, SkippedFlightWarning
 from estimate.flights import PlausibilityLimits, load_bounces
 from estimate.formats import FORMATS, write_truth
 from estimate.truth import BoundConfig, TruthConfig, estimate_truth
-from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run, warn
+from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run, warn
 from hitme.fileio import check_writable, read_table
 
 PROG = "estimate"
@@ -33,7 +33,7 @@ def cli() -> None:
               help="Sample at the t_s timestamps of this CSV (a tracker's run.csv).")
 @click.option("--rate", type=POSITIVE, default=None,
               help="Sample at this fixed rate on the truth clock, Hz [default: 200].")
-@click.option("--time-offset", type=float, default=0.0, show_default=True,
+@click.option("--time-offset", type=FINITE, default=0.0, show_default=True,
               help="Truth time = run time + this offset, s (with --at).")
 @click.option("--time-offset-sigma", type=NONNEGATIVE, default=0.0, show_default=True,
               help="1-sigma of the offset, s; propagated into the sigmas.")

@@ -24,8 +24,9 @@ from grid.design import (
 )
 from grid.render_cli import render
 from grid.validate import Noise, plot_validation, validate_bound
+from hitme.ballistics import G_STANDARD
 from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, dumps_json, echo_json, run
-from hitme.fileio import atomic_path, check_writable
+from hitme.fileio import atomic_path, check_figure_path
 
 
 def _inputs(fps: float | None, timing_error: float | None, flight_time: float, g: float,
@@ -43,7 +44,7 @@ def _inputs(fps: float | None, timing_error: float | None, flight_time: float, g
 def _timing_options(f):
     f = click.option("--throw-speed", type=POSITIVE, default=3.0, show_default=True,
                      help="Throw speed for the relative error, m/s (§3.3 uses 3).")(f)
-    f = click.option("--g", "g", type=POSITIVE, default=9.81, show_default=True,
+    f = click.option("--g", "g", type=POSITIVE, default=G_STANDARD, show_default=True,
                      help="Gravity, m/s^2.")(f)
     f = click.option("--timing-error", type=POSITIVE, default=None,
                      help="Bounce-timing error Δτ in seconds, replacing 1/fps (sub-frame timing).")(f)
@@ -208,7 +209,7 @@ def validate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
     if inputs.timing_error_s >= inputs.flight_time_s * (1 - flight_time_spread):
         raise click.UsageError("the timing error must be smaller than the shortest flight time")
     if plot is not None:
-        check_writable(plot, force)
+        check_figure_path(plot, force)
     result = validate_bound(size, cells, inputs, throws, Noise(noise), seed, position_error,
                             flight_time_spread)
     if plot is not None:
@@ -230,7 +231,8 @@ def validate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
     click.echo("\n".join([
         f"{throws:,} throws on a {size:g} m x {cells} grid, {noise} perturbations:",
         f"  bound (eq. 13)         {s['bound_mps']:.4f} m/s",
-        f"  strict bound           {s['bound_worst_case_mps']:.4f} m/s",
+        f"  strict bound at τ_min  {s['bound_worst_case_mps']:.4f} m/s "
+        f"(τ_min = {inputs.flight_time_s * (1 - flight_time_spread):g} s)",
         f"  |Δv| max               {s['max_mps']:.4f} m/s",
         f"  |Δv| 99th percentile   {s['p99_mps']:.4f} m/s",
         f"  |Δv| median            {s['p50_mps']:.4f} m/s",

@@ -143,6 +143,12 @@ class CameraModel:
         d = np.asarray(self.distortion, dtype=np.float64).ravel()
         if d.shape not in {(4,), (5,), (8,), (12,), (14,)}:
             raise ValueError(f"distortion must have 4, 5, 8, 12 or 14 coefficients, got {d.shape}")
+        if not (np.isfinite(K).all() and np.isfinite(d).all()):
+            raise ValueError("camera_matrix and distortion must be finite (no NaN or inf)")
+        if not (K[0, 0] > 0 and K[1, 1] > 0):
+            raise ValueError(f"focal lengths must be > 0, got fx={K[0, 0]}, fy={K[1, 1]}")
+        if not (int(self.width) > 0 and int(self.height) > 0):
+            raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
         object.__setattr__(self, "camera_matrix", K)
         object.__setattr__(self, "distortion", d)
         for name in ("rvec", "tvec"):
@@ -151,6 +157,8 @@ class CameraModel:
                 v = np.asarray(v, dtype=np.float64).ravel()
                 if v.shape != (3,):
                     raise ValueError(f"{name} must have shape (3,), got {v.shape}")
+                if not np.isfinite(v).all():
+                    raise ValueError(f"{name} must be finite (no NaN or inf)")
                 object.__setattr__(self, name, v)
 
     @property

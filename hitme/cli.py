@@ -146,5 +146,21 @@ class PositiveInt(click.ParamType):
         return x
 
 
+class FiniteFloat(click.ParamType):
+    """Any finite float (NaN and inf are refused with the option's name)."""
+
+    name = "float"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None):
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        if not math.isfinite(x):
+            self.fail(f"{value!r} must be a finite number", param, ctx)
+        return x
+
+
+FINITE = FiniteFloat()
 POSITIVE = PositiveFloat()
 NONNEGATIVE = PositiveFloat(allow_zero=True)

@@ -28,10 +28,33 @@ def check_writable(path: str | os.PathLike, force: bool = False) -> Path:
         When ``path`` exists and ``force`` is false.
     """
     p = Path(path)
+    if p.is_dir():
+        raise InputError("is a folder, not a file", str(p))
     if p.exists() and not force:
         raise OverwriteError("exists; refusing to overwrite it (pass --force to replace it)", str(p))
     if p.parent and not p.parent.exists():
         raise InputError("output folder does not exist", str(p.parent))
+    return p
+
+
+def check_figure_path(path: str | os.PathLike, force: bool = False) -> Path:
+    """:func:`check_writable` for a figure: its suffix must name a format matplotlib writes.
+
+    Checked before any work, so a typo in ``--plot fig.pgn`` costs nothing.
+
+    Examples
+    --------
+    >>> check_figure_path("/tmp/does-not-exist-fig3.png").suffix
+    '.png'
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    p = check_writable(path, force)
+    formats = FigureCanvasAgg(Figure()).get_supported_filetypes()
+    if p.suffix.lstrip(".").lower() not in formats:
+        raise InputError(f"cannot write a figure with suffix {p.suffix!r}; use one of "
+                         f"{', '.join('.' + f for f in sorted(formats))}", str(p))
     return p
 
 
@@ -102,6 +125,8 @@ def read_table(
         file and the first offending column and row.
     """
     p = Path(path)
+    if p.is_dir():
+        raise InputError("is a folder, not a CSV file", str(p))
     if not p.is_file():
         raise InputError("no such file", str(p))
     try:

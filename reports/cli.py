@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 import hitme
-from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run, warn
+from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run, warn
 from reports.compare import CompareConfig, OutputRequest, compare, render_outputs, write_outputs
 from reports.geometry import parse_pose
 from reports.metrics import SPEC_BY_KEY, TABLE4_KEYS
@@ -29,7 +29,7 @@ def cli() -> None:
 @click.option("--camera-pose", metavar="X,Y,Z,YAW[,PITCH,ROLL]",
               help="Robot camera pose on the grid: metres and DEGREES. Default: the paper's "
                    "set-up 0,0,0,45 (warned).")
-@click.option("--time-offset", type=float, default=None, metavar="S",
+@click.option("--time-offset", type=FINITE, default=None, metavar="S",
               help="Truth clock = tracker clock + S (the search centre with --estimate-offset).")
 @click.option("--estimate-offset", is_flag=True,
               help="Estimate each run's clock offset by least squares (reported with its SE).")

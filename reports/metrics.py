@@ -250,12 +250,24 @@ class Bootstrap:
         ])
 
     def stat(self, x, mask, kind: str, ddof: int = DDOF) -> tuple[float, NDArray[np.float64]]:
-        """Point value and replicates of ``mean``, ``var``, ``rms`` or ``count`` of ``x[mask]``."""
+        """Point value and replicates of ``mean``, ``var``, ``rms`` or ``count`` of ``x[mask]``.
+
+        With fewer than two throws in ``mask`` there is nothing to resample: the replicates are
+        NaN (no interval) rather than a zero-width interval that claims certainty.
+        """
+        if kind == "var":
+            # Centre first: var is shift-invariant and the one-pass q - s^2/n cancels badly
+            # when the mean is large against the spread.
+            sel = np.asarray(mask, bool) & self.member
+            if sel.any():
+                x = np.asarray(x, dtype=np.float64) - float(np.mean(np.asarray(x)[sel]))
         sums = self._sums(x, mask)
         with np.errstate(invalid="ignore", divide="ignore"):
             s, q, n = sums.sum(axis=0)
             point = _combine(s, q, n, kind, ddof)
-            if self.n_boot:
+            if self.n_boot and np.count_nonzero(sums[:, 2]) < 2:
+                reps = np.full(self.n_boot, np.nan)
+            elif self.n_boot:
                 rs = self.weights @ sums  # one pass over the (B, T) weights for all three
                 reps = _combine(rs[:, 0], rs[:, 1], rs[:, 2], kind, ddof)
             else:
@@ -279,6 +291,8 @@ class Bootstrap:
             points.append(float(v_sorted[lo] + (pos - lo) * (v_sorted[hi] - v_sorted[lo])))
         if not self.n_boot:
             return [(p, np.zeros(0)) for p in points]
+        if len(np.unique(self.cluster[m])) < 2:
+            return [(p, np.full(self.n_boot, np.nan)) for p in points]
         # bins of equal count by rank: bin i holds ranks [i n / nb, (i + 1) n / nb)
         nb = min(QUANTILE_BINS, n)
         b = np.empty(n, np.int64)
@@ -400,7 +414,7 @@ def compute_metrics(
     >>> v = np.tile([1.0, 0, 0], (n, 1)); s = np.full((n, 3), 0.05)
     >>> a = Associated(t, throw, est, true, v, v, s, s, np.full(n, 0.5))
     >>> m = compute_metrics(a, n_boot=50)
-    >>> round(m["position_error"].value, 12), m["position_error_var"].value, m["v_error"].value
+    >>> round(m["position_error"].value, 12), round(m["position_error_var"].value, 12), m["v_error"].value
     (0.1, 0.0, 0.0)
     >>> round(m["position_within_1sigma"].value, 4)   # x is 2σ off, y and z exact
     0.6667

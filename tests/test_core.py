@@ -161,3 +161,44 @@ def test_cli_edge_turns_library_errors_into_one_line(capsys):
     assert run(boom, "tool", []) == 2
     out, err = capsys.readouterr()
     assert out == "" and err == "tool: error: run.csv: has no rows\n"
+
+
+def test_folders_are_refused_as_files(tmp_path):
+    with pytest.raises(InputError, match="is a folder"):
+        check_writable(tmp_path, force=True)
+    with pytest.raises(InputError, match="is a folder"):
+        read_table(tmp_path, ["t_s"])
+
+
+def test_figure_path_suffix_is_checked_before_any_work(tmp_path):
+    from hitme.fileio import check_figure_path
+
+    assert check_figure_path(tmp_path / "a.pdf").suffix == ".pdf"
+    with pytest.raises(InputError, match="suffix '.txt'"):
+        check_figure_path(tmp_path / "a.txt")
+
+
+@pytest.mark.parametrize("bad", [
+    dict(camera_matrix=np.array([[np.nan, 0, 1], [0, 1, 1], [0, 0, 1]])),
+    dict(camera_matrix=np.array([[-5.0, 0, 1], [0, 5, 1], [0, 0, 1]])),
+    dict(distortion=np.array([0, 0, 0, 0, np.inf])),
+    dict(width=0),
+])
+def test_camera_model_rejects_nonsense(bad):
+    base = dict(camera_matrix=np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]),
+                distortion=np.zeros(5), width=640, height=480)
+    with pytest.raises(ValueError):
+        CameraModel(**{**base, **bad})
+
+
+def test_finite_option_type_names_the_option(capsys):
+    from hitme.cli import FINITE
+
+    @click.command()
+    @click.option("--offset", type=FINITE)
+    def cmd(offset):
+        click.echo(offset)
+
+    assert run(cmd, "tool", ["--offset", "nan"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "--offset" in err and len(err.strip().splitlines()) == 1

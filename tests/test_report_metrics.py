@@ -188,3 +188,27 @@ def test_throw_bootstrap_ci_covers_the_true_mean_at_about_its_level():
         hits_iid += lo <= 0.5 <= hi
     assert 0.85 <= hits / 200 <= 0.99
     assert hits_iid / 200 < 0.6
+
+
+def test_a_band_seen_in_one_throw_gets_no_interval_regression():
+    """A range band with samples from a single throw once printed a zero-width 95 % CI."""
+    import numpy as np
+
+    from reports.metrics import Associated, compute_metrics
+
+    n = 300
+    t = np.linspace(0, 3, n)
+    throw = (t // 1).astype(int)
+    # Throw 0 stays near the camera (< 1.5 m); throws 1 and 2 medium range.
+    rng_m = np.where(throw == 0, 1.0, 2.0)
+    true = np.column_stack([rng_m, 0 * t, 0 * t])
+    est = true + np.random.default_rng(0).normal(0, 0.05, (n, 3))
+    v = np.tile([1.0, 0, 0], (n, 1))
+    s = np.full((n, 3), 0.05)
+    a = Associated(t, throw, est, true, v, v, s, s, np.full(n, 0.5))
+    m = compute_metrics(a, n_boot=200)
+    near = m["position_error_near"]
+    assert np.isfinite(near.value)
+    assert np.isnan(near.ci_low) and np.isnan(near.ci_high)
+    medium = m["position_error_medium"]
+    assert medium.ci_low < medium.value < medium.ci_high

@@ -13,7 +13,7 @@ import click
 import cv2
 import numpy as np
 
-from hitme.cli import POSITIVE, PositiveInt, echo_json, run, warn
+from hitme.cli import FINITE, POSITIVE, PositiveInt, echo_json, run, warn
 from hitme.fileio import check_writable, write_csv_atomic, write_text_atomic
 from track.errors import CalibrationError, TrackError
 from track.pinhole import PositionModel
@@ -23,7 +23,10 @@ DEFAULT_HISTOGRAM = Path(__file__).resolve().parents[1] / "data" / "track" / "ye
 
 
 def _read_image(path: str, flags: int = cv2.IMREAD_COLOR) -> np.ndarray:
-    img = cv2.imread(path, flags)
+    # Checked first: cv2.imread prints its own warning line for a missing file.
+    if not Path(path).is_file():
+        raise TrackError("no such image file", path)
+    img = cv2.imdecode(np.fromfile(path, dtype=np.uint8), flags)
     if img is None:
         raise TrackError("not a readable image", path)
     return img
@@ -177,7 +180,7 @@ def calibrate_grid_cmd(images, grid_path, output, force, as_json) -> None:
 
 @cli.command("fit-focal")
 @click.argument("data", type=click.Path(dir_okay=False))
-@click.option("--principal", nargs=2, type=float, required=True, metavar="CX CY",
+@click.option("--principal", nargs=2, type=FINITE, required=True, metavar="CX CY",
               help="Principal point (the image centre), pixels.")
 @click.option("--ball-diameter", "diameter_m", type=POSITIVE, default=0.17, show_default=True)
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True)
