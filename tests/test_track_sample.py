@@ -58,3 +58,21 @@ def test_sample_position_and_the_gravity_velocity(sample):
     assert np.median(ep_paper) < 0.3
     assert np.median(ep_grav) < np.median(ep_paper)
     assert ev_grav.mean() * 3 < ev_paper.mean()
+
+
+def test_a_camera_file_for_another_image_size_is_refused(tmp_path, capsys):
+    """Review finding: a 1920-wide camera file on 640x480 footage was used silently."""
+    from dataclasses import replace
+
+    from hitme.camera import save_camera
+    from hitme.cli import run
+    from track.cli import cli
+
+    cam = replace(load_camera(SAMPLE / "webcam_camera.yaml"), width=1920, height=1080)
+    bad = tmp_path / "cam.yaml"
+    save_camera(bad, cam)
+    out = tmp_path / "run.csv"
+    code = run(cli, "track", ["run", str(SAMPLE / "webcam.mp4"), "--camera", str(bad), "-o", str(out)])
+    _, err = capsys.readouterr()
+    assert code == 2 and not out.exists()
+    assert len(err.strip().splitlines()) == 1 and "1920x1080" in err and "640x480" in err
