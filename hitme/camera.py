@@ -91,6 +91,42 @@ class RobotPose:
         roll = np.array([[cr, 0.0, sr], [0.0, 1.0, 0.0], [-sr, 0.0, cr]])
         return level @ pitch @ roll
 
+    @classmethod
+    def from_rotation(cls, position_m: ArrayLike, rotation_g_from_p: ArrayLike) -> RobotPose:
+        """The pose whose :meth:`rotation_g_from_p` is the given rotation.
+
+        ``R = level(yaw) Rx(pitch) Ry(roll)``: the forward axis (column 1) is
+        ``(cos p cos yaw, cos p sin yaw, sin p)`` and row 2 is ``(-cos p sin r, sin p, cos p cos r)``.
+
+        Examples
+        --------
+        >>> pose = RobotPose(np.zeros(3), np.radians(30), np.radians(-5), np.radians(2))
+        >>> back = RobotPose.from_rotation(pose.position_m, pose.rotation_g_from_p())
+        >>> [round(float(np.degrees(a)), 9) for a in back.angles_rad()]
+        [30.0, -5.0, 2.0]
+        """
+        R = np.asarray(rotation_g_from_p, dtype=np.float64)
+        if R.shape != (3, 3):
+            raise ValueError(f"rotation must have shape (3, 3), got {R.shape}")
+        pitch = float(np.arcsin(np.clip(R[2, 1], -1.0, 1.0)))
+        yaw = float(np.arctan2(R[1, 1], R[0, 1]))
+        roll = float(np.arctan2(-R[2, 0], R[2, 2]))
+        return cls(np.asarray(position_m, dtype=np.float64).copy(), yaw, pitch, roll)
+
+    def angles_rad(self) -> tuple[float, float, float]:
+        """``(yaw, pitch, roll)`` in radians."""
+        return self.yaw_rad, self.pitch_rad, self.roll_rad
+
+    def to_camera_pose(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The OpenCV pose G -> CV of this camera: ``(rvec, tvec)`` for a camera file.
+
+        ``X_p = R_gp^T (X_g - c)`` and ``X_cv = paper_to_cv(X_p)``, so
+        ``R(G -> CV) = paper_to_cv(R_gp)^T``.
+        """
+        R = paper_to_cv(self.rotation_g_from_p()).T
+        tvec = -R @ np.asarray(self.position_m, dtype=np.float64)
+        return cv2.Rodrigues(R)[0].ravel(), tvec
+
     def paper_to_grid(self, points_p: ArrayLike) -> NDArray[np.float64]:
         """Map points of shape ``(..., 3)`` from frame P to frame G."""
         p = np.asarray(points_p, dtype=np.float64)
@@ -170,6 +206,17 @@ class CameraModel:
         if not self.has_pose:
             raise InputError("camera has no pose (rvec, tvec)")
         return cv2.Rodrigues(self.rvec)[0]
+
+    def robot_pose(self) -> RobotPose:
+        """This camera's frame P on the grid (the tracker's ``run.csv`` frame) from its pose.
+
+        Raises
+        ------
+        InputError
+            The camera has no pose.
+        """
+        # R(G -> CV) = paper_to_cv(R_gp)^T, so R_gp = cv_to_paper(R(G -> CV)^T).
+        return RobotPose.from_rotation(self.centre_g(), cv_to_paper(self.rotation().T))
 
     def centre_g(self) -> NDArray[np.float64]:
         """The camera centre in frame G."""

@@ -7,8 +7,10 @@ from pathlib import Path
 import click
 
 import hitme
+from hitme.camera import load_camera
 from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run, warn
 from reports.compare import CompareConfig, OutputRequest, compare, render_outputs, write_outputs
+from reports.errors import ReportError
 from reports.geometry import parse_pose
 from reports.metrics import SPEC_BY_KEY, TABLE4_KEYS
 from reports.tables import fmt_cell
@@ -29,6 +31,9 @@ def cli() -> None:
 @click.option("--camera-pose", metavar="X,Y,Z,YAW[,PITCH,ROLL]",
               help="Robot camera pose on the grid: metres and DEGREES. Default: the paper's "
                    "set-up 0,0,0,45 (warned).")
+@click.option("--camera", "camera_file", type=click.Path(path_type=Path), default=None,
+              help="The robot camera's file (OpenCV YAML with rvec, tvec: grid -> camera); "
+                   "its pose replaces --camera-pose.")
 @click.option("--time-offset", type=FINITE, default=None, metavar="S",
               help="Truth clock = tracker clock + S (the search centre with --estimate-offset).")
 @click.option("--estimate-offset", is_flag=True,
@@ -58,7 +63,7 @@ def cli() -> None:
 @click.option("--seed", type=PositiveInt(0), default=0, show_default=True)
 @click.option("--confidence", type=NONNEGATIVE, default=0.95, show_default=True)
 @click.option("--force", is_flag=True, help="Replace existing output files.")
-def compare_cmd(runs, truth, bounces, camera_pose, time_offset, estimate_offset, offset_window,
+def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, estimate_offset, offset_window,
                 frame, units, align, strict, ball_diameter, pdf, json_path, tables, preview,
                 bootstrap, seed, confidence, force) -> None:
     """Score tracker RUNS (run.csv files) against the truth into a Table 4-style report.
@@ -67,6 +72,8 @@ def compare_cmd(runs, truth, bounces, camera_pose, time_offset, estimate_offset,
     Example:
       report compare run.csv --truth truth.csv --camera-pose 0,0,0.1,45 \\
           --estimate-offset -o report.pdf --json metrics.json --table table.md
+      report compare run.csv --bounces bounces.csv --ball-diameter 0.17 \\
+          --camera webcam_camera.yaml -o report.pdf
     """
     if not 0 < confidence < 1:
         raise click.BadParameter("must be in (0, 1)", param_hint="--confidence")
@@ -75,11 +82,20 @@ def compare_cmd(runs, truth, bounces, camera_pose, time_offset, estimate_offset,
         pdf=pdf, json=None if stdout_json else json_path, tables=tuple(tables),
         preview_png=preview, force=force,
     )
-    inputs = (*runs, *(p for p in (truth, bounces) if p is not None))
+    inputs = (*runs, *(p for p in (truth, bounces, camera_file) if p is not None))
     request.check(inputs)
+    if camera_file is not None and camera_pose is not None:
+        raise click.UsageError("give --camera or --camera-pose, not both")
+    pose = parse_pose(camera_pose) if camera_pose else None
+    if camera_file is not None:
+        cam = load_camera(camera_file)
+        if not cam.has_pose:
+            raise ReportError("camera file has no pose (rvec, tvec); use --camera-pose",
+                              str(camera_file))
+        pose = cam.robot_pose()
     cfg = CompareConfig(
         runs=tuple(runs), truth=truth, bounces=bounces,
-        camera_pose=parse_pose(camera_pose) if camera_pose else None,
+        camera_pose=pose,
         time_offset_s=0.0 if time_offset is None else time_offset,
         estimate_offset=estimate_offset, offset_window_s=offset_window, frame=frame,
         units=units, align=align, strict=strict, ball_diameter_m=ball_diameter,

@@ -62,12 +62,9 @@ def pose_angles_deg(rotation_g_from_p: NDArray[np.float64]) -> tuple[float, floa
     >>> [round(a, 9) for a in pose_angles_deg(pose.rotation_g_from_p())]
     [30.0, -5.0, 2.0]
     """
-    R = np.asarray(rotation_g_from_p, dtype=np.float64)
-    pitch = np.arcsin(np.clip(R[2, 1], -1.0, 1.0))
-    yaw = np.arctan2(R[1, 1], R[0, 1])
-    roll = np.arctan2(-R[2, 0], R[2, 2])
+    angles = RobotPose.from_rotation(np.zeros(3), rotation_g_from_p).angles_rad()
     # + 0.0 turns a negative zero into zero (printed as "-0" otherwise)
-    return tuple(float(np.degrees(a)) + 0.0 for a in (yaw, pitch, roll))
+    return tuple(float(np.degrees(a)) + 0.0 for a in angles)
 
 
 @dataclass(frozen=True)

@@ -7,15 +7,6 @@ sample=data/sample
 rm -rf "$out"   # the demo's own output folder, recreated on every run
 mkdir -p "$out"
 
-# The robot camera's pose on the grid, from the scene (metres and degrees).
-pose=$(python - <<PY
-import json, math
-p = json.load(open("$sample/scene.json"))["robot_pose"]
-print(",".join(f"{v:.6g}" for v in (p["x_m"], p["y_m"], p["z_m"], math.degrees(p["yaw_rad"]),
-                                     math.degrees(p["pitch_rad"]), math.degrees(p["roll_rad"]))))
-PY
-)
-
 echo "== 1. grid design: the paper's optimum at 30 fps"
 grid design --fps 30
 
@@ -38,7 +29,7 @@ estimate truth "$out/bounces.csv" --at "$out/run_paper.csv" --ball-diameter 0.17
 echo
 echo "== 5. report: Table 4 for both trackers against the annotated truth"
 report compare "$out/run_paper.csv" "$out/run_gravity.csv" --bounces "$out/bounces.csv" \
-    --ball-diameter 0.17 --camera-pose "$pose" --estimate-offset \
+    --ball-diameter 0.17 --camera "$sample/webcam_camera.yaml" --estimate-offset \
     -o "$out/report.pdf" --json "$out/metrics.json" --table "$out/table.md" \
     --preview "$out/report-page1.png"
 cat "$out/table.md"

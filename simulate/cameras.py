@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hitme.camera import CameraModel, RobotPose, paper_to_cv
+from hitme.camera import CameraModel, RobotPose
 from simulate.config import CameraConfig, OverheadConfig, SceneConfig
 from simulate.errors import SceneError
 
@@ -77,14 +77,9 @@ def robot_pose(cfg: SceneConfig) -> RobotPose:
 
 def webcam_camera(cfg: SceneConfig) -> CameraModel:
     """The webcam's model, its pose G -> CV derived from :func:`robot_pose`."""
-    pose = robot_pose(cfg)
-    # X_p = R_gp^T (X_g - c) and X_cv = M^T X_p with paper_to_cv(p) = p @ M, so
-    # R(G -> CV) = M^T R_gp^T = paper_to_cv(R_gp)^T.
-    R = paper_to_cv(pose.rotation_g_from_p()).T
-    tvec = -R @ pose.position_m
+    rvec, tvec = robot_pose(cfg).to_camera_pose()
     w = cfg.webcam
-    return CameraModel(intrinsics(w), np.asarray(w.distortion), w.width, w.height,
-                       cv2.Rodrigues(R)[0].ravel(), tvec)
+    return CameraModel(intrinsics(w), np.asarray(w.distortion), w.width, w.height, rvec, tvec)
 
 
 def pixel_grid(width: int, height: int, samples: int = 1) -> NDArray[np.float64]:

@@ -86,3 +86,35 @@ def test_bounces_with_the_ball_diameter_score_the_centre(tmp_path):
     # the simulator's exact centre against estimate's flights through the exact bounces
     assert centre.metrics["position_error"].value < 1e-3
     assert floor.metrics["bias_z"].value > 0.5 * scene["ball_diameter_m"] * 0.5
+
+
+@pytest.mark.skipif(not all((SAMPLE / f).is_file() for f in NEEDED),
+                    reason="data/sample/ not made yet")
+def test_the_camera_file_gives_the_scene_pose(tmp_path, capsys):
+    """``--camera webcam_camera.yaml`` reads the pose from the contract file itself."""
+    from hitme.camera import load_camera
+
+    scene = json.loads((SAMPLE / "scene.json").read_text())
+    rp = scene["robot_pose"]
+    pose = load_camera(SAMPLE / "webcam_camera.yaml").robot_pose()
+    np.testing.assert_allclose(pose.position_m, [rp["x_m"], rp["y_m"], rp["z_m"]], atol=1e-9)
+    np.testing.assert_allclose(pose.angles_rad(), [rp["yaw_rad"], rp["pitch_rad"], rp["roll_rad"]],
+                               atol=1e-9)
+    web = pd.read_csv(SAMPLE / "truth_trajectory.csv").query("camera == 'webcam'")
+    p = pose.grid_to_paper(web[["x_m", "y_m", "z_m"]].to_numpy())
+    pd.DataFrame({"t_s": web["t_s"], "x_m": p[:, 0], "y_m": p[:, 1], "z_m": p[:, 2]}).to_csv(
+        tmp_path / "exact.csv", index=False)
+    code = run_cli(cli, "report", [
+        "compare", str(tmp_path / "exact.csv"), "--bounces", str(SAMPLE / "truth_bounces.csv"),
+        "--ball-diameter", str(scene["ball_diameter_m"]),
+        "--camera", str(SAMPLE / "webcam_camera.yaml"), "-o", str(tmp_path / "r.pdf"),
+        "--json", str(tmp_path / "m.json"), "--bootstrap", "0"])
+    assert code == 0, capsys.readouterr().err
+    m = json.loads((tmp_path / "m.json").read_text())["runs"]["exact"]
+    assert m["position_error"] < 1e-3
+    code = run_cli(cli, "report", [
+        "compare", str(tmp_path / "exact.csv"), "--bounces", str(SAMPLE / "truth_bounces.csv"),
+        "--camera", str(SAMPLE / "webcam_camera.yaml"), "--camera-pose", "0,0,0,45",
+        "-o", str(tmp_path / "r2.pdf")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and not (tmp_path / "r2.pdf").exists()
