@@ -443,7 +443,8 @@ class BouncesTruth:
         return TruthAtTimes(**out)
 
 
-def load_bounces_truth(path: str | os.PathLike, centre_height_m: float = 0.0) -> BouncesTruth:
+def load_bounces_truth(path: str | os.PathLike, centre_height_m: float = 0.0,
+                       g: float = G_STANDARD) -> BouncesTruth:
     """Read and validate ``bounces.csv`` with the estimate stage's loader.
 
     Raises
@@ -458,7 +459,7 @@ def load_bounces_truth(path: str | os.PathLike, centre_height_m: float = 0.0) ->
         table = load_bounces(p)
     except HitmeError as exc:
         raise TruthError(exc.message, exc.source or str(p)) from None
-    return BouncesTruth(table, str(p), centre_height_m)
+    return BouncesTruth(table, str(p), centre_height_m, g)
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 import hitme
+from hitme.ballistics import G_STANDARD
 from hitme.camera import load_camera
 from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run, warn
 from reports.compare import CompareConfig, OutputRequest, compare, render_outputs, write_outputs
@@ -50,6 +51,8 @@ def cli() -> None:
 @click.option("--ball-diameter", type=POSITIVE, default=None, metavar="M",
               help="With --bounces: the ball centre is D/2 above the floor at each bounce "
                    "(what a tracker measures). Default: the paper's model, centre on the floor.")
+@click.option("--g", "g", type=POSITIVE, default=G_STANDARD, show_default=True,
+              help="Gravity of the truth's flights, m/s^2 (as given to `estimate truth --g`).")
 @click.option("-o", "--output", "pdf", required=True, type=click.Path(path_type=Path),
               help="The PDF report.")
 @click.option("--json", "json_path", type=click.Path(path_type=Path), default=None,
@@ -64,7 +67,7 @@ def cli() -> None:
 @click.option("--confidence", type=NONNEGATIVE, default=0.95, show_default=True)
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, estimate_offset, offset_window,
-                frame, units, align, strict, ball_diameter, pdf, json_path, tables, preview,
+                frame, units, align, strict, ball_diameter, g, pdf, json_path, tables, preview,
                 bootstrap, seed, confidence, force) -> None:
     """Score tracker RUNS (run.csv files) against the truth into a Table 4-style report.
 
@@ -98,7 +101,7 @@ def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, est
         camera_pose=pose,
         time_offset_s=0.0 if time_offset is None else time_offset,
         estimate_offset=estimate_offset, offset_window_s=offset_window, frame=frame,
-        units=units, align=align, strict=strict, ball_diameter_m=ball_diameter,
+        units=units, align=align, strict=strict, ball_diameter_m=ball_diameter, g_mps2=g,
         n_bootstrap=bootstrap, seed=seed,
         confidence=confidence,
     )

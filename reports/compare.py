@@ -91,6 +91,7 @@ class CompareConfig:
     align: bool = False
     strict: bool = False
     ball_diameter_m: float | None = None
+    g_mps2: float = G_STANDARD
     n_bootstrap: int = 1000
     seed: int = 0
     confidence: float = 0.95
@@ -128,6 +129,7 @@ class CompareConfig:
                if self.estimate_offset else {"time_offset_s": self.time_offset_s}),
             "strict": self.strict,
             **({"ball_diameter_m": self.ball_diameter_m} if self.bounces is not None else {}),
+            "g_mps2": self.g_mps2,
             "bootstrap_replicates": self.n_bootstrap,
             "bootstrap_resampling_unit": "throw",
             "bootstrap_seed": self.seed,
@@ -348,7 +350,7 @@ def compare(cfg: CompareConfig) -> CompareResult:
     """
     warnings: list[str] = []
     if cfg.truth is not None:
-        truth: SampledTruth | BouncesTruth = load_truth_csv(cfg.truth)
+        truth: SampledTruth | BouncesTruth = load_truth_csv(cfg.truth, g=cfg.g_mps2)
         inputs = [("truth", str(cfg.truth), sha256_of(cfg.truth))]
         rec = truth.recorded_offset_s
         if np.isfinite(rec) and not cfg.estimate_offset and abs(rec - cfg.time_offset_s) > 1e-6:
@@ -357,7 +359,7 @@ def compare(cfg: CompareConfig) -> CompareResult:
                 f"but the report uses {cfg.time_offset_s:+.6g} s; pass --time-offset {rec:.6g}?"
             )
     else:
-        truth = load_bounces_truth(cfg.bounces, 0.5 * (cfg.ball_diameter_m or 0.0))
+        truth = load_bounces_truth(cfg.bounces, 0.5 * (cfg.ball_diameter_m or 0.0), cfg.g_mps2)
         inputs = [("bounces", str(cfg.bounces), sha256_of(cfg.bounces))]
         if cfg.ball_diameter_m is None:
             # The paper's model (§3.1) puts the ball on the floor at each bounce, but trackers
