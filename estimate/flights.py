@@ -34,6 +34,7 @@ from estimate.errors import BouncesError, ImplausibleFlightError, SkippedFlightW
 from hitme.ballistics import G_STANDARD, flight_velocity, launch_velocity
 from hitme.errors import InputError
 from hitme.fileio import read_table
+from hitme.schemas import BOUNCE_SOURCES
 
 BOUNCE_REQUIRED: tuple[str, ...] = (
     "throw", "bounce", "t_s", "x_m", "y_m", "sigma_t_s", "sigma_x_m", "sigma_y_m",
@@ -263,17 +264,19 @@ def _row_problem(row: pd.Series) -> str | None:
             return f"column {col} is {'empty or NaN' if np.isnan(value) else 'infinite'}"
     for col in ("throw", "bounce"):
         if abs(row[col] - round(row[col])) > 1e-9:
-            return f"column {col} must be a whole number, got {row[col]!r}"
+            return f"column {col} must be a whole number, got {float(row[col])!r}"
     for col in ("sigma_t_s", "sigma_x_m", "sigma_y_m"):
         if row[col] < 0:
-            return f"column {col} is negative ({row[col]!r})"
+            return f"column {col} is negative ({float(row[col])!r})"
     for col in CORRELATION_COLUMNS:
         if not (np.isfinite(row[col]) and -1.0 <= row[col] <= 1.0):
-            return f"column {col} must be a correlation in [-1, 1], got {row[col]!r}"
+            return f"column {col} must be a correlation in [-1, 1], got {float(row[col])!r}"
     if np.linalg.eigvalsh(bounce_covariance(row))[0] < -1e-12 * (1.0 + row["sigma_t_s"] ** 2):
         return "the correlations give a covariance that is not positive semi-definite"
     if row["event"] not in EVENTS:
         return f"column event must be one of {', '.join(EVENTS)}, got {row['event']!r}"
+    if "source" in row.index and row["source"] not in BOUNCE_SOURCES:
+        return f"column source must be one of {', '.join(BOUNCE_SOURCES)}, got {row['source']!r}"
     return None
 
 

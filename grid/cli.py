@@ -25,7 +25,7 @@ from grid.design import (
 from grid.render_cli import render
 from grid.validate import Noise, plot_validation, validate_bound
 from hitme.ballistics import G_STANDARD
-from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, dumps_json, echo_json, run
+from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, dumps_json, echo_json, run, warn
 from hitme.fileio import atomic_path, check_figure_path
 
 
@@ -97,6 +97,9 @@ def cli() -> None:
     """
 
 
+WIDE_ANGLE_DEG = 100.0
+"""Fields of view above this get a warning (wide-angle distortion, fisheye models)."""
+
 _RESOLUTION = re.compile(r"^\s*(\d+)\s*[xX×]\s*(\d+)\s*$")
 
 
@@ -139,6 +142,10 @@ def design(fps, flight_time, timing_error, g, throw_speed, camera_resolution, ca
             result = design_camera_grid(inputs, cam)
         except ValueError as exc:
             raise click.UsageError(str(exc)) from None
+    if result.camera is not None and result.camera["fov_deg"] > WIDE_ANGLE_DEG:
+        warn("grid design", f"framing the grid from {camera_height:g} m needs a "
+             f"{result.camera['fov_deg']:.0f}° lens across the short side: lens distortion grows "
+             "fast beyond ~100°; raise the camera or shrink the grid")
     if as_json:
         echo_json(_design_payload(result))
         return

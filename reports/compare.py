@@ -409,6 +409,9 @@ class OutputRequest:
         for p, rp in zip(paths, resolved, strict=True):
             if rp in ins:
                 raise ReportError("an output would overwrite an input", str(p))
+        if self.pdf.suffix.lower() != ".pdf":
+            raise ReportError(f"the report is a PDF: name it .pdf, not {self.pdf.suffix!r}",
+                              str(self.pdf))
         for t in self.tables:
             if t.suffix.lower() not in TABLE_FORMATS:
                 raise ReportError(

@@ -167,3 +167,10 @@ def test_a_validated_table_warns_once_through_the_whole_pipeline(tmp_path):
     msgs = [str(w.message) for w in caught if issubclass(w.category, SkippedFlightWarning)]
     assert len(msgs) == 1 and "data row 2" in msgs[0]
     assert [(f.bounce0, f.bounce1) for f in res.flights] == [(3, 4)]
+
+
+def test_an_unknown_source_is_refused_regression():
+    """Review finding: a source other than auto/manual was accepted silently."""
+    with pytest.raises(BouncesError, match="column source must be one of auto, manual"):
+        flights_from_bounces(table(source=["auto", "manual", "robot", "auto"]))
+    assert len(flights_from_bounces(table(source=["auto", "manual", "manual", "auto"]))) == 3

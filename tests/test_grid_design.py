@@ -258,3 +258,16 @@ def test_console_script_exit_code_and_stderr():
                            "--fps", "0"], capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stdout == "" and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_cli_warns_about_a_wide_angle_lens(capsys):
+    code, out, err = _run(["design", "--fps", "30", "--camera-resolution", "640x480",
+                           "--camera-height", "0.5", "--json"], capsys)
+    assert code == 0 and json.loads(out)["camera"]["fov_deg"] > 100
+    assert "warning" in err and "lens" in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_validate_refuses_an_unknown_plot_suffix_before_working(tmp_path, capsys):
+    code, out, err = _run(["validate", "--size", "4", "--cells", "40", "--fps", "30",
+                           "--plot", str(tmp_path / "x.txt")], capsys)
+    assert code == 2 and out == "" and "suffix" in err and not (tmp_path / "x.txt").exists()

@@ -260,3 +260,16 @@ def test_an_estimated_offset_widens_the_truth_sigma(experiment):
     np.testing.assert_allclose(a.sigma_position_m, np.hypot(0.01, a.velocity_true_mps * se))
     np.testing.assert_allclose(a.sigma_velocity_mps[:, 2], np.hypot(0.05, 9.81 * se))
     np.testing.assert_allclose(a.sigma_velocity_mps[:, :2], 0.05)
+
+
+def test_the_report_must_be_named_pdf_regression(tmp_path, capsys):
+    """Review finding: `-o r.txt` wrote a PDF named .txt."""
+    from hitme.cli import run as run_cli
+    from reports.cli import cli as report_cli
+
+    run = tmp_path / "run.csv"
+    run.write_text("t_s,x_m,y_m,z_m\n0,1,1,0\n0.1,1,1,0\n")
+    code = run_cli(report_cli, "report", ["compare", str(run), "--bounces", str(run),
+                                          "-o", str(tmp_path / "r.txt")])
+    err = capsys.readouterr().err
+    assert code == 2 and ".pdf" in err and not (tmp_path / "r.txt").exists()
