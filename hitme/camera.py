@@ -59,6 +59,22 @@ def paper_to_cv(points_p: ArrayLike) -> NDArray[np.float64]:
     return p @ _CV_TO_P
 
 
+def pixel_offsets_paper(u_px: ArrayLike, v_px: ArrayLike,
+                        principal_px: tuple[float, float]) -> tuple[NDArray[np.float64], ...]:
+    """Pixel offsets from the principal point along P's image axes: ``(x', z')`` of eq. 2.
+
+    Image rows grow downwards while z_P points up, so ``z' = c_y - v`` (eq. 4 and 8 write
+    the opposite sign: erratum 10).
+
+    Examples
+    --------
+    >>> [a.tolist() for a in pixel_offsets_paper([420.0], [190.0], (320.0, 240.0))]
+    [[100.0], [50.0]]
+    """
+    cx, cy = (float(c) for c in principal_px)
+    return np.asarray(u_px, dtype=np.float64) - cx, cy - np.asarray(v_px, dtype=np.float64)
+
+
 @dataclass(frozen=True)
 class RobotPose:
     """Where the robot's camera (frame P) sits on the grid.

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hitme.camera import CameraModel, cv_to_paper
+from hitme.camera import CameraModel, cv_to_paper, pixel_offsets_paper
 
 DEFAULT_BALL_DIAMETER_M = 0.17
 """The experiment's ball (§1.3, §4.1); §1.1 says 6.7 cm (DESIGN.md erratum 4): a parameter."""
@@ -141,9 +141,9 @@ def position_pinhole(
     """
     u, v, r = _circles(u_px, v_px, r_px)
     fx, fy = (float(f) for f in focal_px)
-    cx, cy = (float(c) for c in principal_px)
+    xp, zp = pixel_offsets_paper(u, v, principal_px)
     y = depth_from_diameter(diameter_m, 0.5 * (fx + fy), 2.0 * r)
-    return np.column_stack([y * (u - cx) / fx, y, y * (cy - v) / fy])
+    return np.column_stack([y * xp / fx, y, y * zp / fy])
 
 
 def position_paper_curves(
@@ -159,9 +159,8 @@ def position_paper_curves(
     [[0.0, 1.9921875, 0.0]]
     """
     u, v, r = _circles(u_px, v_px, r_px)
-    cx, cy = (float(c) for c in principal_px)
     y = depth_from_diameter(diameter_m, curves.depth(r), r)
-    xp, zp = u - cx, cy - v
+    xp, zp = pixel_offsets_paper(u, v, principal_px)
     with np.errstate(invalid="ignore", divide="ignore"):
         x = np.where(xp == 0.0, 0.0, y * xp / curves.lateral(xp))
         z = np.where(zp == 0.0, 0.0, y * zp / curves.lateral(zp))
