@@ -126,6 +126,23 @@ class BallObservation:
     cov_vv_px2: float = float("nan")
 
 
+def _percentile90(x: NDArray) -> float:
+    """``np.percentile(x, 90)`` (linear interpolation) by a partial sort: several times faster on the
+    few hundred pixels of a blob, where np.percentile's generality is most of its cost."""
+    x = np.asarray(x, dtype=np.float64).ravel()
+    pos = 0.9 * (x.size - 1)
+    lo = int(pos)
+    hi = min(lo + 1, x.size - 1)
+    part = np.partition(x, [lo, hi])
+    return float(part[lo] + (part[hi] - part[lo]) * (pos - lo))
+
+
+def _covers(score, xa: int, ya: int, xb: int, yb: int) -> bool:
+    """Whether the score window ``(s, sx, sy)`` holds the chroma window [xa, xb) x [ya, yb)."""
+    s, sx, sy = score
+    return sx <= xa and sy <= ya and xb <= sx + s.shape[1] and yb <= sy + s.shape[0]
+
+
 class BallDetector:
     """Stateful per-frame detector (the background model is its state).
 
@@ -174,7 +191,7 @@ class BallDetector:
     def detect(self, frame: Frame) -> BallObservation | None:
         """Update the background with ``frame`` and return the ball in it, or None."""
         if self._bg is None:
-            self._bg = self._planes(frame)
+            self._bg = self._planes(frame).astype(np.float32)
             self._count = 1
             return None
         obs, window = None, None
@@ -192,7 +209,11 @@ class BallDetector:
         """Connected components of ``s > min_score``; (stats, areas in luma px, ok mask)."""
         cfg = self.config
         _, mask = cv2.threshold(s, cfg.min_score, 255, cv2.THRESH_BINARY)
-        n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), 8)
+        mask = mask.astype(np.uint8)
+        if not cv2.countNonZero(mask):
+            # Most whole-frame searches (no ball in view) end here, before the labelling.
+            return np.zeros((0, 5), np.int32), np.zeros(0), np.zeros(0, bool)
+        n, _, stats, _ = cv2.connectedComponentsWithStats(mask, 8)
         areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * scale
         ok = areas >= cfg.min_area_px
         if cfg.radius_px is not None:
@@ -227,17 +248,21 @@ class BallDetector:
             return None, None
         k = int(np.argmax(np.where(ok, areas, -1.0)))
         x, y, w, h = stats[k, :4]
-        return self._refine(frame, xa + x, ya + y, w, h)
+        return self._refine(frame, xa + x, ya + y, w, h, score=(s, xa, ya))
 
     @staticmethod
-    def _planes(frame: Frame) -> NDArray[np.float32]:
-        """(h, w, 3) float32: Cb, Cr and the luma averaged to chroma resolution."""
+    def _planes(frame: Frame) -> NDArray[np.uint8]:
+        """(h, w, 3) uint8: Cb, Cr and the luma averaged to chroma resolution."""
         h, w = frame.cb.shape
         y2 = cv2.resize(frame.y[: 2 * h, : 2 * w], (w, h), interpolation=cv2.INTER_AREA)
-        return np.dstack([frame.cb, frame.cr, y2]).astype(np.float32)
+        return cv2.merge([frame.cb, frame.cr, y2])
 
-    def _refine(self, frame: Frame, x0: int, y0: int, w: int, h: int):
-        """Soft-mask moments in a window around a coarse blob (chroma coordinates)."""
+    def _refine(self, frame: Frame, x0: int, y0: int, w: int, h: int, score=None):
+        """Soft-mask moments in a window around a coarse blob (chroma coordinates).
+
+        ``score`` is an optional ``(s, xa, ya)``: the ball score already computed on a window
+        whose top-left chroma sample is ``(xa, ya)``, reused when it covers this window.
+        """
         cfg = self.config
         hc, wc = frame.cb.shape
         pad = max(4, (w + h) // 4)
@@ -245,7 +270,11 @@ class BallDetector:
         ya, yb = max(y0 - pad, 0), min(y0 + h + pad, hc)
         cb, cr = frame.cb[ya:yb, xa:xb], frame.cr[ya:yb, xa:xb]
         bg = self._bg[ya:yb, xa:xb]
-        s = self._score(cb, cr, bg)
+        if score is not None and _covers(score, xa, ya, xb, yb):
+            s0, sx, sy = score
+            s = s0[ya - sy:yb - sy, xa - sx:xb - sx]
+        else:
+            s = self._score(cb, cr, bg)
         window = (xa, ya, xb, yb)
         core = s > cfg.min_score
         if core.sum() < 2:
@@ -259,11 +288,11 @@ class BallDetector:
         q = self._chromaticity(cb, cr, y2)
         q_bg = self._chromaticity(bg[..., 0], bg[..., 1], bg[..., 2])
         s_q = q - q_bg
-        ref = float(np.percentile(s_q[core], 90))
+        ref = _percentile90(s_q[core])
         if ref <= 0:
             return None, window
         alpha = s_q / ref
-        peak = float(np.percentile(s[core], 90))
+        peak = _percentile90(s[core])
         lo, hi = 0.3, 0.7
         # Keep only the component that holds the core, so a neighbour does not leak in.
         n, labels = cv2.connectedComponents((alpha > lo).astype(np.uint8), connectivity=8)
@@ -290,7 +319,11 @@ class BallDetector:
             [(wgt * di * di).sum(), (wgt * di * dj).sum()],
             [(wgt * di * dj).sum(), (wgt * dj * dj).sum()],
         ]) / m00
-        lam = np.linalg.eigvalsh(cov)
+        # Eigenvalues of the symmetric 2x2 in closed form (eigvalsh's LAPACK call costs more
+        # than the rest of these moments).
+        mid = 0.5 * (cov[0, 0] + cov[1, 1])
+        dev = np.hypot(0.5 * (cov[0, 0] - cov[1, 1]), cov[0, 1])
+        lam = (mid - dev, mid + dev)
         r00 = float(raw.sum())
         ri, rj = (raw * ii).sum() / r00, (raw * jj).sum() / r00
         raw_cov = 4.0 * np.array([(raw * (ii - ri) ** 2).sum(), (raw * (ii - ri) * (jj - rj)).sum(),
@@ -312,7 +345,7 @@ class BallDetector:
         self._count += 1
         if self._count % cfg.background_every:
             return
-        cb = frame.cb
+        # accumulateWeighted takes the uint8 planes as they are (no float copy of the frame).
         cur = self._planes(frame)
         if window is None:
             cv2.accumulateWeighted(cur, self._bg, cfg.background_rate)
@@ -320,7 +353,10 @@ class BallDetector:
         xa, ya, xb, yb = window
         # Grow the excluded window by its own size: the blurred ball and the hand near it.
         gx, gy = (xb - xa) // 2, (yb - ya) // 2
-        hc, wc = cb.shape
-        mask = np.full((hc, wc), 255, np.uint8)
-        mask[max(ya - gy, 0):min(yb + gy, hc), max(xa - gx, 0):min(xb + gx, wc)] = 0
-        cv2.accumulateWeighted(cur, self._bg, cfg.background_rate, mask)
+        hc, wc = frame.cb.shape
+        excl = np.s_[max(ya - gy, 0):min(yb + gy, hc), max(xa - gx, 0):min(xb + gx, wc)]
+        # Same as a masked update, but the unmasked one is several times faster: update
+        # everything, then put the excluded window back.
+        kept = self._bg[excl].copy()
+        cv2.accumulateWeighted(cur, self._bg, cfg.background_rate)
+        self._bg[excl] = kept

@@ -1,13 +1,15 @@
 """``annotate bounces`` as one library call: video -> camera -> ball track -> bounce events.
 
-The video is decoded once. Every frame goes to the ball detector; the first frame's tags are
-detected in a worker thread (beside the decoding), and every ``keyframe_every_s`` a keyframe
-is kept to measure the drift of the tags (a camera that moved is an error, not a silently
-wrong annotation). After the pass:
+The video is decoded once. Every frame goes to the ball detector. Beside the decoding, a
+worker thread detects the first frame's tags and solves the camera from them (step 2 below),
+reads the audio track, and measures the drift of the tags on a keyframe every
+``keyframe_every_s`` (a camera that moved is an error, not a silently wrong annotation).
+After the pass:
 
 1. timing: the real timestamps, with VFR, dropped and duplicated frames reported;
-2. rectification (:mod:`annotate.homography`): tag corners matched to grid.json, pose by PnP
-   (``--camera``) or calibration, residuals and leave-one-tag-out, drift in px and mm;
+2. rectification (:mod:`annotate.homography`, in the worker): tag corners matched to
+   grid.json, pose by PnP (``--camera``) or calibration, residuals and leave-one-tag-out,
+   drift in px and mm;
 3. tracks: the ball's detections cut into throws at gaps;
 4. bounce fit (:mod:`annotate.bounces`) per throw, the drag constant shared by the throws,
    the camera's uncertainty added to the floor-point covariance;
@@ -31,7 +33,7 @@ from annotate import homography as hmod
 from annotate.errors import BallNotFoundError, RectificationError, VideoError
 from annotate.video import probe, read_frames, timing_report
 from hitme.camera import CameraModel, load_camera
-from hitme.gridfile import load_grid
+from hitme.gridfile import GridSpec, load_grid
 from hitme.schemas import BOUNCES_COLUMNS
 from hitme.tags import detect_tags
 
@@ -237,6 +239,38 @@ def _estimate_exposure(tracks, camera: CameraModel, obs_by_frame: dict, fps: flo
     return float(np.clip(np.median(ratios), 0.0, 1.0 / fps))
 
 
+def _found_tags(tag_job, video: str):
+    """The first keyframe's tags from the worker; RectificationError when there are none."""
+    tags = tag_job.result()
+    if tags is None or len(tags) == 0:
+        raise RectificationError("no grid tag found on the first frame (is the grid in view?)",
+                                 video)
+    return tags
+
+
+def _drift_monitor(tag_job, key_t: float, key_y, spec: GridSpec, cfg: AnnotateConfig,
+                   video: str) -> hmod.DriftMonitor:
+    """The drift monitor referenced to the first keyframe (its tags from the worker)."""
+    tags = _found_tags(tag_job, video)
+    return hmod.DriftMonitor(key_t, key_y, tags.corners_px, cfg.max_drift_px,
+                             _mm_per_px(tags, spec), source=video)
+
+
+def _measure_drift(monitor_job, t_s: float, y: NDArray[np.uint8]) -> float:
+    """One later keyframe's drift (raises CameraMovedError), once the monitor exists."""
+    return monitor_job.result().measure(t_s, y)
+
+
+def _rectify(tag_job, spec: GridSpec, camera_in: CameraModel | None, info, video: str):
+    """(matched corners, Rectification) from the first keyframe's tags."""
+    tags = _found_tags(tag_job, video)
+    grid_ids, grid_corners = spec.tag_corners_m()
+    matched = hmod.match_corners(tags.ids, tags.corners_px, grid_ids, grid_corners, video)
+    if camera_in is not None:
+        return matched, hmod.rectify_with_camera(matched, camera_in, video)
+    return matched, hmod.rectify_without_camera(matched, info.width, info.height, video)
+
+
 def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
     """Run the whole annotation; raise an :class:`annotate.errors.AnnotateError` on bad input.
 
@@ -245,7 +279,6 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
     video = str(cfg.video)
     info = probe(video)
     spec = load_grid(cfg.grid)
-    grid_ids, grid_corners = spec.tag_corners_m()
     camera_in = load_camera(cfg.camera) if cfg.camera is not None else None
     if camera_in is not None and (camera_in.width, camera_in.height) != (info.width, info.height):
         raise RectificationError(
@@ -253,34 +286,48 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
             f"{info.width}x{info.height}", str(cfg.camera))
 
     detector = ballmod.BallDetector(ballmod.BallConfig(ball_cbcr=cfg.ball_cbcr))
-    tag_job = None
-    later: list[tuple[float, NDArray[np.uint8]]] = []
+    # One worker, jobs run in the order submitted: the first keyframe's tags, the camera
+    # from them, the audio track, then each later keyframe's drift. All of it runs beside
+    # the decoding and the ball detector (the tag detector, OpenCV and FFmpeg release the
+    # GIL), so after the frame pass only the bounce fits remain.
     pool = ThreadPoolExecutor(max_workers=1)
+    tag_job = rect_job = monitor_job = audio_job = None
+    drift_jobs = []
     times: list[float] = []
     same: list[bool] = []
     obs: list[ballmod.BallObservation] = []
     prev_thumb = None
     next_key = -np.inf
     key_y = None
-    for frame in read_frames(video):
-        times.append(frame.t_s)
-        thumb = frame.y[::16, ::16]
-        same.append(prev_thumb is not None and bool(np.array_equal(thumb, prev_thumb)))
-        prev_thumb = thumb
-        if frame.t_s >= next_key:
-            next_key = frame.t_s + cfg.keyframe_every_s
-            if tag_job is None:
-                # The tag detector runs beside the decoding and the ball detector (its C core
-                # releases the GIL); the later keyframes are kept for the drift check.
-                key_y = frame.y.copy()
-                key_t = frame.t_s
-                tag_job = pool.submit(detect_tags, key_y, spec.family, backend=cfg.tag_backend,
-                                      quad_decimate=2.0)
-            else:
-                later.append((frame.t_s, frame.y.copy()))
-        o = detector.detect(frame)
-        if o is not None:
-            obs.append(o)
+    try:
+        for frame in read_frames(video):
+            times.append(frame.t_s)
+            thumb = frame.y[::16, ::16]
+            same.append(prev_thumb is not None and bool(np.array_equal(thumb, prev_thumb)))
+            prev_thumb = thumb
+            if frame.t_s >= next_key:
+                next_key = frame.t_s + cfg.keyframe_every_s
+                if tag_job is None:
+                    key_y = frame.y.copy()
+                    key_t = frame.t_s
+                    tag_job = pool.submit(detect_tags, key_y, spec.family,
+                                          backend=cfg.tag_backend, quad_decimate=2.0)
+                    monitor_job = pool.submit(_drift_monitor, tag_job, key_t, key_y, spec, cfg,
+                                              video)
+                    rect_job = pool.submit(_rectify, tag_job, spec, camera_in, info, video)
+                    if cfg.audio != "off" and info.has_audio:
+                        from annotate import audio
+
+                        audio_job = pool.submit(audio.read_audio, video)
+                else:
+                    drift_jobs.append(pool.submit(_measure_drift, monitor_job, frame.t_s,
+                                                  frame.y.copy()))
+            o = detector.detect(frame)
+            if o is not None:
+                obs.append(o)
+    finally:
+        # Let queued jobs finish (an error in the pass must not leave the worker behind).
+        pool.shutdown(wait=True)
     if not times:
         raise VideoError("has no decodable frames", video)
     t_arr = np.asarray(times)
@@ -294,22 +341,15 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
         warnings.append(f"{sum(m for _, m in timing.dropped)} dropped frame(s) in "
                         f"{len(timing.dropped)} gap(s)")
 
-    # Rectification
-    tags = tag_job.result() if tag_job is not None else None
-    pool.shutdown()
-    if tags is None or len(tags) == 0:
+    # Rectification: the worker's results, their errors raised in the order of the steps.
+    if tag_job is None:
         raise RectificationError("no grid tag found on the first frame (is the grid in view?)",
                                  video)
-    monitor = hmod.DriftMonitor(key_t, key_y, tags.corners_px, cfg.max_drift_px,
-                                _mm_per_px(tags, spec), source=video)
-    for t_k, y_k in later:
-        monitor.measure(t_k, y_k)
+    monitor = monitor_job.result()
+    for job in drift_jobs:
+        job.result()
     drift = monitor.summary()
-    matched = hmod.match_corners(tags.ids, tags.corners_px, grid_ids, grid_corners, video)
-    if camera_in is not None:
-        rect = hmod.rectify_with_camera(matched, camera_in, video)
-    else:
-        rect = hmod.rectify_without_camera(matched, info.width, info.height, video)
+    matched, rect = rect_job.result()
     warnings.extend(rect.warnings)
     cam = rect.camera
 
@@ -390,8 +430,8 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
         })
     table = pd.DataFrame(rows, columns=list(BOUNCES_COLUMNS))
     audio_summary = {"used": False}
-    if cfg.audio != "off" and info.has_audio:
-        audio_summary = _refine_with_audio(table, cam, cfg, video, warnings)
+    if audio_job is not None:
+        audio_summary = _refine_with_audio(table, audio_job.result(), cam, cfg, warnings)
     obs_table = pd.DataFrame([o.__dict__ for o in obs])
     summary = {
         "video": {"path": video, "width": info.width, "height": info.height,
@@ -414,12 +454,12 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
     return AnnotateResult(table, summary, rect, obs_table, fits, key_y, warnings)
 
 
-def _refine_with_audio(table: pd.DataFrame, cam: CameraModel, cfg: AnnotateConfig, video: str,
+def _refine_with_audio(table: pd.DataFrame, track, cam: CameraModel, cfg: AnnotateConfig,
                        warnings: list[str]) -> dict:
-    """Refine ``table``'s times in place by the impact onsets (:mod:`annotate.audio`)."""
+    """Refine ``table``'s times in place by the impact onsets of ``track`` (an
+    :class:`annotate.audio.AudioTrack` or None, see :mod:`annotate.audio`)."""
     from annotate import audio
 
-    track = audio.read_audio(video)
     if track is None or len(table) == 0:
         return {"used": False}
     contact = np.column_stack([table.x_m, table.y_m, np.zeros(len(table))])

@@ -153,7 +153,8 @@ def main() -> None:
     if "ratio" in table:
         t = table.dropna(subset=["ratio"])
         print(f"speed: command {t.command_s.median():.2f} s vs decode only {t.decode_s.median():.2f} s "
-              f"(medians); ratio median {t.ratio.median():.2f}, max {t.ratio.max():.2f}")
+              f"(medians); ratio median {t.ratio.median():.2f}, range {t.ratio.min():.2f}-"
+              f"{t.ratio.max():.2f}")
 
 
 if __name__ == "__main__":
