@@ -91,6 +91,14 @@ class AnnotateResult:
     warnings: list[str] = field(default_factory=list)
 
 
+BOUNCE_CORRELATION_COLUMNS = ("corr_tx", "corr_ty", "corr_xy")
+"""Extra ``bounces.csv`` columns: correlations within one bounce's (t, x, y)."""
+
+
+def _corr(cov: float, sa: float, sb: float) -> float:
+    return float(np.clip(cov / (sa * sb), -1.0, 1.0)) if sa > 0 and sb > 0 else 0.0
+
+
 def _mm_per_px(tags, spec) -> float:
     """Floor millimetres per pixel at the tags (their printed size over their image size)."""
     c = tags.corners_px
@@ -414,13 +422,18 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
         cov_pose = _floor_cov_from_pose(rect, fit.xy_m, h)
         for k in range(len(fit.t_s)):
             ck = fit.covariance[k]
+            st = np.sqrt(ck[0, 0])
             sx = np.sqrt(ck[1, 1] + cov_pose[k, 0, 0])
             sy = np.sqrt(ck[2, 2] + cov_pose[k, 1, 1])
             rows.append({
                 "throw": n, "bounce": k + 1, "t_s": fit.t_s[k], "x_m": fit.xy_m[k, 0],
-                "y_m": fit.xy_m[k, 1], "sigma_t_s": np.sqrt(ck[0, 0]), "sigma_x_m": sx,
+                "y_m": fit.xy_m[k, 1], "sigma_t_s": st, "sigma_x_m": sx,
                 "sigma_y_m": sy, "frame": int(fit.frame[k]),
                 "confidence": float(fit.confidence[k]), "source": "auto",
+                # Within-bounce correlations of the fit (estimate reads them); the pose term
+                # only touches x and y.
+                "corr_tx": _corr(ck[0, 1], st, sx), "corr_ty": _corr(ck[0, 2], st, sy),
+                "corr_xy": _corr(ck[1, 2] + cov_pose[k, 0, 1], sx, sy),
             })
         throws.append({
             "throw": n, "frames": len(tr.t_s), "inlier_frames": int(fit.inliers.sum()),
@@ -428,7 +441,7 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
             "sigma_centre_px": fit.sigma_px, "sigma_radius_px": fit.sigma_r_px,
             "drag_per_m": fit.drag_per_m, "notes": fit.notes,
         })
-    table = pd.DataFrame(rows, columns=list(BOUNCES_COLUMNS))
+    table = pd.DataFrame(rows, columns=[*BOUNCES_COLUMNS, *BOUNCE_CORRELATION_COLUMNS])
     audio_summary = {"used": False}
     if audio_job is not None:
         audio_summary = _refine_with_audio(table, audio_job.result(), cam, cfg, warnings)
@@ -474,6 +487,13 @@ def _refine_with_audio(table: pd.DataFrame, track, cam: CameraModel, cfg: Annota
     table["t_audio_s"] = ref.t_audio_s
     table["audio_minus_video_s"] = ref.t_audio_s - table.t_s.to_numpy()
     table["t_s"] = ref.t_refined_s
+    # The refined time is an inverse-variance mix of the video time and an independent audio
+    # onset, so its covariance with x, y is the video one times w_v / (w_v + w_a); without the
+    # audio-offset term that weight is sigma_refined^2 / sigma_video^2, and the correlation
+    # scales by sigma_refined / sigma_video (slightly high where the offset was estimated).
+    shrink = ref.sigma_refined_s / table["sigma_t_video_s"].to_numpy()
+    for col in ("corr_tx", "corr_ty"):
+        table[col] = np.clip(table[col].to_numpy() * shrink, -1.0, 1.0)
     table["sigma_t_s"] = ref.sigma_refined_s
     return {"used": True, "offset_s": ref.offset_s, "offset_estimated": cfg.audio != "trust-sync",
             "sigma_audio_s": ref.sigma_audio_s,
