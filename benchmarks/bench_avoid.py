@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numpy as np
+from timing import best_of
 
 from avoid.decisions import (
     closest_point,
@@ -40,15 +40,6 @@ from avoid.decisions import (
     optimal_direction,
 )
 from avoid.trajectories import draw_throws
-
-
-def _best(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def main() -> None:
@@ -84,13 +75,13 @@ def main() -> None:
             decide_optimal(p0[i], v0[i], args.theta)
 
     rows = {
-        "optimal_gradient_descent (baseline, per trajectory)": _best(gradient, args.repeats) / nb,
-        "optimal_exact (vectorised)": _best(exact, args.repeats) / n,
+        "optimal_gradient_descent (baseline, per trajectory)": best_of(gradient, args.repeats)[0] / nb,
+        "optimal_exact (vectorised)": best_of(exact, args.repeats)[0] / n,
         "parallelepiped_R0.2 (vectorised)":
-            _best(lambda: decide_parallelepiped(p0, v0, 0.2), args.repeats) / n,
+            best_of(lambda: decide_parallelepiped(p0, v0, 0.2), args.repeats)[0] / n,
         "parallelepiped_R0 (vectorised)":
-            _best(lambda: decide_parallelepiped(p0, v0, 0.0), args.repeats) / n,
-        "optimal_exact (one call per trajectory)": _best(exact_single, 1) / k,
+            best_of(lambda: decide_parallelepiped(p0, v0, 0.0), args.repeats)[0] / n,
+        "optimal_exact (one call per trajectory)": best_of(exact_single, 1)[0] / k,
     }
     base = rows["optimal_gradient_descent (baseline, per trajectory)"]
     if args.json:

@@ -14,10 +14,10 @@ measured side by side in one run (never absolute claims):
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import pandas as pd
+from timing import best_of
 
 from estimate.truth import TruthConfig, assign_flights, estimate_truth
 from hitme.ballistics import flight_position, flight_velocity
@@ -38,15 +38,6 @@ def experiment(throws: int = 20, bounces: int = 5, seed: int = 0) -> pd.DataFram
     return df.assign(sigma_t_s=0.004, sigma_x_m=0.005, sigma_y_m=0.005)
 
 
-def timed(fn, repeat: int = 3) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=1_000_000)
@@ -55,7 +46,7 @@ def main() -> None:
     t_end = bounces["t_s"].max()
     t = np.linspace(0.0, t_end, args.samples)
 
-    fast = timed(lambda: estimate_truth(bounces, t), repeat=2)
+    fast = best_of(lambda: estimate_truth(bounces, t), 2)[0]
     res = estimate_truth(bounces, t)
     n_in = len(res.samples)
 
@@ -72,7 +63,7 @@ def main() -> None:
             flight_position(fl.x0_m, fl.x1_m, fl.tau_s, s)
             flight_velocity(fl.x0_m, fl.x1_m, fl.tau_s, s)
 
-    slow = timed(naive, repeat=1)
+    slow = best_of(naive, 1)[0]
     per_fast = fast / len(t)
     per_slow = slow / len(naive_t)
     print(f"truth at {len(t)} timestamps ({n_in} inside flights): "
@@ -81,8 +72,8 @@ def main() -> None:
           f"{1e6 * per_slow:.1f} us/sample -> vectorised is {per_slow / per_fast:.0f}x faster")
 
     small = estimate_truth(bounces, rate_hz=100)
-    lin = timed(lambda: estimate_truth(bounces, rate_hz=100))
-    mc_time = timed(lambda: small.check_monte_carlo(2000, seed=1), repeat=1)
+    lin = best_of(lambda: estimate_truth(bounces, rate_hz=100))[0]
+    mc_time = best_of(lambda: small.check_monte_carlo(2000, seed=1), 1)[0]
     mc = small.check_monte_carlo(2000, seed=1).monte_carlo
     print(f"propagation for {len(small.samples)} samples: {lin * 1e3:.1f} ms; Monte Carlo "
           f"(2000 draws, {mc.samples} samples): {mc_time * 1e3:.0f} ms ({mc_time / lin:.0f}x); "
@@ -90,8 +81,8 @@ def main() -> None:
           f"{100 * mc.max_rel_sigma_diff:.2f}% over {6 * mc.samples} components "
           f"(MC noise ~{100 * mc.expected_rel_noise:.1f}% each)")
 
-    drag = timed(lambda: estimate_truth(bounces, rate_hz=100,
-                                        config=TruthConfig(drag_per_m=0.02)), repeat=1)
+    drag = best_of(lambda: estimate_truth(bounces, rate_hz=100,
+                                          config=TruthConfig(drag_per_m=0.02)), 1)[0]
     print(f"drag model (RK4 shooting, finite-difference Jacobians): {drag / lin:.0f}x the "
           "drag-free cost")
 

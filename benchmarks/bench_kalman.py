@@ -10,10 +10,10 @@ in one run. Their states agree to 1e-9 (tests/test_track_kalman.py checks it; pr
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from timing import best_of
 
 from track.kalman import predict, update
 from track.models import PaperModel
@@ -52,15 +52,6 @@ def run_filterpy(model: PaperModel, t: np.ndarray, z: np.ndarray) -> np.ndarray:
     return out
 
 
-def best(fn, repeats: int) -> tuple[float, np.ndarray]:
-    times, result = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), result
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=5000)
@@ -68,8 +59,8 @@ def main() -> None:
     args = ap.parse_args()
     model = PaperModel()
     t, z = measurements(args.steps)
-    t_ours, x_ours = best(lambda: run_ours(model, t, z), args.repeats)
-    t_fp, x_fp = best(lambda: run_filterpy(model, t, z), args.repeats)
+    t_ours, x_ours = best_of(lambda: run_ours(model, t, z), args.repeats)
+    t_fp, x_fp = best_of(lambda: run_filterpy(model, t, z), args.repeats)
     n = len(t) - 2
     print(f"{n} filter steps, paper model (§1.5), best of {args.repeats}")
     print(f"track.kalman     {n / t_ours:10.0f} steps/s")

@@ -20,23 +20,14 @@ folder of its own and put that on ``PYTHONPATH``::
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
+from timing import best_of
 
 from hitme.camera import RobotPose
 from reports.association import SampledTruth, estimate_offset
 from reports.metrics import Associated, compute_metrics
 from reports.synthetic import make_flights, tracker_run, truth_at
-
-
-def _timed(fn, repeat: int = 3):
-    best, out = np.inf, None
-    for _ in range(repeat):
-        tic = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - tic)
-    return best, out
 
 
 def main() -> None:
@@ -91,11 +82,11 @@ def main() -> None:
     # interleaved, best of `repeat` each: the machine's load changes from second to second
     best = {"boot": np.inf, "plain": np.inf, "evo": np.inf}
     for _ in range(args.repeat):
-        dt, metrics = _timed(lambda: ours(args.bootstrap), 1)
+        dt, metrics = best_of(lambda: ours(args.bootstrap), 1)
         best["boot"] = min(best["boot"], dt)
-        best["plain"] = min(best["plain"], _timed(lambda: ours(0), 1)[0])
+        best["plain"] = min(best["plain"], best_of(lambda: ours(0), 1)[0])
         if evo_metrics is not None:
-            dt, stats = _timed(evo_ape, 1)
+            dt, stats = best_of(evo_ape, 1)
             best["evo"] = min(best["evo"], dt)
     print(f"ours, every metric + {args.bootstrap}-replicate throw bootstrap: {best['boot']:.3f} s")
     print(f"ours, every metric, no bootstrap:                      {best['plain']:.3f} s")
@@ -114,7 +105,7 @@ def main() -> None:
     if not args.no_offset_search:
         shifted = t - 0.0123  # a tracker clock 12.3 ms behind the truth's
         truth_rate = SampledTruth.from_table(truth_at(flights, np.arange(*flights.span_s, 0.005)))
-        t_off, est = _timed(lambda: estimate_offset(truth_rate, shifted, pos_g), 1)
+        t_off, est = best_of(lambda: estimate_offset(truth_rate, shifted, pos_g), 1)
         print(f"clock-offset search (+-0.5 s, 200 Hz truth, ballistic mode): {t_off:.3f} s, "
               f"offset {est.offset_s * 1e3:.3f} +- {est.se_s * 1e3:.3f} ms (true 12.300 ms)")
 

@@ -15,11 +15,11 @@ import argparse
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import cv2
 import numpy as np
+from timing import best_of
 
 from hitme.camera import load_camera
 from track.cli import DEFAULT_HISTOGRAM
@@ -36,15 +36,6 @@ def synthetic_video(folder: Path, frames: int = 150) -> Path:
     path = folder / "bench.mp4"
     ball_video(path, p, t, focal_px=560.0)
     return path
-
-
-def best_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -72,10 +63,10 @@ def main(argv: list[str] | None = None) -> int:
         t_decode = []
         t_track = {k: [] for k in configs}
         for _ in range(a.repeats):
-            t_decode.append(best_time(lambda: decode_only(video), 1))
+            t_decode.append(best_of(lambda: decode_only(video), 1)[0])
             for name, cfg in configs.items():
-                t_track[name].append(best_time(
-                    lambda cfg=cfg: track_video(video, hist, cfg, camera, allow_empty=True), 1))
+                t_track[name].append(best_of(
+                    lambda cfg=cfg: track_video(video, hist, cfg, camera, allow_empty=True), 1)[0])
         h, w = next(iter(read_frames(video))).image_bgr.shape[:2]
     decode_fps = n / min(t_decode)
     print(f"video: {a.video or 'synthetic'} ({n} frames, {w}x{h}), one core "
