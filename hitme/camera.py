@@ -232,7 +232,9 @@ class CameraModel:
             The camera has no pose.
         """
         # R(G -> CV) = paper_to_cv(R_gp)^T, so R_gp = cv_to_paper(R(G -> CV)^T).
-        return RobotPose.from_rotation(self.centre_g(), cv_to_paper(self.rotation().T))
+        centre = self.centre_g()
+        centre[np.abs(centre) < 1e-12] = 0.0  # round-off of -R^T t, not a position
+        return RobotPose.from_rotation(centre, cv_to_paper(self.rotation().T))
 
     def centre_g(self) -> NDArray[np.float64]:
         """The camera centre in frame G."""
