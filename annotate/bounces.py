@@ -514,7 +514,7 @@ def _solve(p0, K, track, camera, cfg, s_uv, s_r, loss, max_nfev=200):
         _residuals, x0, jac=_jacobian, args=(K, track, camera, cfg, s_uv, s_r, fit_drag),
         loss=loss,
         f_scale=3.0, x_scale=scale, bounds=(lb, ub), method="trf", max_nfev=max_nfev,
-        ftol=1e-7, xtol=1e-7, gtol=1e-8,
+        ftol=1e-5, xtol=1e-6, gtol=1e-8,
     )
     return _full(res.x, K, fit_drag, cfg.drag_per_m), res
 
