@@ -6,6 +6,11 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# A shared 2-core machine: never fail a property test on time (correctness is what they test).
+settings.register_profile("hitme", deadline=None, print_blob=True)
+settings.load_profile("hitme")
 
 REPO = Path(__file__).resolve().parents[1]
 
