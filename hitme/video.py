@@ -10,8 +10,9 @@ OpenCV, ``annotate``: the YUV planes as decoded). :func:`timing_report` says wha
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import av
@@ -19,6 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitme.errors import HitmeError, VideoError
+
+TIME_BASE = Fraction(1, 90000)
+"""The time base every video hitme writes uses (MPEG's 90 kHz clock): exact pts for any rate."""
 
 
 def open_video(path: str | os.PathLike, error: type[HitmeError] = VideoError):
@@ -82,6 +86,93 @@ def decoded_frames(
             raise error("has no decodable frame", str(path))
     finally:
         container.close()
+
+
+class VideoWriter:
+    """Write BGR frames with explicit pts to an MP4 (H.264), optionally with mono audio.
+
+    Use as a context manager; :meth:`write` takes a ``(H, W, 3)`` uint8 BGR frame and its pts.
+    """
+
+    def __init__(self, path: str | os.PathLike, width: int, height: int, fps: float, crf: int,
+                 preset: str = "veryfast", audio: NDArray[np.float32] | None = None,
+                 sample_rate: int = 48000) -> None:
+        self._container = av.open(str(path), mode="w", format="mp4",
+                                  options={"video_track_timescale": "90000"})
+        codec = "libx264" if "libx264" in av.codecs_available else "mpeg4"
+        stream = self._container.add_stream(codec, rate=Fraction(fps).limit_denominator(1001))
+        stream.width, stream.height = width, height
+        stream.pix_fmt = "yuv420p"
+        stream.time_base = TIME_BASE
+        stream.codec_context.time_base = TIME_BASE
+        if codec == "libx264":
+            stream.options = {"crf": str(crf), "preset": preset, "bf": "0"}
+        else:  # an FFmpeg build without libx264: MPEG-4 part 2 at a matching quality
+            stream.options = {"qscale": str(max(1, min(31, crf // 8)))}
+        self._stream = stream
+        self._audio = audio
+        self._rate = sample_rate
+        self._astream = None
+        if audio is not None:
+            self._astream = self._container.add_stream("aac", rate=sample_rate)
+            self._astream.layout = "mono"
+
+    def write(self, frame_bgr: NDArray[np.uint8], pts: int) -> None:
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame_bgr), format="bgr24")
+        frame.pts = int(pts)
+        frame.time_base = TIME_BASE
+        for packet in self._stream.encode(frame):
+            self._container.mux(packet)
+
+    def _write_audio(self) -> None:
+        samples = np.asarray(self._audio, dtype=np.float32)
+        chunk = 1024
+        for start in range(0, len(samples), chunk):
+            block = samples[start:start + chunk]
+            if len(block) < chunk:
+                block = np.pad(block, (0, chunk - len(block)))
+            frame = av.AudioFrame.from_ndarray(block.reshape(1, -1), format="fltp",
+                                               layout="mono")
+            frame.sample_rate = self._rate
+            frame.pts = start
+            frame.time_base = Fraction(1, self._rate)
+            for packet in self._astream.encode(frame):
+                self._container.mux(packet)
+        for packet in self._astream.encode(None):
+            self._container.mux(packet)
+
+    def close(self) -> None:
+        for packet in self._stream.encode(None):
+            self._container.mux(packet)
+        if self._astream is not None:
+            self._write_audio()
+        self._container.close()
+
+    def __enter__(self) -> VideoWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self._container.close()
+
+
+def write_video(path: str | os.PathLike, frames_bgr: Sequence[NDArray[np.uint8]],
+                t_s: Sequence[float], *, crf: int = 10, preset: str = "ultrafast") -> None:
+    """Write BGR frames ``(H, W, 3)`` as H.264 with their exact timestamps ``t_s`` (seconds).
+
+    A convenience over :class:`VideoWriter` for tests and small synthetic clips.
+    """
+    frames = list(frames_bgr)
+    t = np.asarray(t_s, dtype=np.float64)
+    if len(frames) == 0 or len(frames) != len(t):
+        raise ValueError(f"need one timestamp per frame, got {len(frames)} frames and {len(t)} times")
+    h, w = frames[0].shape[:2]
+    fps = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 30.0
+    with VideoWriter(path, w, h, fps, crf, preset=preset) as out:
+        for img, ts in zip(frames, t, strict=True):
+            out.write(img, round(ts / TIME_BASE))
 
 
 def decode_only(path: str | os.PathLike, threads: bool = True) -> int:

@@ -7,6 +7,7 @@ import pytest
 
 from annotate.ball import BallConfig, BallDetector
 from annotate.video import read_frames
+from hitme.video import write_video
 
 H, W = 120, 160
 PAPER = np.array([200.0, 225.0, 235.0])  # BGR, a warm white
@@ -29,22 +30,10 @@ def _disc(cx, cy, r, colour_bgr, shade=None, ss=8):
 
 def _frames(tmp_path, images):
     """Encode BGR images with PyAV (libx264, yuv420p) as the simulator does; decode them back."""
-    from fractions import Fraction
 
-    import av
 
     path = tmp_path / "clip.mp4"
-    with av.open(str(path), "w", format="mp4") as c:
-        s = c.add_stream("libx264", rate=30)
-        s.width, s.height, s.pix_fmt = W, H, "yuv420p"
-        s.options = {"crf": "12", "bf": "0"}
-        for k, img in enumerate(images):
-            f = av.VideoFrame.from_ndarray(img, format="bgr24")
-            f.pts, f.time_base = k, Fraction(1, 30)
-            for pkt in s.encode(f):
-                c.mux(pkt)
-        for pkt in s.encode(None):
-            c.mux(pkt)
+    write_video(path, images, np.arange(len(images)) / 30, crf=12)
     return list(read_frames(path))
 
 

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import json
 import shutil
-from fractions import Fraction
 from pathlib import Path
 
-import av
 import numpy as np
 import pandas as pd
 import pytest
@@ -16,6 +14,7 @@ from annotate.cli import cli
 from annotate.video import read_frames
 from hitme.cli import run
 from hitme.schemas import BOUNCES_COLUMNS
+from hitme.video import write_video
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
 pytestmark = pytest.mark.skipif(not (SAMPLE / "overhead.mp4").exists(), reason="no data/sample")
@@ -98,18 +97,7 @@ def test_json_summary_and_debug(tmp_path, capsys):
 
 
 def _write_video(path, frames):
-    with av.open(str(path), "w", format="mp4") as c:
-        s = c.add_stream("libx264", rate=30)
-        s.height, s.width = frames[0].shape[:2]
-        s.pix_fmt = "yuv420p"
-        s.options = {"crf": "18", "bf": "0"}
-        for k, img in enumerate(frames):
-            f = av.VideoFrame.from_ndarray(img, format="bgr24")
-            f.pts, f.time_base = k, Fraction(1, 30)
-            for pkt in s.encode(f):
-                c.mux(pkt)
-        for pkt in s.encode(None):
-            c.mux(pkt)
+    write_video(path, frames, np.arange(len(frames)) / 30, crf=18)
 
 
 @pytest.fixture(scope="module")

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from hitme.video import write_video
 from track.histogram import BallHistogram, train_histogram
 
 YELLOW_BGR: tuple[int, int, int] = (30, 215, 245)
@@ -118,33 +119,6 @@ def project_ball(
     return np.column_stack([principal_px[0] + focal_px * x / y,
                             principal_px[1] - focal_px * z / y,
                             focal_px * diameter_m / (2.0 * y)])
-
-
-def write_video(path, frames_bgr, t_s, *, crf: int = 10) -> None:
-    """Write BGR frames as H.264 with exact timestamps ``t_s`` (time base 1/90000 s)."""
-    from fractions import Fraction
-
-    import av
-
-    frames_bgr = list(frames_bgr)
-    t = np.asarray(t_s, dtype=np.float64)
-    if len(frames_bgr) != len(t) or len(t) == 0:
-        raise ValueError("need one timestamp per frame")
-    h, w = frames_bgr[0].shape[:2]
-    with av.open(str(path), mode="w") as container:
-        stream = container.add_stream("libx264", rate=30)
-        stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
-        stream.time_base = Fraction(1, 90000)
-        stream.codec_context.time_base = Fraction(1, 90000)
-        stream.options = {"crf": str(crf), "preset": "ultrafast", "bf": "0"}
-        for img, ts in zip(frames_bgr, t, strict=True):
-            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="bgr24")
-            frame.pts = round(ts * 90000)
-            frame.time_base = Fraction(1, 90000)
-            for packet in stream.encode(frame):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
 
 
 def ball_video(
