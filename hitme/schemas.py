@@ -9,7 +9,13 @@ BOUNCES_COLUMNS: tuple[str, ...] = (
     "throw", "bounce", "t_s", "x_m", "y_m", "sigma_t_s", "sigma_x_m", "sigma_y_m",
     "frame", "confidence", "source",
 )
-"""``bounces.csv``: one row per bounce; ``source`` is ``auto`` or ``manual``."""
+"""``bounces.csv``: one row per bounce; ``source`` is ``auto`` or ``manual``.
+
+x_m, y_m are the floor contact point (under the ball's centre). Optional extra columns that
+``estimate`` reads: ``corr_tx``, ``corr_ty``, ``corr_xy`` (correlations within the bounce's
+(t, x, y)), ``event`` and ``z_m`` (a ``release`` row); ``annotate`` adds ``t_video_s``,
+``sigma_t_video_s``, ``t_audio_s``, ``audio_minus_video_s`` when it used the audio track.
+"""
 
 BOUNCE_SOURCES: tuple[str, ...] = ("auto", "manual")
 
@@ -17,7 +23,13 @@ TRUTH_COLUMNS: tuple[str, ...] = (
     "throw", "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
     "sigma_x_m", "sigma_y_m", "sigma_z_m", "sigma_vx_mps", "sigma_vy_mps", "sigma_vz_mps",
 )
-"""``truth.csv``: the ballistic truth in frame G, with a 1-sigma per component."""
+"""``truth.csv``: the ballistic truth in frame G, with a 1-sigma per component.
+
+``estimate truth --at run.csv --time-offset S`` writes ``t_s`` on the *tracker's* clock (the
+run's own timestamps, so rows pair with run.csv) and adds ``t_truth_s = t_s + S`` on the truth
+(overhead) clock; with ``--rate`` both are the truth clock. Extra columns: ``flight``,
+``delta_v_bound_mps`` (eq. 12), ``delta_v_bound_strict_mps``, ``centre_height_m``, ``drag_per_m``.
+"""
 
 RUN_COLUMNS: tuple[str, ...] = ("t_s", "x_m", "y_m", "z_m")
 """``run.csv``: a tracker's output in frame P unless told otherwise."""
