@@ -271,3 +271,13 @@ def test_cli_validate_refuses_an_unknown_plot_suffix_before_working(tmp_path, ca
     code, out, err = _run(["validate", "--size", "4", "--cells", "40", "--fps", "30",
                            "--plot", str(tmp_path / "x.txt")], capsys)
     assert code == 2 and out == "" and "suffix" in err and not (tmp_path / "x.txt").exists()
+
+
+def test_render_is_a_command_of_the_grid_script(tmp_path, capsys):
+    out = tmp_path / "floor"
+    out.mkdir()
+    code, stdout, err = _run(["render", "--size", "1", "--cells", "10", "--tag-every", "5",
+                              "--page", "a3", "-o", str(out), "--json"], capsys)
+    assert code == 0, err
+    assert {p.name for p in out.iterdir()} >= {"grid.json", "grid.pdf", "overview.png"}
+    assert json.loads(stdout)
