@@ -30,7 +30,6 @@ from hitme.camera import CameraModel, cv_to_paper, load_camera
 from track.histogram import load_histogram, save_histogram, train_histogram
 from track.pinhole import PositionModel
 from track.pipeline import FilterKind, TrackerConfig, VelocitySource, track_video
-from track.synthetic import sphere_outline_px
 from track.video import read_frames
 
 BANDS = (("near", 0.0, 1.5), ("medium", 1.5, 2.5), ("far", 2.5, np.inf))
@@ -80,7 +79,7 @@ def truth_at(truth: pd.DataFrame, t_s: np.ndarray) -> pd.DataFrame:
 def ball_mask(camera: CameraModel, p_paper: np.ndarray, diameter_m: float, shrink_px: float = 1.5):
     from hitme.camera import paper_to_cv
 
-    outline = sphere_outline_px(camera, paper_to_cv(p_paper), diameter_m / 2)
+    outline = camera.sphere_outline_px(paper_to_cv(p_paper), diameter_m / 2)
     centre = outline.mean(axis=0)
     outline = centre + (outline - centre) * (1 - shrink_px / np.linalg.norm(outline - centre, axis=1,
                                                                           keepdims=True))

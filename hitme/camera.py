@@ -252,6 +252,45 @@ class CameraModel:
         px, _ = cv2.projectPoints(p, self.rvec, self.tvec, self.camera_matrix, self.distortion)
         return px.reshape(-1, 2)
 
+    def sphere_outline_px(self, centre_cv_m: ArrayLike, radius_m: float, points: int = 64,
+                          r_clamp: float | None = None) -> NDArray[np.float64]:
+        """The exact outline ``(points, 2)`` of a sphere's image, in distorted pixels.
+
+        The outline is the rim of the cone of rays tangent to the sphere (centre
+        ``centre_cv_m`` in OpenCV's camera frame), projected through the full model (eqs. 4-8).
+        Under perspective it is not a circle about the projected centre (erratum 13). With
+        ``r_clamp``, rays beyond that normalised radius are pulled in to it (outside the image,
+        where the distortion polynomial may fold back). Returns an empty ``(0, 2)`` array when
+        part of the rim is behind the camera.
+
+        Raises
+        ------
+        ValueError
+            The camera is inside the sphere.
+        """
+        c = np.asarray(centre_cv_m, dtype=np.float64).reshape(3)
+        d = float(np.linalg.norm(c))
+        if d <= radius_m * 1.0001:
+            raise ValueError("the camera is inside the sphere")
+        axis = c / d
+        helper = [0.0, 0.0, 1.0] if abs(axis[2]) < 0.9 else [1.0, 0.0, 0.0]
+        e1 = np.cross(axis, helper)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(axis, e1)
+        sin_a = radius_m / d
+        cos_a = np.sqrt(1.0 - sin_a**2)
+        phi = np.linspace(0.0, 2.0 * np.pi, points, endpoint=False)
+        rays = cos_a * axis + sin_a * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+        if np.any(rays[:, 2] <= 1e-6):
+            return np.zeros((0, 2))
+        xy = rays[:, :2] / rays[:, 2:3]
+        if r_clamp is not None:
+            rad = np.linalg.norm(xy, axis=1, keepdims=True)
+            xy = np.where(rad > r_clamp, xy * (r_clamp / np.maximum(rad, 1e-300)), xy)
+        px, _ = cv2.projectPoints(np.column_stack([xy, np.ones(points)]), np.zeros(3),
+                                  np.zeros(3), self.camera_matrix, self.distortion)
+        return px.reshape(-1, 2)
+
     def undistort_to_normalised(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """Distorted pixels ``(N, 2)`` to normalised image coordinates ``(N, 2)``."""
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)

@@ -131,27 +131,9 @@ def sphere_silhouette_px(camera: CameraModel, centre_g: NDArray, radius_m: float
     image, where the distortion polynomial may fold back).
     """
     C = camera.grid_to_camera(np.asarray(centre_g, dtype=np.float64).reshape(1, 3))[0]
-    d = np.linalg.norm(C)
-    if d <= radius_m * 1.0001:
+    if np.linalg.norm(C) <= radius_m * 1.0001:
         return np.zeros((0, 2))
-    c_hat = C / d
-    sin_a = radius_m / d
-    cos_a = np.sqrt(1 - sin_a**2)
-    e1 = np.cross(c_hat, [0.0, 0.0, 1.0] if abs(c_hat[2]) < 0.9 else [1.0, 0.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(c_hat, e1)
-    phi = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    w = cos_a * c_hat + sin_a * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
-    if np.any(w[:, 2] <= 1e-6):
-        return np.zeros((0, 2))
-    xy = w[:, :2] / w[:, 2:3]
-    if r_clamp is not None:
-        rad = np.linalg.norm(xy, axis=1, keepdims=True)
-        xy = np.where(rad > r_clamp, xy * (r_clamp / np.maximum(rad, 1e-300)), xy)
-    pts = np.column_stack([xy, np.ones(n)])
-    px, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), camera.camera_matrix,
-                              camera.distortion)
-    return px.reshape(-1, 2)
+    return camera.sphere_outline_px(C, radius_m, n, r_clamp)
 
 
 def polygon_centroid(poly: NDArray[np.float64]) -> NDArray[np.float64]:

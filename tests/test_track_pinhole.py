@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
 
@@ -90,19 +89,7 @@ def test_paper_curves_constants():
 def _sphere_circle(camera: CameraModel, centre_p: np.ndarray, radius_m: float, n: int = 90):
     """Project the tangent cone's rim of a sphere through the full (distorted) model and fit a
     circle to it (Kasa least squares), the way a detector would see it."""
-    c_cv = paper_to_cv(centre_p)
-    rho = np.linalg.norm(c_cv)
-    axis = c_cv / rho
-    a = np.cross(axis, [0.0, 1.0, 0.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(axis, a)
-    sin_t = radius_m / rho
-    cos_t = np.sqrt(1 - sin_t**2)
-    phi = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    dirs = cos_t * axis + sin_t * (np.cos(phi)[:, None] * a + np.sin(phi)[:, None] * b)
-    px, _ = cv2.projectPoints(dirs, np.zeros(3), np.zeros(3), camera.camera_matrix,
-                              camera.distortion)
-    px = px.reshape(-1, 2)
+    px = camera.sphere_outline_px(paper_to_cv(centre_p), radius_m, n)
     A = np.column_stack([2 * px, np.ones(n)])
     sol = np.linalg.lstsq(A, (px**2).sum(1), rcond=None)[0]
     u, v = sol[:2]

@@ -138,25 +138,3 @@ def ball_video(
     return circles
 
 
-def sphere_outline_px(camera, centre_cv_m, radius_m: float, points: int = 64) -> NDArray[np.float64]:
-    """The image ``(points, 2)`` of a sphere's outline through a camera's full model.
-
-    The outline is the rim of the cone of rays tangent to the sphere, projected with the
-    camera's distortion (eqs. 4–8). ``centre_cv_m`` is the centre in OpenCV's camera frame.
-    """
-    c = np.asarray(centre_cv_m, dtype=np.float64)
-    rho = float(np.linalg.norm(c))
-    if rho <= radius_m:
-        raise ValueError("the camera is inside the sphere")
-    axis = c / rho
-    helper = np.array([0.0, 1.0, 0.0]) if abs(axis[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    a = np.cross(axis, helper)
-    a /= np.linalg.norm(a)
-    b = np.cross(axis, a)
-    sin_t = radius_m / rho
-    cos_t = np.sqrt(1.0 - sin_t**2)
-    phi = np.linspace(0.0, 2.0 * np.pi, points, endpoint=False)
-    dirs = cos_t * axis + sin_t * (np.cos(phi)[:, None] * a + np.sin(phi)[:, None] * b)
-    px, _ = cv2.projectPoints(dirs, np.zeros(3), np.zeros(3), camera.camera_matrix,
-                              camera.distortion)
-    return px.reshape(-1, 2)
