@@ -31,11 +31,12 @@ from annotate import ball as ballmod
 from annotate import bounces as bmod
 from annotate import homography as hmod
 from annotate.errors import BallNotFoundError, RectificationError, VideoError
-from annotate.video import probe, read_frames, timing_report
+from annotate.video import probe, read_frames
 from hitme.camera import CameraModel, load_camera
 from hitme.gridfile import GridSpec, load_grid
 from hitme.schemas import BOUNCES_COLUMNS
 from hitme.tags import detect_tags
+from hitme.video import timing_report
 
 
 @dataclass(frozen=True)

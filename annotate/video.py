@@ -19,10 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from annotate.errors import VideoError
-from hitme.video import TimingReport, decode_only, decoded_frames, open_video, timing_report
-
-__all__ = ["Frame", "TimingReport", "VideoInfo", "decode_only", "probe", "read_frames",
-           "timing_report"]
+from hitme.video import decoded_frames, open_video
 
 
 @dataclass(frozen=True)

@@ -12,11 +12,11 @@ import numpy as np
 from avoid.compare import CompareConfig, format_tables, run_comparison
 from avoid.decisions import READINGS, decide_optimal, decide_parallelepiped
 from avoid.decisions.optimal import check_theta
-from avoid.plot import check_plot_path, figure3
+from avoid.plot import figure3
 from avoid.trajectories import ThrowDistribution
 from avoid.trigger import TriggerConfig, should_trigger
 from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run
-from hitme.fileio import check_writable
+from hitme.fileio import check_figure_path
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -68,8 +68,7 @@ def compare(trajectories: int, seed: int, theta: float, half_sizes: tuple[float,
       avoid compare --reading first-contact --json
     """
     if plot_path is not None:
-        check_writable(plot_path, force)
-        check_plot_path(plot_path)
+        check_figure_path(plot_path, force)
     config = CompareConfig(trajectories=trajectories, seed=seed, theta=theta,
                            half_sizes_m=_half_sizes(half_sizes), reading=reading,
                            baseline_trajectories=baseline_trajectories,

@@ -26,17 +26,6 @@ GOLD = "#d4a017"
 PURPLE = "#7b3fa0"
 
 
-def check_plot_path(path: str | Path) -> Path:
-    """Check that ``path`` names a figure matplotlib can write, in an existing folder.
-
-    Examples
-    --------
-    >>> check_plot_path("fig3.png").name
-    'fig3.png'
-    """
-    return check_figure_path(path, force=True)
-
-
 def plot_decisions(
     ax: Axes,
     p0_m: ArrayLike,
@@ -143,6 +132,6 @@ def figure3(
                  f"gold and the parallelepipedic direction (R = {half_size_m:g} m, {reading}) "
                  f"in purple", fontsize=10)
     fig.axes[0].legend(loc="upper left", fontsize=7)
-    dest = check_plot_path(path)
+    dest = check_figure_path(path, force=True)
     with atomic_path(dest) as tmp:
         fig.savefig(tmp, format=dest.suffix.lstrip(".").lower(), dpi=dpi)

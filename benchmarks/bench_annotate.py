@@ -120,7 +120,7 @@ def main() -> None:
             if with_cam and not args.no_timing:
                 video = str(d / "overhead.mp4")
                 t_dec = timed([sys.executable, "-c",
-                               "import sys; from annotate.video import decode_only; "
+                               "import sys; from hitme.video import decode_only; "
                                "decode_only(sys.argv[1])", video])
                 with tempfile.TemporaryDirectory() as tmp:
                     t_cmd = timed([str(BIN / "annotate"), "bounces", video, "--grid",

@@ -19,6 +19,7 @@ from pathlib import Path
 import av
 import numpy as np
 
+from hitme.video import VideoWriter
 from simulate.config import preset
 from simulate.experiment import (
     CAMERAS,
@@ -29,7 +30,6 @@ from simulate.experiment import (
     plan_scene,
     render_frame_float,
 )
-from simulate.video import VideoWriter
 
 
 def bench(name: str, n_frames: int, workdir: Path) -> list[dict]:

@@ -24,6 +24,7 @@ from hitme.errors import InputError
 from hitme.fileio import atomic_path, check_writable
 from hitme.gridfile import GridSpec, layout_grid, save_grid
 from hitme.schemas import BOUNCES_COLUMNS
+from hitme.video import TIME_BASE, VideoWriter
 from simulate.audio import impact_track
 from simulate.cameras import (
     check_sees_grid,
@@ -36,7 +37,7 @@ from simulate.config import CameraConfig, SceneConfig, to_dict, validate
 from simulate.errors import ConfigError, SceneError
 from simulate.physics import Motion, simulate_motion
 from simulate.render import BallLook, Sphere, View, add_noise, render_spheres
-from simulate.video import TIME_BASE, FrameTimes, VideoWriter, frame_times
+from simulate.video import FrameTimes, frame_times
 
 CAMERAS = ("overhead", "webcam")
 FILES = (

@@ -17,10 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from hitme.video import TIME_BASE, VideoWriter, decoded_frames
+from hitme.video import TIME_BASE, decoded_frames
 from simulate.config import CameraConfig
-
-__all__ = ["TIME_BASE", "FrameTimes", "VideoWriter", "frame_times", "read_pts"]
 
 
 @dataclass(frozen=True)

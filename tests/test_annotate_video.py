@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from annotate.errors import VideoError
-from annotate.video import probe, read_frames, timing_report
+from annotate.video import probe, read_frames
+from hitme.video import timing_report
 
 
 def _encode(path, pts_90k, shape=(64, 96), same=()):

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from hitme.ballistics import flight_position, flight_velocity
+from hitme.video import TIME_BASE
 from simulate.config import BallConfig, CameraConfig, ExplicitThrow, ThrowsConfig, preset
 from simulate.errors import SceneError
 from simulate.physics import drag_constant, fly_throw, simulate_motion
-from simulate.video import TIME_BASE, frame_times
+from simulate.video import frame_times
 
 
 def test_drag_free_flights_are_eq10_parabolas():
