@@ -289,10 +289,8 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
     info = probe(video)
     spec = load_grid(cfg.grid)
     camera_in = load_camera(cfg.camera) if cfg.camera is not None else None
-    if camera_in is not None and (camera_in.width, camera_in.height) != (info.width, info.height):
-        raise RectificationError(
-            f"camera file is for {camera_in.width}x{camera_in.height} images but the video is "
-            f"{info.width}x{info.height}", str(cfg.camera))
+    if camera_in is not None:
+        camera_in.check_image_size(info.width, info.height)
 
     detector = ballmod.BallDetector(ballmod.BallConfig(ball_cbcr=cfg.ball_cbcr))
     # One worker, jobs run in the order submitted: the first keyframe's tags, the camera

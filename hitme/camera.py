@@ -187,6 +187,8 @@ class CameraModel:
     height: int
     rvec: NDArray[np.float64] | None = None
     tvec: NDArray[np.float64] | None = None
+    source: str | None = field(default=None, compare=False)
+    """The file it was loaded from, named in errors about it."""
 
     def __post_init__(self) -> None:
         K = np.asarray(self.camera_matrix, dtype=np.float64)
@@ -212,6 +214,18 @@ class CameraModel:
                 if not np.isfinite(v).all():
                     raise ValueError(f"{name} must be finite (no NaN or inf)")
                 object.__setattr__(self, name, v)
+
+    def check_image_size(self, width: int, height: int) -> None:
+        """Refuse footage whose frames are not the size this camera was calibrated for.
+
+        Raises
+        ------
+        InputError
+            Naming the camera file (:attr:`source`) and both sizes.
+        """
+        if (int(width), int(height)) != (self.width, self.height):
+            raise InputError(f"camera file is for {self.width}x{self.height} images but the video "
+                             f"is {int(width)}x{int(height)}", self.source)
 
     @property
     def has_pose(self) -> bool:
@@ -362,7 +376,7 @@ def load_camera(path: str | os.PathLike) -> CameraModel:
             raise InputError("missing key image_width or image_height", str(p))
         rvec, tvec = mat("rvec", False), mat("tvec", False)
         try:
-            return CameraModel(K, dist, int(w.real()), int(h.real()), rvec, tvec)
+            return CameraModel(K, dist, int(w.real()), int(h.real()), rvec, tvec, source=str(p))
         except ValueError as exc:
             raise InputError(str(exc), str(p)) from None
     finally:

@@ -202,3 +202,13 @@ def test_finite_option_type_names_the_option(capsys):
     assert run(cmd, "tool", ["--offset", "nan"]) == 2
     out, err = capsys.readouterr()
     assert out == "" and "--offset" in err and len(err.strip().splitlines()) == 1
+
+
+def test_camera_size_check_names_the_camera_file(tmp_path):
+    path = tmp_path / "cam.yaml"
+    save_camera(path, _camera())
+    cam = load_camera(path)
+    cam.check_image_size(1280, 720)
+    with pytest.raises(InputError, match="1280x720 images but the video is 640x480") as info:
+        cam.check_image_size(640, 480)
+    assert str(path) in str(info.value)

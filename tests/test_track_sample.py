@@ -76,3 +76,4 @@ def test_a_camera_file_for_another_image_size_is_refused(tmp_path, capsys):
     _, err = capsys.readouterr()
     assert code == 2 and not out.exists()
     assert len(err.strip().splitlines()) == 1 and "1920x1080" in err and "640x480" in err
+    assert str(bad) in err

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from hitme.camera import CameraModel
 from hitme.schemas import RUN_COLUMNS, RUN_VELOCITY_COLUMNS
 from track.detect import DetectorConfig, detect_balls
-from track.errors import NoBallError, TrackError
+from track.errors import NoBallError
 from track.histogram import BallHistogram
 from track.kalman import GaussianState, predict, update
 from track.models import GravityModel, PaperModel, gravity_in_paper_frame
@@ -204,11 +204,7 @@ def detect_video(
 def _intrinsics(config: TrackerConfig, camera: CameraModel | None, image_size):
     focal, principal = config.focal_px, config.principal_px
     if camera is not None:
-        if tuple(image_size) != (camera.width, camera.height):
-            raise TrackError(
-                f"the camera file is for {camera.width}x{camera.height} images but the video is "
-                f"{image_size[0]}x{image_size[1]}"
-            )
+        camera.check_image_size(*image_size)
         k = camera.camera_matrix
         focal = focal or (float(k[0, 0]), float(k[1, 1]))
         principal = principal or (float(k[0, 2]), float(k[1, 2]))
