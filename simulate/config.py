@@ -390,7 +390,14 @@ def load_config(path: str | os.PathLike, base: SceneConfig) -> SceneConfig:
     if named != base.preset:
         raise ConfigError(f"the file is for preset {named!r} but the preset is {base.preset!r} "
                           f"(choose it with --preset)", str(p))
-    return apply_overrides(base, table, str(p))
+    cfg = apply_overrides(base, table, str(p))
+    try:
+        return validate(cfg)
+    except ConfigError as exc:
+        # A value out of range came from this file: say which file.
+        if exc.source is None:
+            raise ConfigError(exc.message, str(p)) from None
+        raise
 
 
 # --- validation ----------------------------------------------------------------------------

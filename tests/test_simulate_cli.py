@@ -243,3 +243,16 @@ def test_small_preset_end_to_end(tmp_path, capsys):
         frames = pd.read_csv(out / f"frames_{name}.csv")
         assert len(frames) == summary["frames"][name]
         np.testing.assert_allclose(read_pts(out / f"{name}.mp4"), frames["t_s"], atol=1e-9)
+
+
+def test_a_value_out_of_range_names_the_config_file_regression(tmp_path, capsys):
+    """Review finding: `overhead.fps must be > 0` did not say which file set it."""
+    from hitme.cli import run as run_cli
+    from simulate.cli import cli as simulate_cli
+
+    bad = tmp_path / "scene.toml"
+    bad.write_text("[overhead]\nfps = 0\n")
+    out = tmp_path / "exp"
+    code = run_cli(simulate_cli, "simulate", ["experiment", "-o", str(out), "--config", str(bad)])
+    err = capsys.readouterr().err
+    assert code == 2 and str(bad) in err and "overhead.fps" in err and not out.exists()
