@@ -15,6 +15,7 @@ from avoid.decisions.optimal import check_theta
 from avoid.plot import figure3
 from avoid.trajectories import ThrowDistribution
 from avoid.trigger import TriggerConfig, should_trigger
+from hitme.ballistics import G_STANDARD
 from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run
 from hitme.fileio import check_figure_path
 
@@ -48,7 +49,7 @@ def _half_sizes(values: tuple[float, ...]) -> tuple[float, ...]:
 @click.option("--baseline-trajectories", type=PositiveInt(1), default=None,
               help="Decide only the first N throws by gradient descent (its time and "
                    "statistics are over those) [default: all].")
-@click.option("--g", "g", type=POSITIVE, default=9.81, show_default=True, help="Gravity, m/s^2.")
+@click.option("--g", "g", type=POSITIVE, default=G_STANDARD, show_default=True, help="Gravity, m/s^2.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write a Figure 3-style picture of the first two throws (png, pdf, svg).")
 @click.option("--force", is_flag=True, help="Overwrite the --plot file if it exists.")
@@ -106,7 +107,7 @@ def compare(trajectories: int, seed: int, theta: float, half_sizes: tuple[float,
               help="Fear factor r: radius of the sphere around the robot, metres.")
 @click.option("--reaction-time", type=POSITIVE, default=0.5, show_default=True,
               help="Reaction time t: look-ahead horizon, seconds.")
-@click.option("--g", "g", type=POSITIVE, default=9.81, show_default=True, help="Gravity, m/s^2.")
+@click.option("--g", "g", type=POSITIVE, default=G_STANDARD, show_default=True, help="Gravity, m/s^2.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output on stdout.")
 def decide(position: tuple[float, float, float], velocity: tuple[float, float, float],
            theta: float, half_size: float, reading: str, measurements: int, fear_radius: float,

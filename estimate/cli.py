@@ -14,6 +14,7 @@ from estimate.errors import SamplesError, SkippedFlightWarning
 from estimate.flights import PlausibilityLimits, load_bounces
 from estimate.formats import FORMATS, write_truth
 from estimate.truth import BoundConfig, TruthConfig, estimate_truth
+from hitme.ballistics import G_STANDARD
 from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run, warn
 from hitme.fileio import check_writable, read_table
 
@@ -48,7 +49,7 @@ def cli() -> None:
 @click.option("--fit-drag", "fit_drag_points", type=click.Path(dir_okay=False), default=None,
               help="Fit k to the points t_s,x_m,y_m,z_m[,sigma_m] of this CSV (frame G, the "
                    "clock of --at).")
-@click.option("--g", "g", type=POSITIVE, default=9.81, show_default=True, help="Gravity, m/s^2.")
+@click.option("--g", "g", type=POSITIVE, default=G_STANDARD, show_default=True, help="Gravity, m/s^2.")
 @click.option("--cell", type=POSITIVE, default=None,
               help="Eq. 12's Δx as the paper's reading resolution L/n, m (default: from sigmas).")
 @click.option("--dtau", type=POSITIVE, default=None,

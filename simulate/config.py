@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hitme.ballistics import G_STANDARD
 from simulate.errors import ConfigError
 
 PRESETS: tuple[str, ...] = ("small", "paper", "hd")
@@ -210,7 +211,7 @@ class SceneConfig:
 
     seed: int = 1
     preset: str = "small"
-    gravity_mps2: float = 9.81
+    gravity_mps2: float = G_STANDARD
     ball: BallConfig = field(default_factory=BallConfig)
     throws: ThrowsConfig = field(default_factory=ThrowsConfig)
     explicit_throws: tuple[ExplicitThrow, ...] = ()

@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from hitme.ballistics import G_STANDARD
 from hitme.camera import CameraModel
 from hitme.schemas import RUN_COLUMNS, RUN_VELOCITY_COLUMNS
 from track.detect import DetectorConfig, detect_balls
@@ -122,7 +123,7 @@ class TrackerConfig:
     smooth: bool = False
     paper_model: PaperModel = PaperModel()
     accel_psd: float = 0.5
-    gravity_mps2: float = 9.81
+    gravity_mps2: float = G_STANDARD
     gate_nis: float | None = field(default=None)
     max_gap_s: float = 0.25
     ray_noise: bool | None = None
