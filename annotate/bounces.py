@@ -45,7 +45,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from annotate.errors import BallNotFoundError
 from hitme.ballistics import G_STANDARD
@@ -491,6 +490,9 @@ def _robust_sigma(x: NDArray[np.float64], floor: float) -> float:
 
 
 def _solve(p0, K, track, camera, cfg, s_uv, s_r, loss, max_nfev=200):
+    # Imported here: the command prefetches scipy.optimize beside the frame pass.
+    from scipy.optimize import least_squares
+
     fit_drag = cfg.fit_drag
     x0 = _free(p0, K, fit_drag)
     ev = x0[: 3 * K].reshape(K, 3)

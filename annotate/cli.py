@@ -11,7 +11,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from hitme.cli import POSITIVE, echo_json, run, warn
+from hitme.cli import POSITIVE, echo_json, main_exit, warn
 from hitme.fileio import check_writable, write_csv_atomic
 
 
@@ -82,9 +82,7 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
                          exposure_s=exposure, fit_drag=not no_drag, audio=audio,
                          ball_cbcr=cbcr)
     result = annotate_bounces(cfg)
-    table = result.bounces
-    if merge:
-        table = merge_with_existing(table, output)
+    table = merge_with_existing(result.bounces, output) if merge else result.columns
     write_csv_atomic(output, table)
     if debug_dir is not None:
         from annotate.debug import write_debug
@@ -96,15 +94,17 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
         echo_json(result.summary)
         return
     rect = result.summary["rectification"]
-    click.echo(f"{len(result.bounces)} bounce(s) in {len(result.fits)} throw(s) -> {output}")
+    bounces = result.summary["bounces"]
+    click.echo(f"{len(bounces)} bounce(s) in {len(result.fits)} throw(s) -> {output}")
     click.echo(f"camera: {rect['method']}, {rect['tags']} tags, residual {rect['rms_px']:.2f} px "
                f"/ {rect['rms_mm']:.2f} mm, leave-one-tag-out "
                f"{rect['leave_one_tag_out_rms_mm'] or float('nan'):.2f} mm")
-    for _, r in result.bounces.iterrows():
-        click.echo(f"  throw {r.throw} bounce {r.bounce}: t = {r.t_s:.4f} s "
-                   f"(± {1e3 * r.sigma_t_s:.1f} ms), x = {r.x_m:.4f} m, y = {r.y_m:.4f} m "
-                   f"(± {1e3 * r.sigma_x_m:.1f}, {1e3 * r.sigma_y_m:.1f} mm)")
+    for r in bounces:
+        click.echo(f"  throw {r['throw']} bounce {r['bounce']}: t = {r['t_s']:.4f} s "
+                   f"(± {1e3 * r['sigma_t_s']:.1f} ms), x = {r['x_m']:.4f} m, "
+                   f"y = {r['y_m']:.4f} m (± {1e3 * r['sigma_x_m']:.1f}, "
+                   f"{1e3 * r['sigma_y_m']:.1f} mm)")
 
 
 def main() -> None:
-    raise SystemExit(run(cli, "annotate"))
+    main_exit(cli, "annotate")

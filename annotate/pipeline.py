@@ -22,9 +22,9 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 from numpy.typing import NDArray
 
 from annotate import ball as ballmod
@@ -37,6 +37,9 @@ from hitme.gridfile import GridSpec, load_grid
 from hitme.schemas import BOUNCES_COLUMNS
 from hitme.tags import detect_tags
 from hitme.video import timing_report
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -81,15 +84,44 @@ class AnnotateConfig:
 
 @dataclass
 class AnnotateResult:
-    """Bounces (a BOUNCES_COLUMNS table), the summary, and what the debug output draws."""
+    """Bounces, the summary, and what the debug output draws.
 
-    bounces: pd.DataFrame
+    Attributes
+    ----------
+    columns : dict of str to ndarray
+        The bounces table column by column: BOUNCES_COLUMNS, the within-bounce correlations
+        and, with audio, the video-only and audio times. :attr:`bounces` is the same table
+        as a DataFrame (the command writes ``columns`` directly and never imports pandas).
+    summary : dict
+    rectification : annotate.homography.Rectification
+    detections : list of annotate.ball.BallObservation
+        Every frame's ball detection; :attr:`observations` as a DataFrame.
+    fits : list of (Track, BounceFit)
+    keyframe_y : ndarray of uint8, optional
+    warnings : list of str
+    """
+
+    columns: dict[str, NDArray]
     summary: dict
     rectification: hmod.Rectification
-    observations: pd.DataFrame
+    detections: list[ballmod.BallObservation]
     fits: list[tuple[bmod.Track, bmod.BounceFit]]
     keyframe_y: NDArray[np.uint8] | None = None
     warnings: list[str] = field(default_factory=list)
+
+    @property
+    def bounces(self) -> pd.DataFrame:
+        """The bounces table (DESIGN.md's ``bounces.csv`` columns first)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns)
+
+    @property
+    def observations(self) -> pd.DataFrame:
+        """One row per frame with a ball detection (the fields of BallObservation)."""
+        import pandas as pd
+
+        return pd.DataFrame([o.__dict__ for o in self.detections])
 
 
 BOUNCE_CORRELATION_COLUMNS = ("corr_tx", "corr_ty", "corr_xy")
@@ -440,11 +472,11 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
             "sigma_centre_px": fit.sigma_px, "sigma_radius_px": fit.sigma_r_px,
             "drag_per_m": fit.drag_per_m, "notes": fit.notes,
         })
-    table = pd.DataFrame(rows, columns=[*BOUNCES_COLUMNS, *BOUNCE_CORRELATION_COLUMNS])
+    table = {c: np.array([r[c] for r in rows]) for c in (*BOUNCES_COLUMNS,
+                                                           *BOUNCE_CORRELATION_COLUMNS)}
     audio_summary = {"used": False}
     if audio_job is not None:
         audio_summary = _refine_with_audio(table, audio_job.result(), cam, cfg, warnings)
-    obs_table = pd.DataFrame([o.__dict__ for o in obs])
     summary = {
         "video": {"path": video, "width": info.width, "height": info.height,
                   "codec": info.codec, "container_fps": info.average_fps},
@@ -460,39 +492,41 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
         "grid_cells": spec.cells,
         "ball_detections": len(obs),
         "throws": throws,
-        "bounces": table.to_dict(orient="records"),
+        "bounces": [dict(zip(table, row, strict=True))
+                    for row in zip(*(c.tolist() for c in table.values()), strict=True)],
         "warnings": warnings,
     }
-    return AnnotateResult(table, summary, rect, obs_table, fits, key_y, warnings)
+    return AnnotateResult(table, summary, rect, obs, fits, key_y, warnings)
 
 
-def _refine_with_audio(table: pd.DataFrame, track, cam: CameraModel, cfg: AnnotateConfig,
-                       warnings: list[str]) -> dict:
-    """Refine ``table``'s times in place by the impact onsets of ``track`` (an
-    :class:`annotate.audio.AudioTrack` or None, see :mod:`annotate.audio`)."""
+def _refine_with_audio(table: dict[str, NDArray], track, cam: CameraModel,
+                       cfg: AnnotateConfig, warnings: list[str]) -> dict:
+    """Refine the times of ``table`` (columns, changed in place) by the impact onsets of
+    ``track`` (an :class:`annotate.audio.AudioTrack` or None, see :mod:`annotate.audio`)."""
     from annotate import audio
 
-    if track is None or len(table) == 0:
+    if track is None or len(table["t_s"]) == 0:
         return {"used": False}
-    contact = np.column_stack([table.x_m, table.y_m, np.zeros(len(table))])
-    ref = audio.refine_times(track, table.t_s.to_numpy(), table.sigma_t_s.to_numpy(), contact,
-                             cam.centre_g(), offset_s=0.0 if cfg.audio == "trust-sync" else None,
-                             groups=table.throw.to_numpy())
+    t_video, sigma_video = table["t_s"], table["sigma_t_s"]
+    contact = np.column_stack([table["x_m"], table["y_m"], np.zeros(len(t_video))])
+    ref = audio.refine_times(track, t_video, sigma_video, contact, cam.centre_g(),
+                             offset_s=0.0 if cfg.audio == "trust-sync" else None,
+                             groups=table["throw"])
     if ref is None:
         warnings.append("the audio track has too few clear impact sounds; times from video only")
         return {"used": False}
-    table["t_video_s"] = table.t_s
-    table["sigma_t_video_s"] = table.sigma_t_s
+    table["t_video_s"] = t_video
+    table["sigma_t_video_s"] = sigma_video
     table["t_audio_s"] = ref.t_audio_s
-    table["audio_minus_video_s"] = ref.t_audio_s - table.t_s.to_numpy()
+    table["audio_minus_video_s"] = ref.t_audio_s - t_video
     table["t_s"] = ref.t_refined_s
     # The refined time is an inverse-variance mix of the video time and an independent audio
     # onset, so its covariance with x, y is the video one times w_v / (w_v + w_a); without the
     # audio-offset term that weight is sigma_refined^2 / sigma_video^2, and the correlation
     # scales by sigma_refined / sigma_video (slightly high where the offset was estimated).
-    shrink = ref.sigma_refined_s / table["sigma_t_video_s"].to_numpy()
+    shrink = ref.sigma_refined_s / sigma_video
     for col in ("corr_tx", "corr_ty"):
-        table[col] = np.clip(table[col].to_numpy() * shrink, -1.0, 1.0)
+        table[col] = np.clip(table[col] * shrink, -1.0, 1.0)
     table["sigma_t_s"] = ref.sigma_refined_s
     return {"used": True, "offset_s": ref.offset_s, "offset_estimated": cfg.audio != "trust-sync",
             "sigma_audio_s": ref.sigma_audio_s,
@@ -506,6 +540,8 @@ def merge_with_existing(new: pd.DataFrame, existing_path: str | os.PathLike,
     A new automatic bounce within ``same_bounce_s`` of a manual one is the same bounce,
     corrected by hand: the manual row wins.
     """
+    import pandas as pd
+
     from hitme.fileio import read_table
 
     p = Path(existing_path)

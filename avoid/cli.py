@@ -16,7 +16,7 @@ from avoid.plot import figure3
 from avoid.trajectories import ThrowDistribution
 from avoid.trigger import TriggerConfig, should_trigger
 from hitme.ballistics import G_STANDARD
-from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run
+from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit
 from hitme.fileio import check_figure_path
 
 
@@ -145,4 +145,4 @@ def decide(position: tuple[float, float, float], velocity: tuple[float, float, f
 
 
 def main() -> None:
-    raise SystemExit(run(cli, "avoid"))
+    main_exit(cli, "avoid")

@@ -15,7 +15,7 @@ from estimate.flights import PlausibilityLimits, load_bounces
 from estimate.formats import FORMATS, write_truth
 from estimate.truth import BoundConfig, TruthConfig, estimate_truth
 from hitme.ballistics import G_STANDARD
-from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run, warn
+from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit, warn
 from hitme.fileio import check_writable, read_table
 
 PROG = "estimate"
@@ -156,4 +156,4 @@ def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, bal
 
 
 def main() -> None:
-    raise SystemExit(run(cli, PROG))
+    main_exit(cli, PROG)

@@ -25,7 +25,7 @@ from grid.design import (
 from grid.render_cli import render
 from grid.validate import Noise, plot_validation, validate_bound
 from hitme.ballistics import G_STANDARD
-from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, dumps_json, echo_json, run, warn
+from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, dumps_json, echo_json, main_exit, warn
 from hitme.fileio import atomic_path, check_figure_path
 
 
@@ -254,4 +254,4 @@ cli.add_command(render)
 
 def main() -> None:
     """Console entry point of ``grid``."""
-    raise SystemExit(run(cli, "grid"))
+    main_exit(cli, "grid")

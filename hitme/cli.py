@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from collections.abc import Iterable, Iterator
 from typing import Any, TypeVar
@@ -71,6 +72,24 @@ def run(group: click.Command, prog: str, argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         return 0
     return int(rv) if isinstance(rv, int) else 0
+
+
+def main_exit(group: click.Command, prog: str) -> None:
+    """A console script's entry point: :func:`run`, flush the output, end the process.
+
+    The process ends with ``os._exit`` once stdout and stderr are flushed and every output
+    file is closed (writes are atomic and complete before a command returns), skipping the
+    interpreter's teardown of pandas, scipy, OpenCV and FFmpeg: about 0.15 s of a short
+    command's run, and nothing of the user's depends on it. An unexpected exception still
+    ends the normal way, with its traceback.
+    """
+    code = run(group, prog)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 def _jsonable(value: Any) -> Any:

@@ -8,15 +8,20 @@ user data"); an existing file is replaced only when the caller says so.
 from __future__ import annotations
 
 import contextlib
+import csv
 import os
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
+from numpy.typing import ArrayLike, NDArray
 
 from hitme.errors import InputError, OverwriteError
+
+if TYPE_CHECKING:  # pandas costs a quarter of a second to import: only the readers load it
+    import pandas as pd
 
 
 def check_writable(path: str | os.PathLike, force: bool = False) -> Path:
@@ -92,10 +97,39 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def write_csv_atomic(path: str | os.PathLike, table: pd.DataFrame, float_format: str = "%.9g") -> None:
-    """Write a table as CSV atomically, without the index."""
+def write_csv_atomic(
+    path: str | os.PathLike,
+    table: pd.DataFrame | Mapping[str, ArrayLike],
+    float_format: str = "%.9g",
+) -> None:
+    """Write a table as CSV atomically, without the index.
+
+    ``table`` is a DataFrame, or a mapping of column name to a 1-D array (a command that
+    needs pandas for nothing else writes its table without importing it). Both give the
+    same text: floats by ``float_format``, NaN as an empty field, integers and strings as
+    they are, quoted only where the CSV needs it.
+    """
+    if not isinstance(table, Mapping):
+        with atomic_path(path) as tmp:
+            table.to_csv(tmp, index=False, float_format=float_format)
+        return
+    names = list(table)
+    columns = [np.asarray(table[n]) for n in names]
+    lengths = {len(c) for c in columns}
+    if len(lengths) > 1:
+        raise ValueError(f"columns of different lengths: {sorted(lengths)}")
+
+    def cells(col: NDArray) -> list[str]:
+        if col.dtype.kind == "f":
+            return ["" if np.isnan(v) else float_format % v for v in col.tolist()]
+        return [str(v) for v in col.tolist()]
+
+    text = [cells(c) for c in columns]
     with atomic_path(path) as tmp:
-        table.to_csv(tmp, index=False, float_format=float_format)
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh, lineterminator="\n")
+            writer.writerow(names)
+            writer.writerows(zip(*text, strict=True))
 
 
 def read_table(
@@ -129,6 +163,8 @@ def read_table(
         raise InputError("is a folder, not a CSV file", str(p))
     if not p.is_file():
         raise InputError("no such file", str(p))
+    import pandas as pd
+
     try:
         table = pd.read_csv(p, comment="#", skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:

@@ -355,63 +355,87 @@ def refine_corners(
 
     Parameters
     ----------
-    gray : ndarray of uint8, shape (H, W)
-    corners_px : array_like, shape (4, 2)
-        A detector's corners, DESIGN.md order (TL, TR, BR, BL: clockwise on screen).
+    gray : ndarray of uint8 or float32, shape (H, W)
+    corners_px : array_like, shape (4, 2) or (N, 4, 2)
+        A detector's corners, DESIGN.md order (TL, TR, BR, BL: clockwise on screen); several
+        tags of one image are refined together (one image sampling for all their sides).
     family : str
 
     Returns
     -------
-    ndarray, shape (4, 2)
-        Refined corners; the input unchanged where the fit is degenerate or moves a corner
-        by more than half a bit.
+    ndarray, the shape of ``corners_px``
+        Refined corners; a tag's input unchanged where its fit is degenerate or moves a
+        corner by more than half a bit.
     """
-    img = np.asarray(gray, dtype=np.float32)
     start = np.asarray(corners_px, dtype=np.float64)
-    if start.shape != (4, 2):
-        raise ValueError(f"corners_px must have shape (4, 2), got {start.shape}")
-    bit = np.linalg.norm(np.roll(start, -1, 0) - start, axis=1).mean() / get_family(
+    single = start.shape == (4, 2)
+    if single:
+        start = start[None]
+    if start.ndim != 3 or start.shape[1:] != (4, 2):
+        raise ValueError(f"corners_px must have shape (4, 2) or (N, 4, 2), got {start.shape}")
+    if len(start) == 0:
+        return start.copy()
+    img = np.asarray(gray, dtype=np.float32)
+    n_tags = len(start)
+    bit = np.linalg.norm(np.roll(start, -1, 1) - start, axis=2).mean(axis=1) / get_family(
         family).border_bits
-    r = float(np.clip(0.45 * bit, 1.5, 4.0))
-    s = np.arange(-r, r + 1e-9, 0.25)
-    mids = (s[:-1] + s[1:]) / 2
+    # Profiles across each edge: +-r in steps of 0.25 px, r from the tag's own bit size.
+    # Tags differ in r, so every profile has the longest one's steps, the extra ones masked.
+    r = np.clip(0.45 * bit, 1.5, 4.0)
+    n_steps = np.floor(2 * r / 0.25 + 1e-9).astype(int) + 1
+    k_steps = np.arange(n_steps.max())
+    s = -r[:, None] + 0.25 * k_steps[None, :]                          # (N, S)
+    step_ok = k_steps[None, :] < n_steps[:, None]
+    mids = s[:, :-1] + 0.125
+    diff_ok = step_ok[:, 1:]
     c = start.copy()
+    good = np.ones(n_tags, bool)
     for _ in range(iterations):
-        lines = []
-        for i in range(4):
-            a, b = c[i], c[(i + 1) % 4]
-            length = float(np.linalg.norm(b - a))
-            if length < 4:
-                return start
-            d = (b - a) / length
-            n = np.array([d[1], -d[0]])  # outward: clockwise corners, y down
-            t = np.linspace(0.12, 0.88, int(np.clip(length / 1.5, 8, 64))) * length
-            base = a + t[:, None] * d
-            pts = (base[:, None, :] + s[None, :, None] * n).astype(np.float32)
-            profile = cv2.remap(img, pts[..., 0], pts[..., 1], cv2.INTER_LINEAR,
-                                borderMode=cv2.BORDER_REPLICATE)
-            g = np.clip(np.diff(profile, axis=1), 0, None)  # dark inside to bright outside
-            weight = g.sum(axis=1)
-            ok = weight > 1e-3
-            if ok.sum() < 4:
-                return start
-            offset = (g[ok] * mids).sum(axis=1) / weight[ok]
-            p = base[ok] + offset[:, None] * n
-            mean = p.mean(axis=0)
-            direction = np.linalg.svd(p - mean)[2][0]
-            normal = np.array([-direction[1], direction[0]])
-            lines.append((normal, float(normal @ mean)))
-        new = np.empty_like(c)
-        for i in range(4):
-            (n1, d1), (n2, d2) = lines[i - 1], lines[i]
-            m = np.stack([n1, n2])
-            if abs(np.linalg.det(m)) < 1e-6:
-                return start
-            new[i] = np.linalg.solve(m, [d1, d2])
-        c = new
-    if np.linalg.norm(c - start, axis=1).max() > max(0.5 * bit, 1.0):
-        return start
-    return c
+        a, b = c, np.roll(c, -1, axis=1)                              # (N, 4, 2) side ends
+        length = np.linalg.norm(b - a, axis=2)
+        good &= (length >= 4).all(axis=1)
+        d = (b - a) / np.maximum(length, 1e-9)[..., None]
+        n = np.stack([d[..., 1], -d[..., 0]], axis=-1)                 # outward (y down)
+        n_samples = np.clip(length / 1.5, 8, 64).astype(int)          # per side, as linspace
+        k = np.arange(64)
+        frac = 0.12 + 0.76 * k / np.maximum(n_samples[..., None] - 1, 1)
+        sample_ok = k < n_samples[..., None]                            # (N, 4, T)
+        base = a[:, :, None, :] + (frac * length[..., None])[..., None] * d[:, :, None, :]
+        pts = (base[:, :, :, None, :]
+               + s[:, None, None, :, None] * n[:, :, None, None, :]).astype(np.float32)
+        flat = pts.reshape(-1, pts.shape[-2], 2)
+        profile = cv2.remap(img, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REPLICATE).reshape(pts.shape[:-1])
+        g = np.clip(np.diff(profile, axis=-1), 0, None)                # dark inside, bright out
+        g *= diff_ok[:, None, None, :]
+        weight = g.sum(axis=-1)
+        ok = (weight > 1e-3) & sample_ok
+        good &= (ok.sum(axis=2) >= 4).all(axis=1)
+        offset = (g * mids[:, None, None, :]).sum(axis=-1) / np.where(ok, weight, 1.0)
+        p = base + offset[..., None] * n[:, :, None, :]
+        # Total least squares per side: the principal axis of the edge points.
+        w = ok.astype(np.float64)
+        cnt = np.maximum(w.sum(axis=2), 1.0)
+        mean = (w[..., None] * p).sum(axis=2) / cnt[..., None]
+        q = (p - mean[:, :, None, :]) * w[..., None]
+        sxx = (q[..., 0] ** 2).sum(axis=2)
+        syy = (q[..., 1] ** 2).sum(axis=2)
+        sxy = (q[..., 0] * q[..., 1]).sum(axis=2)
+        theta = 0.5 * np.arctan2(2 * sxy, sxx - syy)
+        normal = np.stack([-np.sin(theta), np.cos(theta)], axis=-1)    # (N, 4, 2)
+        dist = (normal * mean).sum(axis=-1)
+        # Corner i is where side i-1 meets side i (Cramer's rule).
+        n1, d1 = np.roll(normal, 1, axis=1), np.roll(dist, 1, axis=1)
+        det = n1[..., 0] * normal[..., 1] - n1[..., 1] * normal[..., 0]
+        good &= (np.abs(det) >= 1e-6).all(axis=1)
+        det = np.where(np.abs(det) < 1e-6, 1.0, det)
+        c = np.stack([(d1 * normal[..., 1] - n1[..., 1] * dist) / det,
+                      (n1[..., 0] * dist - d1 * normal[..., 0]) / det], axis=-1)
+        c = np.where(good[:, None, None], c, start)
+    moved = np.linalg.norm(c - start, axis=2).max(axis=1)
+    good &= moved <= np.maximum(0.5 * bit, 1.0)
+    out = np.where(good[:, None, None], c, start)
+    return out[0] if single else out
 
 
 def detect_tags(
@@ -510,7 +534,7 @@ def detect_tags(
         keep &= np.isin(found.ids, np.asarray(expected_ids, dtype=np.int64))
     found = found.select(keep)
     if corner_refine == "lines" and len(found):
-        refined = np.array([refine_corners(img, c, family) for c in found.corners_px])
+        refined = refine_corners(img, found.corners_px, family)
         found = TagDetections(found.ids, refined, found.decision_margin, found.hamming)
     h, w = img.shape
     c = found.corners_px

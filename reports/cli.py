@@ -9,7 +9,7 @@ import click
 import hitme
 from hitme.ballistics import G_STANDARD
 from hitme.camera import load_camera
-from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, run, warn
+from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit, warn
 from reports.compare import CompareConfig, OutputRequest, compare, render_outputs, write_outputs
 from reports.errors import ReportError
 from reports.geometry import parse_pose
@@ -127,7 +127,7 @@ def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, est
 
 
 def main() -> None:
-    raise SystemExit(run(cli, PROG))
+    main_exit(cli, PROG)
 
 
 __all__ = ["cli", "main"]

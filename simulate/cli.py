@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from hitme.cli import PositiveInt, echo_json, progress, run
+from hitme.cli import PositiveInt, echo_json, main_exit, progress
 from simulate.config import PRESETS, load_config, preset
 
 
@@ -62,4 +62,4 @@ def experiment(outdir: Path, seed: int | None, throws: int | None, preset_name: 
 
 
 def main() -> None:
-    raise SystemExit(run(cli, "simulate"))
+    main_exit(cli, "simulate")

@@ -13,7 +13,7 @@ import click
 import cv2
 import numpy as np
 
-from hitme.cli import FINITE, POSITIVE, PositiveInt, echo_json, run, warn
+from hitme.cli import FINITE, POSITIVE, PositiveInt, echo_json, main_exit, warn
 from hitme.fileio import check_writable, write_csv_atomic, write_text_atomic
 from track.errors import CalibrationError, TrackError
 from track.pinhole import PositionModel
@@ -394,5 +394,5 @@ def run_cmd(video, output, camera_file, histogram, diameter_m, position_model, f
 
 
 def main() -> None:
-    raise SystemExit(run(cli, "track"))
+    main_exit(cli, "track")
 
