@@ -34,6 +34,9 @@ def cli() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option("--debug", "debug_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Write overlay PNGs and the per-frame detections here.")
+@click.option("--save-camera", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write the camera the bounces were measured with (intrinsics and "
+              "pose; for annotate review --camera).")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--merge", is_flag=True, help="Merge into an existing output file: keep its "
               "source=manual rows, replace its automatic ones.")
@@ -49,8 +52,9 @@ def cli() -> None:
 @click.option("--audio", type=click.Choice(["estimate-offset", "trust-sync", "off"]),
               default="estimate-offset", show_default=True,
               help="Refine bounce times by the impact sounds of the video's audio track, if any.")
-def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, debug_dir, force,
-                merge, exposure, keyframe_every, max_drift, no_drag, ball_colour, audio) -> None:
+def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, debug_dir,
+                save_camera, force, merge, exposure, keyframe_every, max_drift, no_drag,
+                ball_colour, audio) -> None:
     """Find every bounce of the ball in VIDEO: time, floor point and their error bars.
 
     \b
@@ -75,6 +79,10 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
     if force and merge:
         raise click.UsageError("--force and --merge exclude each other")
     check_writable(output, force=force or merge)
+    if save_camera is not None:
+        check_writable(save_camera, force=force)
+        if Path(save_camera).resolve() == Path(output).resolve():
+            raise click.UsageError("--save-camera and -o name the same file")
     if debug_dir is not None and debug_dir.exists() and any(debug_dir.iterdir()) and not force:
         raise click.UsageError(f"--debug folder {debug_dir} is not empty (pass --force)")
     cfg = AnnotateConfig(video=video, grid=grid_path, camera=camera_path, diameter_m=ball_diameter,
@@ -84,6 +92,10 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
     result = annotate_bounces(cfg)
     table = merge_with_existing(result.bounces, output) if merge else result.columns
     write_csv_atomic(output, table)
+    if save_camera is not None:
+        from hitme.camera import save_camera as write_camera
+
+        write_camera(save_camera, result.rectification.camera)
     if debug_dir is not None:
         from annotate.debug import write_debug
 
@@ -104,6 +116,164 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
                    f"(± {1e3 * r['sigma_t_s']:.1f} ms), x = {r['x_m']:.4f} m, "
                    f"y = {r['y_m']:.4f} m (± {1e3 * r['sigma_x_m']:.1f}, "
                    f"{1e3 * r['sigma_y_m']:.1f} mm)")
+
+
+@cli.command("review")
+@click.argument("bounces_path", metavar="BOUNCES", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--video", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="The overhead video the bounces were measured in (for the views, and the "
+              "frame of a corrected time).")
+@click.option("--grid", "grid_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="grid.json of the floor in the video.")
+@click.option("--camera", "camera_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Camera file with the intrinsics (best: the one annotate "
+              "bounces --save-camera wrote).")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Reviewed bounces.csv to write.")
+@click.option("--sheet", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write a review sheet (PDF, one page per bounce) instead of opening a "
+              "window.")
+@click.option("--decisions", "decisions_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Apply a decisions CSV (throw,bounce,action,t_s,x_m,y_m) "
+              "instead of opening a window.")
+@click.option("--save-decisions", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write the window's decisions as a decisions CSV.")
+@click.option("--only-flagged", is_flag=True,
+              help="Review only the flagged bounces (low confidence or large error bars).")
+@click.option("--ball-diameter", type=POSITIVE, default=0.17, show_default=True,
+              help="Ball diameter D, m.")
+@click.option("--click-sigma", type=POSITIVE, default=0.005, show_default=True,
+              help="Error bar of a floor point placed by a person, m (per axis).")
+@click.option("--force", is_flag=True, help="Replace existing output files.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decisions_path,
+               save_decisions, only_flagged, ball_diameter, click_sigma, force,
+               as_json) -> None:
+    """Review the bounces of BOUNCES by eye: keep, reject, move or add them.
+
+    The second, semi-automatic half of the annotation. Three ways: a window (the default;
+    needs a display), a PDF review sheet (--sheet), or a decisions CSV applied to the table
+    (--decisions). Changed and added bounces become source=manual, which annotate bounces
+    --merge keeps.
+
+    \b
+    Examples:
+      annotate review bounces.csv --video overhead.mp4 --grid grid.json -o reviewed.csv
+      annotate review bounces.csv --video overhead.mp4 --grid grid.json --sheet review.pdf
+      annotate review bounces.csv --decisions decisions.csv -o reviewed.csv
+    """
+    from annotate import review
+    from hitme.fileio import read_table
+    from hitme.schemas import BOUNCE_SOURCES, BOUNCES_COLUMNS
+
+    if sheet is not None and decisions_path is not None:
+        raise click.UsageError("--sheet and --decisions exclude each other")
+    needs_video = decisions_path is None
+    if needs_video and (video is None or grid_path is None):
+        raise click.UsageError("the window and --sheet need --video and --grid")
+    if sheet is None and output is None:
+        raise click.UsageError("missing -o (the reviewed bounces.csv)")
+    if sheet is not None and sheet.suffix.lower() != ".pdf":
+        raise click.BadParameter(f"{sheet} must end in .pdf", param_hint="--sheet")
+    outputs = [p for p in (output, sheet, save_decisions) if p is not None]
+    if len({p.resolve() for p in outputs} | {bounces_path.resolve()}) != len(outputs) + 1:
+        raise click.UsageError("the output files must differ from each other and from BOUNCES")
+    for p in outputs:
+        check_writable(p, force=force)
+    if sheet is None and decisions_path is None:
+        _check_display()
+    table = read_table(bounces_path, BOUNCES_COLUMNS,
+                       numeric=["throw", "bounce", "t_s", "x_m", "y_m", "sigma_t_s",
+                                "sigma_x_m", "sigma_y_m", "frame", "confidence"])
+    bad = ~table["source"].isin(BOUNCE_SOURCES)
+    if bad.any():
+        from annotate.errors import AnnotateError
+
+        raise AnnotateError(f"column source has {table['source'][bad].iloc[0]!r}; expected "
+                            "auto or manual", str(bounces_path))
+
+    frame_times = None
+    data = None
+    if decisions_path is not None and video is not None:
+        # Applying decisions needs only the video's clock (the frame of a corrected time).
+        from annotate.errors import VideoError
+        from hitme.video import decoded_frames
+
+        frame_times = np.array([t for _, t, _ in decoded_frames(video, error=VideoError)])
+    elif needs_video:
+        from annotate.review_ui import collect_panels
+        from hitme.camera import load_camera
+        from hitme.gridfile import load_grid
+
+        spec = load_grid(grid_path)
+        camera_in = load_camera(camera_path) if camera_path is not None else None
+        order = review.review_order(table, only_flagged=only_flagged)
+        data = collect_panels(video, table, order, spec, camera_in, ball_diameter)
+        frame_times = data.frame_times_s
+        for w in data.warnings:
+            warn("annotate", w)
+
+    if sheet is not None:
+        from annotate.review_ui import write_sheet
+
+        write_sheet(sheet, data)
+        summary = {"sheet": str(sheet), "bounces": len(table),
+                   "reviewed": len(data.panels), "flagged": int(review.flagged(table).sum())}
+        if as_json:
+            echo_json(summary)
+        else:
+            click.echo(f"review sheet of {len(data.panels)} bounce(s) "
+                       f"({summary['flagged']} flagged) -> {sheet}")
+        if output is None:
+            return
+
+    if decisions_path is not None:
+        decisions = review.read_decisions(decisions_path)
+        source = str(decisions_path)
+    elif sheet is None:
+        decisions = _interactive_review(data)
+        if decisions is None:
+            warn("annotate", "review closed without writing (press w to write)")
+            return
+        source = "the review"
+        if save_decisions is not None:
+            write_csv_atomic(save_decisions, review.decisions_table(decisions))
+    else:
+        decisions, source = [], "the review"
+    reviewed = review.apply_decisions(
+        table, decisions, frame_times_s=frame_times, click_sigma_m=click_sigma, source=source)
+    write_csv_atomic(output, reviewed)
+    counts = {a: sum(d.action == a for d in decisions) for a in ("reject", "move", "add")}
+    summary = {"bounces_in": len(table), "bounces_out": len(reviewed), **counts,
+               "manual": int((reviewed["source"] == "manual").sum()), "output": str(output)}
+    if as_json:
+        echo_json(summary)
+    else:
+        click.echo(f"{len(reviewed)} bounce(s) -> {output} ({counts['reject']} rejected, "
+                   f"{counts['move']} moved, {counts['add']} added)")
+
+
+def _check_display() -> None:
+    """Refuse the window before any work when matplotlib has no interactive backend."""
+    import matplotlib
+
+    backend = matplotlib.get_backend().lower()
+    if backend in {"agg", "pdf", "ps", "svg", "cairo", "template"} or backend.startswith(
+            "module://matplotlib_inline"):
+        raise click.UsageError(f"no interactive display (matplotlib backend {backend}): write "
+                               "a review sheet with --sheet and apply corrections with "
+                               "--decisions")
+
+
+def _interactive_review(data):
+    """Run the review window; the decisions, or None when closed without writing."""
+    import matplotlib.pyplot as plt
+
+    from annotate.review_ui import ReviewSession
+
+    session = ReviewSession(data)
+    plt.show()
+    return session.decision_list() if session.finished == "write" else None
 
 
 def main() -> None:

@@ -304,12 +304,22 @@ def _measure_drift(monitor_job, t_s: float, y: NDArray[np.uint8]) -> float:
 
 def _rectify(tag_job, spec: GridSpec, camera_in: CameraModel | None, info, video: str):
     """(matched corners, Rectification) from the first keyframe's tags."""
-    tags = _found_tags(tag_job, video)
+    return rectify_tags(_found_tags(tag_job, video), spec, camera_in, info.width, info.height,
+                        video)
+
+
+def rectify_tags(tags, spec: GridSpec, camera_in: CameraModel | None, width: int, height: int,
+                 video: str, leave_one_out: bool = True):
+    """(matched corners, Rectification) from one frame's detected tags.
+
+    With ``camera_in`` (intrinsics known) the pose is solved by PnP; without, the intrinsics
+    are calibrated from the tag corners (see :mod:`annotate.homography`).
+    """
     grid_ids, grid_corners = spec.tag_corners_m()
     matched = hmod.match_corners(tags.ids, tags.corners_px, grid_ids, grid_corners, video)
     if camera_in is not None:
-        return matched, hmod.rectify_with_camera(matched, camera_in, video)
-    return matched, hmod.rectify_without_camera(matched, info.width, info.height, video)
+        return matched, hmod.rectify_with_camera(matched, camera_in, video, leave_one_out)
+    return matched, hmod.rectify_without_camera(matched, width, height, video, leave_one_out)
 
 
 def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:

@@ -10,17 +10,25 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
   time error also before the audio refinement (the hd preset has impact sounds);
 - the fraction of errors within 2 sigma of the reported sigmas, per component;
 - speed: the whole command (a subprocess, as a user runs it) against merely decoding the
-  same file with PyAV to numpy (a subprocess too), measured side by side; the ratio of the
-  two is printed per seed and as a median.
+  same file with PyAV to numpy (a subprocess too), measured side by side, alternating,
+  ``--repeats`` times each; per seed the ratio of the medians, then the median over seeds.
+  The project's modules are byte-compiled first, as an installed copy is (this machine sets
+  PYTHONDONTWRITEBYTECODE, which would otherwise make every run compile them again);
+- ``--long``: the same on one longer session (20 throws, about 45 s), where the fixed costs
+  (Python's imports of scipy.optimize and the rest) weigh less;
+- ``--breakdown``: where the command's time goes (imports, frame pass, fits), in-process.
 
 Usage::
 
     .venv/bin/python benchmarks/bench_annotate.py --seeds 1-10 [--dir /tmp/hitme-bench-annotate]
+    .venv/bin/python benchmarks/bench_annotate.py --seeds 1-3 --long --breakdown
 """
 
 from __future__ import annotations
 
 import argparse
+import compileall
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -62,12 +70,13 @@ def match(bounces: pd.DataFrame, truth: pd.DataFrame, tol_s: float = 0.05):
             len(tt) - len(used), spurious)
 
 
-def ensure_seed(root: Path, seed: int) -> Path:
-    d = root / f"hd{seed}"
+def ensure_seed(root: Path, seed: int, throws: int | None = None) -> Path:
+    d = root / (f"hd{seed}" if throws is None else f"hd{seed}-{throws}throws")
     if not (d / "truth_bounces.csv").exists():
         print(f"generating seed {seed} into {d} ...", file=sys.stderr, flush=True)
+        extra = [] if throws is None else ["--throws", str(throws)]
         subprocess.run([str(BIN / "simulate"), "experiment", "--preset", "hd", "--seed",
-                        str(seed), "-o", str(d), "--force"], check=True,
+                        str(seed), "-o", str(d), "--force", *extra], check=True,
                        stdout=subprocess.DEVNULL)
     return d
 
@@ -76,6 +85,60 @@ def timed(cmd: list[str]) -> float:
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return time.perf_counter() - t0
+
+
+def speed(d: Path, repeats: int) -> dict:
+    """Median wall time of decoding ``d``'s video and of annotating it, alternating."""
+    video = str(d / "overhead.mp4")
+    decode = [sys.executable, "-c",
+              "import sys; from hitme.video import decode_only; decode_only(sys.argv[1])", video]
+    dec, cmd = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        command = [str(BIN / "annotate"), "bounces", video, "--grid", str(d / "grid.json"),
+                   "--camera", str(d / "overhead_camera.yaml"), "-o", f"{tmp}/b.csv", "--force"]
+        for _ in range(repeats):
+            dec.append(timed(decode))
+            cmd.append(timed(command))
+    t_dec, t_cmd = statistics.median(dec), statistics.median(cmd)
+    return {"decode_s": t_dec, "command_s": t_cmd, "ratio": t_cmd / t_dec}
+
+
+def breakdown(d: Path) -> str:
+    """Where one in-process run of the command's library call spends its time."""
+    code = r"""
+import sys, time
+t0 = time.perf_counter()
+import annotate.pipeline as p
+from annotate import bounces as b
+from hitme.video import decode_only
+marks = {"imports (without scipy.optimize)": time.perf_counter() - t0}
+read, fit = p.read_frames, b.fit_throw
+state = {"fit_s": 0.0, "scipy": None}
+def frames(path):
+    t = time.perf_counter()
+    yield from read(path)
+    marks["frame pass (decode, ball, tags beside)"] = time.perf_counter() - t
+def fit_throw(*a, **k):
+    if state["scipy"] is None:
+        t = time.perf_counter(); import scipy.optimize; state["scipy"] = time.perf_counter() - t
+    t = time.perf_counter(); out = fit(*a, **k); state["fit_s"] += time.perf_counter() - t
+    return out
+p.read_frames, b.fit_throw = frames, fit_throw
+d = sys.argv[1]
+t = time.perf_counter()
+p.annotate_bounces(p.AnnotateConfig(video=d + "/overhead.mp4", grid=d + "/grid.json",
+                                    camera=d + "/overhead_camera.yaml"))
+total = time.perf_counter() - t
+marks["import scipy.optimize"] = state["scipy"]
+marks["bounce fits"] = state["fit_s"]
+marks["rest"] = total - sum(v for k, v in marks.items() if not k.startswith("imports"))
+t = time.perf_counter(); decode_only(d + "/overhead.mp4")
+marks["(decode alone, same process)"] = time.perf_counter() - t
+print("; ".join(f"{k} {v:.3f} s" for k, v in marks.items()))
+"""
+    out = subprocess.run([sys.executable, "-c", code, str(d)], check=True,
+                         capture_output=True, text=True)
+    return out.stdout.strip()
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -91,7 +154,16 @@ def main() -> None:
     ap.add_argument("--seeds", default="1-10")
     ap.add_argument("--dir", default=str(Path(tempfile.gettempdir()) / "hitme-bench-annotate"))
     ap.add_argument("--no-timing", action="store_true", help="accuracy only")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="timed runs of each side per seed (alternating; medians)")
+    ap.add_argument("--long", action="store_true",
+                    help="also time one 20-throw session (seed 21)")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="print where the command's time goes on the first seed")
     args = ap.parse_args()
+    here = Path(__file__).resolve().parents[1]
+    for pkg in ("hitme", "annotate"):
+        compileall.compile_dir(here / pkg, quiet=1)
     root = Path(args.dir)
     root.mkdir(parents=True, exist_ok=True)
     seeds = parse_seeds(args.seeds)
@@ -118,15 +190,7 @@ def main() -> None:
                 "within_2sigma": float(np.mean(np.abs(z) < 2)),
             }
             if with_cam and not args.no_timing:
-                video = str(d / "overhead.mp4")
-                t_dec = timed([sys.executable, "-c",
-                               "import sys; from hitme.video import decode_only; "
-                               "decode_only(sys.argv[1])", video])
-                with tempfile.TemporaryDirectory() as tmp:
-                    t_cmd = timed([str(BIN / "annotate"), "bounces", video, "--grid",
-                                   str(d / "grid.json"), "--camera",
-                                   str(d / "overhead_camera.yaml"), "-o", f"{tmp}/b.csv"])
-                row |= {"decode_s": t_dec, "command_s": t_cmd, "ratio": t_cmd / t_dec}
+                row |= speed(d, args.repeats)
             rows.append(row)
             print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in row.items()), flush=True)
@@ -155,6 +219,21 @@ def main() -> None:
         print(f"speed: command {t.command_s.median():.2f} s vs decode only {t.decode_s.median():.2f} s "
               f"(medians); ratio median {t.ratio.median():.2f}, range {t.ratio.min():.2f}-"
               f"{t.ratio.max():.2f}")
+    if args.long and not args.no_timing:
+        d = ensure_seed(root, 21, throws=20)
+        res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
+                                              camera=d / "overhead_camera.yaml"))
+        truth = pd.read_csv(d / "truth_bounces.csv")
+        e, _, _, missed, spurious = match(res.bounces, truth)
+        sp = speed(d, args.repeats)
+        dur = float(res.summary["timing"]["duration_s"])
+        print(f"long session (seed 21, 20 throws, {dur:.0f} s, {len(truth)} bounces; missed "
+              f"{missed}, spurious {spurious}, floor RMS "
+              f"{1e3 * np.sqrt(np.mean(e[:, 1]**2 + e[:, 2]**2)):.2f} mm): command "
+              f"{sp['command_s']:.2f} s vs decode only {sp['decode_s']:.2f} s, ratio "
+              f"{sp['ratio']:.2f}")
+    if args.breakdown and not args.no_timing:
+        print("where the time goes (seed", seeds[0], "):", breakdown(ensure_seed(root, seeds[0])))
 
 
 if __name__ == "__main__":

@@ -16,7 +16,13 @@ from hitme.ballistics import flight_position, flight_velocity, launch_velocity
 from hitme.camera import CameraModel, RobotPose, cv_to_paper, load_camera, paper_to_cv, save_camera
 from hitme.cli import run
 from hitme.errors import InputError, OverwriteError
-from hitme.fileio import atomic_path, check_writable, read_table, write_text_atomic
+from hitme.fileio import (
+    atomic_path,
+    check_writable,
+    read_table,
+    write_csv_atomic,
+    write_text_atomic,
+)
 
 finite = st.floats(-5, 5, allow_nan=False)
 
@@ -161,6 +167,54 @@ def test_cli_edge_turns_library_errors_into_one_line(capsys):
     assert run(boom, "tool", []) == 2
     out, err = capsys.readouterr()
     assert out == "" and err == "tool: error: run.csv: has no rows\n"
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    floats=st.lists(st.floats(allow_infinity=False, width=64), min_size=1, max_size=6),
+    text=st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=6),
+)
+def test_csv_from_columns_is_the_same_text_as_pandas(tmp_path_factory, floats, text):
+    # The annotate command writes bounces.csv from plain columns (no pandas import); the file
+    # must not depend on which path wrote it.
+    n = len(floats)
+    cols = {"throw": np.arange(n), "t_s": np.array(floats), "source": np.array([text] * n),
+            "ok": np.arange(n) % 2 == 0}
+    d = tmp_path_factory.mktemp("csv")
+    write_csv_atomic(d / "a.csv", cols)
+    write_csv_atomic(d / "b.csv", pd.DataFrame(cols))
+    assert (d / "a.csv").read_bytes() == (d / "b.csv").read_bytes()
+
+
+def test_csv_from_columns_refuses_ragged_columns(tmp_path):
+    with pytest.raises(ValueError, match="different lengths"):
+        write_csv_atomic(tmp_path / "a.csv", {"a": np.zeros(2), "b": np.zeros(3)})
+    assert not (tmp_path / "a.csv").exists()
+
+
+def test_console_script_exit_flushes_output_and_keeps_the_code(tmp_path):
+    # main_exit ends the process without the interpreter's teardown: the exit code and every
+    # byte already printed must survive it (a pipe, so stdout is block-buffered).
+    import subprocess
+    import sys
+
+    code = (
+        "import click\n"
+        "from hitme.cli import main_exit\n"
+        "from hitme.errors import InputError\n"
+        "@click.command()\n"
+        "@click.argument('n', type=int)\n"
+        "def cli(n):\n"
+        "    click.echo('x' * n)\n"
+        "    if n > 5000:\n"
+        "        raise InputError('is too long', 'in.csv')\n"
+        "main_exit(cli, 'tool')\n"
+    )
+    ok = subprocess.run([sys.executable, "-c", code, "3000"], capture_output=True, text=True)
+    assert ok.returncode == 0 and ok.stdout == "x" * 3000 + "\n" and ok.stderr == ""
+    bad = subprocess.run([sys.executable, "-c", code, "9000"], capture_output=True, text=True)
+    assert bad.returncode == 2 and len(bad.stdout) == 9001
+    assert bad.stderr == "tool: error: in.csv: is too long\n"
 
 
 def test_folders_are_refused_as_files(tmp_path):

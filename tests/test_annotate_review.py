@@ -1,0 +1,402 @@
+"""The review of bounces by a person: decisions, the rectified views, the window, the sheet, the CLI."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from matplotlib.backend_bases import KeyEvent, MouseEvent  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from annotate import review  # noqa: E402
+from annotate.cli import cli  # noqa: E402
+from annotate.errors import AnnotateError  # noqa: E402
+from annotate.floorview import FloorView, view_bgr  # noqa: E402
+from annotate.review import Decision, apply_decisions  # noqa: E402
+from annotate.review_ui import ReviewSession, collect_panels, write_sheet  # noqa: E402
+from hitme.camera import CameraModel, load_camera  # noqa: E402
+from hitme.cli import run  # noqa: E402
+from hitme.gridfile import load_grid  # noqa: E402
+from hitme.schemas import BOUNCES_COLUMNS  # noqa: E402
+
+SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
+needs_sample = pytest.mark.skipif(not (SAMPLE / "overhead.mp4").exists(), reason="no data/sample")
+
+
+def _table(n_throws: int = 2, per_throw: int = 3) -> pd.DataFrame:
+    rows = []
+    for th in range(1, n_throws + 1):
+        for b in range(1, per_throw + 1):
+            rows.append({"throw": th, "bounce": b, "t_s": 3.0 * th + 0.6 * b, "x_m": 0.5 * b,
+                         "y_m": 0.3 * th, "sigma_t_s": 0.001, "sigma_x_m": 0.002,
+                         "sigma_y_m": 0.003, "frame": int(30 * (3.0 * th + 0.6 * b)),
+                         "confidence": 1.0, "source": "auto", "corr_tx": 0.2, "corr_ty": -0.1,
+                         "corr_xy": 0.05})
+    return pd.DataFrame(rows)
+
+
+# --- decisions ------------------------------------------------------------------------------
+
+def test_reject_move_add_and_renumbering():
+    t = _table()
+    frames = np.arange(0, 10, 1 / 30)
+    out = apply_decisions(t, [
+        Decision(1, 2, "reject"),
+        Decision(2, 1, "move", x_m=1.25, y_m=0.61),
+        Decision(2, 3, "move", t_s=8.0),
+        Decision(1, 0 or None, "add", t_s=3.1, x_m=0.1, y_m=0.2),
+    ], frame_times_s=frames, click_sigma_m=0.004)
+    assert list(out.columns[: len(BOUNCES_COLUMNS)]) == list(BOUNCES_COLUMNS)
+    assert len(out) == 6
+    # Throw 1: the added bounce comes first (t 3.1), the rejected one is gone, renumbered.
+    t1 = out[out.throw == 1]
+    assert t1.bounce.tolist() == [1, 2, 3]
+    assert t1.t_s.tolist() == pytest.approx([3.1, 3.6, 4.8])
+    added = t1.iloc[0]
+    assert added.source == "manual" and added.frame == 93
+    assert added.sigma_x_m == added.sigma_y_m == 0.004
+    assert added.sigma_t_s == pytest.approx((1 / 30) / math.sqrt(12))
+    assert added.corr_tx == 0.0 and added.confidence == 1.0
+    # A moved point keeps its time and its time's error bar; the moved time gets the frame's.
+    moved = out[(out.throw == 2) & (out.x_m == 1.25)].iloc[0]
+    assert moved.source == "manual" and moved.y_m == 0.61 and moved.t_s == pytest.approx(6.6)
+    assert moved.sigma_t_s == 0.001 and moved.sigma_x_m == 0.004
+    assert moved.corr_tx == moved.corr_ty == moved.corr_xy == 0.0
+    retimed = out[(out.throw == 2) & (out.t_s == 8.0)].iloc[0]
+    assert retimed.frame == 240 and retimed.x_m == 1.5 and retimed.sigma_x_m == 0.002
+    assert retimed.sigma_t_s == pytest.approx((1 / 30) / math.sqrt(12))
+    # Untouched rows are untouched.
+    same = out[(out.throw == 1) & (out.t_s == 3.6)].iloc[0]
+    assert same.source == "auto" and same.corr_tx == 0.2 and same.sigma_y_m == 0.003
+
+
+@settings(max_examples=60, deadline=None)
+@given(rejected=st.sets(st.tuples(st.integers(1, 3), st.integers(1, 4))))
+def test_rejecting_removes_exactly_those_and_keeps_the_rest(rejected):
+    t = _table(3, 4)
+    out = apply_decisions(t, [Decision(a, b, "reject") for a, b in sorted(rejected)])
+    assert len(out) == len(t) - len(rejected)
+    kept = t[[(a, b) not in rejected for a, b in zip(t.throw, t.bounce, strict=True)]]
+    np.testing.assert_array_equal(out.t_s.to_numpy(), kept.t_s.to_numpy())
+    assert (out.source == "auto").all()
+    for _, g in out.groupby("throw"):
+        assert g.bounce.tolist() == list(range(1, len(g) + 1))
+
+
+def test_no_decision_is_the_identity():
+    t = _table()
+    pd.testing.assert_frame_equal(apply_decisions(t, []), t)
+
+
+@pytest.mark.parametrize("decisions, match", [
+    ([Decision(5, 1, "reject")], "does not have"),
+    ([Decision(1, 1, "reject"), Decision(1, 1, "move", x_m=1.0)], "two decisions"),
+    ([Decision(1, 1, "move", t_s=3.0)], "no sigma_t_s"),
+])
+def test_bad_decisions_name_the_source(decisions, match):
+    with pytest.raises(AnnotateError, match=match) as info:
+        apply_decisions(_table(), decisions, source="d.csv")
+    assert "d.csv" in str(info.value)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"action": "smudge", "bounce": 1}, "unknown action"),
+    ({"action": "move", "bounce": 1}, "at least one"),
+    ({"action": "add", "bounce": None, "t_s": 1.0}, "needs t_s, x_m and y_m"),
+    ({"action": "reject", "bounce": None}, "needs the bounce"),
+    ({"action": "move", "bounce": 1, "x_m": float("nan")}, "finite"),
+    ({"action": "move", "bounce": 1, "x_m": 1.0, "sigma_xy_m": -1.0}, "positive"),
+])
+def test_decision_validation(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        Decision(1, **kwargs)
+
+
+def test_decisions_csv_round_trip_and_errors(tmp_path):
+    from hitme.fileio import write_csv_atomic
+
+    ds = [Decision(1, 2, "reject", note="a shadow"), Decision(2, 1, "move", x_m=1.0, y_m=2.0),
+          Decision(2, None, "add", t_s=7.0, x_m=0.5, y_m=0.5, sigma_t_s=0.01)]
+    write_csv_atomic(tmp_path / "d.csv", review.decisions_table(ds))
+    assert review.read_decisions(tmp_path / "d.csv") == ds
+    (tmp_path / "bad.csv").write_text("throw,bounce,action,t_s,x_m,y_m\n1,2,move,,abc,\n")
+    with pytest.raises(AnnotateError, match=r"x_m at data row 1 is not a number"):
+        review.read_decisions(tmp_path / "bad.csv")
+    (tmp_path / "bad2.csv").write_text("throw,bounce,action,t_s,x_m,y_m\n1,2,teleport,,,\n")
+    with pytest.raises(AnnotateError, match=r"bad2.csv: data row 1: unknown action"):
+        review.read_decisions(tmp_path / "bad2.csv")
+
+
+def test_review_order_puts_the_doubtful_first():
+    t = _table()
+    t.loc[4, "confidence"] = 0.3
+    t.loc[1, "sigma_y_m"] = 0.02
+    t.loc[2, "source"] = "manual"
+    t.loc[2, "confidence"] = 0.1  # a person's bounce is never flagged
+    order = review.review_order(t)
+    assert order[:2] == [4, 1] and sorted(order) == list(range(len(t)))
+    assert review.review_order(t, only_flagged=True) == [4, 1]
+
+
+# --- the rectified views --------------------------------------------------------------------
+
+def test_bt601_conversion_of_known_colours():
+    maps = (np.array([[1.5, 9.0]], np.float32), np.array([[1.5, 1.0]], np.float32))
+    y = np.full((4, 4), 126, np.uint8)
+    grey = view_bgr(y, np.full((2, 2), 128, np.uint8), np.full((2, 2), 128, np.uint8), maps)
+    assert grey[0, 1].tolist() == [0, 0, 0]  # outside the frame
+    assert grey[0, 0].tolist() == [128, 128, 128]
+    # sRGB-ish yellow (230, 200, 40) in limited-range BT.601.
+    r, g, b = 230, 200, 40
+    yy = 16 + (65.481 * r + 128.553 * g + 24.966 * b) / 255
+    cb = 128 + (-37.797 * r - 74.203 * g + 112.0 * b) / 255
+    cr = 128 + (112.0 * r - 93.786 * g - 18.214 * b) / 255
+    out = view_bgr(np.full((4, 4), round(yy), np.uint8), np.full((2, 2), round(cb), np.uint8),
+                   np.full((2, 2), round(cr), np.uint8), maps)
+    assert np.abs(out[0, 0].astype(int) - [b, g, r]).max() <= 3
+
+
+def test_view_reads_plane_metres_through_a_tilted_distorted_camera():
+    # Paint a disc on the plane z = h into a synthetic image through the camera model, then
+    # resample: the disc must come back centred where it was painted.
+    K = np.array([[900.0, 0, 640], [0, 900.0, 360], [0, 0, 1]])
+    cam = CameraModel(K, np.array([-0.12, 0.03, 0.001, -0.001, 0.0]), 1280, 720,
+                      rvec=np.array([2.9, 0.2, 0.1]), tvec=np.array([-1.5, 1.0, 3.2]))
+    h, centre = 0.085, np.array([1.4, 1.1])
+    view = FloorView(1.38, 1.13, half_m=0.2, m_per_px=0.002, z_m=h)
+    mu, mv = view.maps(cam)
+    pts = view.points_m()
+    disc = np.hypot(pts[..., 0] - centre[0], pts[..., 1] - centre[1]) < 0.08
+    img = np.full((720, 1280), 60, np.uint8)
+    px = cam.project(pts[disc])
+    for u, v in np.round(px).astype(int):
+        if 0 <= v < 720 and 0 <= u < 1280:
+            img[v, u] = 220
+    img = cv2.morphologyEx(img, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    out = view_bgr(img, np.full((360, 640), 128, np.uint8), np.full((360, 640), 128, np.uint8),
+                   (mu, mv))
+    mask = out[..., 1] > 140
+    x0, _, y0, _ = view.extent
+    jj, ii = np.nonzero(mask)
+    cx = x0 + (ii.mean() + 0.5) * view.m_per_px
+    cy = y0 + (jj.mean() + 0.5) * view.m_per_px
+    assert np.hypot(cx - centre[0], cy - centre[1]) < 0.002
+
+
+@pytest.fixture(scope="module")
+def sample_review():
+    truth = pd.read_csv(SAMPLE / "truth_bounces.csv")
+    table = truth[list(BOUNCES_COLUMNS)].copy()
+    table = table.astype({c: float for c in ("sigma_t_s", "sigma_x_m", "sigma_y_m",
+                                             "confidence")})
+    table[["sigma_t_s", "sigma_x_m", "sigma_y_m"]] = [0.002, 0.003, 0.003]
+    table.loc[4, "confidence"] = 0.5
+    order = review.review_order(table)
+    data = collect_panels(SAMPLE / "overhead.mp4", table, order, load_grid(SAMPLE / "grid.json"),
+                          load_camera(SAMPLE / "overhead_camera.yaml"))
+    return table, data
+
+
+@needs_sample
+def test_sample_views_put_the_printed_tags_where_grid_json_has_them():
+    # A view of the floor plane (z = 0) of real decoded footage, through the camera solved
+    # from its tags: the tag detector finds each tag's corners in the view where grid.json
+    # puts them (the view is an exact metric map, lens distortion included).
+    from annotate.pipeline import rectify_tags
+    from annotate.video import read_frames
+    from hitme.tags import detect_tags
+
+    spec = load_grid(SAMPLE / "grid.json")
+    frame = next(iter(read_frames(SAMPLE / "overhead.mp4")))
+    tags = detect_tags(frame.y, spec.family, quad_decimate=2.0)
+    _, rect = rectify_tags(tags, spec, load_camera(SAMPLE / "overhead_camera.yaml"),
+                           frame.y.shape[1], frame.y.shape[0], "v", leave_one_out=False)
+    ids, corners = spec.tag_corners_m()
+    errs = []
+    for k in (0, 5, 20, 40):
+        centre = corners[k].mean(axis=0)
+        view = FloorView(centre[0], centre[1], half_m=0.15, m_per_px=0.002, z_m=0.0)
+        grey = cv2.cvtColor(view_bgr(frame.y, frame.cb, frame.cr, view.maps(rect.camera)),
+                            cv2.COLOR_BGR2GRAY)
+        found = detect_tags(np.ascontiguousarray(grey[::-1]), spec.family)  # rows down
+        j = list(found.ids).index(ids[k])
+        pc = found.corners_px[j]
+        x0, _, y0, _ = view.extent
+        n = view.size_px
+        xy = np.column_stack([x0 + (pc[:, 0] + 0.5) * view.m_per_px,
+                              y0 + (n - 1 - pc[:, 1] + 0.5) * view.m_per_px])
+        errs.append(np.hypot(*(xy - corners[k]).T))
+    # Corners of this 9 mm/px footage are good to a sixth of a pixel: 1.5 mm.
+    assert np.sqrt(np.mean(np.square(errs))) < 0.0012 and np.max(errs) < 0.0025
+
+
+@needs_sample
+def test_sample_views_show_the_ball_where_the_truth_is(sample_review):
+    # In the nearest frame's view (plane z = D/2) the ball's image lies where its true centre
+    # at that frame's time is seen on that plane (along the camera's ray). The ball is only
+    # 20 px wide in this 640x480 sample and its chroma half that, and it is lit from one
+    # side: its yellowness-weighted centroid is a few millimetres off, not more.
+    table, data = sample_review
+    traj = pd.read_csv(SAMPLE / "truth_trajectory.csv")
+    traj = traj[traj.camera == "overhead"]
+    c = data.camera.centre_g()
+    assert data.panels[0].row == 4  # the least confident first
+    errs = []
+    for p in data.panels:
+        assert len(p.images) == 5 and min(abs(np.array(p.frame_times_s) - p.t_s)) < 0.017
+        k = p.nearest
+        row = traj.iloc[int(np.argmin(np.abs(traj.t_camera_s.to_numpy() - p.frame_times_s[k])))]
+        X = row[["x_m", "y_m", "z_m"]].to_numpy(float)
+        seen = c + (p.view.z_m - c[2]) / (X[2] - c[2]) * (X - c)
+        img = p.images[k].astype(float)
+        yellow = (img[..., 2] + img[..., 1]) / 2 - img[..., 0]
+        w = np.clip(yellow - np.median(yellow) - 20, 0, None)
+        jj, ii = np.mgrid[0:w.shape[0], 0:w.shape[1]]
+        x0, _, y0, _ = p.view.extent
+        got = np.array([x0 + ((w * ii).sum() / w.sum() + 0.5) * p.view.m_per_px,
+                        y0 + ((w * jj).sum() / w.sum() + 0.5) * p.view.m_per_px])
+        errs.append(np.hypot(*(got - seen[:2])))
+    assert np.median(errs) < 0.008 and max(errs) < 0.015
+
+
+@needs_sample
+def test_sheet_has_a_page_per_bounce(sample_review, tmp_path):
+    _, data = sample_review
+    write_sheet(tmp_path / "r.pdf", data)
+    text = (tmp_path / "r.pdf").read_bytes()
+    assert text.startswith(b"%PDF") and text.count(b"/Type /Page\n") + text.count(
+        b"/Type /Page ") + text.count(b"/Type/Page") >= len(data.panels) + 1
+
+
+# --- the window -----------------------------------------------------------------------------
+
+def _press(fig, key):
+    fig.canvas.callbacks.process("key_press_event", KeyEvent("key_press_event", fig.canvas, key))
+
+
+def _click(fig, ax, x, y, button=1):
+    fig.canvas.draw()
+    px, py = ax.transData.transform((x, y))
+    fig.canvas.callbacks.process("button_press_event",
+                                 MouseEvent("button_press_event", fig.canvas, px, py, button))
+
+
+@needs_sample
+def test_window_decisions_from_keys_and_clicks(sample_review, monkeypatch):
+    table, data = sample_review
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setattr(plt, "close", lambda fig=None: None)
+    fig = Figure(figsize=(8, 6))
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    s = ReviewSession(data, fig)
+    first = data.panels[0]
+    _click(fig, s._main, first.x_m + 0.01, first.y_m - 0.02)
+    d = s.decisions[(first.throw, first.bounce)]
+    assert d.action == "move" and d.t_s is None
+    assert d.x_m == pytest.approx(first.x_m + 0.01, abs=1e-6)
+    assert d.y_m == pytest.approx(first.y_m - 0.02, abs=1e-6)
+    # A small view sets the time and keeps the moved point.
+    j = 0 if first.nearest != 0 else 1
+    _click(fig, s._small[j], first.x_m, first.y_m)
+    d = s.decisions[(first.throw, first.bounce)]
+    assert d.t_s == first.frame_times_s[j] and d.x_m == pytest.approx(first.x_m + 0.01, abs=1e-6)
+    _press(fig, "k")
+    assert (first.throw, first.bounce) not in s.decisions
+    _press(fig, "right")
+    second = data.panels[1]
+    _press(fig, "r")
+    assert s.decisions[(second.throw, second.bounce)].action == "reject"
+    _press(fig, "r")
+    assert (second.throw, second.bounce) not in s.decisions
+    _press(fig, "r")
+    _press(fig, "left")
+    assert s.index == 0
+    _press(fig, "w")
+    assert s.finished == "write"
+    out = apply_decisions(table, s.decision_list(), frame_times_s=data.frame_times_s)
+    assert len(out) == len(table) - 1
+
+
+# --- the command ----------------------------------------------------------------------------
+
+def _review(*args) -> int:
+    return run(cli, "annotate", ["review", *map(str, args)])
+
+
+@needs_sample
+def test_cli_decisions_then_merge_keeps_the_persons_work(tmp_path, capsys):
+    bounces = tmp_path / "bounces.csv"
+    assert run(cli, "annotate", ["bounces", str(SAMPLE / "overhead.mp4"), "--grid",
+                                 str(SAMPLE / "grid.json"), "--camera",
+                                 str(SAMPLE / "overhead_camera.yaml"), "-o", str(bounces),
+                                 "--save-camera", str(tmp_path / "cam.yaml")]) == 0
+    solved = load_camera(tmp_path / "cam.yaml")
+    assert solved.has_pose
+    capsys.readouterr()
+    b = pd.read_csv(bounces)
+    (tmp_path / "d.csv").write_text(
+        "throw,bounce,action,t_s,x_m,y_m\n"
+        f"1,1,move,,{b.x_m[0] + 0.01:.4f},{b.y_m[0]:.4f}\n"
+        "2,2,reject,,,\n")
+    reviewed = tmp_path / "reviewed.csv"
+    assert _review(bounces, "--decisions", tmp_path / "d.csv", "--video",
+                   SAMPLE / "overhead.mp4", "-o", reviewed, "--json") == 0
+    r = pd.read_csv(reviewed)
+    assert len(r) == len(b) - 1 and (r.source == "manual").sum() == 1
+    assert r.x_m[0] == pytest.approx(b.x_m[0] + 0.01, abs=1e-4)
+    # Re-running the automatic pass with --merge keeps the person's row.
+    assert run(cli, "annotate", ["bounces", str(SAMPLE / "overhead.mp4"), "--grid",
+                                 str(SAMPLE / "grid.json"), "--camera",
+                                 str(SAMPLE / "overhead_camera.yaml"), "-o", str(reviewed),
+                                 "--merge"]) == 0
+    m = pd.read_csv(reviewed)
+    assert (m.source == "manual").sum() == 1
+    assert m[m.source == "manual"].x_m.iloc[0] == pytest.approx(b.x_m[0] + 0.01, abs=1e-4)
+
+
+def _fails(capsys, *args, match):
+    assert _review(*args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and match in err, err
+    assert "Traceback" not in err
+
+
+@needs_sample
+def test_cli_bad_inputs(tmp_path, capsys):
+    b = tmp_path / "b.csv"
+    pd.read_csv(SAMPLE / "truth_bounces.csv")[list(BOUNCES_COLUMNS)].to_csv(b, index=False)
+    out = tmp_path / "out.csv"
+    v, g = SAMPLE / "overhead.mp4", SAMPLE / "grid.json"
+    _fails(capsys, b, "--video", v, "--grid", g, match="missing -o")
+    _fails(capsys, b, "-o", out, match="need --video and --grid")
+    _fails(capsys, b, "--video", v, "--grid", g, "--sheet", tmp_path / "s.png",
+           match="must end in .pdf")
+    _fails(capsys, b, "--video", v, "--grid", g, "-o", b, match="must differ")
+    _fails(capsys, tmp_path / "none.csv", "--decisions", b, "-o", out, match="no such file")
+    (tmp_path / "d.csv").write_text("throw,bounce,action,t_s,x_m,y_m\n9,1,reject,,,\n")
+    _fails(capsys, b, "--decisions", tmp_path / "d.csv", "-o", out, match="does not have")
+    # The window cannot open on a machine without a display (Agg here).
+    _fails(capsys, b, "--video", v, "--grid", g, "-o", out, match="no interactive display")
+    bad = tmp_path / "bad.csv"
+    bad.write_text(b.read_text().replace(",auto", ",robot", 1))
+    _fails(capsys, bad, "--decisions", tmp_path / "d.csv", "-o", out, match="expected auto or manual")
+    assert not out.exists()
+    out.write_text("keep me")
+    (tmp_path / "ok.csv").write_text("throw,bounce,action,t_s,x_m,y_m\n1,1,reject,,,\n")
+    _fails(capsys, b, "--decisions", tmp_path / "ok.csv", "-o", out, match="exists")
+    assert out.read_text() == "keep me"
+    assert _review(b, "--decisions", tmp_path / "ok.csv", "-o", out, "--force") == 0
+    assert len(pd.read_csv(out)) == len(pd.read_csv(b)) - 1
