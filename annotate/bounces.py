@@ -311,21 +311,14 @@ def trajectory_jacobian(
 def predict_jacobian(params, n_bounces, t_s, camera: CameraModel, cfg: FitConfig):
     """Predicted centres (N, 2), radii (N,) and their Jacobians (N, 2, P), (N, P).
 
-    The image derivatives with respect to the 3D centre are forward differences of
-    :func:`sphere_image` (0.1 mm steps); the rest is the chain rule.
+    The image derivatives with respect to the 3D centre come from
+    :func:`sphere_image_jacobian`; the rest is the chain rule.
     """
     S = cfg.exposure_samples if cfg.exposure_s > 0 else 1
     off = cfg.exposure_s * (np.linspace(-0.5, 0.5, S) if S > 1 else np.zeros(1))
     tt = (np.asarray(t_s)[:, None] + off[None, :]).ravel()
     X, JX = trajectory_jacobian(params, n_bounces, tt, cfg)
-    R = cfg.diameter_m / 2
-    M = len(tt)
-    step = 1e-4
-    Xs = np.concatenate([X] + [X + step * np.eye(3)[d] for d in range(3)])
-    uv_all, r_all = sphere_image(camera, Xs, R)
-    uv, r = uv_all[:M], r_all[:M]
-    duv = np.stack([(uv_all[(d + 1) * M:(d + 2) * M] - uv) / step for d in range(3)], axis=2)
-    dr = np.stack([(r_all[(d + 1) * M:(d + 2) * M] - r) / step for d in range(3)], axis=1)
+    uv, r, duv, dr = sphere_image_jacobian(camera, X, cfg.diameter_m / 2)
     rho = radius_scale(params, n_bounces)
     Juv = np.einsum("mia,map->mip", duv, JX)
     Jr = rho * np.einsum("ma,map->mp", dr, JX)
@@ -335,12 +328,9 @@ def predict_jacobian(params, n_bounces, t_s, camera: CameraModel, cfg: FitConfig
             Juv.reshape(N, S, 2, -1).mean(1), Jr.reshape(N, S, -1).mean(1))
 
 
-def sphere_image(camera: CameraModel, centres_g: NDArray[np.float64], radius_m: float):
-    """Image of spheres of ``radius_m`` at ``centres_g`` (M, 3): ellipse centres (M, 2), radii (M,).
-
-    The radius is the semi-axis across the radial direction (the blob's minor axis).
-    """
-    X = camera.grid_to_camera(centres_g)
+def _sphere_normalised(X: NDArray[np.float64], radius_m: float, f: float):
+    """Normalised image point of a sphere's outline centre, and its radius in px, from OpenCV
+    camera coordinates ``X`` (M, 3): the part of :func:`sphere_image` before the lens."""
     d = np.linalg.norm(X, axis=1)
     z = X[:, 2]
     rho = np.hypot(X[:, 0], X[:, 1]) / z  # tan(theta)
@@ -349,10 +339,48 @@ def sphere_image(camera: CameraModel, centres_g: NDArray[np.float64], radius_m: 
     rho_c = 0.5 * (np.tan(theta + alpha) + np.tan(theta - alpha))
     scale = np.where(rho > 1e-12, rho_c / np.maximum(rho, 1e-12), 1.0)
     n = np.column_stack([X[:, 0] / z * scale, X[:, 1] / z * scale, np.ones(len(z))])
+    return n, f * np.tan(alpha) / np.cos(theta)
+
+
+def sphere_image(camera: CameraModel, centres_g: NDArray[np.float64], radius_m: float):
+    """Image of spheres of ``radius_m`` at ``centres_g`` (M, 3): ellipse centres (M, 2), radii (M,).
+
+    The radius is the semi-axis across the radial direction (the blob's minor axis).
+    """
+    n, r = _sphere_normalised(camera.grid_to_camera(centres_g), radius_m,
+                              camera.camera_matrix[0, 0])
     px, _ = cv2.projectPoints(n.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
                               camera.camera_matrix, camera.distortion)
-    r = camera.camera_matrix[0, 0] * np.tan(alpha) / np.cos(theta)
     return px.reshape(-1, 2), r
+
+
+def sphere_image_jacobian(camera: CameraModel, centres_g: NDArray[np.float64],
+                          radius_m: float):
+    """:func:`sphere_image` and its derivatives with respect to the centres in G.
+
+    Returns centres (M, 2), radii (M,), d centre / d X (M, 2, 3) and d radius / d X (M, 3).
+    The lens part is OpenCV's own analytic Jacobian (projectPoints with rvec = tvec = 0: its
+    derivative by tvec is the derivative by the projected point); the sphere's perspective
+    (a few numpy operations) is differentiated by forward differences of 0.1 mm.
+    """
+    f = camera.camera_matrix[0, 0]
+    rot = camera.rotation()
+    Xc = camera.grid_to_camera(centres_g)
+    n, r = _sphere_normalised(Xc, radius_m, f)
+    step = 1e-4
+    dn = np.empty((len(Xc), 3, 3))
+    drc = np.empty((len(Xc), 3))
+    for a in range(3):
+        Xa = Xc.copy()
+        Xa[:, a] += step
+        na, ra = _sphere_normalised(Xa, radius_m, f)
+        dn[:, :, a] = (na - n) / step
+        drc[:, a] = (ra - r) / step
+    px, jac = cv2.projectPoints(n.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                camera.camera_matrix, camera.distortion)
+    dp_dn = jac[:, 3:6].reshape(-1, 2, 3)
+    duv = np.einsum("mij,mjk,kl->mil", dp_dn, dn, rot)
+    return px.reshape(-1, 2), r, duv, drc @ rot
 
 
 def predict(params, n_bounces, t_s, camera: CameraModel, cfg: FitConfig, kappa=None):
