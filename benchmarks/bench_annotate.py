@@ -16,7 +16,11 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
   PYTHONDONTWRITEBYTECODE, which would otherwise make every run compile them again);
 - ``--long``: the same on one longer session (20 throws, about 45 s), where the fixed costs
   (Python's imports of scipy.optimize and the rest) weigh less;
-- ``--breakdown``: where the command's time goes (imports, frame pass, fits), in-process.
+- ``--breakdown``: where the command's time goes (imports, frame pass, fits), in-process;
+- ``--flights``: are consecutive bounces' errors as correlated as the fit's joint covariance
+  says? The errors of (t, x, y) differences of consecutive bounces (what a flight's velocity
+  depends on) against their sigma with the fit's cross-covariance and without it (the bounces
+  independent, as ``bounces.csv`` states them).
 
 Usage::
 
@@ -141,6 +145,32 @@ print("; ".join(f"{k} {v:.3f} s" for k, v in marks.items()))
     return out.stdout.strip()
 
 
+def flight_differences(res, truth: pd.DataFrame) -> dict[str, list]:
+    """z-scores of (dt, dx, dy) between consecutive bounces of each fitted throw.
+
+    sigma from the fit's joint covariance of the two bounces (cross terms included) and from
+    their own covariances alone (the bounces independent).
+    """
+    out: dict[str, list] = {"with the fit's cross-covariance": [], "bounces independent": []}
+    tt = truth["t_s"].to_numpy()
+    for _, fit in res.fits:
+        K = len(fit.t_s)
+        C = fit.param_cov[: 3 * K, : 3 * K].copy()
+        for k in range(K):
+            C[3 * k:3 * k + 3, 3 * k:3 * k + 3] = fit.covariance[k]
+        j = [int(np.argmin(np.abs(tt - t))) for t in fit.t_s]
+        err = np.column_stack([fit.t_s - tt[j], fit.xy_m[:, 0] - truth.x_m.to_numpy()[j],
+                               fit.xy_m[:, 1] - truth.y_m.to_numpy()[j]])
+        for k in range(K - 1):
+            a, b = slice(3 * k, 3 * k + 3), slice(3 * k + 3, 3 * k + 6)
+            d = err[k + 1] - err[k]
+            own = np.diag(C[a, a] + C[b, b])
+            cross = np.diag(C[a, b] + C[b, a])
+            out["with the fit's cross-covariance"].append(d / np.sqrt(own - cross))
+            out["bounces independent"].append(d / np.sqrt(own))
+    return out
+
+
 def parse_seeds(text: str) -> list[int]:
     out: list[int] = []
     for part in text.split(","):
@@ -160,6 +190,8 @@ def main() -> None:
                     help="also time one 20-throw session (seed 21)")
     ap.add_argument("--breakdown", action="store_true",
                     help="print where the command's time goes on the first seed")
+    ap.add_argument("--flights", action="store_true",
+                    help="check the bounce-to-bounce correlation of the fit's covariance")
     args = ap.parse_args()
     here = Path(__file__).resolve().parents[1]
     for pkg in ("hitme", "annotate"):
@@ -171,6 +203,7 @@ def main() -> None:
     all_err = {True: [], False: []}
     all_z = {True: [], False: []}
     all_tv = {True: [], False: []}
+    flight_z: dict[str, list] = {"with the fit's cross-covariance": [], "bounces independent": []}
     for seed in seeds:
         d = ensure_seed(root, seed)
         for with_cam in (True, False):
@@ -179,6 +212,9 @@ def main() -> None:
                 camera=(d / "overhead_camera.yaml") if with_cam else None))
             truth = pd.read_csv(d / "truth_bounces.csv")
             e, z, tv, missed, spurious = match(res.bounces, truth)
+            if with_cam and args.flights:
+                for key, zz in flight_differences(res, truth).items():
+                    flight_z[key].extend(zz)
             all_tv[with_cam].append(tv)
             all_err[with_cam].append(e)
             all_z[with_cam].append(z)
@@ -219,6 +255,12 @@ def main() -> None:
         print(f"speed: command {t.command_s.median():.2f} s vs decode only {t.decode_s.median():.2f} s "
               f"(medians); ratio median {t.ratio.median():.2f}, range {t.ratio.min():.2f}-"
               f"{t.ratio.max():.2f}")
+    if args.flights:
+        for key, zz in flight_z.items():
+            a = np.abs(np.array(zz))
+            print(f"consecutive-bounce differences, {key}: {len(a)} pairs, within 2 sigma "
+                  f"(dt, dx, dy) {np.mean(a < 2, axis=0).round(3).tolist()}, rms z "
+                  f"{np.sqrt(np.mean(a**2, axis=0)).round(2).tolist()}")
     if args.long and not args.no_timing:
         d = ensure_seed(root, 21, throws=20)
         res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
