@@ -20,7 +20,9 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
 - ``--flights``: are consecutive bounces' errors as correlated as the fit's joint covariance
   says? The errors of (t, x, y) differences of consecutive bounces (what a flight's velocity
   depends on) against their sigma with the fit's cross-covariance and without it (the bounces
-  independent, as ``bounces.csv`` states them).
+  independent, as ``bounces.csv`` states them); and the end-to-end check: ``estimate``'s truth
+  from the annotated bounces (centre at D/2, the drag annotate measured) against the
+  simulator's true trajectory at the overhead frames, z-scores of position and velocity.
 
 Usage::
 
@@ -171,6 +173,30 @@ def flight_differences(res, truth: pd.DataFrame) -> dict[str, list]:
     return out
 
 
+def truth_z_scores(res, d: Path) -> np.ndarray:
+    """z-scores (M, 6) of estimate's truth from ``res``'s bounces at the true overhead frames."""
+    from estimate.truth import TruthConfig, estimate_truth
+
+    traj = pd.read_csv(d / "truth_trajectory.csv")
+    traj = traj[(traj.camera == "overhead") & (traj.phase == "flight")]
+    drag = res.summary["drag"]
+    cfg = TruthConfig(centre_height_m=res.summary["diameter_m"] / 2,
+                      drag_per_m=max(drag.get("drag_per_m", 0.0), 0.0),
+                      drag_sigma_per_m=drag.get("sigma_drag_per_m", 0.0), skip_bad=True)
+    out = estimate_truth(res.bounces, config=cfg, rate_hz=1000.0)
+    est = out.samples
+    # The flights only: the truth's own times, the trajectory's rows inside a flight.
+    t_est = est["t_truth_s"].to_numpy()
+    keep = (traj.t_s.to_numpy() > t_est.min()) & (traj.t_s.to_numpy() < t_est.max())
+    tr = traj[keep]
+    j = np.clip(np.searchsorted(t_est, tr.t_s.to_numpy()), 0, len(t_est) - 1)
+    close = np.abs(t_est[j] - tr.t_s.to_numpy()) < 5e-4
+    cols = ["x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps"]
+    e = est[cols].to_numpy()[j[close]] - tr[cols].to_numpy()[close]
+    s = est[["sigma_" + c for c in cols]].to_numpy()[j[close]]
+    return e / s
+
+
 def parse_seeds(text: str) -> list[int]:
     out: list[int] = []
     for part in text.split(","):
@@ -204,6 +230,7 @@ def main() -> None:
     all_z = {True: [], False: []}
     all_tv = {True: [], False: []}
     flight_z: dict[str, list] = {"with the fit's cross-covariance": [], "bounces independent": []}
+    truth_z: list[np.ndarray] = []
     for seed in seeds:
         d = ensure_seed(root, seed)
         for with_cam in (True, False):
@@ -215,6 +242,7 @@ def main() -> None:
             if with_cam and args.flights:
                 for key, zz in flight_differences(res, truth).items():
                     flight_z[key].extend(zz)
+                truth_z.append(truth_z_scores(res, d))
             all_tv[with_cam].append(tv)
             all_err[with_cam].append(e)
             all_z[with_cam].append(z)
@@ -261,6 +289,12 @@ def main() -> None:
             print(f"consecutive-bounce differences, {key}: {len(a)} pairs, within 2 sigma "
                   f"(dt, dx, dy) {np.mean(a < 2, axis=0).round(3).tolist()}, rms z "
                   f"{np.sqrt(np.mean(a**2, axis=0)).round(2).tolist()}")
+    if args.flights and truth_z:
+        a = np.abs(np.concatenate(truth_z))
+        print(f"estimate truth from the annotated bounces vs the true trajectory: {len(a)} "
+              f"samples, within 2 sigma (x, y, z, vx, vy, vz) "
+              f"{np.mean(a < 2, axis=0).round(3).tolist()}, rms z "
+              f"{np.sqrt(np.mean(a**2, axis=0)).round(2).tolist()}")
     if args.long and not args.no_timing:
         d = ensure_seed(root, 21, throws=20)
         res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
