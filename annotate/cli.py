@@ -1,7 +1,8 @@
 """``annotate``: measure bounce points and times from overhead footage of the tag grid.
 
-The command parses its arguments, makes one call to :func:`annotate.pipeline.annotate_bounces`
-and writes what it returns; no maths here.
+``annotate bounces`` parses its arguments, makes one call to
+:func:`annotate.pipeline.annotate_bounces` and writes what it returns; ``annotate review`` wraps
+:mod:`annotate.review` and :mod:`annotate.review_ui` the same way. No maths here.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from annotate.review import DEFAULT_CLICK_SIGMA_M
 from hitme.cli import POSITIVE, echo_json, main_exit, warn
 from hitme.fileio import check_writable, write_csv_atomic
 
@@ -62,7 +64,7 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
       annotate bounces overhead.mp4 --grid grid.json --camera overhead_camera.yaml -o bounces.csv
     """
     from annotate.ball import cbcr_from_rgb
-    from annotate.pipeline import AnnotateConfig, annotate_bounces, merge_with_existing
+    from annotate.pipeline import AnnotateConfig, annotate_bounces
 
     text = ball_colour.lstrip("#")
     try:
@@ -90,7 +92,14 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
                          exposure_s=exposure, fit_drag=not no_drag, audio=audio,
                          ball_cbcr=cbcr)
     result = annotate_bounces(cfg)
-    table = merge_with_existing(result.bounces, output) if merge else result.columns
+    table = result.columns
+    if merge:
+        from annotate.review import merge_automatic, rejections_path
+
+        table, dropped = merge_automatic(result.bounces, output)
+        if dropped:
+            result.warnings.append(f"{dropped} automatic bounce(s) left out: rejected in "
+                                   f"{rejections_path(output)}")
     write_csv_atomic(output, table)
     if save_camera is not None:
         from hitme.camera import save_camera as write_camera
@@ -129,7 +138,8 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
               default=None, help="Camera file with the intrinsics (best: the one annotate "
               "bounces --save-camera wrote).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Reviewed bounces.csv to write.")
+              help="Reviewed bounces.csv to write (its rejections go beside it, in "
+              "<name>.rejected.csv).")
 @click.option("--sheet", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write a review sheet (PDF, one page per bounce) instead of opening a "
               "window.")
@@ -137,12 +147,15 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
               default=None, help="Apply a decisions CSV (throw,bounce,action,t_s,x_m,y_m) "
               "instead of opening a window.")
 @click.option("--save-decisions", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write the window's decisions as a decisions CSV.")
+              help="Window only: also write its decisions as a decisions CSV (written even "
+              "when the window is closed without writing the table).")
 @click.option("--only-flagged", is_flag=True,
-              help="Review only the flagged bounces (low confidence or large error bars).")
+              help="Window or sheet: only the flagged bounces (low confidence or large "
+              "error bars).")
 @click.option("--ball-diameter", type=POSITIVE, default=0.17, show_default=True,
-              help="Ball diameter D, m.")
-@click.option("--click-sigma", type=POSITIVE, default=0.005, show_default=True,
+              help="Ball diameter D, m (the one annotate bounces used).")
+@click.option("--click-sigma", type=POSITIVE, default=DEFAULT_CLICK_SIGMA_M,
+              show_default=True,
               help="Error bar of a floor point placed by a person, m (per axis).")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
@@ -153,34 +166,47 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
 
     The second, semi-automatic half of the annotation. Three ways: a window (the default;
     needs a display), a PDF review sheet (--sheet), or a decisions CSV applied to the table
-    (--decisions). Changed and added bounces become source=manual, which annotate bounces
-    --merge keeps.
+    (--decisions). Changed and added bounces become source=manual and rejections are kept in
+    <output>.rejected.csv: annotate bounces --merge keeps both.
 
     \b
     Examples:
       annotate review bounces.csv --video overhead.mp4 --grid grid.json -o reviewed.csv
       annotate review bounces.csv --video overhead.mp4 --grid grid.json --sheet review.pdf
-      annotate review bounces.csv --decisions decisions.csv -o reviewed.csv
+      annotate review bounces.csv --decisions decisions.csv --video overhead.mp4 -o reviewed.csv
     """
     from annotate import review
     from hitme.fileio import read_table
     from hitme.schemas import BOUNCE_SOURCES, BOUNCES_COLUMNS
 
+    mode = "sheet" if sheet is not None else "decisions" if decisions_path is not None \
+        else "window"
     if sheet is not None and decisions_path is not None:
         raise click.UsageError("--sheet and --decisions exclude each other")
-    needs_video = decisions_path is None
-    if needs_video and (video is None or grid_path is None):
+    not_here = {
+        "sheet": [("-o", output), ("--save-decisions", save_decisions)],
+        "decisions": [("--grid", grid_path), ("--camera", camera_path),
+                      ("--only-flagged", only_flagged or None),
+                      ("--save-decisions", save_decisions)],
+        "window": [],
+    }[mode]
+    for name, value in not_here:
+        if value is not None:
+            other = {"sheet": "--sheet", "decisions": "--decisions"}[mode]
+            raise click.UsageError(f"{name} does not apply with {other}")
+    if mode != "decisions" and (video is None or grid_path is None):
         raise click.UsageError("the window and --sheet need --video and --grid")
-    if sheet is None and output is None:
+    if mode != "sheet" and output is None:
         raise click.UsageError("missing -o (the reviewed bounces.csv)")
     if sheet is not None and sheet.suffix.lower() != ".pdf":
         raise click.BadParameter(f"{sheet} must end in .pdf", param_hint="--sheet")
-    outputs = [p for p in (output, sheet, save_decisions) if p is not None]
+    rejections_out = review.rejections_path(output) if output is not None else None
+    outputs = [p for p in (output, rejections_out, sheet, save_decisions) if p is not None]
     if len({p.resolve() for p in outputs} | {bounces_path.resolve()}) != len(outputs) + 1:
         raise click.UsageError("the output files must differ from each other and from BOUNCES")
     for p in outputs:
         check_writable(p, force=force)
-    if sheet is None and decisions_path is None:
+    if mode == "window":
         _check_display()
     table = read_table(bounces_path, BOUNCES_COLUMNS,
                        numeric=["throw", "bounce", "t_s", "x_m", "y_m", "sigma_t_s",
@@ -191,16 +217,18 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
 
         raise AnnotateError(f"column source has {table['source'][bad].iloc[0]!r}; expected "
                             "auto or manual", str(bounces_path))
+    old_rejections = review.read_rejections(bounces_path)
+    decisions = review.read_decisions(decisions_path) if decisions_path is not None else None
 
     frame_times = None
     data = None
-    if decisions_path is not None and video is not None:
+    if mode == "decisions" and video is not None:
         # Applying decisions needs only the video's clock (the frame of a corrected time).
         from annotate.errors import VideoError
         from hitme.video import decoded_frames
 
         frame_times = np.array([t for _, t, _ in decoded_frames(video, error=VideoError)])
-    elif needs_video:
+    elif mode != "decisions":
         from annotate.review_ui import collect_panels
         from hitme.camera import load_camera
         from hitme.gridfile import load_grid
@@ -208,44 +236,56 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
         spec = load_grid(grid_path)
         camera_in = load_camera(camera_path) if camera_path is not None else None
         order = review.review_order(table, only_flagged=only_flagged)
+        if not order:
+            click.echo("no bounce is flagged for review: nothing to do")
+            return
         data = collect_panels(video, table, order, spec, camera_in, ball_diameter)
         frame_times = data.frame_times_s
         for w in data.warnings:
             warn("annotate", w)
 
-    if sheet is not None:
+    if mode == "sheet":
         from annotate.review_ui import write_sheet
 
         write_sheet(sheet, data)
-        summary = {"sheet": str(sheet), "bounces": len(table),
-                   "reviewed": len(data.panels), "flagged": int(review.flagged(table).sum())}
+        summary = {"sheet": str(sheet), "bounces": len(table), "reviewed": len(data.panels),
+                   "flagged": int(review.flagged(table).sum())}
         if as_json:
             echo_json(summary)
         else:
             click.echo(f"review sheet of {len(data.panels)} bounce(s) "
                        f"({summary['flagged']} flagged) -> {sheet}")
-        if output is None:
-            return
+        return
 
-    if decisions_path is not None:
-        decisions = review.read_decisions(decisions_path)
-        source = str(decisions_path)
-    elif sheet is None:
-        decisions = _interactive_review(data)
-        if decisions is None:
-            warn("annotate", "review closed without writing (press w to write)")
-            return
-        source = "the review"
-        if save_decisions is not None:
+    source = str(decisions_path) if decisions_path is not None else "the review"
+    if mode == "window":
+        decisions, written = _interactive_review(data)
+        if save_decisions is not None and decisions:
             write_csv_atomic(save_decisions, review.decisions_table(decisions))
-    else:
-        decisions, source = [], "the review"
+        if not written:
+            kept = f"; its decisions are in {save_decisions}" if save_decisions and decisions \
+                else f"; {len(decisions)} decision(s) discarded" if decisions else ""
+            warn("annotate", f"review closed without writing (press w to write){kept}")
+            return
     reviewed = review.apply_decisions(
-        table, decisions, frame_times_s=frame_times, click_sigma_m=click_sigma, source=source)
+        table, decisions, frame_times_s=frame_times, click_sigma_m=click_sigma, source=source,
+        table_source=str(bounces_path))
+    import pandas as pd
+
+    rejected = review.rejected_rows(table, decisions)
+    if old_rejections is not None:
+        rejected = pd.concat([old_rejections, rejected], ignore_index=True)
     write_csv_atomic(output, reviewed)
+    if len(rejected):
+        write_csv_atomic(rejections_out, rejected)
     counts = {a: sum(d.action == a for d in decisions) for a in ("reject", "move", "add")}
+    lonely = sorted(int(t) for t, n in reviewed.groupby("throw").size().items() if n == 1)
+    if lonely:
+        warn("annotate", f"throw(s) {', '.join(map(str, lonely))} have a single bounce: no "
+             "flight, estimate will not use them")
     summary = {"bounces_in": len(table), "bounces_out": len(reviewed), **counts,
-               "manual": int((reviewed["source"] == "manual").sum()), "output": str(output)}
+               "manual": int((reviewed["source"] == "manual").sum()), "output": str(output),
+               "rejections": str(rejections_out) if len(rejected) else None}
     if as_json:
         echo_json(summary)
     else:
@@ -266,14 +306,14 @@ def _check_display() -> None:
 
 
 def _interactive_review(data):
-    """Run the review window; the decisions, or None when closed without writing."""
+    """Run the review window; (its decisions, whether the person asked to write them)."""
     import matplotlib.pyplot as plt
 
     from annotate.review_ui import ReviewSession
 
     session = ReviewSession(data)
     plt.show()
-    return session.decision_list() if session.finished == "write" else None
+    return session.decision_list(), session.finished == "write"
 
 
 def main() -> None:

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from annotate.ball import CHROMA_SITING_PX
 from hitme.camera import CameraModel
 
 _BT601 = np.array([[1.164, 0.0, 1.596], [1.164, -0.392, -0.813], [1.164, 2.017, 0.0]],
@@ -74,11 +75,12 @@ def view_bgr(y: NDArray[np.uint8], cb: NDArray[np.uint8], cr: NDArray[np.uint8],
 
     Only the view's pixels are converted: the luma is sampled at the mapped pixels, the
     half-resolution chroma at the same points in chroma coordinates (sample (i, j) centred on
-    luma (2i + 0.5, 2j + 0.5)). View pixels outside the frame are black.
+    luma ``2 (i, j) + CHROMA_SITING_PX``, as :mod:`annotate.ball` has it). View pixels outside
+    the frame are black.
     """
     mu, mv = maps
     yy = cv2.remap(y, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    cu, cv_ = (mu - 0.5) / 2.0, (mv - 0.5) / 2.0
+    cu, cv_ = (mu - CHROMA_SITING_PX[0]) / 2.0, (mv - CHROMA_SITING_PX[1]) / 2.0
     cbv = cv2.remap(cb, cu, cv_, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     crv = cv2.remap(cr, cu, cv_, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     ycc = np.dstack([yy.astype(np.float32) - 16.0, cbv.astype(np.float32) - 128.0,

@@ -21,7 +21,6 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,8 +33,8 @@ from annotate.errors import BallNotFoundError, RectificationError, VideoError
 from annotate.video import probe, read_frames
 from hitme.camera import CameraModel, load_camera
 from hitme.gridfile import GridSpec, load_grid
-from hitme.schemas import BOUNCES_COLUMNS
-from hitme.tags import detect_tags
+from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCES_COLUMNS
+from hitme.tags import TagDetections, detect_tags
 from hitme.video import timing_report
 
 if TYPE_CHECKING:
@@ -122,10 +121,6 @@ class AnnotateResult:
         import pandas as pd
 
         return pd.DataFrame([o.__dict__ for o in self.detections])
-
-
-BOUNCE_CORRELATION_COLUMNS = ("corr_tx", "corr_ty", "corr_xy")
-"""Extra ``bounces.csv`` columns: correlations within one bounce's (t, x, y)."""
 
 
 def _corr(cov: float, sa: float, sb: float) -> float:
@@ -308,12 +303,37 @@ def _rectify(tag_job, spec: GridSpec, camera_in: CameraModel | None, info, video
                         video)
 
 
-def rectify_tags(tags, spec: GridSpec, camera_in: CameraModel | None, width: int, height: int,
-                 video: str, leave_one_out: bool = True):
-    """(matched corners, Rectification) from one frame's detected tags.
+def rectify_tags(tags: TagDetections, spec: GridSpec, camera_in: CameraModel | None,
+                 width: int, height: int, video: str,
+                 leave_one_out: bool = True) -> tuple[hmod.CornerSet, hmod.Rectification]:
+    """The camera from one frame's detected tags.
 
-    With ``camera_in`` (intrinsics known) the pose is solved by PnP; without, the intrinsics
-    are calibrated from the tag corners (see :mod:`annotate.homography`).
+    Parameters
+    ----------
+    tags : hitme.tags.TagDetections
+        The frame's tags (DESIGN.md corner order).
+    spec : GridSpec
+        The grid the tags belong to (their floor corners).
+    camera_in : CameraModel, optional
+        Known intrinsics: the pose is solved by PnP. Without, the intrinsics are calibrated
+        from the tag corners (see :mod:`annotate.homography`).
+    width, height : int
+        The image size.
+    video : str
+        Names the footage in error messages.
+    leave_one_out : bool
+        Also compute the leave-one-tag-out residuals (a tag predicted from the others).
+
+    Returns
+    -------
+    corners : annotate.homography.CornerSet
+        The tag corners matched to their floor coordinates.
+    rectification : annotate.homography.Rectification
+
+    Raises
+    ------
+    RectificationError
+        Tag ids not in the grid, too few corners, a pose that cannot be solved.
     """
     grid_ids, grid_corners = spec.tag_corners_m()
     matched = hmod.match_corners(tags.ids, tags.corners_px, grid_ids, grid_corners, video)
@@ -541,32 +561,3 @@ def _refine_with_audio(table: dict[str, NDArray], track, cam: CameraModel,
     return {"used": True, "offset_s": ref.offset_s, "offset_estimated": cfg.audio != "trust-sync",
             "sigma_audio_s": ref.sigma_audio_s,
             "disagreement_rms_s": float(np.sqrt(np.nanmean(ref.disagreement_s**2)))}
-
-
-def merge_with_existing(new: pd.DataFrame, existing_path: str | os.PathLike,
-                        same_bounce_s: float = 0.1) -> pd.DataFrame:
-    """Keep the existing file's ``manual`` rows; replace its ``auto`` rows by ``new``.
-
-    A new automatic bounce within ``same_bounce_s`` of a manual one is the same bounce,
-    corrected by hand: the manual row wins.
-    """
-    import pandas as pd
-
-    from hitme.fileio import read_table
-
-    p = Path(existing_path)
-    if not p.exists():
-        return new
-    old = read_table(p, BOUNCES_COLUMNS, numeric=["throw", "bounce", "t_s", "x_m", "y_m"])
-    if not old["source"].isin(["auto", "manual"]).all():
-        bad = old.loc[~old["source"].isin(["auto", "manual"]), "source"].iloc[0]
-        from annotate.errors import AnnotateError
-        raise AnnotateError(f"column source has {bad!r}; expected auto or manual", str(p))
-    manual = old[old["source"] == "manual"]
-    if len(manual):
-        tm = manual["t_s"].to_numpy()
-        keep = np.array([np.min(np.abs(tm - t)) > same_bounce_s for t in new["t_s"]])
-        new = new[keep]
-    out = pd.concat([manual, new], ignore_index=True)
-    cols = list(BOUNCES_COLUMNS) + [c for c in out.columns if c not in BOUNCES_COLUMNS]
-    return out[cols].sort_values(["t_s"]).reset_index(drop=True)

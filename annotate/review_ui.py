@@ -2,14 +2,20 @@
 
 :func:`collect_panels` decodes the video once and keeps, for every bounce to review, the
 rectified views (:mod:`annotate.floorview`) of the frames around its time. A panel shows the
-frame nearest the bounce large, with the automatic floor point, its 2-sigma ellipse and the
-outline a ball centred there would have, and the neighbouring frames small, titled by their
-time relative to the bounce.
+frame nearest the bounce large, with the automatic floor point and its 2-sigma ellipse, and the
+neighbouring frames small, titled by their time relative to the bounce. In every frame the
+dashed outline is where the automatic bounce puts the ball *at that frame's time*: a frame is
+up to half a frame interval from the contact, and by then the ball has moved on (1-3 m/s) and
+risen, so its image is not on the contact point. The motion comes from the neighbouring
+bounces of the throw (the flights between them, drag-free); a throw's only bounce has none,
+and its outline is drawn at the contact point.
 
 Two ways to review, with the same panels:
 
 - :class:`ReviewSession`, a matplotlib window: ``→``/``n`` and ``←``/``p`` move between
-  bounces, a click on the large view moves the floor point there, a click on a small view
+  bounces, a click on the ball's centre in the large view moves the floor point by the
+  click's offset from the dashed outline's centre (the ball seen where the outline says
+  it should be is the automatic point), a click on a small view
   sets the bounce time to that frame's, ``r`` rejects (again: undo), ``k`` clears the
   decision, ``w`` writes the reviewed table and closes, ``q`` closes without writing;
 - :func:`write_sheet`, a PDF with one page per bounce (any machine, no display), after which
@@ -29,6 +35,7 @@ from numpy.typing import NDArray
 from annotate.errors import RectificationError
 from annotate.floorview import FloorView, grid_lines_in_view, view_bgr
 from annotate.review import Decision, flagged
+from hitme.ballistics import G_STANDARD
 from hitme.camera import CameraModel
 from hitme.gridfile import GridSpec
 
@@ -56,14 +63,30 @@ class Panel:
     source: str
     flagged: bool
     view: FloorView
+    corr_xy: float = 0.0
+    moving: bool = False
+    """The throw's neighbouring bounces give the ball's motion around this one."""
     frame_times_s: list[float] = field(default_factory=list)
     images: list[NDArray[np.uint8]] = field(default_factory=list)
+    expected_xy: list[NDArray[np.float64]] = field(default_factory=list)
+    """Per frame: where the automatic bounce puts the ball's image centre on the view plane."""
+    outlines: list[NDArray[np.float64]] = field(default_factory=list)
+    """Per frame: the exact outline of the ball's image there, on the view plane (n, 2)."""
     grid_lines: list[NDArray[np.float64]] = field(default_factory=list)
 
     @property
     def nearest(self) -> int:
         """Index (into the panel's frames) of the frame nearest the bounce time."""
         return int(np.argmin(np.abs(np.asarray(self.frame_times_s) - self.t_s)))
+
+    def floor_point_from_click(self, x_m: float, y_m: float, frame: int | None = None):
+        """The floor point a click on the ball's centre in ``frame`` (default: the nearest)
+        means: the automatic point moved by the click's offset from the expected centre."""
+        k = self.nearest if frame is None else frame
+        if not self.expected_xy:
+            return float(x_m), float(y_m)
+        ex, ey = self.expected_xy[k]
+        return float(self.x_m + (x_m - ex)), float(self.y_m + (y_m - ey))
 
 
 @dataclass
@@ -94,6 +117,7 @@ def collect_panels(
     half_m: float = 0.3,
     m_per_px: float = 0.002,
     tag_backend: str = "apriltag",
+    g: float = G_STANDARD,
 ) -> ReviewData:
     """Decode ``video`` once and build the panels of the rows ``order`` of ``table``.
 
@@ -120,13 +144,17 @@ def collect_panels(
     flags = flagged(table)
     rows = table.reset_index(drop=True)
     panels = []
+    motion = {}
     for i in order:
         r = rows.iloc[i]
+        corr = float(r.corr_xy) if "corr_xy" in rows and np.isfinite(r.corr_xy) else 0.0
+        motion[int(i)] = bounce_motion(rows, int(i), g)
         panels.append(Panel(
             int(i), int(r.throw), int(r.bounce), float(r.t_s), float(r.x_m), float(r.y_m),
             float(r.sigma_t_s), float(r.sigma_x_m), float(r.sigma_y_m), float(r.confidence),
             str(r.source), bool(flags[i]),
             FloorView(float(r.x_m), float(r.y_m), half_m, m_per_px, diameter_m / 2),
+            corr_xy=corr, moving=motion[int(i)] is not None,
         ))
     t_end = max((p.t_s + half_window for p in panels), default=-np.inf)
     camera: CameraModel | None = None
@@ -158,6 +186,11 @@ def collect_panels(
             k = p.nearest
             lo, hi = max(k - frames_around, 0), k + frames_around + 1
             p.frame_times_s, p.images = p.frame_times_s[lo:hi], p.images[lo:hi]
+            for t in p.frame_times_s:
+                centre = ball_centre_at(p, motion[p.row], t, diameter_m / 2, g)
+                xy, outline = _seen_on_plane(camera, centre, diameter_m / 2, p.view.z_m)
+                p.expected_xy.append(xy)
+                p.outlines.append(outline)
     if method == "homography":
         warnings.append("the camera's focal length is not known (no --camera, straight-down "
                         "view): floor points placed in the review carry its uncertainty; pass "
@@ -168,6 +201,70 @@ def collect_panels(
                             f"t = {p.t_s:.3f} s")
     assert camera is not None  # read_frames raises on a video without frames
     return ReviewData(panels, camera, method, np.asarray(times), diameter_m, warnings)
+
+
+def bounce_motion(table: pd.DataFrame, row: int, g: float = G_STANDARD):
+    """The ball's velocity just before and just after bounce ``row``, or None.
+
+    From the drag-free flights to the throw's neighbouring bounces (eq. 10 with both ends at
+    the contact height: horizontal ``Δxy / τ``, vertical ``∓ g τ / 2``). A missing side (the
+    first or last bounce) takes the other side's; a throw's only bounce has no motion.
+    Returns ``(v_in, v_out)``, each ``(3,)`` m/s.
+    """
+    throw = table["throw"].to_numpy()
+    t = table["t_s"].to_numpy(dtype=float)
+    xy = table[["x_m", "y_m"]].to_numpy(dtype=float)
+    same = np.flatnonzero(throw == throw[row])
+    same = same[np.argsort(t[same], kind="stable")]
+    k = int(np.flatnonzero(same == row)[0])
+
+    def flight(a: int, b: int) -> NDArray[np.float64] | None:
+        tau = t[b] - t[a]
+        if not tau > 0:
+            return None
+        return np.r_[(xy[b] - xy[a]) / tau, 0.5 * g * tau]
+
+    before = flight(same[k - 1], row) if k > 0 else None
+    after = flight(row, same[k + 1]) if k + 1 < len(same) else None
+    if before is None and after is None:
+        return None
+    if before is None:
+        before = after
+    if after is None:
+        after = before
+    # Descending into the bounce, rising out of it.
+    return np.r_[before[:2], -before[2]], after
+
+
+def ball_centre_at(panel: Panel, motion, t_s: float, radius_m: float,
+                   g: float = G_STANDARD) -> NDArray[np.float64]:
+    """Where the automatic bounce puts the ball's centre (G, m) at time ``t_s``.
+
+    Near the contact the flight is a parabola through the contact point at the centre's
+    contact height with the velocity of :func:`bounce_motion` (at the contact point itself
+    when there is none).
+    """
+    c = np.array([panel.x_m, panel.y_m, radius_m])
+    if motion is None:
+        return c
+    dt = t_s - panel.t_s
+    v = motion[1] if dt >= 0 else motion[0]
+    return c + v * dt - 0.5 * g * dt**2 * np.array([0.0, 0.0, 1.0])
+
+
+def _seen_on_plane(camera: CameraModel, centre_g: NDArray[np.float64], radius_m: float,
+                   z_m: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A ball at ``centre_g`` as the view plane ``z = z_m`` shows it: its centre's ray
+    through the plane (x, y), and its exact image outline mapped onto the plane (n, 2)."""
+    cam_c = camera.centre_g()
+    s = (z_m - cam_c[2]) / (centre_g[2] - cam_c[2])
+    xy = (cam_c + s * (centre_g - cam_c))[:2]
+    try:
+        px = camera.sphere_outline_px(camera.grid_to_camera(centre_g[None])[0], radius_m)
+    except ValueError:
+        px = np.zeros((0, 2))
+    outline = camera.pixels_to_plane(px, z_m)[:, :2] if len(px) else np.zeros((0, 2))
+    return xy, outline
 
 
 # --- drawing ----------------------------------------------------------------------------------
@@ -181,21 +278,34 @@ def _layout(fig, n_small: int):
     return main, small
 
 
-def _mark(ax, panel: Panel, decision: Decision | None, radius_m: float, large: bool) -> None:
-    from matplotlib.patches import Circle, Ellipse
+def _ellipse_2sigma(ax, x: float, y: float, sx: float, sy: float, rho: float, **style) -> None:
+    from matplotlib.patches import Ellipse
 
-    ax.add_patch(Ellipse((panel.x_m, panel.y_m), 4 * panel.sigma_x_m, 4 * panel.sigma_y_m,
-                         fill=False, color="cyan", lw=1.0))
-    ax.add_patch(Circle((panel.x_m, panel.y_m), radius_m, fill=False, color="cyan", lw=0.8,
-                        ls="--"))
+    cov = np.array([[sx * sx, rho * sx * sy], [rho * sx * sy, sy * sy]])
+    w, v = np.linalg.eigh(cov)
+    angle = float(np.degrees(np.arctan2(v[1, 1], v[0, 1])))
+    ax.add_patch(Ellipse((x, y), 4 * np.sqrt(max(w[1], 0.0)), 4 * np.sqrt(max(w[0], 0.0)),
+                         angle=angle, fill=False, **style))
+
+
+def _mark(ax, panel: Panel, decision: Decision | None, frame: int, large: bool) -> None:
+    _ellipse_2sigma(ax, panel.x_m, panel.y_m, panel.sigma_x_m, panel.sigma_y_m, panel.corr_xy,
+                    color="cyan", lw=1.0)
     ax.plot(panel.x_m, panel.y_m, "+", color="cyan", ms=12 if large else 6, mew=1.5)
-    if decision is not None and decision.action == "move":
+    if panel.outlines and len(panel.outlines[frame]):
+        o = np.vstack([panel.outlines[frame], panel.outlines[frame][:1]])
+        ax.plot(o[:, 0], o[:, 1], "--", color="cyan", lw=0.8)
+        ex, ey = panel.expected_xy[frame]
+        ax.plot(ex, ey, ".", color="cyan", ms=4)
+    if decision is not None and decision.action == "move" and (
+            decision.x_m is not None or decision.y_m is not None):
         x = decision.x_m if decision.x_m is not None else panel.x_m
         y = decision.y_m if decision.y_m is not None else panel.y_m
         ax.plot(x, y, "x", color="magenta", ms=12 if large else 6, mew=2)
-        if large:
-            ax.add_patch(Circle((x, y), radius_m, fill=False, color="magenta", lw=0.8,
-                                ls="--"))
+        if panel.outlines and len(panel.outlines[frame]):
+            o = np.vstack([panel.outlines[frame], panel.outlines[frame][:1]])
+            o = o + np.array([x - panel.x_m, y - panel.y_m])
+            ax.plot(o[:, 0], o[:, 1], "--", color="magenta", lw=0.8)
 
 
 def _title(panel: Panel, decision: Decision | None, index: int, count: int) -> str:
@@ -210,6 +320,8 @@ def _title(panel: Panel, decision: Decision | None, index: int, count: int) -> s
             parts.append(f"x, y → {decision.x_m:.4f}, {decision.y_m:.4f} m")
         what = "moved: " + ", ".join(parts)
     flag = "flagged · " if panel.flagged else ""
+    if not panel.moving:
+        flag += "single bounce: outline at the contact point · "
     return (f"[{index + 1}/{count}] throw {panel.throw} bounce {panel.bounce} ({panel.source}) · "
             f"{flag}confidence {panel.confidence:.2f}\n"
             f"t = {panel.t_s:.4f} ± {1e3 * panel.sigma_t_s:.1f} ms · x = {panel.x_m:.4f} ± "
@@ -217,8 +329,8 @@ def _title(panel: Panel, decision: Decision | None, index: int, count: int) -> s
             f" · {what}")
 
 
-def draw_panel(fig, panel: Panel, decision: Decision | None, radius_m: float,
-               index: int = 0, count: int = 1, help_text: str | None = None):
+def draw_panel(fig, panel: Panel, decision: Decision | None, index: int = 0, count: int = 1,
+               help_text: str | None = None):
     """Draw ``panel`` into ``fig`` (cleared); return (large axes, small axes)."""
     fig.clear()
     n = len(panel.images)
@@ -235,7 +347,8 @@ def draw_panel(fig, panel: Panel, decision: Decision | None, radius_m: float,
         main.text(0.5, 0.5, "no frame near this time", ha="center", transform=main.transAxes)
     for line in panel.grid_lines:
         main.plot(line[:, 0], line[:, 1], color="orange", lw=0.6, alpha=0.7)
-    _mark(main, panel, decision, radius_m, large=True)
+    if n:
+        _mark(main, panel, decision, panel.nearest, large=True)
     main.set_xlim(ext[0], ext[1])
     main.set_ylim(ext[2], ext[3])
     main.set_aspect("equal")
@@ -243,7 +356,7 @@ def draw_panel(fig, panel: Panel, decision: Decision | None, radius_m: float,
     chosen_t = decision.t_s if decision is not None and decision.action == "move" else None
     for j, ax in enumerate(small):
         ax.imshow(panel.images[j][..., ::-1], origin="lower", extent=ext, interpolation="nearest")
-        _mark(ax, panel, decision, radius_m, large=False)
+        _mark(ax, panel, decision, j, large=False)
         t = panel.frame_times_s[j]
         picked = chosen_t is not None and abs(t - chosen_t) < 1e-9
         ax.set_title(f"{1e3 * (t - panel.t_s):+.0f} ms", fontsize=7,
@@ -285,8 +398,13 @@ class ReviewSession:
         self.finished: str | None = None
         self._main = None
         self._small: list = []
+        manager = getattr(fig.canvas, "manager", None)
+        if manager is not None and getattr(manager, "key_press_handler_id", None) is not None:
+            # matplotlib's own keys (p pan, k log scale, r home, q quit...) would act too.
+            fig.canvas.mpl_disconnect(manager.key_press_handler_id)
         fig.canvas.mpl_connect("key_press_event", self.on_key)
         fig.canvas.mpl_connect("button_press_event", self.on_click)
+        fig.canvas.mpl_connect("close_event", self.on_close)
         self.redraw()
 
     @property
@@ -304,8 +422,8 @@ class ReviewSession:
             self.fig.canvas.draw_idle()
             return
         self._main, self._small = draw_panel(
-            self.fig, self.panel, self.decisions.get(self._key()), self.data.diameter_m / 2,
-            self.index, len(self.data.panels), HELP)
+            self.fig, self.panel, self.decisions.get(self._key()), self.index,
+            len(self.data.panels), HELP)
         self.fig.canvas.draw_idle()
 
     def _set(self, decision: Decision | None) -> None:
@@ -354,12 +472,18 @@ class ReviewSession:
         if self.finished or not self.data.panels or event.inaxes is None or event.button != 1:
             return
         if event.inaxes is self._main and event.xdata is not None:
-            self._set(self._moved(x_m=float(event.xdata), y_m=float(event.ydata)))
+            x, y = self.panel.floor_point_from_click(float(event.xdata), float(event.ydata))
+            self._set(self._moved(x_m=x, y_m=y))
         elif event.inaxes in self._small:
             j = self._small.index(event.inaxes)
             # The frame nearest the automatic time means "keep the automatic time".
             t = None if j == self.panel.nearest else float(self.panel.frame_times_s[j])
             self._set(self._moved(t_s=t))
+
+    def on_close(self, event=None) -> None:
+        """The window was closed (by ``w``, ``q`` or the window manager)."""
+        if self.finished is None:
+            self.finished = "quit"
 
     def _finish(self, how: str) -> None:
         self.finished = how
@@ -379,9 +503,12 @@ Review sheet: one page per bounce, the bounces the automatic pass is least sure 
 
 Each page: the frame nearest the bounce time, resampled onto the plane of the ball's centre
 at contact (z = D/2), so the ball at contact is centred on its floor point. Cyan: the
-automatic floor point (+), its 2-sigma ellipse, and the outline of a ball centred there
-(dashed). Orange: the printed grid lines where the camera sees them. Below: the neighbouring
-frames, titled by their time relative to the bounce. Axes read grid metres.
+automatic floor point (+) and its 2-sigma ellipse, and (dashed) where the automatic bounce
+puts the ball at that frame's time: the ball moves on after the contact, so in a frame off the
+contact time its image is off the point. Orange: the printed grid lines where the camera sees
+them. Below: the neighbouring frames, titled by their time relative to the bounce. Axes read
+grid metres. If the ball is off its dashed outline, the floor point is off by the same
+vector: move it by that much.
 
 To correct the table, write a decisions CSV with the columns
     throw,bounce,action,t_s,x_m,y_m
@@ -389,16 +516,15 @@ one row per bounce to change (leave a value empty to keep it):
     2,3,reject,,,                     not a bounce
     1,2,move,,1.234,0.567             the floor point is elsewhere
     1,3,move,3.7170,,                 the contact is in another frame (its time)
-    4,,add,8.1234,2.100,1.050         a bounce the automatic pass missed
-and apply it:  annotate review bounces.csv --decisions decisions.csv -o reviewed.csv
+    3,,add,8.1234,2.100,1.050         a bounce the automatic pass missed
+and apply it:
+    annotate review bounces.csv --decisions decisions.csv --video overhead.mp4 -o reviewed.csv
+(the video gives a changed time its frame and its error bar, half a frame's spread)
 """
 
 
 def write_sheet(path: str | os.PathLike, data: ReviewData) -> None:
     """Write the review sheet (PDF, one page per panel after an instruction page), atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     from matplotlib.backends.backend_pdf import PdfPages
     from matplotlib.figure import Figure
 
@@ -414,7 +540,7 @@ def write_sheet(path: str | os.PathLike, data: ReviewData) -> None:
         pdf.savefig(fig)
         for i, p in enumerate(data.panels):
             fig = Figure(figsize=(8.27, 7.5))
-            draw_panel(fig, p, None, data.diameter_m / 2, i, len(data.panels))
+            draw_panel(fig, p, None, i, len(data.panels))
             pdf.savefig(fig)
 
 
@@ -423,6 +549,8 @@ __all__ = [
     "Panel",
     "ReviewData",
     "ReviewSession",
+    "ball_centre_at",
+    "bounce_motion",
     "collect_panels",
     "draw_panel",
     "write_sheet",

@@ -34,7 +34,7 @@ from estimate.errors import BouncesError, ImplausibleFlightError, SkippedFlightW
 from hitme.ballistics import G_STANDARD, flight_velocity, launch_velocity
 from hitme.errors import InputError
 from hitme.fileio import read_table
-from hitme.schemas import BOUNCE_SOURCES
+from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCE_SOURCES
 
 BOUNCE_REQUIRED: tuple[str, ...] = (
     "throw", "bounce", "t_s", "x_m", "y_m", "sigma_t_s", "sigma_x_m", "sigma_y_m",
@@ -42,8 +42,7 @@ BOUNCE_REQUIRED: tuple[str, ...] = (
 """The columns of ``bounces.csv`` this stage uses (DESIGN.md lists ``frame``, ``confidence``
 and ``source`` as well; they are carried along but not needed here)."""
 
-CORRELATION_COLUMNS: tuple[str, ...] = ("corr_tx", "corr_ty", "corr_xy")
-"""Optional per-bounce correlation coefficients of (t, x), (t, y) and (x, y)."""
+CORRELATION_COLUMNS = BOUNCE_CORRELATION_COLUMNS  # (t, x), (t, y), (x, y); see hitme.schemas
 
 EVENTS: tuple[str, ...] = ("bounce", "release")
 

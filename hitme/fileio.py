@@ -138,6 +138,7 @@ def read_table(
     *,
     numeric: Sequence[str] | None = None,
     allow_nan: bool = False,
+    allow_empty: bool = False,
 ) -> pd.DataFrame:
     """Read a CSV and check the columns a contract requires.
 
@@ -151,6 +152,8 @@ def read_table(
         Columns that must parse as numbers (default: all of ``required``).
     allow_nan : bool
         When false, a missing or NaN value in a numeric column is an error naming the row.
+    allow_empty : bool
+        Accept a header without rows (a table where no row is a meaningful answer).
 
     Raises
     ------
@@ -175,7 +178,7 @@ def read_table(
         raise InputError(
             f"missing column(s) {', '.join(missing)} (has: {', '.join(table.columns)})", str(p)
         )
-    if len(table) == 0:
+    if len(table) == 0 and not allow_empty:
         raise InputError("has a header but no rows", str(p))
     for col in required if numeric is None else numeric:
         if col not in table.columns:

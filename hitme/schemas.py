@@ -17,6 +17,9 @@ x_m, y_m are the floor contact point (under the ball's centre). Optional extra c
 ``sigma_t_video_s``, ``t_audio_s``, ``audio_minus_video_s`` when it used the audio track.
 """
 
+BOUNCE_CORRELATION_COLUMNS: tuple[str, ...] = ("corr_tx", "corr_ty", "corr_xy")
+"""Optional ``bounces.csv`` columns: the correlations within one bounce's (t, x, y)."""
+
 BOUNCE_SOURCES: tuple[str, ...] = ("auto", "manual")
 
 TRUTH_COLUMNS: tuple[str, ...] = (

@@ -54,7 +54,7 @@ def test_reject_move_add_and_renumbering():
         Decision(1, 2, "reject"),
         Decision(2, 1, "move", x_m=1.25, y_m=0.61),
         Decision(2, 3, "move", t_s=8.0),
-        Decision(1, 0 or None, "add", t_s=3.1, x_m=0.1, y_m=0.2),
+        Decision(1, None, "add", t_s=3.1, x_m=0.1, y_m=0.2),
     ], frame_times_s=frames, click_sigma_m=0.004)
     assert list(out.columns[: len(BOUNCES_COLUMNS)]) == list(BOUNCES_COLUMNS)
     assert len(out) == 6
@@ -91,6 +91,27 @@ def test_rejecting_removes_exactly_those_and_keeps_the_rest(rejected):
     assert (out.source == "auto").all()
     for _, g in out.groupby("throw"):
         assert g.bounce.tolist() == list(range(1, len(g) + 1))
+
+
+def test_a_table_with_a_bounce_twice_is_refused():
+    t = _table()
+    t.loc[1, "bounce"] = 1
+    with pytest.raises(AnnotateError, match="throw 1 bounce 1 appears more than once"):
+        apply_decisions(t, [Decision(1, 1, "reject")], table_source="b.csv")
+
+
+def test_a_new_time_clears_only_what_depends_on_it():
+    t = _table()
+    t["t_video_s"] = t.t_s + 0.001
+    out = apply_decisions(t, [Decision(1, 1, "move", t_s=3.55, sigma_t_s=0.01),
+                              Decision(2, 1, "move", x_m=0.55)])
+    retimed = out[(out.throw == 1) & (out.bounce == 1)].iloc[0]
+    assert retimed.corr_tx == retimed.corr_ty == 0.0 and retimed.corr_xy == 0.05
+    assert np.isnan(retimed.t_video_s) and retimed.sigma_t_s == 0.01
+    moved = out[(out.throw == 2) & (out.bounce == 1)].iloc[0]
+    assert moved.corr_tx == moved.corr_xy == 0.0 and moved.corr_ty == -0.1
+    assert moved.t_video_s == pytest.approx(moved.t_s + 0.001)
+    assert moved.sigma_y_m == 0.003  # y was not moved: its error bar stays the fit's
 
 
 def test_no_decision_is_the_identity():
@@ -135,6 +156,18 @@ def test_decisions_csv_round_trip_and_errors(tmp_path):
     (tmp_path / "bad2.csv").write_text("throw,bounce,action,t_s,x_m,y_m\n1,2,teleport,,,\n")
     with pytest.raises(AnnotateError, match=r"bad2.csv: data row 1: unknown action"):
         review.read_decisions(tmp_path / "bad2.csv")
+    header = "throw,bounce,action,t_s,x_m,y_m\n"
+    for body, match in [("2.9,1,reject,,,\n", "throw at data row 1 is not a whole number"),
+                        ("2,1.5,reject,,,\n", "bounce at data row 1 is not a whole number"),
+                        ("2,1,reject,,1.0,\n", "reject takes no t_s"),
+                        ("2,3,add,1.0,1.0,1.0\n", "add takes no bounce number"),
+                        ("2,1,move,,inf,\n", "not a finite number"),
+                        (",1,reject,,,\n", "missing throw")]:
+        (tmp_path / "x.csv").write_text(header + body)
+        with pytest.raises(AnnotateError, match=match):
+            review.read_decisions(tmp_path / "x.csv")
+    (tmp_path / "none.csv").write_text(header)
+    assert review.read_decisions(tmp_path / "none.csv") == []
 
 
 def test_review_order_puts_the_doubtful_first():
@@ -240,33 +273,44 @@ def test_sample_views_put_the_printed_tags_where_grid_json_has_them():
     assert np.sqrt(np.mean(np.square(errs))) < 0.0012 and np.max(errs) < 0.0025
 
 
+def _ball_centroid(p, k):
+    """The ball's yellowness-weighted centroid in frame k of a panel's views, plane metres."""
+    img = p.images[k].astype(float)
+    yellow = (img[..., 2] + img[..., 1]) / 2 - img[..., 0]
+    w = np.clip(yellow - np.median(yellow) - 20, 0, None)
+    jj, ii = np.mgrid[0:w.shape[0], 0:w.shape[1]]
+    x0, _, y0, _ = p.view.extent
+    return np.array([x0 + ((w * ii).sum() / w.sum() + 0.5) * p.view.m_per_px,
+                     y0 + ((w * jj).sum() / w.sum() + 0.5) * p.view.m_per_px])
+
+
 @needs_sample
-def test_sample_views_show_the_ball_where_the_truth_is(sample_review):
-    # In the nearest frame's view (plane z = D/2) the ball's image lies where its true centre
-    # at that frame's time is seen on that plane (along the camera's ray). The ball is only
-    # 20 px wide in this 640x480 sample and its chroma half that, and it is lit from one
-    # side: its yellowness-weighted centroid is a few millimetres off, not more.
+def test_sample_views_show_the_ball_where_the_bounce_puts_it(sample_review):
+    # The nearest frame is up to half a frame from the contact: the ball has moved on and
+    # risen. The dashed outline (expected_xy) must be where the ball's image is, so that a
+    # click on the ball's centre, read through floor_point_from_click, is the floor point.
+    # The ball is 20 px wide in this 640x480 sample, its chroma half that, lit from one
+    # side: its yellowness centroid is good to a few millimetres, no better.
     table, data = sample_review
-    traj = pd.read_csv(SAMPLE / "truth_trajectory.csv")
-    traj = traj[traj.camera == "overhead"]
-    c = data.camera.centre_g()
     assert data.panels[0].row == 4  # the least confident first
-    errs = []
+    to_expected, corrected, naive = [], [], []
     for p in data.panels:
         assert len(p.images) == 5 and min(abs(np.array(p.frame_times_s) - p.t_s)) < 0.017
+        assert p.moving and len(p.outlines) == 5
         k = p.nearest
-        row = traj.iloc[int(np.argmin(np.abs(traj.t_camera_s.to_numpy() - p.frame_times_s[k])))]
-        X = row[["x_m", "y_m", "z_m"]].to_numpy(float)
-        seen = c + (p.view.z_m - c[2]) / (X[2] - c[2]) * (X - c)
-        img = p.images[k].astype(float)
-        yellow = (img[..., 2] + img[..., 1]) / 2 - img[..., 0]
-        w = np.clip(yellow - np.median(yellow) - 20, 0, None)
-        jj, ii = np.mgrid[0:w.shape[0], 0:w.shape[1]]
-        x0, _, y0, _ = p.view.extent
-        got = np.array([x0 + ((w * ii).sum() / w.sum() + 0.5) * p.view.m_per_px,
-                        y0 + ((w * jj).sum() / w.sum() + 0.5) * p.view.m_per_px])
-        errs.append(np.hypot(*(got - seen[:2])))
-    assert np.median(errs) < 0.008 and max(errs) < 0.015
+        c = _ball_centroid(p, k)
+        to_expected.append(np.hypot(*(c - p.expected_xy[k])))
+        corrected.append(np.hypot(*(np.array(p.floor_point_from_click(*c)) - [p.x_m, p.y_m])))
+        naive.append(np.hypot(*(c - [p.x_m, p.y_m])))
+        # The outline encloses its centre and is about a ball wide on the plane.
+        o = p.outlines[k]
+        span = np.ptp(o, axis=0)
+        assert 0.15 < span.min() and span.max() < 0.25
+    assert np.median(to_expected) < 0.008 and max(to_expected) < 0.015
+    assert np.median(corrected) < 0.008 and max(corrected) < 0.015
+    # Taking the ball's centre in that frame for the floor point is worse: up to 27 mm off
+    # here, where the ball moved most between the contact and the frame.
+    assert np.median(naive) > np.median(corrected) and max(naive) > 2 * max(corrected)
 
 
 @needs_sample
@@ -291,28 +335,45 @@ def _click(fig, ax, x, y, button=1):
                                  MouseEvent("button_press_event", fig.canvas, px, py, button))
 
 
+def _agg_figure():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure(figsize=(8, 6))
+    FigureCanvasAgg(fig)
+    return fig
+
+
 @needs_sample
 def test_window_decisions_from_keys_and_clicks(sample_review, monkeypatch):
     table, data = sample_review
     import matplotlib.pyplot as plt
 
     monkeypatch.setattr(plt, "close", lambda fig=None: None)
-    fig = Figure(figsize=(8, 6))
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    FigureCanvasAgg(fig)
+    fig = _agg_figure()
     s = ReviewSession(data, fig)
     first = data.panels[0]
-    _click(fig, s._main, first.x_m + 0.01, first.y_m - 0.02)
+    k = first.nearest
+    ex, ey = first.expected_xy[k]
+    # A click on the ball where the automatic bounce puts it changes nothing but the source.
+    _click(fig, s._main, ex, ey)
     d = s.decisions[(first.throw, first.bounce)]
     assert d.action == "move" and d.t_s is None
+    assert (d.x_m, d.y_m) == pytest.approx((first.x_m, first.y_m), abs=1e-6)
+    # A click 1 cm right and 2 cm down of it moves the floor point by that much.
+    _click(fig, s._main, ex + 0.01, ey - 0.02)
+    d = s.decisions[(first.throw, first.bounce)]
     assert d.x_m == pytest.approx(first.x_m + 0.01, abs=1e-6)
     assert d.y_m == pytest.approx(first.y_m - 0.02, abs=1e-6)
-    # A small view sets the time and keeps the moved point.
-    j = 0 if first.nearest != 0 else 1
+    # A small view sets the time and keeps the moved point; the nearest frame undoes it.
+    j = 0 if k != 0 else 1
     _click(fig, s._small[j], first.x_m, first.y_m)
     d = s.decisions[(first.throw, first.bounce)]
     assert d.t_s == first.frame_times_s[j] and d.x_m == pytest.approx(first.x_m + 0.01, abs=1e-6)
+    _click(fig, s._small[k], first.x_m, first.y_m)
+    assert s.decisions[(first.throw, first.bounce)].t_s is None
+    _click(fig, s._main, ex, ey, button=3)  # only the left button places points
+    assert s.decisions[(first.throw, first.bounce)].x_m == pytest.approx(first.x_m + 0.01,
+                                                                         abs=1e-6)
     _press(fig, "k")
     assert (first.throw, first.bounce) not in s.decisions
     _press(fig, "right")
@@ -324,10 +385,30 @@ def test_window_decisions_from_keys_and_clicks(sample_review, monkeypatch):
     _press(fig, "r")
     _press(fig, "left")
     assert s.index == 0
+    _press(fig, "left")
+    assert s.index == len(data.panels) - 1  # wraps round
     _press(fig, "w")
     assert s.finished == "write"
     out = apply_decisions(table, s.decision_list(), frame_times_s=data.frame_times_s)
     assert len(out) == len(table) - 1
+
+
+@needs_sample
+def test_window_takes_over_matplotlibs_keys_and_notices_closing(sample_review):
+    # pyplot's figures come with matplotlib's own key handler (p: pan, k: log x, r: home):
+    # the session disconnects it, or "p" (previous bounce) would also switch on panning.
+    import matplotlib.pyplot as plt
+
+    _, data = sample_review
+    fig = plt.figure(figsize=(8, 6))
+    try:
+        handler = fig.canvas.manager.key_press_handler_id
+        s = ReviewSession(data, fig)
+        assert handler not in fig.canvas.callbacks.callbacks.get("key_press_event", {})
+        fig.canvas.callbacks.process("close_event", None)
+        assert s.finished == "quit"
+    finally:
+        plt.close(fig)
 
 
 # --- the command ----------------------------------------------------------------------------
@@ -400,3 +481,79 @@ def test_cli_bad_inputs(tmp_path, capsys):
     assert out.read_text() == "keep me"
     assert _review(b, "--decisions", tmp_path / "ok.csv", "-o", out, "--force") == 0
     assert len(pd.read_csv(out)) == len(pd.read_csv(b)) - 1
+
+
+@needs_sample
+def test_cli_options_that_do_not_apply_are_refused(tmp_path, capsys):
+    b = tmp_path / "b.csv"
+    pd.read_csv(SAMPLE / "truth_bounces.csv")[list(BOUNCES_COLUMNS)].to_csv(b, index=False)
+    d = tmp_path / "d.csv"
+    d.write_text("throw,bounce,action,t_s,x_m,y_m\n")
+    v, g = SAMPLE / "overhead.mp4", SAMPLE / "grid.json"
+    out = tmp_path / "out.csv"
+    _fails(capsys, b, "--video", v, "--grid", g, "--sheet", tmp_path / "s.pdf", "-o", out,
+           match="-o does not apply with --sheet")
+    _fails(capsys, b, "--decisions", d, "--grid", g, "-o", out,
+           match="--grid does not apply with --decisions")
+    _fails(capsys, b, "--decisions", d, "--only-flagged", "-o", out,
+           match="--only-flagged does not apply")
+    _fails(capsys, b, "--decisions", d, "--save-decisions", tmp_path / "s.csv", "-o", out,
+           match="--save-decisions does not apply")
+    assert not out.exists()
+    # Nothing flagged: nothing to review, nothing written.
+    assert _review(b, "--video", v, "--grid", g, "--sheet", tmp_path / "s.pdf",
+                   "--only-flagged") == 0
+    assert "nothing to do" in capsys.readouterr().out
+    assert not (tmp_path / "s.pdf").exists()
+    # An empty decisions file keeps everything.
+    assert _review(b, "--decisions", d, "-o", out) == 0
+    assert len(pd.read_csv(out)) == len(pd.read_csv(b))
+
+
+@needs_sample
+def test_cli_sheet_json_is_one_document(tmp_path, capsys):
+    import json
+
+    b = tmp_path / "b.csv"
+    t = pd.read_csv(SAMPLE / "truth_bounces.csv")[list(BOUNCES_COLUMNS)]
+    t["confidence"] = t["confidence"].astype(float)
+    t.loc[0, "confidence"] = 0.5
+    t.to_csv(b, index=False)
+    capsys.readouterr()
+    assert _review(b, "--video", SAMPLE / "overhead.mp4", "--grid", SAMPLE / "grid.json",
+                   "--sheet", tmp_path / "s.pdf", "--only-flagged", "--json") == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["reviewed"] == 1 and summary["flagged"] == 1
+    assert (tmp_path / "s.pdf").read_bytes().startswith(b"%PDF")
+
+
+@needs_sample
+def test_rejections_survive_rerunning_the_automatic_pass(tmp_path, capsys):
+    # DESIGN.md: manual edits survive re-running automatic detection. A rejected bounce is
+    # kept beside the table (<name>.rejected.csv) and annotate bounces --merge honours it.
+    v, g, cam = SAMPLE / "overhead.mp4", SAMPLE / "grid.json", SAMPLE / "overhead_camera.yaml"
+    bounces = tmp_path / "bounces.csv"
+    assert run(cli, "annotate", ["bounces", str(v), "--grid", str(g), "--camera", str(cam),
+                                 "-o", str(bounces)]) == 0
+    b = pd.read_csv(bounces)
+    d = tmp_path / "d.csv"
+    d.write_text("throw,bounce,action,t_s,x_m,y_m,note\n2,2,reject,,,,a shadow\n")
+    reviewed = tmp_path / "reviewed.csv"
+    assert _review(bounces, "--decisions", d, "-o", reviewed) == 0
+    rej = pd.read_csv(review.rejections_path(reviewed))
+    assert rej.t_s.tolist() == pytest.approx([b[(b.throw == 2) & (b.bounce == 2)].t_s.iloc[0]])
+    assert rej.note.tolist() == ["a shadow"]
+    capsys.readouterr()
+    assert run(cli, "annotate", ["bounces", str(v), "--grid", str(g), "--camera", str(cam),
+                                 "-o", str(reviewed), "--merge"]) == 0
+    assert "left out: rejected in" in capsys.readouterr().err
+    m = pd.read_csv(reviewed)
+    assert len(m) == len(b) - 1
+    assert np.abs(m.t_s.to_numpy()[:, None] - rej.t_s.to_numpy()[None, :]).min() > 0.1
+    for _, grp in m.groupby("throw"):
+        assert grp.bounce.tolist() == list(range(1, len(grp) + 1))
+    # Reviewing the reviewed table again carries the old rejections along.
+    again = tmp_path / "again.csv"
+    d.write_text("throw,bounce,action,t_s,x_m,y_m\n1,1,reject,,,\n")
+    assert _review(reviewed, "--decisions", d, "-o", again) == 0
+    assert len(pd.read_csv(review.rejections_path(again))) == 2
