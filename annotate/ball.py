@@ -55,6 +55,22 @@ def cbcr_from_rgb(r: float, g: float, b: float) -> tuple[float, float]:
     return 128.0 + 0.564 * (b - y) * 224 / 255, 128.0 + 0.713 * (r - y) * 224 / 255
 
 
+def bgr_from_ycbcr(y: NDArray, cb: NDArray, cr: NDArray) -> NDArray[np.uint8]:
+    """8-bit BGR of BT.601 limited-range Y, Cb, Cr arrays of one shape (the inverse of
+    :func:`cbcr_from_rgb`'s colour model, for showing decoded frames).
+
+    Examples
+    --------
+    >>> bgr_from_ycbcr(np.array([126.0]), np.array([128.0]), np.array([128.0])).tolist()
+    [[128, 128, 128]]
+    """
+    yy = (np.asarray(y, np.float32) - 16.0) * 1.164
+    u = np.asarray(cb, np.float32) - 128.0
+    v = np.asarray(cr, np.float32) - 128.0
+    bgr = np.stack([yy + 2.017 * u, yy - 0.392 * u - 0.813 * v, yy + 1.596 * v], axis=-1)
+    return np.clip(bgr + 0.5, 0, 255).astype(np.uint8)
+
+
 YELLOW_CBCR = cbcr_from_rgb(230, 200, 40)
 """Chroma of a saturated yellow ball (sRGB 230, 200, 40)."""
 

@@ -17,12 +17,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from annotate.ball import CHROMA_SITING_PX
+from annotate.ball import CHROMA_SITING_PX, bgr_from_ycbcr
 from hitme.camera import CameraModel
-
-_BT601 = np.array([[1.164, 0.0, 1.596], [1.164, -0.392, -0.813], [1.164, 2.017, 0.0]],
-                  dtype=np.float32)
-"""Limited-range BT.601 YCbCr -> RGB (what an H.264 decoder's YUV 4:2:0 frames are)."""
 
 
 @dataclass(frozen=True)
@@ -83,10 +79,7 @@ def view_bgr(y: NDArray[np.uint8], cb: NDArray[np.uint8], cr: NDArray[np.uint8],
     cu, cv_ = (mu - CHROMA_SITING_PX[0]) / 2.0, (mv - CHROMA_SITING_PX[1]) / 2.0
     cbv = cv2.remap(cb, cu, cv_, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     crv = cv2.remap(cr, cu, cv_, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    ycc = np.dstack([yy.astype(np.float32) - 16.0, cbv.astype(np.float32) - 128.0,
-                     crv.astype(np.float32) - 128.0])
-    rgb = ycc @ _BT601.T
-    out = np.clip(rgb[..., ::-1] + 0.5, 0, 255).astype(np.uint8)
+    out = bgr_from_ycbcr(yy, cbv, crv)
     h, w = y.shape
     out[(mu < -0.5) | (mu > w - 0.5) | (mv < -0.5) | (mv > h - 0.5)] = 0
     return out
