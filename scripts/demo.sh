@@ -16,6 +16,11 @@ annotate bounces "$sample/overhead.mp4" --grid "$sample/grid.json" \
     --camera "$sample/overhead_camera.yaml" --ball-diameter 0.17 -o "$out/bounces.csv"
 
 echo
+echo "== 2b. annotate review: the review sheet a person checks (the bounces least sure of first)"
+annotate review "$out/bounces.csv" --video "$sample/overhead.mp4" --grid "$sample/grid.json" \
+    --camera "$sample/overhead_camera.yaml" --sheet "$out/review.pdf"
+
+echo
 echo "== 3. track: the paper's tracker, and the gravity-aware filter with RTS smoothing"
 track run "$sample/webcam.mp4" --camera "$sample/webcam_camera.yaml" -o "$out/run_paper.csv"
 track run "$sample/webcam.mp4" --camera "$sample/webcam_camera.yaml" --filter gravity --smooth \
@@ -41,4 +46,4 @@ echo "== 6. avoid: the decision methods of §2 (Tables 1-3, 5000 trajectories)"
 avoid compare --trajectories 5000 --baseline-trajectories 500
 
 echo
-echo "demo outputs in $out/: bounces.csv run_paper.csv run_gravity.csv truth.csv report.pdf metrics.json table.md"
+echo "demo outputs in $out/: bounces.csv review.pdf run_paper.csv run_gravity.csv truth.csv report.pdf metrics.json table.md"
