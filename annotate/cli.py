@@ -276,7 +276,9 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
     if old_rejections is not None:
         rejected = pd.concat([old_rejections, rejected], ignore_index=True)
     write_csv_atomic(output, reviewed)
-    if len(rejected):
+    if len(rejected) or rejections_out.exists():
+        # A rejections file left by an earlier review of this output (replaced with --force)
+        # must not outlive it: it is rewritten, empty if need be.
         write_csv_atomic(rejections_out, rejected)
     counts = {a: sum(d.action == a for d in decisions) for a in ("reject", "move", "add")}
     lonely = sorted(int(t) for t, n in reviewed.groupby("throw").size().items() if n == 1)

@@ -552,6 +552,17 @@ def test_rejections_survive_rerunning_the_automatic_pass(tmp_path, capsys):
     assert np.abs(m.t_s.to_numpy()[:, None] - rej.t_s.to_numpy()[None, :]).min() > 0.1
     for _, grp in m.groupby("throw"):
         assert grp.bounce.tolist() == list(range(1, len(grp) + 1))
+    # Replacing a reviewed table replaces its rejections too (none left here).
+    d.write_text("throw,bounce,action,t_s,x_m,y_m\n")
+    other = tmp_path / "other.csv"
+    other.write_text(bounces.read_text())
+    assert _review(other, "--decisions", d, "-o", reviewed, "--force") == 0
+    assert len(pd.read_csv(review.rejections_path(reviewed))) == 0
+    assert run(cli, "annotate", ["bounces", str(v), "--grid", str(g), "--camera", str(cam),
+                                 "-o", str(reviewed), "--merge"]) == 0
+    assert len(pd.read_csv(reviewed)) == len(b)
+    d.write_text("throw,bounce,action,t_s,x_m,y_m,note\n2,2,reject,,,,a shadow\n")
+    assert _review(bounces, "--decisions", d, "-o", reviewed, "--force") == 0
     # Reviewing the reviewed table again carries the old rejections along.
     again = tmp_path / "again.csv"
     d.write_text("throw,bounce,action,t_s,x_m,y_m\n1,1,reject,,,\n")
