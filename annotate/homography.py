@@ -34,6 +34,8 @@ from numpy.typing import NDArray
 
 from annotate.errors import CameraMovedError, RectificationError
 from hitme.camera import CameraModel
+from hitme.gridfile import GridSpec
+from hitme.tags import TagDetections
 
 
 @dataclass(frozen=True)
@@ -506,3 +508,42 @@ class DriftMonitor:
         mx = float(max(d)) if d else 0.0
         return {"keyframes": len(self.per_keyframe), "max_px": mx,
                 "max_mm": mx * self.mm_per_px, "per_keyframe": self.per_keyframe}
+
+
+def rectify_tags(tags: TagDetections, spec: GridSpec, camera_in: CameraModel | None,
+                 width: int, height: int, video: str,
+                 leave_one_out: bool = True) -> tuple[CornerSet, Rectification]:
+    """The camera from one frame's detected tags.
+
+    Parameters
+    ----------
+    tags : hitme.tags.TagDetections
+        The frame's tags (DESIGN.md corner order).
+    spec : GridSpec
+        The grid the tags belong to (their floor corners).
+    camera_in : CameraModel, optional
+        Known intrinsics: the pose is solved by PnP. Without, the intrinsics are calibrated
+        from the tag corners (:func:`rectify_without_camera`).
+    width, height : int
+        The image size.
+    video : str
+        Names the footage in error messages.
+    leave_one_out : bool
+        Also compute the leave-one-tag-out residuals (a tag predicted from the others).
+
+    Returns
+    -------
+    corners : CornerSet
+        The tag corners matched to their floor coordinates.
+    rectification : Rectification
+
+    Raises
+    ------
+    RectificationError
+        Tag ids not in the grid, too few corners, a pose that cannot be solved.
+    """
+    grid_ids, grid_corners = spec.tag_corners_m()
+    matched = match_corners(tags.ids, tags.corners_px, grid_ids, grid_corners, video)
+    if camera_in is not None:
+        return matched, rectify_with_camera(matched, camera_in, video, leave_one_out)
+    return matched, rectify_without_camera(matched, width, height, video, leave_one_out)

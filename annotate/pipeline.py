@@ -34,7 +34,7 @@ from annotate.video import probe, read_frames
 from hitme.camera import CameraModel, load_camera
 from hitme.gridfile import GridSpec, load_grid
 from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCES_COLUMNS
-from hitme.tags import TagDetections, detect_tags
+from hitme.tags import detect_tags
 from hitme.video import timing_report
 
 if TYPE_CHECKING:
@@ -299,47 +299,8 @@ def _measure_drift(monitor_job, t_s: float, y: NDArray[np.uint8]) -> float:
 
 def _rectify(tag_job, spec: GridSpec, camera_in: CameraModel | None, info, video: str):
     """(matched corners, Rectification) from the first keyframe's tags."""
-    return rectify_tags(_found_tags(tag_job, video), spec, camera_in, info.width, info.height,
-                        video)
-
-
-def rectify_tags(tags: TagDetections, spec: GridSpec, camera_in: CameraModel | None,
-                 width: int, height: int, video: str,
-                 leave_one_out: bool = True) -> tuple[hmod.CornerSet, hmod.Rectification]:
-    """The camera from one frame's detected tags.
-
-    Parameters
-    ----------
-    tags : hitme.tags.TagDetections
-        The frame's tags (DESIGN.md corner order).
-    spec : GridSpec
-        The grid the tags belong to (their floor corners).
-    camera_in : CameraModel, optional
-        Known intrinsics: the pose is solved by PnP. Without, the intrinsics are calibrated
-        from the tag corners (see :mod:`annotate.homography`).
-    width, height : int
-        The image size.
-    video : str
-        Names the footage in error messages.
-    leave_one_out : bool
-        Also compute the leave-one-tag-out residuals (a tag predicted from the others).
-
-    Returns
-    -------
-    corners : annotate.homography.CornerSet
-        The tag corners matched to their floor coordinates.
-    rectification : annotate.homography.Rectification
-
-    Raises
-    ------
-    RectificationError
-        Tag ids not in the grid, too few corners, a pose that cannot be solved.
-    """
-    grid_ids, grid_corners = spec.tag_corners_m()
-    matched = hmod.match_corners(tags.ids, tags.corners_px, grid_ids, grid_corners, video)
-    if camera_in is not None:
-        return matched, hmod.rectify_with_camera(matched, camera_in, video, leave_one_out)
-    return matched, hmod.rectify_without_camera(matched, width, height, video, leave_one_out)
+    return hmod.rectify_tags(_found_tags(tag_job, video), spec, camera_in, info.width,
+                             info.height, video)
 
 
 def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:

@@ -130,7 +130,7 @@ def collect_panels(
     VideoError, RectificationError
         An unreadable video, or no usable tags on its first frame.
     """
-    from annotate.pipeline import rectify_tags
+    from annotate.homography import rectify_tags
     from annotate.video import probe, read_frames
     from hitme.tags import detect_tags
 

@@ -245,7 +245,7 @@ def test_sample_views_put_the_printed_tags_where_grid_json_has_them():
     # A view of the floor plane (z = 0) of real decoded footage, through the camera solved
     # from its tags: the tag detector finds each tag's corners in the view where grid.json
     # puts them (the view is an exact metric map, lens distortion included).
-    from annotate.pipeline import rectify_tags
+    from annotate.homography import rectify_tags
     from annotate.video import read_frames
     from hitme.tags import detect_tags
 
