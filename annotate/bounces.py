@@ -361,7 +361,7 @@ def sphere_image_jacobian(camera: CameraModel, centres_g: NDArray[np.float64],
     Returns centres (M, 2), radii (M,), d centre / d X (M, 2, 3) and d radius / d X (M, 3).
     The lens part is OpenCV's own analytic Jacobian (projectPoints with rvec = tvec = 0: its
     derivative by tvec is the derivative by the projected point); the sphere's perspective
-    (a few numpy operations) is differentiated by forward differences of 0.1 mm.
+    (a few numpy operations) is differentiated by central differences of 0.1 mm.
     """
     f = camera.camera_matrix[0, 0]
     rot = camera.rotation()
@@ -371,11 +371,13 @@ def sphere_image_jacobian(camera: CameraModel, centres_g: NDArray[np.float64],
     dn = np.empty((len(Xc), 3, 3))
     drc = np.empty((len(Xc), 3))
     for a in range(3):
-        Xa = Xc.copy()
-        Xa[:, a] += step
-        na, ra = _sphere_normalised(Xa, radius_m, f)
-        dn[:, :, a] = (na - n) / step
-        drc[:, a] = (ra - r) / step
+        Xp, Xm = Xc.copy(), Xc.copy()
+        Xp[:, a] += step
+        Xm[:, a] -= step
+        n_p, r_p = _sphere_normalised(Xp, radius_m, f)
+        n_m, r_m = _sphere_normalised(Xm, radius_m, f)
+        dn[:, :, a] = (n_p - n_m) / (2 * step)
+        drc[:, a] = (r_p - r_m) / (2 * step)
     px, jac = cv2.projectPoints(n.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
                                 camera.camera_matrix, camera.distortion)
     dp_dn = jac[:, 3:6].reshape(-1, 2, 3)

@@ -84,11 +84,22 @@ def main_exit(group: click.Command, prog: str) -> None:
     ends the normal way, with its traceback.
     """
     code = run(group, prog)
-    for stream in (sys.stdout, sys.stderr):
+    try:
+        if sys.stdout is not None:
+            sys.stdout.flush()
+    except (BrokenPipeError, ValueError):
+        pass  # a reader that stopped early (| head), or a stream already closed
+    except OSError as exc:  # the output did not get written (a full disk): say so
         try:
-            stream.flush()
-        except (BrokenPipeError, OSError, ValueError):
+            sys.stderr.write(f"{prog}: error: cannot write the output ({exc.strerror})\n")
+        except (OSError, ValueError, AttributeError):
             pass
+        code = code or 1
+    try:
+        if sys.stderr is not None:
+            sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
     os._exit(code)
 
 

@@ -115,13 +115,25 @@ def write_csv_atomic(
         return
     names = list(table)
     columns = [np.asarray(table[n]) for n in names]
+    if any(c.ndim != 1 for c in columns):
+        raise ValueError("every column must be one-dimensional")
     lengths = {len(c) for c in columns}
     if len(lengths) > 1:
         raise ValueError(f"columns of different lengths: {sorted(lengths)}")
 
+    def cell(v) -> str:
+        if v is None or (isinstance(v, float) and v != v):
+            return ""  # missing, as pandas writes it
+        return float_format % v if isinstance(v, float) else str(v)
+
     def cells(col: NDArray) -> list[str]:
         if col.dtype.kind == "f":
             return ["" if np.isnan(v) else float_format % v for v in col.tolist()]
+        if col.dtype.kind == "O":
+            return [cell(v) for v in col.tolist()]
+        if col.dtype.kind not in "biuUS":
+            raise ValueError(f"cannot write a column of dtype {col.dtype} (numbers, bools and "
+                             "strings only)")
         return [str(v) for v in col.tolist()]
 
     text = [cells(c) for c in columns]

@@ -403,10 +403,13 @@ def refine_corners(
         base = a[:, :, None, :] + (frac * length[..., None])[..., None] * d[:, :, None, :]
         pts = (base[:, :, :, None, :]
                + s[:, None, None, :, None] * n[:, :, None, None, :]).astype(np.float32)
-        flat = pts.reshape(-1, pts.shape[-2], 2)
+        # One map row per side (OpenCV's maps must have fewer than 32767 rows and columns:
+        # N * 4 sides, 64 * S samples).
+        flat = pts.reshape(n_tags * 4, -1, 2)
         profile = cv2.remap(img, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR,
                             borderMode=cv2.BORDER_REPLICATE).reshape(pts.shape[:-1])
-        g = np.clip(np.diff(profile, axis=-1), 0, None)                # dark inside, bright out
+        # In float64: the sums below must not depend on how long the other tags' profiles are.
+        g = np.clip(np.diff(profile.astype(np.float64), axis=-1), 0, None)  # dark in, bright out
         g *= diff_ok[:, None, None, :]
         weight = g.sum(axis=-1)
         ok = (weight > 1e-3) & sample_ok

@@ -8,6 +8,7 @@ from annotate_synth import drag_throw, limb_image, observe, tilted_camera
 
 from annotate.bounces import FitConfig, fit_throw, sphere_image, trajectory
 from hitme.ballistics import flight_position
+from hitme.camera import CameraModel
 
 
 def test_sphere_image_matches_limb_fit():
@@ -89,3 +90,27 @@ def test_covariance_matches_monte_carlo():
     assert np.all(ratio > 0.5) and np.all(ratio < 1.6), ratio
     z = np.abs(errs / sig)
     assert 0.85 < (z < 2).mean() <= 1.0
+
+
+def test_sphere_image_jacobian_matches_central_differences():
+    # Strong distortion (k1..k3, p1, p2), points at the image edge and on the optical axis.
+    from annotate.bounces import sphere_image, sphere_image_jacobian
+
+    K = np.array([[1100.0, 0, 960], [0, 1100.0, 540], [0, 0, 1]])
+    cam = CameraModel(K, np.array([-0.3, 0.1, 0.002, -0.002, -0.01]), 1920, 1080,
+                      rvec=np.array([np.pi, 0.0, 0.0]), tvec=np.array([-2.0, 2.0, 4.0]))
+    axis = cam.pixels_to_plane(np.array([[960.0, 540.0]]), 0.5)[0]
+    edge = cam.pixels_to_plane(np.array([[60.0, 1000.0], [1880.0, 40.0]]), 0.3)
+    X = np.vstack([axis, edge, [[2.0, 2.0, 0.085], [1.0, 3.0, 1.2]]])
+    uv, r, duv, dr = sphere_image_jacobian(cam, X, 0.085)
+    uv0, r0 = sphere_image(cam, X, 0.085)
+    np.testing.assert_allclose(uv, uv0, atol=1e-9)
+    np.testing.assert_allclose(r, r0, atol=1e-9)
+    h = 1e-6
+    for a in range(3):
+        e = np.zeros(3)
+        e[a] = h
+        up, rp = sphere_image(cam, X + e, 0.085)
+        um, rm = sphere_image(cam, X - e, 0.085)
+        np.testing.assert_allclose(duv[:, :, a], (up - um) / (2 * h), rtol=1e-5, atol=1e-3)
+        np.testing.assert_allclose(dr[:, a], (rp - rm) / (2 * h), rtol=1e-5, atol=1e-4)

@@ -179,7 +179,9 @@ def test_csv_from_columns_is_the_same_text_as_pandas(tmp_path_factory, floats, t
     # must not depend on which path wrote it.
     n = len(floats)
     cols = {"throw": np.arange(n), "t_s": np.array(floats), "source": np.array([text] * n),
-            "ok": np.arange(n) % 2 == 0}
+            "ok": np.arange(n) % 2 == 0,
+            "note": np.array([None if i % 3 == 0 else float("nan") if i % 3 == 1 else text
+                              for i in range(n)], dtype=object)}
     d = tmp_path_factory.mktemp("csv")
     write_csv_atomic(d / "a.csv", cols)
     write_csv_atomic(d / "b.csv", pd.DataFrame(cols))
@@ -190,6 +192,19 @@ def test_csv_from_columns_refuses_ragged_columns(tmp_path):
     with pytest.raises(ValueError, match="different lengths"):
         write_csv_atomic(tmp_path / "a.csv", {"a": np.zeros(2), "b": np.zeros(3)})
     assert not (tmp_path / "a.csv").exists()
+
+
+def test_console_script_exit_with_stdout_closed(tmp_path):
+    # `grid design --json >&-`: Python starts with sys.stdout None; the exit must not crash.
+    import os
+    import subprocess
+    import sys
+
+    code = ("import click\nfrom hitme.cli import main_exit\n@click.command()\n"
+            "def cli():\n    click.echo('x', err=True)\nmain_exit(cli, 'tool')\n")
+    proc = subprocess.run([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True,
+                          preexec_fn=lambda: os.close(1))
+    assert proc.returncode == 0 and proc.stderr == "x\n"
 
 
 def test_console_script_exit_flushes_output_and_keeps_the_code(tmp_path):

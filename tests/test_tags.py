@@ -276,6 +276,37 @@ def test_line_refinement_beats_the_back_ends_own_corners(backend, refine_edges):
     assert np.median(fit_err) < 0.5 * np.median(raw_err)
 
 
+def test_many_tags_at_once_equal_one_at_a_time_and_past_opencvs_map_limit():
+    # All tags of an image are refined together (one image sampling): each tag's result must
+    # not depend on the others (different sizes, a degenerate tag among them), and more than
+    # 127 tags must not hit OpenCV's 32767-row limit for remap's maps.
+    n_side, px, gap = 13, 3, 30  # 169 tags, 24-30 px each
+    sheet = np.full((n_side * (8 * px + gap) + gap,) * 2, 255, np.uint8)
+    truths = []
+    for k in range(n_side * n_side):
+        img = tags.tag_image("tag36h11", k, border_px_per_bit=px)
+        oy, ox = gap + (k // n_side) * (8 * px + gap), gap + (k % n_side) * (8 * px + gap)
+        sheet[oy:oy + img.shape[0], ox:ox + img.shape[1]] = img
+        lo_x, lo_y, side = ox - 0.5, oy - 0.5, img.shape[0]
+        truths.append([[lo_x, lo_y], [lo_x + side, lo_y], [lo_x + side, lo_y + side],
+                       [lo_x, lo_y + side]])
+    sheet = cv2.GaussianBlur(sheet, (0, 0), 0.8)
+    rng = np.random.default_rng(3)
+    start = np.array(truths) + rng.normal(0, 0.4, (len(truths), 4, 2))
+    start[7] = start[7].mean(axis=0) + np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])  # 2 px
+    batch = tags.refine_corners(sheet, start, "tag36h11")
+    one = np.array([tags.refine_corners(sheet, c, "tag36h11") for c in start])
+    np.testing.assert_allclose(batch, one, atol=1e-9)
+    np.testing.assert_array_equal(batch[7], start[7])  # too small to refine: left alone
+    good = np.delete(np.arange(len(start)), 7)
+    err = np.linalg.norm(batch[good] - np.array(truths)[good], axis=2)
+    assert np.median(err) < 0.1 and err.max() < 0.3  # 3 px bits, starts 0.4 px off
+    found = tags.detect_tags(sheet)
+    assert len(found) == n_side * n_side and sorted(found.ids.tolist()) == list(range(169))
+    err = np.linalg.norm(found.corners_px - np.array(truths)[found.ids], axis=2)
+    assert np.median(err) < 0.05 and err.max() < 0.3
+
+
 def test_refine_corners_keeps_a_bad_start_it_cannot_fix():
     canvas, truth = _canvas("tag36h11", 5, blur=1.0)
     wild = truth + np.array([[30.0, 0], [0, 0], [0, 0], [0, 0]])
