@@ -520,7 +520,8 @@ def _robust_sigma(x: NDArray[np.float64], floor: float) -> float:
 
 
 def _solve(p0, K, track, camera, cfg, s_uv, s_r, loss, max_nfev=200):
-    # Imported here: the command prefetches scipy.optimize beside the frame pass.
+    # Imported here, not at the top: scipy.optimize takes a quarter of a second to import,
+    # and only the fit needs it.
     from scipy.optimize import least_squares
 
     fit_drag = cfg.fit_drag
