@@ -499,7 +499,8 @@ class ReviewSession:
 # --- the sheet --------------------------------------------------------------------------------
 
 SHEET_INSTRUCTIONS = """\
-Review sheet: one page per bounce, the bounces the automatic pass is least sure of first.
+Review sheet: one page per bounce, the bounces the automatic pass is least sure of first
+(the list below: # is the [#/N] in each page's title).
 
 Each page: the frame nearest the bounce time, resampled onto the plane of the ball's centre
 at contact (z = D/2), so the ball at contact is centred on its floor point. Cyan: the
@@ -523,6 +524,25 @@ and apply it:
 """
 
 
+def bounce_list(panels: Sequence[Panel]) -> list[str]:
+    """A header and one line per panel, in review order (# is the [#/N] in each page's title).
+
+    Examples
+    --------
+    >>> p = Panel(0, 2, 1, 3.5, 1.0, 2.0, 0.001, 0.002, 0.003, 0.75, "auto", True,
+    ...           FloorView(1.0, 2.0))
+    >>> print("\\n".join(bounce_list([p])))
+       # throw bounce      t (s)    x (m)    y (m)  σt (ms) σx (mm) σy (mm) conf
+       1     2      1     3.5000   1.0000   2.0000      1.0     2.0     3.0 0.75 flagged
+    """
+    out = ["   # throw bounce      t (s)    x (m)    y (m)  σt (ms) σx (mm) σy (mm) conf"]
+    for i, p in enumerate(panels, start=1):
+        out.append(f"{i:4d} {p.throw:5d} {p.bounce:6d} {p.t_s:10.4f} {p.x_m:8.4f} {p.y_m:8.4f} "
+                   f"{1e3 * p.sigma_t_s:8.1f} {1e3 * p.sigma_x_m:7.1f} {1e3 * p.sigma_y_m:7.1f} "
+                   f"{p.confidence:4.2f}" + (" flagged" if p.flagged else ""))
+    return out
+
+
 def write_sheet(path: str | os.PathLike, data: ReviewData) -> None:
     """Write the review sheet (PDF, one page per panel after an instruction page), atomically."""
     from matplotlib.backends.backend_pdf import PdfPages
@@ -537,7 +557,16 @@ def write_sheet(path: str | os.PathLike, data: ReviewData) -> None:
                  f"{sum(p.flagged for p in data.panels)} flagged"]
         lines += data.warnings
         fig.text(0.06, 0.66, "\n".join(lines), va="top", fontsize=8.5, wrap=True)
+        rows = bounce_list(data.panels)
+        per_page = 40
+        fig.text(0.06, 0.58, "\n".join(rows[:per_page + 1]), va="top", family="monospace",
+                 fontsize=7.5)
         pdf.savefig(fig)
+        for start in range(per_page + 1, len(rows), 90):
+            fig = Figure(figsize=(8.27, 11.69))
+            fig.text(0.06, 0.96, "\n".join([rows[0], *rows[start:start + 90]]), va="top",
+                     family="monospace", fontsize=7.5)
+            pdf.savefig(fig)
         for i, p in enumerate(data.panels):
             fig = Figure(figsize=(8.27, 7.5))
             draw_panel(fig, p, None, i, len(data.panels))
@@ -550,6 +579,7 @@ __all__ = [
     "ReviewData",
     "ReviewSession",
     "ball_centre_at",
+    "bounce_list",
     "bounce_motion",
     "collect_panels",
     "draw_panel",
