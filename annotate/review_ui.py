@@ -79,7 +79,8 @@ class Panel:
         """Index (into the panel's frames) of the frame nearest the bounce time."""
         return int(np.argmin(np.abs(np.asarray(self.frame_times_s) - self.t_s)))
 
-    def floor_point_from_click(self, x_m: float, y_m: float, frame: int | None = None):
+    def floor_point_from_click(self, x_m: float, y_m: float,
+                               frame: int | None = None) -> tuple[float, float]:
         """The floor point a click on the ball's centre in ``frame`` (default: the nearest)
         means: the automatic point moved by the click's offset from the expected centre."""
         k = self.nearest if frame is None else frame
@@ -100,11 +101,6 @@ class ReviewData:
     diameter_m: float
     warnings: list[str] = field(default_factory=list)
 
-    @property
-    def frame_interval_s(self) -> float:
-        ft = self.frame_times_s
-        return float(np.median(np.diff(ft))) if len(ft) > 1 else 1.0 / 30.0
-
 
 def collect_panels(
     video: str | os.PathLike,
@@ -124,6 +120,26 @@ def collect_panels(
     The camera comes from the first frame's tags exactly as ``annotate bounces`` solves it
     (PnP with ``camera_in``'s intrinsics, or calibration from the tags without). Decoding
     stops after the last frame any panel needs.
+
+    Parameters
+    ----------
+    video : path-like
+    table : DataFrame
+        The bounces (``bounces.csv``); the neighbours of a bounce give the ball's motion.
+    order : sequence of int
+        Row positions of ``table`` to review, in order (:func:`annotate.review.review_order`).
+    spec : GridSpec
+    camera_in : CameraModel, optional
+        Known intrinsics (else calibrated from the tags).
+    diameter_m : float
+        Ball diameter: the views are on the plane z = D/2.
+    frames_around : int
+        Frames shown on each side of the one nearest the bounce.
+    half_m, m_per_px : float
+        Half side and resolution of each view.
+    tag_backend : str
+    g : float
+        Gravity, for the ball's motion near the contact.
 
     Raises
     ------
