@@ -173,6 +173,65 @@ def unpack(params: NDArray[np.float64], n_bounces: int):
     return ev, v_in, v_out, kappa
 
 
+def _pieces(params: NDArray[np.float64], n_bounces: int, t_s: NDArray[np.float64],
+            cfg: FitConfig):
+    """The throw cut into K + 1 pieces at the bounces, and the drag-free centre (eq. 10).
+
+    Returns ``(seg, s, tau, c, v0, x)``: each sample's piece (0 the incoming arc, K the
+    outgoing one) and time from its piece's start bounce, the flight times, the mean
+    flight velocities, each piece's start velocity (K + 1, 3) and the drag-free centres.
+    """
+    ev, v_in, v_out, _ = unpack(params, n_bounces)
+    g, h = cfg.g, cfg.diameter_m / 2
+    t = np.asarray(t_s, dtype=np.float64)
+    K = len(ev)
+    tb = ev[:, 0]
+    B = np.column_stack([ev[:, 1], ev[:, 2], np.full(K, h)])
+    # Piece p starts at bounce max(p - 1, 0); piece 0 runs backwards from bounce 1.
+    seg = np.searchsorted(tb, t, side="right")
+    s = t - tb[np.maximum(seg - 1, 0)]
+    tau = np.diff(tb)
+    c = (B[1:] - B[:-1]) / tau[:, None] if K > 1 else np.zeros((0, 3))
+    v0 = np.vstack([v_in, c + 0.5 * g * tau[:, None] * E_Z, v_out])
+    b0 = np.vstack([B[:1], B])  # (K + 1, 3)
+    x = b0[seg] + s[:, None] * v0[seg] - 0.5 * g * s[:, None] ** 2 * E_Z
+    return seg, s, tau, c, v0, x
+
+
+def _drag_term(seg, s, tau, v0, g: float):
+    """The drag displacement per unit kappa at the samples, and its derivative by time.
+
+    The quadratic drag ``-|v| v`` along each piece's drag-free velocity is integrated twice
+    on :data:`_DRAG_NODES` nodes per piece (trapezoid), all pieces at once; a flight between
+    two bounces holds both ends (the linear part that moves its end is taken out). Returns
+    ``(W, V)``, each ``(M, 3)``, interpolated at the samples.
+    """
+    K = len(v0) - 1
+    # Length of each piece: flights tau; the arcs as far as the samples reach.
+    L = np.empty(K + 1)
+    L[1:K] = tau
+    pre, post = seg == 0, seg == K
+    L[0] = min(s[pre].min(), -1e-6) if pre.any() else -1e-6
+    L[K] = max(s[post].max(), 1e-6) if post.any() else 1e-6
+    n = _DRAG_NODES
+    lin = np.linspace(0.0, 1.0, n)
+    q = L[:, None] * lin[None, :]  # (P, n)
+    v = v0[:, None, :] - g * q[..., None] * E_Z
+    a = -np.linalg.norm(v, axis=2, keepdims=True) * v
+    dq = (L / (n - 1))[:, None, None]
+    zero = np.zeros((K + 1, 1, 3))
+    V = np.concatenate([zero, np.cumsum(0.5 * (a[:, 1:] + a[:, :-1]) * dq, 1)], 1)
+    W = np.concatenate([zero, np.cumsum(0.5 * (V[:, 1:] + V[:, :-1]) * dq, 1)], 1)
+    if K > 1:
+        V[1:K] -= W[1:K, -1:, :] / tau[:, None, None]
+        W[1:K] -= lin[None, :, None] * W[1:K, -1:, :]
+    u = np.clip(s / L[seg], 0.0, 1.0) * (n - 1)
+    j = np.minimum(u.astype(np.int64), n - 2)
+    fr = (u - j)[:, None]
+    return (W[seg, j] * (1.0 - fr) + W[seg, j + 1] * fr,
+            V[seg, j] * (1.0 - fr) + V[seg, j + 1] * fr)
+
+
 def trajectory(
     params: NDArray[np.float64], n_bounces: int, t_s: NDArray[np.float64], cfg: FitConfig,
     kappa: float | None = None,
@@ -180,8 +239,8 @@ def trajectory(
     """Ball centre (M, 3) in G at times ``t_s`` (M,) for the parameter vector of a throw.
 
     The throw is cut into K + 1 pieces: the incoming arc (before bounce 1), K - 1 flights
-    between bounces (eq. 10 plus the drag term with both ends held) and the outgoing arc.
-    The drag term is integrated on a fixed grid of nodes per piece, all pieces at once.
+    between bounces (eq. 10 plus the drag term with both ends held) and the outgoing arc
+    (:func:`_pieces`, :func:`_drag_term`).
 
     Examples
     --------
@@ -192,43 +251,11 @@ def trajectory(
     >>> [round(float(c), 5) for c in x[0]]
     [1.0, 0.0, 1.31125]
     """
-    ev, v_in, v_out, kap = unpack(params, n_bounces)
-    if kappa is not None:
-        kap = kappa
-    g, h = cfg.g, cfg.diameter_m / 2
-    t = np.asarray(t_s, dtype=np.float64)
-    K = len(ev)
-    tb = ev[:, 0]
-    B = np.column_stack([ev[:, 1], ev[:, 2], np.full(K, h)])
-    # Piece p starts at bounce max(p - 1, 0); piece 0 runs backwards from bounce 1.
-    seg = np.searchsorted(tb, t, side="right")
-    start = np.maximum(seg - 1, 0)
-    s = t - tb[start]
-    b0 = np.vstack([B[:1], B])  # (K + 1, 3)
-    tau = np.diff(tb)
-    v0 = np.vstack([v_in, (B[1:] - B[:-1]) / tau[:, None] + 0.5 * g * tau[:, None] * E_Z, v_out])
-    x = b0[seg] + s[:, None] * v0[seg] - 0.5 * g * s[:, None] ** 2 * E_Z
+    kap = unpack(params, n_bounces)[3] if kappa is None else kappa
+    seg, s, tau, _, v0, x = _pieces(params, n_bounces, t_s, cfg)
     if kap == 0.0:
         return x
-    # Length of each piece: flights tau; the arcs as far as the samples reach.
-    L = np.empty(K + 1)
-    L[1:K] = tau
-    pre, post = seg == 0, seg == K
-    L[0] = min(s[pre].min(), -1e-6) if pre.any() else -1e-6
-    L[K] = max(s[post].max(), 1e-6) if post.any() else 1e-6
-    n = _DRAG_NODES
-    q = L[:, None] * np.linspace(0.0, 1.0, n)[None, :]  # (P, n)
-    v = v0[:, None, :] - g * q[..., None] * E_Z
-    a = -np.linalg.norm(v, axis=2, keepdims=True) * v
-    dq = (L / (n - 1))[:, None, None]
-    V = np.concatenate([np.zeros((K + 1, 1, 3)), np.cumsum(0.5 * (a[:, 1:] + a[:, :-1]) * dq, 1)], 1)
-    W = np.concatenate([np.zeros((K + 1, 1, 3)), np.cumsum(0.5 * (V[:, 1:] + V[:, :-1]) * dq, 1)], 1)
-    if K > 1:
-        W[1:K] -= np.linspace(0.0, 1.0, n)[None, :, None] * W[1:K, -1:, :]
-    u = np.clip(s / L[seg], 0.0, 1.0) * (n - 1)
-    j = np.minimum(u.astype(np.int64), n - 2)
-    fr = (u - j)[:, None]
-    return x + kap * (W[seg, j] * (1.0 - fr) + W[seg, j + 1] * fr)
+    return x + kap * _drag_term(seg, s, tau, v0, cfg.g)[0]
 
 
 def trajectory_jacobian(
@@ -241,46 +268,15 @@ def trajectory_jacobian(
     change of the drag term with the other parameters is O(kappa) and left out: it moves
     only the convergence path, not the residuals, which are always exact).
     """
-    ev, v_in, v_out, kap = unpack(params, n_bounces)
-    g, h = cfg.g, cfg.diameter_m / 2
-    t = np.asarray(t_s, dtype=np.float64)
-    K = len(ev)
+    kap = unpack(params, n_bounces)[3]
+    g = cfg.g
+    K = n_bounces
     P = 3 * K + 8
-    tb = ev[:, 0]
-    B = np.column_stack([ev[:, 1], ev[:, 2], np.full(K, h)])
-    seg = np.searchsorted(tb, t, side="right")
-    start = np.maximum(seg - 1, 0)
-    s = t - tb[start]
-    b0 = np.vstack([B[:1], B])
-    tau = np.diff(tb)
-    c = (B[1:] - B[:-1]) / tau[:, None] if K > 1 else np.zeros((0, 3))
-    v0 = np.vstack([v_in, c + 0.5 * g * tau[:, None] * E_Z, v_out])
-    x = b0[seg] + s[:, None] * v0[seg] - 0.5 * g * s[:, None] ** 2 * E_Z
-    # drag term and its first integral, interpolated at the samples
-    L = np.empty(K + 1)
-    L[1:K] = tau
-    pre, post = seg == 0, seg == K
-    L[0] = min(s[pre].min(), -1e-6) if pre.any() else -1e-6
-    L[K] = max(s[post].max(), 1e-6) if post.any() else 1e-6
-    n = _DRAG_NODES
-    lin = np.linspace(0.0, 1.0, n)
-    q = L[:, None] * lin[None, :]
-    v = v0[:, None, :] - g * q[..., None] * E_Z
-    a = -np.linalg.norm(v, axis=2, keepdims=True) * v
-    dq = (L / (n - 1))[:, None, None]
-    V = np.concatenate([np.zeros((K + 1, 1, 3)), np.cumsum(0.5 * (a[:, 1:] + a[:, :-1]) * dq, 1)], 1)
-    W = np.concatenate([np.zeros((K + 1, 1, 3)), np.cumsum(0.5 * (V[:, 1:] + V[:, :-1]) * dq, 1)], 1)
-    if K > 1:
-        V[1:K] -= (W[1:K, -1:, :] / tau[:, None, None])
-        W[1:K] -= lin[None, :, None] * W[1:K, -1:, :]
-    u = np.clip(s / L[seg], 0.0, 1.0) * (n - 1)
-    j = np.minimum(u.astype(np.int64), n - 2)
-    fr = (u - j)[:, None]
-    Wi = W[seg, j] * (1.0 - fr) + W[seg, j + 1] * fr
-    Vi = V[seg, j] * (1.0 - fr) + V[seg, j + 1] * fr
+    seg, s, tau, c, v0, x = _pieces(params, n_bounces, t_s, cfg)
+    Wi, Vi = _drag_term(seg, s, tau, v0, g)
     x = x + kap * Wi
-    J = np.zeros((len(t), 3, P))
-    rows = np.arange(len(t))
+    J = np.zeros((len(s), 3, P))
+    rows = np.arange(len(s))
     vel = v0[seg] - g * s[:, None] * E_Z + kap * Vi  # dX/ds
     for piece in np.unique(seg):
         m = rows[seg == piece]
