@@ -42,7 +42,6 @@ BOUNCE_REQUIRED: tuple[str, ...] = (
 """The columns of ``bounces.csv`` this stage uses (DESIGN.md lists ``frame``, ``confidence``
 and ``source`` as well; they are carried along but not needed here)."""
 
-CORRELATION_COLUMNS = BOUNCE_CORRELATION_COLUMNS  # (t, x), (t, y), (x, y); see hitme.schemas
 
 EVENTS: tuple[str, ...] = ("bounce", "release")
 
@@ -220,10 +219,10 @@ def validate_bounces(
     out = table.copy()
     if "data_row" not in out.columns:
         out["data_row"] = np.arange(1, len(out) + 1)
-    numeric = [*BOUNCE_REQUIRED, *[c for c in (*CORRELATION_COLUMNS, "z_m") if c in out]]
+    numeric = [*BOUNCE_REQUIRED, *[c for c in (*BOUNCE_CORRELATION_COLUMNS, "z_m") if c in out]]
     for col in numeric:
         out[col] = pd.to_numeric(out[col], errors="coerce").astype(float)
-    for col in CORRELATION_COLUMNS:
+    for col in BOUNCE_CORRELATION_COLUMNS:
         if col not in out:
             out[col] = 0.0
         out[col] = out[col].fillna(0.0)
@@ -267,7 +266,7 @@ def _row_problem(row: pd.Series) -> str | None:
     for col in ("sigma_t_s", "sigma_x_m", "sigma_y_m"):
         if row[col] < 0:
             return f"column {col} is negative ({float(row[col])!r})"
-    for col in CORRELATION_COLUMNS:
+    for col in BOUNCE_CORRELATION_COLUMNS:
         if not (np.isfinite(row[col]) and -1.0 <= row[col] <= 1.0):
             return f"column {col} must be a correlation in [-1, 1], got {float(row[col])!r}"
     if np.linalg.eigvalsh(bounce_covariance(row))[0] < -1e-12 * (1.0 + row["sigma_t_s"] ** 2):

@@ -317,9 +317,12 @@ def test_sample_views_show_the_ball_where_the_bounce_puts_it(sample_review):
 def test_sheet_has_a_page_per_bounce(sample_review, tmp_path):
     _, data = sample_review
     write_sheet(tmp_path / "r.pdf", data)
+    import re
+
     text = (tmp_path / "r.pdf").read_bytes()
-    assert text.startswith(b"%PDF") and text.count(b"/Type /Page\n") + text.count(
-        b"/Type /Page ") + text.count(b"/Type/Page") >= len(data.panels) + 1
+    pages = re.findall(rb"/Type\s*/Page(?![a-zA-Z])", text)
+    # The instruction page (with the list of bounces) and one page per bounce, no more.
+    assert text.startswith(b"%PDF") and len(pages) == len(data.panels) + 1
 
 
 # --- the window -----------------------------------------------------------------------------
