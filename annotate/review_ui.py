@@ -92,13 +92,13 @@ class Panel:
 
 @dataclass
 class ReviewData:
-    """Everything the review shows: the panels in review order, the camera, the clock."""
+    """Everything the review shows: the panels in review order, the camera and how it was
+    solved, the decoded frames' times (from the first to the last any panel needs)."""
 
     panels: list[Panel]
     camera: CameraModel
     camera_method: str
     frame_times_s: NDArray[np.float64]
-    diameter_m: float
     warnings: list[str] = field(default_factory=list)
 
 
@@ -216,7 +216,7 @@ def collect_panels(
             warnings.append(f"throw {p.throw} bounce {p.bounce}: no frame of the video near "
                             f"t = {p.t_s:.3f} s")
     assert camera is not None  # read_frames raises on a video without frames
-    return ReviewData(panels, camera, method, np.asarray(times), diameter_m, warnings)
+    return ReviewData(panels, camera, method, np.asarray(times), warnings)
 
 
 def bounce_motion(table: pd.DataFrame, row: int, g: float = G_STANDARD):
