@@ -217,7 +217,7 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
 
         raise AnnotateError(f"column source has {table['source'][bad].iloc[0]!r}; expected "
                             "auto or manual", str(bounces_path))
-    old_rejections = review.read_rejections(bounces_path)
+    old_rejections = review.read_rejections(bounces_path)  # read now: bad input fails early
     decisions = review.read_decisions(decisions_path) if decisions_path is not None else None
 
     frame_times = None
@@ -270,11 +270,7 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
     reviewed = review.apply_decisions(
         table, decisions, frame_times_s=frame_times, click_sigma_m=click_sigma, source=source,
         table_source=str(bounces_path))
-    import pandas as pd
-
-    rejected = review.rejected_rows(table, decisions)
-    if old_rejections is not None:
-        rejected = pd.concat([old_rejections, rejected], ignore_index=True)
+    rejected = review.rejected_rows(table, decisions, earlier=old_rejections)
     write_csv_atomic(output, reviewed)
     if len(rejected) or rejections_out.exists():
         # A rejections file left by an earlier review of this output (replaced with --force)

@@ -362,8 +362,10 @@ def renumber(table: pd.DataFrame) -> pd.DataFrame:
     return out[cols]
 
 
-def rejected_rows(table: pd.DataFrame, decisions: Sequence[Decision]) -> pd.DataFrame:
-    """The rows of ``table`` that ``decisions`` reject, as :data:`REJECTED_COLUMNS`."""
+def rejected_rows(table: pd.DataFrame, decisions: Sequence[Decision],
+                  earlier: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The rows of ``table`` that ``decisions`` reject, as :data:`REJECTED_COLUMNS`, after
+    the ``earlier`` rejections of the table (:func:`read_rejections`), which still hold."""
     import pandas as pd
 
     notes = {(d.throw, d.bounce): d.note for d in decisions if d.action == "reject"}
@@ -371,7 +373,12 @@ def rejected_rows(table: pd.DataFrame, decisions: Sequence[Decision]) -> pd.Data
              "x_m": float(r.x_m), "y_m": float(r.y_m),
              "note": notes[(int(r.throw), int(r.bounce))]}
             for r in table.itertuples() if (int(r.throw), int(r.bounce)) in notes]
-    return pd.DataFrame(rows, columns=list(REJECTED_COLUMNS))
+    out = pd.DataFrame(rows, columns=list(REJECTED_COLUMNS))
+    if earlier is None or not len(earlier):
+        return out
+    earlier = earlier.reindex(columns=list(REJECTED_COLUMNS))
+    return pd.concat([earlier, out], ignore_index=True) if len(out) else \
+        earlier.reset_index(drop=True)
 
 
 def _time_sigma(d: Decision, sigma_t_pick: float | None, source: str) -> float:
