@@ -115,7 +115,7 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
                                    f"{rejections_path(output)}")
     write_csv_atomic(output, table)
     if save_camera is not None:
-        from hitme.camera import save_camera as write_camera
+        from hitme.camerafile import save_camera as write_camera
 
         write_camera(save_camera, result.rectification.camera)
     if debug_dir is not None:

@@ -46,7 +46,8 @@ from annotate.rectification import (
 from annotate.throwfits import fit_at_readout
 from annotate.throws import Track
 from annotate.video import probe, read_frames
-from hitme.camera import CameraModel, load_camera
+from hitme.camera import CameraModel
+from hitme.camerafile import load_camera
 from hitme.errors import VideoError
 from hitme.gridfile import GridSpec, load_grid
 from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCES_COLUMNS
@@ -180,20 +181,23 @@ class _Inputs:
     camera_in: CameraModel | None
     stated: rs.Readout | None
     """The readout ``--readout`` or the camera file states (None: estimate it)."""
+    camera_warnings: tuple[str, ...] = ()
+    """Said while reading the camera file (an image size taken from the video)."""
 
     @classmethod
     def read(cls, cfg: AnnotateConfig) -> _Inputs:
         video = str(cfg.video)
         info = probe(video)
         spec = load_grid(cfg.grid)
-        camera_in = load_camera(cfg.camera) if cfg.camera is not None else None
+        notes: list[str] = []
+        camera_in = load_camera(cfg.camera, video, notes.append) if cfg.camera is not None else None
         if camera_in is not None:
             camera_in.check_image_size(info.width, info.height)
         # Checked against the container's frame rate, before any decoding (2 % slack: an
         # average over a variable frame rate).
         fps = info.average_fps if info.average_fps > 0 else 30.0
         stated = rs.stated(cfg.readout_s, camera_in, 1.02 / fps)
-        return cls(cfg, video, info, spec, camera_in, stated)
+        return cls(cfg, video, info, spec, camera_in, stated, tuple(notes))
 
 
 @dataclass
@@ -399,7 +403,7 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
     inp = _Inputs.read(cfg)
     video = inp.video
     fp = _decode_pass(inp)
-    warnings: list[str] = []
+    warnings: list[str] = list(inp.camera_warnings)
     timing = _timing(fp, video, warnings)
     matched, rect, drift = _camera(fp, video, warnings)
     if not fp.obs:

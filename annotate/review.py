@@ -346,7 +346,7 @@ def run_review(config: ReviewConfig, *,
         # and the frame interval for its error bar.
         frame_times = None if config.video is None else read_frame_times(config.video)
         return _applied(config, table, decisions, earlier, frame_times, ())
-    spec, camera_in = _grid_and_camera(config)
+    spec, camera_in = _grid_and_camera(config, on_warning)
     order = review_order(table, only_flagged=config.only_flagged)
     if not order:
         return ReviewResult(config.mode, table)
@@ -415,12 +415,15 @@ def _served(config: ReviewConfig, table: pd.DataFrame, spec: GridSpec, data: Rev
     return _applied(config, table, decisions, earlier, times, data.warnings, data=data)
 
 
-def _grid_and_camera(config: ReviewConfig) -> tuple[GridSpec, CameraModel | None]:
-    from hitme.camera import load_camera
+def _grid_and_camera(config: ReviewConfig, on_warning: Callable[[str], None] | None = None,
+                     ) -> tuple[GridSpec, CameraModel | None]:
+    from hitme.camerafile import load_camera
     from hitme.gridfile import load_grid
 
     spec = load_grid(config.grid)
-    return spec, load_camera(config.camera) if config.camera is not None else None
+    camera = None if config.camera is None else load_camera(config.camera, config.video,
+                                                            on_warning)
+    return spec, camera
 
 
 def _applied(config: ReviewConfig, table: pd.DataFrame, decisions: Sequence[Decision],

@@ -84,7 +84,7 @@ def start_review(folder: Path, bounces: Path, tmp: Path):
     from annotate.review_server import ReviewServer, ServeOptions
     from annotate.review_session import BrowserReview
     from annotate.review_state import ReviewLog
-    from hitme.camera import load_camera
+    from hitme.camerafile import load_camera
     from hitme.gridfile import load_grid
     from hitme.video import read_frame_times
 

@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 from bench_annotate import match, parse_seeds, speed
 
-from hitme.camera import load_camera, save_camera
+from hitme.camerafile import load_camera, save_camera
 
 BIN = Path(sys.executable).parent
 CHEAP_WEBCAM = """

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 from timing import best_of
 
-from hitme.camera import load_camera
+from hitme.camerafile import load_camera
 from hitme.video import PixelFormat, decode_only
 from track.cli import DEFAULT_HISTOGRAM
 from track.histogram import load_histogram

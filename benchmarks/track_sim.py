@@ -26,7 +26,8 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from hitme.camera import CameraModel, cv_to_paper, load_camera
+from hitme.camera import CameraModel, cv_to_paper
+from hitme.camerafile import load_camera
 from track.histogram import load_histogram, save_histogram, train_histogram
 from track.pinhole import PositionModel
 from track.pipeline import FilterKind, TrackerConfig, track_video

@@ -1,4 +1,4 @@
-r"""Camera files and every conversion between frames (DESIGN.md, "Frames and units").
+r"""The camera model and every conversion between frames (docs/formats.md, "Conventions").
 
 Frames
 ------
@@ -11,16 +11,14 @@ P
     z up, so :math:`P = (x_{cv}, z_{cv}, -y_{cv})`.
 
 Every conversion between these frames, and between pixels and rays, is in this module.
-The camera file is OpenCV FileStorage YAML with ``camera_matrix``, ``distortion_coefficients``,
-``image_width``, ``image_height`` and optionally the pose ``rvec``, ``tvec`` (G -> CV) and the
-rolling shutter's ``rolling_shutter_readout_s`` (see :func:`row_time_s`).
+Camera files (reading every variant, writing hitme's) are :mod:`hitme.camerafile`; the
+rolling shutter's readout they may state is checked by :func:`check_readout_s` and used by
+:func:`row_time_s`.
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -174,8 +172,10 @@ class CameraModel:
     Attributes
     ----------
     camera_matrix : ndarray, shape (3, 3)
-    distortion : ndarray, shape (5,)
-        ``k1, k2, p1, p2, k3`` (paper eqs. 5-6).
+    distortion : ndarray, shape (4,), (5,), (8,), (12,) or (14,)
+        OpenCV's pinhole model ``k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]]``
+        (paper eqs. 5-6). The model is the pinhole one only: :func:`hitme.camerafile.load_camera`
+        refuses a fisheye file.
     width, height : int
         Image size, pixels.
     rvec, tvec : ndarray, shape (3,), optional
@@ -444,16 +444,6 @@ def row_time_s(pts_s: ArrayLike, row_px: ArrayLike, readout_s: float,
             + float(readout_s) * np.asarray(row_px, dtype=np.float64) / int(height))
 
 
-def _readout_from(fs, p: Path) -> float | None:
-    node = fs.getNode(READOUT_KEY)
-    if node.empty():
-        return None
-    if not (node.isReal() or node.isInt()):
-        raise InputError(f"{READOUT_KEY} must be a number of seconds", str(p))
-    try:
-        return check_readout_s(node.real())
-    except ValueError as exc:
-        raise InputError(str(exc), str(p)) from None
 def _sphere_normalised(X: NDArray[np.float64], radius_m: float, f: float):
     """Normalised image point ``(M, 3)`` of spheres' outline centres, and their radii in px.
 
@@ -470,71 +460,3 @@ def _sphere_normalised(X: NDArray[np.float64], radius_m: float, f: float):
     scale = np.where(rho > 1e-12, rho_c / np.maximum(rho, 1e-12), 1.0)
     n = np.column_stack([X[:, 0] / z * scale, X[:, 1] / z * scale, np.ones(len(z))])
     return n, f * np.tan(alpha) / np.cos(theta)
-
-
-def load_camera(path: str | os.PathLike) -> CameraModel:
-    """Read a camera file (OpenCV FileStorage YAML, DESIGN.md).
-
-    Raises
-    ------
-    InputError
-        Missing file, unreadable YAML, or missing / malformed keys, naming the file.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("no such camera file", str(p))
-    try:
-        fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    except (cv2.error, SystemError):
-        # OpenCV reports a parse failure as cv2.error, or as SystemError from the binding.
-        raise InputError("not an OpenCV FileStorage YAML file", str(p)) from None
-    try:
-        if not fs.isOpened():
-            raise InputError("not an OpenCV FileStorage YAML file", str(p))
-
-        def mat(key: str, required: bool = True):
-            node = fs.getNode(key)
-            if node.empty():
-                if required:
-                    raise InputError(f"missing key {key}", str(p))
-                return None
-            m = node.mat()
-            if m is None:
-                raise InputError(f"key {key} is not a matrix", str(p))
-            return m
-
-        K = mat("camera_matrix")
-        dist = mat("distortion_coefficients")
-        w, h = fs.getNode("image_width"), fs.getNode("image_height")
-        if w.empty() or h.empty():
-            raise InputError("missing key image_width or image_height", str(p))
-        rvec, tvec = mat("rvec", False), mat("tvec", False)
-        readout = _readout_from(fs, p)
-        try:
-            return CameraModel(K, dist, int(w.real()), int(h.real()), rvec, tvec, source=str(p),
-                               rolling_shutter_readout_s=readout)
-        except ValueError as exc:
-            raise InputError(str(exc), str(p)) from None
-    finally:
-        fs.release()
-
-
-def save_camera(path: str | os.PathLike, camera: CameraModel) -> None:
-    """Write a camera file atomically (OpenCV FileStorage YAML)."""
-    from hitme.fileio import atomic_path
-
-    dest = Path(path)
-    with atomic_path(dest) as tmp:
-        yml = tmp.with_suffix(".yaml")
-        fs = cv2.FileStorage(str(yml), cv2.FILE_STORAGE_WRITE)
-        fs.write("camera_matrix", camera.camera_matrix)
-        fs.write("distortion_coefficients", camera.distortion.reshape(1, -1))
-        fs.write("image_width", int(camera.width))
-        fs.write("image_height", int(camera.height))
-        if camera.has_pose:
-            fs.write("rvec", camera.rvec.reshape(3, 1))
-            fs.write("tvec", camera.tvec.reshape(3, 1))
-        if camera.rolling_shutter_readout_s is not None:
-            fs.write(READOUT_KEY, float(camera.rolling_shutter_readout_s))
-        fs.release()
-        os.replace(yml, tmp)

@@ -153,7 +153,7 @@ def config_from_options(options: Mapping[str, Any]) -> CompareConfig:
     ReportError
         ``--camera`` and ``--camera-pose`` together, or a camera file without a pose.
     """
-    from hitme.camera import load_camera
+    from hitme.camerafile import load_camera
     from reports.geometry import parse_pose
 
     o = options

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from hitme.camera import CameraModel, RobotPose, save_camera
+from hitme.camera import CameraModel, RobotPose
+from hitme.camerafile import save_camera
 from hitme.errors import InputError
 from hitme.fileio import atomic_path, check_writable
 from hitme.gridfile import GridSpec, save_grid

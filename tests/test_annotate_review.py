@@ -28,7 +28,8 @@ from annotate.panels import collect_panels  # noqa: E402
 from annotate.review_decisions import Decision, DecisionAction, apply_decisions  # noqa: E402
 from annotate.review_sheet import write_sheet  # noqa: E402
 from annotate.review_window import ReviewSession, WindowEnd  # noqa: E402
-from hitme.camera import CameraModel, load_camera  # noqa: E402
+from hitme.camera import CameraModel  # noqa: E402
+from hitme.camerafile import load_camera  # noqa: E402
 from hitme.cli import run  # noqa: E402
 from hitme.errors import BouncesFileError
 from hitme.gridfile import load_grid  # noqa: E402

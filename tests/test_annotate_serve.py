@@ -23,7 +23,7 @@ from annotate.review_decisions import Decision, DecisionAction, read_decisions  
 from annotate.review_server import ReviewServer, ServeOptions, allowed_hosts  # noqa: E402
 from annotate.review_session import BrowserReview  # noqa: E402
 from annotate.review_state import ReviewLog, log_path  # noqa: E402
-from hitme.camera import load_camera  # noqa: E402
+from hitme.camerafile import load_camera  # noqa: E402
 from hitme.cli import run  # noqa: E402
 from hitme.gridfile import load_grid  # noqa: E402
 from hitme.schemas import BOUNCES_COLUMNS  # noqa: E402

@@ -27,7 +27,7 @@ from annotate.contact_motion import ball_centre_at, bounce_motion
 from annotate.floorview import FloorView
 from annotate.review_decisions import DecisionAction, apply_decisions, read_decisions
 from annotate.review_state import log_path
-from hitme.camera import load_camera
+from hitme.camerafile import load_camera
 from hitme.video import read_frame_times
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"

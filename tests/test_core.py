@@ -13,7 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hitme.ballistics import flight_position, flight_velocity, launch_velocity
-from hitme.camera import CameraModel, RobotPose, cv_to_paper, load_camera, paper_to_cv, save_camera
+from hitme.camera import CameraModel, RobotPose, cv_to_paper, paper_to_cv
+from hitme.camerafile import load_camera, save_camera
 from hitme.cli import run
 from hitme.errors import BouncesFileError, InputError, OverwriteError
 from hitme.fileio import (

@@ -195,7 +195,7 @@ def test_bad_input_is_one_line_exit_2_and_no_output(experiment, tmp_path, capsys
 
 
 def test_a_camera_file_without_a_pose_is_one_line(experiment, tmp_path, capsys):
-    from hitme.camera import load_camera, save_camera
+    from hitme.camerafile import load_camera, save_camera
 
     cam = load_camera(REPO_SAMPLE / "webcam_camera.yaml")
     nopose = tmp_path / "nopose.yaml"

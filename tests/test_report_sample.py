@@ -90,7 +90,7 @@ def test_bounces_with_the_ball_diameter_score_the_centre(tmp_path):
                     reason="data/sample/ not made yet")
 def test_the_camera_file_gives_the_scene_pose(tmp_path, capsys):
     """``--camera webcam_camera.yaml`` reads the pose from the contract file itself."""
-    from hitme.camera import load_camera
+    from hitme.camerafile import load_camera
 
     scene = json.loads((SAMPLE / "scene.json").read_text())
     rp = scene["robot_pose"]

@@ -11,7 +11,8 @@ import pandas as pd
 import pytest
 from conftest import simulate_tiny
 
-from hitme.camera import load_camera, paper_to_cv
+from hitme.camera import paper_to_cv
+from hitme.camerafile import load_camera
 from hitme.cli import run
 from hitme.gridfile import load_grid
 from hitme.schemas import BOUNCES_COLUMNS

@@ -23,7 +23,8 @@ import pytest
 from conftest import simulate_tiny
 from scipy.optimize import least_squares
 
-from hitme.camera import CameraModel, check_readout_s, load_camera, row_time_s, save_camera
+from hitme.camera import CameraModel, check_readout_s, row_time_s
+from hitme.camerafile import load_camera, save_camera
 from hitme.cli import run
 from hitme.errors import InputError
 from simulate.cli import cli

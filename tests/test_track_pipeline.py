@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hitme.camera import save_camera
+from hitme.camerafile import save_camera
 from hitme.cli import run as run_cli
 from hitme.errors import VideoError
 from track.calibrate import pinhole_camera

@@ -13,7 +13,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hitme.camera import cv_to_paper, load_camera
+from hitme.camera import cv_to_paper
+from hitme.camerafile import load_camera
 from track.cli import DEFAULT_HISTOGRAM
 from track.histogram import load_histogram
 from track.pipeline import FilterKind, TrackerConfig, track_video
@@ -64,7 +65,7 @@ def test_a_camera_file_for_another_image_size_is_refused(tmp_path, capsys):
     """Review finding: a 1920-wide camera file on 640x480 footage was used silently."""
     from dataclasses import replace
 
-    from hitme.camera import save_camera
+    from hitme.camerafile import save_camera
     from hitme.cli import run
     from track.cli import cli
 

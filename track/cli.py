@@ -60,7 +60,7 @@ def calibrate() -> None:
 
 
 def _write_camera(out: str | None, camera, force: bool) -> None:
-    from hitme.camera import save_camera
+    from hitme.camerafile import save_camera
 
     if out is not None:
         save_camera(check_writable(out, force), camera)
@@ -341,7 +341,7 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
       track run webcam.mp4 --camera webcam_camera.yaml --ball-diameter 0.17 -o run.csv
       track run webcam.mp4 --camera webcam_camera.yaml --filter gravity --smooth -o run.csv
     """
-    from hitme.camera import load_camera
+    from hitme.camerafile import load_camera
     from track.calibrate import curves_from_dict
     from track.detect import DetectorConfig, HoughMethod
     from track.histogram import load_histogram
@@ -356,7 +356,7 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
     if stop is not None and stop <= start:
         raise click.BadParameter("--stop must be greater than --start")
     hist = load_histogram(histogram)
-    camera = load_camera(camera_file) if camera_file else None
+    camera = load_camera(camera_file, video, lambda m: warn("track", m)) if camera_file else None
     model = PositionModel(position_model)
     if model is PositionModel.UNDISTORTED and camera is None:
         raise click.UsageError("--position-model undistorted needs --camera")
