@@ -137,11 +137,17 @@ def _matrix(fs, key: str, src: str, required: bool = True) -> NDArray[np.float64
         kind = _OTHER_DT.get(dt, "not a float type")
         raise _fail(f"key {key} is stored as dt: {dt} ({kind}), which does not hold its values "
                     "exactly: store it as dt: d", src)
-    rows, cols = (_whole(node.getNode(k), f"{key}.{k}", src) for k in ("rows", "cols"))
-    data = _numbers(node.getNode("data"), f"{key}.data", src, rows * cols)
+    sizes = node.getNode("sizes")  # !!opencv-nd-matrix: what FileStorage makes of a 1-D array
+    if sizes.isSeq() and node.getNode("rows").empty():
+        shape = tuple(int(v) for v in _numbers(sizes, f"{key}.sizes", src))
+        if len(shape) not in (1, 2) or min(shape, default=0) < 1:
+            raise _fail(f"key {key} must be a vector or a 2-D matrix", src)
+    else:
+        shape = tuple(_whole(node.getNode(k), f"{key}.{k}", src) for k in ("rows", "cols"))
+    data = _numbers(node.getNode("data"), f"{key}.data", src, int(np.prod(shape)))
     if dt == "f" and not np.isfinite(data.astype(np.float32)).all():
         raise _fail(f"key {key} holds values too large for its dt: f", src)
-    return data.reshape(rows, cols)
+    return data.reshape(shape)
 
 
 def _whole(node, key: str, src: str) -> int:
