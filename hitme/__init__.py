@@ -13,8 +13,10 @@ from each other's internals:
 - :mod:`hitme.ballistics` the drag-free flight between two bounces (paper eq. 10) and the
   velocity-error bound (eq. 12, and its strict variant);
 - :mod:`hitme.drag`       the one drag model: first-order quadratic drag on a flight;
-- :mod:`hitme.camera`     camera files, the one OpenCV <-> paper-frame conversion, and the
-  image of a sphere (its outline, centre, radius and their Jacobian);
+- :mod:`hitme.camera`     the camera model, the one OpenCV <-> paper-frame conversion, and
+  the image of a sphere (its outline, centre, radius and their Jacobian);
+- :mod:`hitme.camerafile` camera files: hitme's, OpenCV's calibration samples', ROS
+  ``camera_info`` and Kalibr camchains, read and checked; hitme's written;
 - :mod:`hitme.video`      decoding each frame once with its real timestamp (one ``Frame``),
   writing H.264 with exact timestamps, frame-timing reports;
 - :mod:`hitme.tags`       the one AprilTag detector, corners in the ``grid.json`` order;

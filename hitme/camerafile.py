@@ -226,7 +226,7 @@ def _pose(fs, src: str) -> tuple[NDArray[np.float64] | None, NDArray[np.float64]
 
 def _check_matrix(kmat: NDArray[np.float64], src: str) -> None:
     if kmat.shape != (3, 3):
-        raise _fail(f"key camera_matrix must be 3 x 3, got {kmat.shape[0]} x {kmat.shape[1]}", src)
+        raise _fail(f"key camera_matrix must be 3 x 3, got shape {kmat.shape}", src)
     if not np.allclose(kmat[2], [0.0, 0.0, 1.0]) or kmat[1, 0] != 0.0:
         raise _fail("key camera_matrix must be fx, s, cx; 0, fy, cy; 0, 0, 1", src)
     if not (kmat[0, 0] > 0 and kmat[1, 1] > 0):
