@@ -145,7 +145,7 @@ def _matrix(fs, key: str, src: str, required: bool = True) -> NDArray[np.float64
     else:
         shape = tuple(_whole(node.getNode(k), f"{key}.{k}", src) for k in ("rows", "cols"))
     data = _numbers(node.getNode("data"), f"{key}.data", src, int(np.prod(shape)))
-    if dt == "f" and not np.isfinite(data.astype(np.float32)).all():
+    if dt == "f" and (np.abs(data) > np.finfo(np.float32).max).any():
         raise _fail(f"key {key} holds values too large for its dt: f", src)
     return data.reshape(shape)
 

@@ -332,6 +332,17 @@ def test_track_run_reads_ros_camera_info_and_a_plain_pair(tmp_path, capsys):
     assert outputs["ros"] == outputs["orig"] == outputs["pair"]
 
 
+def test_one_dimensional_arrays_written_from_python_are_read(tmp_path):
+    path = _fs_file(tmp_path / "c.yaml", {"camera_matrix": K, "distortion_coefficients": D8,
+                                           "image_width": 640, "image_height": 480})
+    assert "opencv-nd-matrix" in path.read_text()
+    _exact(load_camera(path), D8)
+    bad = _fs_file(tmp_path / "k.yaml", {"camera_matrix": K.ravel(), "distortion_coefficients": D5,
+                                          "image_width": 640, "image_height": 480})
+    with pytest.raises(InputError, match=re.escape("camera_matrix must be 3 x 3, got shape (9,)")):
+        load_camera(bad)
+
+
 def test_the_distance_rule_is_100_m(tmp_path):
     assert MAX_CAMERA_DISTANCE_M == 100.0
     for z, ok in ((99.0, True), (101.0, False)):
@@ -352,6 +363,11 @@ def test_the_distance_rule_is_100_m(tmp_path):
     ("rows: 3\n   cols: 3", "rows: 3\n   cols: 2", "camera_matrix.data must hold 6 numbers"),
     ("cols: 5", "cols: 4", "distortion_coefficients.data must hold 4 numbers"),
     ("560., 0., 319.5", "1e400, 0., 319.5", "finite"),
+    ("dt: d\n   data: [ 560., 0., 319.5", "dt: f\n   data: [ 1e39, 0., 319.5",
+     "camera_matrix holds values too large for its dt: f"),
+    ("image_width:", "distortion_model: fisheye\nfisheye_model: 0\nimage_width:",
+     "fisheye_model: 0 contradicts distortion_model"),
+    ("tvec: !!opencv-matrix", "tvecs: !!opencv-matrix", "missing key tvec (a pose needs both)"),
 ])
 def test_damaged_keys_are_named(tmp_path, old, new, needle):
     path = _edited(tmp_path, "cam.yaml", old, new)
