@@ -41,8 +41,7 @@ MODEL_KEY = "distortion_model"
 """The lens model's key (hitme's and ROS's name): ``pinhole`` or ``fisheye`` when written."""
 
 PINHOLE, FISHEYE = "pinhole", "fisheye"
-# The names other tools give the two models, and the coefficient counts each allows (None:
-# any count OpenCV's pinhole model takes).
+# The names other tools give the two models, and the coefficient counts each name allows.
 _MODEL_NAMES: dict[str, tuple[str, tuple[int, ...]]] = {
     "pinhole": (PINHOLE, (4, 5, 8, 12, 14)),
     "plumb_bob": (PINHOLE, (5,)),
