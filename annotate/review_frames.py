@@ -1,87 +1,409 @@
-"""Any frame of the overhead video as the rectified view of one bounce, fast enough to step.
+"""Any frame of the overhead video, fast, for the review page: the frame cache.
 
-The review page (:mod:`annotate.review_server`) shows a bounce's view (:mod:`annotate.floorview`)
-at any frame a person steps to, not only the five :func:`annotate.panels.collect_panels`
-keeps. Decoding one 1080p frame costs a few milliseconds when the decoder is already there,
-but reaching a frame from a keyframe can cost a whole group of pictures. So:
+A view of a bounce (:mod:`annotate.review_views`) is resampled from one decoded frame. A
+decoder already at the frame costs a few milliseconds, but reaching a frame far from the
+decoder on long-GOP H.264 decodes every frame from the keyframe before it (a second for a
+250-frame GOP at 1080p). Raw frames cannot all be kept (20 minutes of 1080p30 is 110 GB of
+YUV planes), so :class:`FrameCache` keeps a compact, lossless copy of the part of every
+frame the views can see:
 
-- :class:`FrameCache` keeps its decoder open: a frame a little ahead of it is decoded on to
-  (a person stepping forward costs one decode per frame), any other is reached by seeking to
-  the keyframe before it; the frames passed (and a few after) go into a bounded LRU of YUV
-  planes (stepping back is then free);
-- :class:`ViewCache` keeps the encoded views (a 300 x 300 JPEG is ~40 kB, a 1080p frame
-  3 MB), and is filled ahead of the person by :func:`scan_video`, the one sequential decode
-  that also measures the ball's detection track for the timeline.
+- :class:`Crop`: the rectangle of the image the floor's views can reach (the grid square,
+  widened by a view's half side, on the views' plane), its three YUV planes deflated (zlib,
+  fast level): lossless, so a view made from the stored copy has exactly the pixels of one
+  made from a direct decode;
+- :class:`FrameStore`: those copies in memory up to a byte cap, the least recently used
+  spilled to files in a temporary folder beyond it (up to a disk cap; past both, a frame is
+  not kept and is decoded again when asked), the folder removed by :meth:`FrameStore.close`;
+- :class:`SeekingDecoder`: the on-demand decoder for frames not stored yet, positioned by a
+  keyframe index (read from the packets, nothing decoded): it decodes on when the frame is a
+  little ahead of it and otherwise seeks to the keyframe at or before the frame;
+- the pass (:meth:`FrameCache.start`): one sequential decode of the whole video in a
+  background thread (at a lower CPU priority than the requests), every frame decoded once,
+  handed to a callback (the detection track) and stored; and a fill thread that, after each
+  request for a frame not stored, stores the frames around it (the ones decoded on the way
+  and the next :attr:`FrameCache.fill_ahead`) first, so the person's neighbourhood is cached
+  before the pass gets there.
 
-Views are encoded top row = largest y (the page draws them with y up, as the window does).
+Before the pass has reached a frame and outside the filled neighbourhoods, a request costs
+what the on-demand decoder costs (up to one GOP's decode); once stored, one inflate and paste.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 import threading
+import weakref
+import zlib
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from pathlib import Path
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from annotate.floorview import FloorView, view_bgr
 from hitme.errors import VideoError
+from hitme.video import Frame, PixelFormat, open_video, read_frames
 
-if TYPE_CHECKING:
-    from hitme.camera import CameraModel
-    from hitme.video import Frame
-
-JPEG_QUALITY = 92
-"""High enough that a 2 mm/px view shows the ball's edge as it decoded."""
+ZLIB_LEVEL = 1
+"""Deflate's fastest level: a stored 1080p frame's floor is ~0.4 MB (of 1.8 MB raw)."""
 
 
-def encode_view(image_bgr: NDArray[np.uint8]) -> bytes:
-    """A view (rows of increasing y) as JPEG bytes with the largest y on top."""
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(image_bgr[::-1]),
-                           [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-    if not ok:
-        raise ValueError("could not encode a view as JPEG")
-    return buf.tobytes()
+def _index_of(times: NDArray[np.float64], t_s: float) -> int | None:
+    """The index of a decoded frame's time in ``times`` (None: not one of them)."""
+    k = int(np.clip(np.searchsorted(times, t_s), 0, len(times) - 1))
+    for j in (k - 1, k):
+        if 0 <= j < len(times) and abs(times[j] - t_s) < 1e-6:
+            return j
+    return None
+
+
+@dataclass(frozen=True)
+class Crop:
+    """The image rectangle ``[x0, x1) x [y0, y1)`` (even bounds) of a ``width x height`` frame
+    that is stored; the chroma planes' rectangle is half of it.
+
+    Examples
+    --------
+    >>> c = Crop(2, 0, 6, 4, 8, 4)
+    >>> f = Frame.from_planes(0, 0.0, np.arange(32, dtype=np.uint8).reshape(4, 8),
+    ...                       np.full((2, 4), 7, np.uint8), np.full((2, 4), 9, np.uint8))
+    >>> g = c.unpack(c.pack(f), 0, 0.0)
+    >>> g.y[:, 2:6].tolist() == f.y[:, 2:6].tolist(), int(g.y[0, 0]), int(g.cr[1, 2])
+    (True, 0, 9)
+    """
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+    width: int
+    height: int
+
+    @classmethod
+    def whole(cls, width: int, height: int) -> Crop:
+        return cls(0, 0, width, height, width, height)
+
+    def pack(self, frame: Frame) -> bytes:
+        """The rectangle of ``frame``'s planes, deflated."""
+        x0, y0, x1, y1 = self.x0, self.y0, self.x1, self.y1
+        parts = (frame.y[y0:y1, x0:x1], frame.cb[y0 // 2:y1 // 2, x0 // 2:x1 // 2],
+                 frame.cr[y0 // 2:y1 // 2, x0 // 2:x1 // 2])
+        return zlib.compress(b"".join(np.ascontiguousarray(p).tobytes() for p in parts),
+                             ZLIB_LEVEL)
+
+    def unpack(self, blob: bytes, index: int, t_s: float) -> Frame:
+        """A full-size frame with the stored rectangle (zeros elsewhere: no view reads there)."""
+        w, h = self.x1 - self.x0, self.y1 - self.y0
+        raw = np.frombuffer(zlib.decompress(blob), np.uint8)
+        pixels = np.zeros((self.height * 3 // 2, self.width), np.uint8)
+        out = Frame(index, t_s, pixels, PixelFormat.YUV420P)
+        out.y[self.y0:self.y1, self.x0:self.x1] = raw[:w * h].reshape(h, w)
+        q = (w // 2) * (h // 2)
+        cy, cx = slice(self.y0 // 2, self.y1 // 2), slice(self.x0 // 2, self.x1 // 2)
+        out.cb[cy, cx] = raw[w * h:w * h + q].reshape(h // 2, w // 2)
+        out.cr[cy, cx] = raw[w * h + q:].reshape(h // 2, w // 2)
+        return out
+
+    def covers(self, maps: tuple[NDArray[np.float32], NDArray[np.float32]]) -> bool:
+        """Whether every pixel a view with these remap ``maps`` (luma pixel coordinates)
+        samples, luma and chroma, bilinear neighbours and replicated borders included, is in
+        the rectangle (:func:`annotate.floorview.view_bgr`)."""
+        mu, mv = (np.asarray(m, dtype=np.float64) for m in maps)
+        if not (np.isfinite(mu).all() and np.isfinite(mv).all()):
+            return False
+
+        def inside(lo: float, hi: float, c0: int, c1: int, size: int) -> bool:
+            a = min(max(int(np.floor(lo)) - 1, 0), size - 1)
+            b = min(max(int(np.ceil(hi)) + 1, 0), size - 1)
+            return c0 <= a and b < c1
+
+        cx, cy = (mu - 0.5) / 2.0, (mv - 0.5) / 2.0
+        return (inside(mu.min(), mu.max(), self.x0, self.x1, self.width)
+                and inside(mv.min(), mv.max(), self.y0, self.y1, self.height)
+                and inside(cx.min(), cx.max(), self.x0 // 2, self.x1 // 2, self.width // 2)
+                and inside(cy.min(), cy.max(), self.y0 // 2, self.y1 // 2, self.height // 2))
+
+
+def floor_crop(pixels_uv: NDArray[np.float64], width: int, height: int,
+               margin_px: int = 4) -> Crop:
+    """The even-bounded rectangle around image points ``pixels_uv`` (n, 2), widened by
+    ``margin_px`` and clipped to the frame (the whole frame when none is finite)."""
+    uv = np.asarray(pixels_uv, dtype=float).reshape(-1, 2)
+    uv = uv[np.isfinite(uv).all(axis=1)]
+    if not len(uv):
+        return Crop.whole(width, height)
+    x0 = int(np.clip(np.floor(uv[:, 0].min()) - margin_px, 0, width)) // 2 * 2
+    y0 = int(np.clip(np.floor(uv[:, 1].min()) - margin_px, 0, height)) // 2 * 2
+    x1 = min(-(-int(np.clip(np.ceil(uv[:, 0].max()) + margin_px, 0, width)) // 2) * 2, width)
+    y1 = min(-(-int(np.clip(np.ceil(uv[:, 1].max()) + margin_px, 0, height)) // 2) * 2, height)
+    if x1 <= x0 or y1 <= y0:
+        return Crop.whole(width, height)
+    return Crop(x0, y0, x1, y1, width, height)
+
+
+class FrameStore:
+    """Compact frames by index: in memory up to ``memory_bytes``, spilled (least recently
+    used first) to files in a temporary folder up to ``disk_bytes``; thread-safe.
+
+    The folder (made on the first spill, under ``folder`` or the system's temporary folder)
+    is removed by :meth:`close`, or when the store is garbage-collected or the process exits.
+    """
+
+    def __init__(self, memory_bytes: int = 512 << 20, disk_bytes: int = 16 << 30,
+                 folder: str | os.PathLike | None = None) -> None:
+        self.memory_bytes = int(memory_bytes)
+        self.disk_bytes = int(disk_bytes)
+        self._parent = folder
+        self._mem: OrderedDict[int, bytes] = OrderedDict()
+        self._disk: dict[int, int] = {}  # index -> size of its file
+        self.in_memory = 0
+        self.on_disk = 0
+        self.dropped = 0
+        self.folder: Path | None = None
+        self._cleanup: weakref.finalize | None = None
+        self._lock = threading.Lock()
+
+    def __contains__(self, index: int) -> bool:
+        with self._lock:
+            return index in self._mem or index in self._disk
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._mem) + len(self._disk)
+
+    def put(self, index: int, blob: bytes) -> None:
+        with self._lock:
+            if index in self._mem or index in self._disk:
+                return
+            self._mem[index] = blob
+            self.in_memory += len(blob)
+            while self.in_memory > self.memory_bytes and self._mem:
+                old, data = self._mem.popitem(last=False)
+                self.in_memory -= len(data)
+                self._spill(old, data)
+
+    def get(self, index: int) -> bytes | None:
+        with self._lock:
+            blob = self._mem.get(index)
+            if blob is not None:
+                self._mem.move_to_end(index)
+                return blob
+            if index not in self._disk:
+                return None
+            return self._file(index).read_bytes()
+
+    def _spill(self, index: int, blob: bytes) -> None:
+        if self.on_disk + len(blob) > self.disk_bytes:
+            self.dropped += 1
+            return
+        if self.folder is None:
+            self.folder = Path(tempfile.mkdtemp(prefix="hitme-review-frames-", dir=self._parent))
+            self._cleanup = weakref.finalize(self, shutil.rmtree, str(self.folder), True)
+        self._file(index).write_bytes(blob)
+        self._disk[index] = len(blob)
+        self.on_disk += len(blob)
+
+    def _file(self, index: int) -> Path:
+        return self.folder / f"{index:07d}.z"
+
+    def close(self) -> None:
+        """Forget every frame and remove the folder."""
+        with self._lock:
+            self._mem.clear()
+            self._disk.clear()
+            self.in_memory = self.on_disk = 0
+            if self._cleanup is not None:
+                self._cleanup()
+            self.folder, self._cleanup = None, None
+
+
+def keyframe_indices(path: str | os.PathLike, times: NDArray[np.float64]) -> NDArray[np.int64]:
+    """The frame indices of the keyframes of ``path``, from its packets (nothing decoded).
+
+    Raises
+    ------
+    VideoError
+    """
+    import av
+
+    container = open_video(path)
+    try:
+        stream = container.streams.video[0]
+        tb, out = stream.time_base, []
+        for packet in container.demux(stream):
+            ts = packet.pts if packet.pts is not None else packet.dts
+            if packet.is_keyframe and ts is not None:
+                k = _index_of(times, float(ts * tb))
+                if k is not None:
+                    out.append(k)
+    except av.error.FFmpegError as exc:
+        raise VideoError(f"cannot read the video's packets ({exc})", str(path)) from None
+    finally:
+        container.close()
+    return np.unique(np.asarray(out + [0], dtype=np.int64))
+
+
+class SeekingDecoder:
+    """One open decoder that reaches any frame: it decodes on to a frame at most
+    ``max_forward`` ahead of its position and otherwise seeks to the keyframe at or before
+    the frame (``keyframes``: :func:`keyframe_indices`); of the frames decoded on the way, the
+    last ``keep_before`` are made into arrays. Not thread-safe (the cache locks it).
+    """
+
+    def __init__(self, path: str | os.PathLike, times: NDArray[np.float64],
+                 keyframes: NDArray[np.int64], max_forward: int = 60,
+                 keep_before: int = 32) -> None:
+        self.path = str(path)
+        self.keep_before = keep_before
+        self.times = times
+        self.keyframes = keyframes
+        self.max_forward = max_forward
+        self.pos = -1  # the last frame decoded (-1: none since the seek)
+        self.decoded = 0
+        self._container = None
+        self._frames = None
+        self._tb = None
+
+    def frame_at(self, index: int, on_way: Callable[[Frame], None]) -> Frame:
+        """Frame ``index``; ``on_way`` sees every frame decoded to reach it (it included).
+
+        Raises
+        ------
+        VideoError
+        """
+        if self._frames is not None and self.pos < index <= self.pos + self.max_forward:
+            got = self._decode_to(index, on_way)
+            if got is not None:
+                return got
+        j = int(np.searchsorted(self.keyframes, index, side="right")) - 1
+        # Normally the keyframe's own; if a seek lands after the frame, earlier ones.
+        for kf in (int(self.keyframes[j]), int(self.keyframes[max(j - 1, 0)]), 0):
+            self._open_at(kf)
+            got = self._decode_to(index, on_way)
+            if got is not None:
+                return got
+        raise VideoError(f"frame {index} could not be decoded", self.path)
+
+    def next_frame(self) -> Frame | None:
+        """The frame after the position (None: no open decoder, or the end of the video)."""
+        if self._frames is None:
+            return None
+        f = self._next()
+        return f if isinstance(f, Frame) else None
+
+    def _open_at(self, keyframe: int) -> None:
+        self.close()
+        container = open_video(self.path)
+        stream = container.streams.video[0]
+        stream.thread_type = "AUTO"
+        self._tb = stream.time_base
+        if keyframe > 0:
+            container.seek(int(round(self.times[keyframe] / self._tb)), stream=stream,
+                           backward=True)
+        self._container = container
+        self._frames = container.decode(stream)
+
+    def _decode_to(self, index: int, on_way: Callable[[Frame], None]) -> Frame | None:
+        """Decode on to ``index`` (None: the decoder starts or ended past it); only the last
+        :attr:`keep_before` frames before it are made into arrays and handed to ``on_way``."""
+        while True:
+            start = self.pos
+            f = self._next(convert_from=index - self.keep_before)
+            if f is None or (start < 0 and self.pos > index):
+                return None
+            if isinstance(f, Frame):
+                on_way(f)
+            if self.pos >= index:
+                return f if self.pos == index else None
+
+    def _next(self, convert_from: int = 0) -> Frame | bool | None:
+        """The next frame as a :class:`Frame` (True instead if it is before
+        ``convert_from``: decoded, not converted); None at the end of the video."""
+        import av
+
+        from hitme.video import _to_array
+
+        try:
+            for raw in self._frames:
+                ts = raw.pts if raw.pts is not None else raw.dts
+                k = None if ts is None else _index_of(self.times, float(ts * self._tb))
+                if k is None:
+                    continue
+                self.pos = k
+                self.decoded += 1
+                if k < convert_from:
+                    return True
+                return Frame(k, float(self.times[k]), _to_array(raw, PixelFormat.YUV420P),
+                             PixelFormat.YUV420P)
+        except av.error.FFmpegError as exc:
+            self.close()
+            raise VideoError(f"cannot decode near frame {self.pos + 1} ({exc})",
+                             self.path) from None
+        self.close()  # the end of the video
+        return None
+
+    def close(self) -> None:
+        if self._container is not None:
+            self._container.close()
+        self._container, self._frames, self.pos = None, None, -1
+
+
+def _lower_this_threads_priority(step: int = 5) -> None:
+    """Nice the calling thread (Linux: per thread; the decoder threads it starts inherit
+    it) so that the background pass yields the CPU to the requests; elsewhere a no-op."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
+                       os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + step)
+    except (AttributeError, OSError):
+        pass
 
 
 class FrameCache:
-    """Decoded frames of one video by index, with seeking and a bounded LRU.
+    """Every frame of one video by index, for the review page (see the module notes).
 
     Parameters
     ----------
     path : path-like
     frame_times_s : array_like, shape (n,)
         Every frame's presentation time (:func:`hitme.video.read_frame_times`).
-    max_frames : int
-        Frames kept (a 1080p frame is 3 MB of YUV planes).
-    read_ahead : int
-        Frames decoded past the one asked for.
-    max_forward : int
-        A frame at most this far after the open decoder's is decoded on to, not sought.
+    crop : Crop
+        The part of each frame stored (:func:`floor_crop`); the frames :meth:`get` returns
+        hold only it (zeros elsewhere) when they come from the store.
+    store : FrameStore, optional
+        Where the compact frames go (default: 512 MB in memory, 16 GB on disk).
+    recent : int
+        Whole frames kept as the on-demand decoder decoded them (a 1080p frame is 3 MB).
+    fill_ahead : int
+        Frames stored ahead of a requested frame that was not stored.
     """
 
-    def __init__(self, path: str | os.PathLike, frame_times_s: Sequence[float],
-                 max_frames: int = 48, read_ahead: int = 6, max_forward: int = 60) -> None:
+    def __init__(self, path: str | os.PathLike, frame_times_s: Sequence[float], crop: Crop,
+                 store: FrameStore | None = None, recent: int = 32,
+                 fill_ahead: int = 60) -> None:
         self.path = str(path)
         self.times = np.asarray(frame_times_s, dtype=float)
-        self.max_frames = max_frames
-        self.read_ahead = read_ahead
-        self.max_forward = max_forward
-        self._frames: OrderedDict[int, Frame] = OrderedDict()
-        self._container = None
-        self._decoder = None
-        self._tb = None
-        self._pos = -1  # the open decoder's last frame (-1: none decoded since the seek)
-        self._lock = threading.Lock()
-        self.decoded = 0
+        self.crop = crop
+        self.store = store if store is not None else FrameStore()
+        self.recent = recent
+        self.fill_ahead = fill_ahead
+        self._recent: OrderedDict[int, Frame] = OrderedDict()
+        self._recent_lock = threading.Lock()
+        self._decoder: SeekingDecoder | None = None
+        self._decoder_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._hinted = threading.Event()
+        self._hint = -1
+        self._threads: list[threading.Thread] = []
+        self.pass_done = threading.Event()
+        self.pass_seconds: float | None = None
+        self.pass_error: str | None = None
 
-    def get(self, index: int) -> Frame:
-        """Frame ``index`` (0-based, as :attr:`times`), decoded if not cached.
+    def get(self, index: int, whole: bool = False) -> Frame:
+        """Frame ``index`` (0-based, as :attr:`times`); ``whole``: all of it, not only the
+        stored :attr:`crop` (never from the store then).
 
         Raises
         ------
@@ -92,172 +414,123 @@ class FrameCache:
         """
         if not 0 <= index < len(self.times):
             raise IndexError(f"frame {index} is outside the video (0..{len(self.times) - 1})")
-        with self._lock:
-            if index in self._frames:
-                self._frames.move_to_end(index)
-                return self._frames[index]
-            self._decode_around(index)
-            return self._frames[index]
+        with self._recent_lock:
+            if index in self._recent:
+                self._recent.move_to_end(index)
+                return self._recent[index]
+        blob = None if whole else self.store.get(index)
+        if blob is not None:  # (not kept among the recent: those are whole frames)
+            return self.crop.unpack(blob, index, float(self.times[index]))
+        with self._decoder_lock:
+            if self._decoder is None:
+                self._decoder = SeekingDecoder(self.path, self.times,
+                                               keyframe_indices(self.path, self.times),
+                                               keep_before=self.recent)
+            frame = self._decoder.frame_at(index, self._remember)
+        self._hint = index
+        self._hinted.set()
+        return frame
 
-    def _decode_around(self, index: int) -> None:
-        """Decode on to ``index`` if the open decoder is a little before it (a person
-        stepping forward: one decode per frame), else seek to the keyframe before it."""
-        if self._pos >= 0 and self._pos < index <= self._pos + self.max_forward:
-            if self._advance_to(index):
-                return
-        for back_s in (0.0, 1.0, 5.0, float("inf")):
-            self._open_at(self.times[index] - back_s)
-            if self._advance_to(index):
-                return
-        raise VideoError(f"frame {index} could not be decoded", self.path)
+    def _remember(self, frame: Frame) -> None:
+        with self._recent_lock:
+            self._recent[frame.index] = frame
+            self._recent.move_to_end(frame.index)
+            while len(self._recent) > self.recent:
+                self._recent.popitem(last=False)
 
-    def _open_at(self, seek_s: float) -> None:
-        """A fresh decoder, at the keyframe at or before ``seek_s`` (the start: no seek)."""
-        from hitme.video import open_video
+    def _keep(self, frame: Frame) -> None:
+        if frame.index not in self.store:
+            self.store.put(frame.index, self.crop.pack(frame))
 
-        self.close()
-        container = open_video(self.path)
-        stream = container.streams.video[0]
-        stream.thread_type = "AUTO"
-        if np.isfinite(seek_s) and seek_s > self.times[0]:
-            container.seek(int(seek_s / stream.time_base), stream=stream, backward=True)
-        self._container, self._tb = container, stream.time_base
-        self._decoder = container.decode(stream)
-        self._pos = -1
+    @property
+    def stored(self) -> int:
+        """How many frames the store holds."""
+        return len(self.store)
 
-    def _advance_to(self, index: int) -> bool:
-        """Decode to ``index + read_ahead``, caching every frame on the way; False if the
-        decoder is already past ``index`` (a seek that landed after it)."""
-        import av
+    # --- the background work ------------------------------------------------------------
 
-        from hitme.video import Frame as VideoFrame
-        from hitme.video import PixelFormat
+    def start(self, on_frame: Callable[[Frame], None] | None = None,
+              on_done: Callable[[], None] | None = None, run_pass: bool = True) -> None:
+        """Start the pass (``on_frame`` sees every frame once, in order; ``on_done`` is
+        called at its end, also after an error; ``run_pass`` False: none) and the fill
+        thread."""
+        self._threads = [threading.Thread(target=self._fill, name="frames-fill", daemon=True)]
+        if run_pass:
+            self._threads.append(threading.Thread(target=self._pass, args=(on_frame, on_done),
+                                                  name="frames-pass", daemon=True))
+        for t in self._threads:
+            t.start()
 
-        stop = min(index + self.read_ahead, len(self.times) - 1)
+    def _pass(self, on_frame, on_done) -> None:
+        import time
+        from collections import deque
+        from concurrent.futures import ThreadPoolExecutor
+
+        _lower_this_threads_priority()
+        t0 = time.perf_counter()
+        # Deflating costs several decodes: it runs on the other cores (zlib releases the
+        # GIL), at most two frames per worker in flight (bounded memory).
+        workers = max(1, os.cpu_count() or 1)
+        pending: deque = deque()
         try:
-            for frame in self._decoder:
-                pts = frame.pts if frame.pts is not None else frame.dts
-                k = self._index_of(float(pts * self._tb))
-                if k is None:
-                    continue
-                if self._pos < 0 and k > index:
-                    return False
-                self._pos = k
-                if frame.format.name != "yuv420p":
-                    frame = frame.reformat(format="yuv420p")
-                self._put(k, VideoFrame(k, float(self.times[k]), frame.to_ndarray(),
-                                        PixelFormat.YUV420P))
-                if k >= stop:
-                    return index in self._frames
-        except av.error.FFmpegError as exc:
-            self.close()
-            raise VideoError(f"cannot decode near frame {index} ({exc})", self.path) from None
-        self.close()  # the end of the video
-        return index in self._frames
+            with ThreadPoolExecutor(workers, thread_name_prefix="frames-pack") as pool:
+                for frame in read_frames(self.path, PixelFormat.YUV420P):
+                    if self._stop.is_set():
+                        return
+                    if on_frame is not None:
+                        on_frame(frame)
+                    if frame.index not in self.store:
+                        pending.append(pool.submit(self._keep, frame))
+                    while len(pending) > 2 * workers or (pending and pending[0].done()):
+                        pending.popleft().result()
+                for f in pending:
+                    f.result()
+            self.pass_seconds = time.perf_counter() - t0
+        except VideoError as exc:
+            self.pass_error = str(exc)  # the requests decode what they need on demand
+        finally:
+            self.pass_done.set()
+            if on_done is not None:
+                on_done()
+
+    def _fill(self) -> None:
+        """After a request the store could not answer: store the frames decoded on the way,
+        then the next :attr:`fill_ahead` from the decoder's position."""
+        while not self._stop.is_set():
+            if not self._hinted.wait(0.5):
+                continue
+            self._hinted.clear()
+            k = self._hint
+            with self._recent_lock:
+                decoded = list(self._recent.values())
+            for frame in decoded:
+                self._keep(frame)
+            for _ in range(self.fill_ahead):
+                if self._stop.is_set() or self._hinted.is_set():
+                    break
+                with self._decoder_lock:
+                    d = self._decoder
+                    if d is None or not k <= d.pos < k + self.fill_ahead \
+                            or d.pos + 1 in self.store:
+                        break
+                    try:
+                        frame = d.next_frame()
+                    except VideoError:
+                        break
+                if frame is None:
+                    break
+                self._keep(frame)
 
     def close(self) -> None:
-        """Close the open decoder (the cache stays)."""
-        if self._container is not None:
-            self._container.close()
-        self._container, self._decoder, self._pos = None, None, -1
-
-    def _index_of(self, t_s: float) -> int | None:
-        """The frame index of a decoded frame's time (None: not one of :attr:`times`)."""
-        k = int(np.clip(np.searchsorted(self.times, t_s), 0, len(self.times) - 1))
-        for j in (k - 1, k):
-            if 0 <= j < len(self.times) and abs(self.times[j] - t_s) < 1e-6:
-                return j
-        return None
-
-    def _put(self, index: int, frame: Frame) -> None:
-        self.decoded += 1
-        self._frames[index] = frame
-        self._frames.move_to_end(index)
-        while len(self._frames) > self.max_frames:
-            self._frames.popitem(last=False)
+        """Stop the background work, close the decoder, remove the stored frames."""
+        self._stop.set()
+        for t in self._threads:
+            t.join(10)
+        with self._decoder_lock:
+            if self._decoder is not None:
+                self._decoder.close()
+        self.store.close()
 
 
-class ViewCache:
-    """Encoded views by (item key, frame index), bounded LRU, thread-safe."""
-
-    def __init__(self, max_views: int = 4000) -> None:
-        self.max_views = max_views
-        self._views: OrderedDict[tuple[str, int], bytes] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def get(self, key: str, index: int) -> bytes | None:
-        with self._lock:
-            out = self._views.get((key, index))
-            if out is not None:
-                self._views.move_to_end((key, index))
-            return out
-
-    def put(self, key: str, index: int, data: bytes) -> None:
-        with self._lock:
-            self._views[(key, index)] = data
-            self._views.move_to_end((key, index))
-            while len(self._views) > self.max_views:
-                self._views.popitem(last=False)
-
-
-@dataclass
-class ViewMaps:
-    """The remap tables of each item's view, computed once per item (thread-safe)."""
-
-    camera: CameraModel
-    _maps: dict[str, tuple] = field(default_factory=dict)
-    _lock: threading.Lock = field(default_factory=threading.Lock)
-
-    def of(self, key: str, view: FloorView) -> tuple:
-        with self._lock:
-            if key not in self._maps:
-                self._maps[key] = view.maps(self.camera)
-            return self._maps[key]
-
-
-def render_view(frame: Frame, maps: tuple) -> bytes:
-    """One frame as a view (``maps`` from :meth:`FloorView.maps`), encoded."""
-    return encode_view(view_bgr(frame.y, frame.cb, frame.cr, maps))
-
-
-@dataclass(frozen=True)
-class Track:
-    """The ball's detections through the video, on the plane z = D/2 (frame G, m)."""
-
-    t_s: NDArray[np.float64]
-    x_m: NDArray[np.float64]
-    y_m: NDArray[np.float64]
-
-
-def scan_video(path: str | os.PathLike, camera: CameraModel, radius_m: float,
-               prefetch: Callable[[Frame], None] | None = None,
-               stop: threading.Event | None = None) -> Track:
-    """One sequential decode: the ball's detection in every frame, mapped onto the plane of
-    its centre at contact; ``prefetch`` sees every frame on the way (to fill a view cache).
-
-    Raises
-    ------
-    VideoError
-    """
-    from annotate.ball import BallConfig, BallDetector
-    from annotate.video import read_frames
-
-    det = BallDetector(BallConfig())
-    t, uv = [], []
-    for frame in read_frames(path):
-        if stop is not None and stop.is_set():
-            break
-        if prefetch is not None:
-            prefetch(frame)
-        obs = det.detect(frame)
-        if obs is not None:
-            t.append(obs.t_s)
-            uv.append((obs.u_px, obs.v_px))
-    if not uv:
-        return Track(np.zeros(0), np.zeros(0), np.zeros(0))
-    xy = camera.pixels_to_plane(np.asarray(uv, dtype=float), radius_m)[:, :2]
-    return Track(np.asarray(t), xy[:, 0], xy[:, 1])
-
-
-__all__ = ["FrameCache", "Track", "ViewCache", "ViewMaps", "encode_view", "render_view",
-           "scan_video"]
+__all__ = ["Crop", "FrameCache", "FrameStore", "SeekingDecoder", "floor_crop",
+           "keyframe_indices"]

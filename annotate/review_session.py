@@ -2,9 +2,10 @@
 
 :class:`BrowserReview` holds what :func:`annotate.panels.collect_panels` collected (the camera,
 one :class:`annotate.panels.Panel` per bounce in review order), every frame's time, the
-decision log (:class:`annotate.review_state.ReviewLog`) and the frame and view caches
-(:mod:`annotate.review_frames`). The server (:mod:`annotate.review_server`) turns requests
-into its calls; it answers in plain dicts (JSON).
+decision log (:class:`annotate.review_state.ReviewLog`), the frame cache
+(:mod:`annotate.review_frames`) and the views made from it (:mod:`annotate.review_views`).
+The server (:mod:`annotate.review_server`) turns requests into its calls; it answers in plain
+dicts (JSON).
 
 A person's gestures become :class:`annotate.review_decisions.Decision` records with the same
 meaning as in the window (:mod:`annotate.review_window`):
@@ -33,7 +34,16 @@ import numpy as np
 from annotate.floorview import FloorView, grid_lines_in_view
 from annotate.panels import Panel, expected_at
 from annotate.review_decisions import Decision, DecisionAction, apply_decisions, nearest_frames
-from annotate.review_frames import FrameCache, Track, ViewCache, ViewMaps, render_view, scan_video
+from annotate.review_frames import Crop, FrameCache, FrameStore
+from annotate.review_views import (
+    Track,
+    TrackBuilder,
+    ViewCache,
+    ViewMaps,
+    encode_view,
+    render_view,
+    views_crop,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -44,7 +54,7 @@ if TYPE_CHECKING:
     from hitme.video import Frame
 
 PREFETCH_FRAMES = 30
-"""Frames on each side of every bounce whose views the background scan renders ahead."""
+"""Frames on each side of every bounce whose views the background pass renders ahead."""
 
 KEYS: tuple[tuple[str, str], ...] = (
     ("← / →", "previous / next frame (Shift: 5 frames)"),
@@ -98,11 +108,13 @@ class BrowserReview:
         D/2: the views' plane and the outlines' ball.
     click_sigma_m : float
         For the check at finish (:func:`apply_decisions`).
+    frame_store : FrameStore, optional
+        Where the frame cache keeps its frames (default: its default caps).
     """
 
     def __init__(self, data: ReviewData, table: pd.DataFrame, spec: GridSpec, video,
                  frame_times_s: Sequence[float], log: ReviewLog, radius_m: float,
-                 click_sigma_m: float) -> None:
+                 click_sigma_m: float, frame_store: FrameStore | None = None) -> None:
         self.data = data
         self.table = table
         self.spec = spec
@@ -111,14 +123,12 @@ class BrowserReview:
         self.log = log
         self.radius_m = radius_m
         self.click_sigma_m = click_sigma_m
-        self.frames = FrameCache(video, self.times)
-        # Room for every view the scan renders ahead, twice over.
-        self.views = ViewCache(max(4000, 2 * (2 * PREFETCH_FRAMES + 1) * len(data.panels)))
+        self.frames = FrameCache(video, self.times, self._crop(video), frame_store)
+        self.views = ViewCache()
         self.maps = ViewMaps(data.camera)
         self.panels = {panel_key(p): p for p in data.panels}
         self._added_views: dict[str, FloorView] = {}
         self.track: Track | None = None
-        self._stop = threading.Event()
         # A gesture reads the decision it changes: two at once (two tabs) must not interleave.
         self._gesture = threading.Lock()
         self._seed_views()
@@ -147,6 +157,16 @@ class BrowserReview:
         ref = self.data.panels[0].view
         return FloorView(x_m, y_m, ref.half_m, ref.m_per_px, ref.z_m)
 
+    def _crop(self, video) -> Crop:
+        """The part of each frame the frame cache stores: what the views can see."""
+        from annotate.video import probe
+
+        info = probe(video)
+        if not self.data.panels:
+            return Crop.whole(info.width, info.height)
+        return views_crop(self.data.camera, self.spec.size_m, self.data.panels[0].view,
+                          info.width, info.height)
+
     def nearest_index(self, t_s: float) -> int:
         return int(nearest_frames(self.times, t_s)[0])
 
@@ -154,8 +174,6 @@ class BrowserReview:
         """The frames collect_panels already rectified go straight into the view cache."""
         for key, p in self.panels.items():
             for t, image in zip(p.frame_times_s, p.images, strict=True):
-                from annotate.review_frames import encode_view
-
                 self.views.put(key, self.nearest_index(t), encode_view(image))
 
     # --- what the page shows ----------------------------------------------------------------
@@ -227,7 +245,11 @@ class BrowserReview:
         cached = self.views.get(key, index)
         if cached is not None:
             return cached
-        out = render_view(self.frames.get(index), self.maps.of(key, p.view))
+        maps = self.maps.of(key, p.view)
+        # A view reaching past what the frame cache stores (an added bounce off the grid)
+        # is made from a whole decoded frame.
+        frame = self.frames.get(index, whole=not self.frames.crop.covers(maps))
+        out = render_view(frame, maps)
         self.views.put(key, index, out)
         return out
 
@@ -355,33 +377,32 @@ class BrowserReview:
                         click_sigma_m=self.click_sigma_m, source=str(self.log.path))
         return decisions
 
-    # --- the background scan ----------------------------------------------------------------
+    # --- the background pass ---------------------------------------------------------------
 
-    def start_scan(self) -> threading.Thread:
-        """Start the sequential decode that measures the detection track and renders the
-        views around every bounce ahead of the person (a daemon thread)."""
-        thread = threading.Thread(target=self._scan, name="review-scan", daemon=True)
-        thread.start()
-        return thread
-
-    def stop_scan(self) -> None:
-        self._stop.set()
-
-    def _scan(self) -> None:
+    def start_scan(self) -> None:
+        """Start the frame cache's pass (:meth:`annotate.review_frames.FrameCache.start`):
+        it measures the detection track and renders the views around every bounce ahead of
+        the person as it stores the frames."""
+        builder = TrackBuilder(self.data.camera, self.radius_m)
         near = [(k, self.nearest_index(p.t_s), p) for k, p in self.panels.items()]
 
-        def prefetch(frame: Frame) -> None:
+        def on_frame(frame: Frame) -> None:
+            builder.see(frame)
             for key, k, p in near:
                 if abs(frame.index - k) <= PREFETCH_FRAMES and \
                         self.views.get(key, frame.index) is None:
                     self.views.put(key, frame.index,
                                    render_view(frame, self.maps.of(key, p.view)))
 
-        try:
-            self.track = scan_video(self.video, self.data.camera, self.radius_m, prefetch,
-                                    self._stop)
-        except Exception:  # noqa: BLE001 - the track is an aid; the review goes on without it
-            self.track = Track(np.zeros(0), np.zeros(0), np.zeros(0))
+        def on_done() -> None:
+            # The track is an aid: a pass that failed leaves the review without it.
+            self.track = Track.empty() if self.frames.pass_error else builder.track()
+
+        self.frames.start(on_frame, on_done)
+
+    def stop_scan(self) -> None:
+        """Stop the pass and remove the frames it stored (memory and temporary folder)."""
+        self.frames.close()
 
 
 __all__ = ["KEYS", "PREFETCH_FRAMES", "BrowserReview", "panel_key"]

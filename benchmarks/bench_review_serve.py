@@ -1,27 +1,32 @@
 """How fast the review page answers: ``annotate review --serve`` on a 1080p video.
 
-Measured side by side in one run (never an absolute time in a test):
+Measured side by side in one run and quoted as ratios to decoding one frame of the same file
+(PyAV to numpy, sequentially: the whole file's decode time over its frames), never as an
+absolute time in a test:
 
-- the floor: decoding one frame of the same file (PyAV to numpy, sequentially: the whole
-  file's decode time over its frames), and a cold seek (open, seek to the keyframe before a
-  frame, decode to it);
-- the page's view requests through a real HTTP client, once the background scan has
-  rendered the views around every bounce: (a) each bounce's view at the frames within 30 of
-  it (what a person reviews), (b) stepping one bounce's view forward frame by frame from a
-  frame the scan did not render for it (its first step: a seek; then the open decoder
-  decodes on), (c) stepping back over the same frames (the frame cache), (d) random views
-  at random frames (cold seeks where not rendered ahead);
-- the start: reading the inputs and the first decode until the URL is printed, and the
-  scan;
+- the floor: that one frame's decode, the whole file's pure decode, and a cold seek (the
+  on-demand decoder reaching the middle frame from its keyframe);
+- before the frame cache's pass has reached a frame (:mod:`annotate.review_frames`): the first
+  view of a frame far from every bounce, asked the moment the server is up (the on-demand
+  decoder: a decode from the keyframe), and the next frames stepped forward and back;
+- the pass: the time from the server's start until every frame is stored, as a multiple of
+  the pure decode, and the bytes it stored per frame (what a 20-minute 1080p30 session
+  would hold, extrapolated);
+- after the pass, through a real HTTP client: (a) each bounce's view at the frames within 30
+  of it, (b) the FIRST view of frames far from every bounce (never asked before, for one
+  bounce's view each), (c) random views at random frames;
 - the page ready time (navigation to the first view shown) in Chromium via Playwright, on
   the bundled sample and on the 1080p video, median of ``--loads`` loads.
+
+The store is capped at ``--memory-mb`` in memory (the rest spilled to its temporary folder),
+small by default so that the run reads frames back from disk too.
 
 The 1080p video is ``simulate experiment --preset hd --seed 1`` (made into ``--dir`` if it is
 not there, 1-2 min; the directory is only read otherwise).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_review_serve.py [--dir /tmp/hitme-bench-annotate/hd1]
+    nice .venv/bin/python benchmarks/bench_review_serve.py [--dir /tmp/hitme-bench-annotate/hd1]
 """
 
 from __future__ import annotations
@@ -63,24 +68,28 @@ def bounces_of(folder: Path, tmp: Path) -> Path:
     return out
 
 
-def decode_floor(video: Path) -> tuple[float, float]:
-    """(one frame decoded sequentially, s; one cold seek to the middle frame, s)."""
-    from annotate.review_frames import FrameCache
+def decode_floor(video: Path) -> tuple[float, float, float]:
+    """(one frame decoded sequentially, s; the whole file, s; a cold seek to the middle
+    frame by the on-demand decoder, s)."""
+    from annotate.review_frames import SeekingDecoder, keyframe_indices
     from hitme.video import decode_only, read_frame_times
 
     t0 = time.perf_counter()
     n = decode_only(video)
-    per_frame = (time.perf_counter() - t0) / n
+    whole = time.perf_counter() - t0
     times = read_frame_times(video)
     t0 = time.perf_counter()
-    FrameCache(video, times).get(len(times) // 2)
-    return per_frame, time.perf_counter() - t0
+    dec = SeekingDecoder(video, times, keyframe_indices(video, times))
+    dec.frame_at(len(times) // 2, lambda f: None)
+    dec.close()
+    return whole / n, whole, time.perf_counter() - t0
 
 
-def start_review(folder: Path, bounces: Path, tmp: Path):
+def start_review(folder: Path, bounces: Path, tmp: Path, memory_mb: float = 512):
     """A server in this process, as ``run_review`` builds it; (server, start-up s)."""
     from annotate import review
     from annotate.panels import collect_panels
+    from annotate.review_frames import FrameStore
     from annotate.review_server import ReviewServer, ServeOptions
     from annotate.review_session import BrowserReview
     from annotate.review_state import ReviewLog
@@ -96,7 +105,9 @@ def start_review(folder: Path, bounces: Path, tmp: Path):
                           load_camera(camera))
     times = read_frame_times(folder / "overhead.mp4")
     log = ReviewLog(tmp / f"{folder.name}.decisions.csv")
-    br = BrowserReview(data, table, spec, folder / "overhead.mp4", times, log, 0.085, 0.005)
+    store = FrameStore(memory_bytes=int(memory_mb * 2**20), folder=tmp)
+    br = BrowserReview(data, table, spec, folder / "overhead.mp4", times, log, 0.085, 0.005,
+                       frame_store=store)
     server = ReviewServer(br, ServeOptions(port=0))
     startup = time.perf_counter() - t0
     server.start()
@@ -114,40 +125,58 @@ def timed_get(conn: http.client.HTTPConnection, server, path: str) -> float:
     return time.perf_counter() - t0
 
 
-def _outside_prefetch(br, key: str, count: int) -> int:
-    """The first of ``count`` frames in a row whose view of item ``key`` the scan did not
-    render ahead (more than PREFETCH_FRAMES from that bounce)."""
-    free = [br.views.get(key, k) is None for k in range(len(br.times))]
-    for k in range(len(free) - count):
-        if all(free[k:k + count]):
-            return k
-    raise RuntimeError(f"no {count} frames in a row outside the views rendered ahead")
+def far_views(br, rng: np.random.Generator) -> list[tuple[str, int]]:
+    """Every (bounce, frame) whose view the pass does not render ahead (farther than
+    PREFETCH_FRAMES from that bounce), shuffled."""
+    from annotate.review_session import PREFETCH_FRAMES
+
+    pairs = [(key, k) for key, p in br.panels.items() for k in range(len(br.times))
+             if abs(k - br.nearest_index(p.t_s)) > PREFETCH_FRAMES]
+    return [pairs[i] for i in rng.permutation(len(pairs))]
 
 
-def view_times(server) -> dict[str, np.ndarray]:
+def worst_far_view(br, pairs: list[tuple[str, int]]) -> tuple[str, int]:
+    """The far view whose frame is the farthest after its keyframe (the longest on-demand
+    decode), leaving 10 frames on either side."""
+    from annotate.review_frames import keyframe_indices
+
+    kf = keyframe_indices(br.video, br.times)
+    n = len(br.times)
+
+    def after_keyframe(k: int) -> int:
+        return k - int(kf[np.searchsorted(kf, k, side="right") - 1])
+
+    return max((p for p in pairs if 10 <= p[1] < n - 11), key=lambda p: after_keyframe(p[1]))
+
+
+def before_pass(server, key: str, far: int) -> dict[str, np.ndarray]:
+    """The first view of a far frame the moment the server is up, then steps from it."""
     br = server.review
     conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
-    t0 = time.perf_counter()
-    while br.track is None:
-        time.sleep(0.1)
-    scan_s = time.perf_counter() - t0
+    reached = br.frames.stored
+    first = timed_get(conn, server, f"/api/view/{key}/{far}")
+    fwd = [timed_get(conn, server, f"/api/view/{key}/{k}") for k in range(far + 1, far + 11)]
+    back = [timed_get(conn, server, f"/api/view/{key}/{k}") for k in range(far - 1, far - 11, -1)]
+    conn.close()
+    return {"first": np.array([first]), "forward": np.array(fwd), "back": np.array(back),
+            "reached": np.array([reached])}
+
+
+def after_pass(server, far: list[tuple[str, int]], rng: np.random.Generator
+               ) -> dict[str, np.ndarray]:
+    br = server.review
+    conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
     n = len(br.times)
-    key0 = next(iter(br.panels))
+    keys = list(br.panels)
     around = [timed_get(conn, server, f"/api/view/{key}/{k}")
               for key, p in br.panels.items()
               for k in range(max(br.nearest_index(p.t_s) - 30, 0),
                              min(br.nearest_index(p.t_s) + 31, n))]
-    far = _outside_prefetch(br, key0, 30)
-    forward = [timed_get(conn, server, f"/api/view/{key0}/{k}") for k in range(far, far + 30)]
-    back = [timed_get(conn, server, f"/api/view/{key0}/{k}") for k in range(far + 29, far - 1, -1)]
-    rng = np.random.default_rng(1)
-    keys = list(br.panels)
-    cold = [timed_get(conn, server, f"/api/view/{keys[int(rng.integers(len(keys)))]}/"
-                      f"{int(rng.integers(n))}") for _ in range(8)]
+    first = [timed_get(conn, server, f"/api/view/{key}/{k}") for key, k in far]
+    rand = [timed_get(conn, server, f"/api/view/{keys[int(rng.integers(len(keys)))]}/"
+                      f"{int(rng.integers(n))}") for _ in range(40)]
     conn.close()
-    return {"scan_s": np.array([scan_s]), "around": np.array(around),
-            "forward": np.array(forward[1:]), "forward_first": np.array(forward[:1]),
-            "back": np.array(back), "cold": np.array(cold)}
+    return {"around": np.array(around), "far_first": np.array(first), "random": np.array(rand)}
 
 
 def page_ready_ms(url: str, loads: int) -> float | None:
@@ -172,34 +201,64 @@ def page_ready_ms(url: str, loads: int) -> float | None:
     return float(np.median(out))
 
 
-def report(name: str, ms: np.ndarray, floor_ms: float) -> None:
-    print(f"  {name:<44} median {np.median(ms):7.1f} ms  p95 {np.percentile(ms, 95):7.1f} ms  "
-          f"max {ms.max():7.1f} ms  ({np.median(ms) / floor_ms:5.2f}x one frame's decode)")
+def report(name: str, s: np.ndarray, floor_s: float) -> None:
+    q = [np.median(s), np.percentile(s, 95), s.max()]
+    print(f"  {name:<46} {len(s):4d}  " + "  ".join(
+        f"{1e3 * v:7.1f} ms {v / floor_s:6.1f}x" for v in q))
+
+
+def pass_line(br, whole_s: float, pass_s: float) -> None:
+    st = br.frames.store
+    n = len(br.times)
+    per_frame = (st.in_memory + st.on_disk) / max(len(st), 1)
+    c = br.frames.crop
+    print(f"  pass: every frame stored {pass_s:6.2f} s after the server started = "
+          f"{pass_s / whole_s:4.1f}x the pure decode of the file ({n} frames, "
+          f"{len(st)} stored)")
+    print(f"  stored: crop {c.x1 - c.x0}x{c.y1 - c.y0} of {c.width}x{c.height}, "
+          f"{per_frame / 1e3:.0f} kB/frame deflated; {st.in_memory / 2**20:.0f} MB in memory "
+          f"(cap {st.memory_bytes / 2**20:.0f} MB), {st.on_disk / 2**20:.0f} MB on disk; "
+          f"20 min of 1080p30 would be {36000 * per_frame / 2**30:.1f} GB")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dir", type=Path, default=Path("/tmp/hitme-bench-annotate/hd1"))
     ap.add_argument("--loads", type=int, default=5)
+    ap.add_argument("--memory-mb", type=float, default=64)
     args = ap.parse_args()
     folder = ensure_video(args.dir)
     tmp = Path(tempfile.mkdtemp(prefix="bench-review-serve-"))
-    per_frame, seek = decode_floor(folder / "overhead.mp4")
-    floor_ms = 1e3 * per_frame
+    per_frame, whole, seek = decode_floor(folder / "overhead.mp4")
     print(f"1080p video {folder / 'overhead.mp4'}")
-    print(f"  decode one frame (sequential)               {floor_ms:7.1f} ms")
-    print(f"  cold seek to the middle frame               {1e3 * seek:7.1f} ms")
-    server, startup = start_review(folder, bounces_of(folder, tmp), tmp)
+    print(f"  decode one frame (sequential)  {1e3 * per_frame:7.1f} ms   the whole file "
+          f"{whole:6.2f} s   cold seek to the middle frame {1e3 * seek:6.1f} ms "
+          f"({seek / per_frame:.0f}x)")
+    server, startup = start_review(folder, bounces_of(folder, tmp), tmp, args.memory_mb)
+    t_start = time.perf_counter()
+    rng = np.random.default_rng(1)
+    br = server.review
     try:
-        times = view_times(server)
-        print(f"  start-up until the URL is printed           {startup:7.2f} s")
-        print(f"  background scan (track + views ahead)       {times['scan_s'][0]:7.2f} s")
-        ms = {k: 1e3 * v for k, v in times.items() if k != "scan_s"}
-        report("views within 30 frames of a bounce", ms["around"], floor_ms)
-        report("first step outside them (a seek)", ms["forward_first"], floor_ms)
-        report("stepping forward outside them", ms["forward"], floor_ms)
-        report("stepping back over them", ms["back"], floor_ms)
-        report("random frames anywhere (cold seeks)", ms["cold"], floor_ms)
+        pairs = far_views(br, rng)
+        key, k = worst_far_view(br, pairs)
+        early = before_pass(server, key, k)
+        asked = {(key, j) for j in range(k - 10, k + 11)}
+        br.frames.pass_done.wait(600)
+        pass_s = time.perf_counter() - t_start
+        late = after_pass(server, [p for p in pairs if p not in asked][:60], rng)
+        print(f"  start-up until the URL is printed {startup:6.2f} s")
+        pass_line(br, whole, pass_s)
+        print(f"  {'views served':<46} {'n':>4}  {'median':>17}  {'p95':>17}  {'max':>17}"
+              "   (x: one frame's decode)")
+        print(f"  before the pass reached them (it had stored {int(early['reached'][0])} "
+              "frames):")
+        report(f"first view of far frame {k}, the longest seek", early["first"], per_frame)
+        report("then stepping forward", early["forward"], per_frame)
+        report("then stepping back", early["back"], per_frame)
+        print("  after the pass:")
+        report("near a bounce (within 30 frames)", late["around"], per_frame)
+        report("far frames, first view", late["far_first"], per_frame)
+        report("random frames, random bounces", late["random"], per_frame)
         hd_ready = page_ready_ms(server.url, args.loads)
     finally:
         server.stop()
@@ -208,6 +267,7 @@ def main() -> None:
         sample_ready = page_ready_ms(server.url, args.loads)
     finally:
         server.stop()
+    shutil.rmtree(tmp, ignore_errors=True)
     for name, v in (("the sample", sample_ready), ("the 1080p video", hd_ready)):
         print(f"page ready on {name:<16} "
               + ("(no Chromium/Playwright)" if v is None else f"{v:7.0f} ms (median of "
