@@ -20,6 +20,7 @@ from annotate import review  # noqa: E402
 from annotate.cli import cli  # noqa: E402
 from annotate.panels import collect_panels  # noqa: E402
 from annotate.review_decisions import Decision, DecisionAction, read_decisions  # noqa: E402
+from annotate.review_frames import FrameStore  # noqa: E402
 from annotate.review_server import ReviewServer, ServeOptions, allowed_hosts  # noqa: E402
 from annotate.review_session import BrowserReview  # noqa: E402
 from annotate.review_state import ReviewLog, log_path  # noqa: E402
@@ -96,12 +97,16 @@ def served(tmp_path_factory):
     data = collect_panels(SAMPLE / "overhead.mp4", table, order, spec,
                           load_camera(SAMPLE / "overhead_camera.yaml"))
     log = ReviewLog(tmp / "out.decisions.csv")
+    # A small store: the frame cache spills to its folder, which stopping removes.
+    store = FrameStore(memory_bytes=4 << 20, folder=tmp)
     br = BrowserReview(data, table, spec, SAMPLE / "overhead.mp4",
-                       read_frame_times(SAMPLE / "overhead.mp4"), log, 0.085, 0.005)
+                       read_frame_times(SAMPLE / "overhead.mp4"), log, 0.085, 0.005,
+                       frame_store=store)
     server = ReviewServer(br, ServeOptions(port=0))
     server.start()
     yield server
     server.stop()
+    assert not list(tmp.glob("hitme-review-frames-*"))
 
 
 def _request(server, method, path, headers=None, body=None, host=None):
@@ -210,6 +215,32 @@ def test_gestures_mean_what_they_mean_in_the_window(served):
     img = cv2.imdecode(np.frombuffer(jpg, np.uint8), cv2.IMREAD_COLOR)
     assert status == 200 and headers["content-type"] == "image/jpeg"
     assert img.shape[:2] == (p.view.size_px, p.view.size_px)
+
+
+@needs_sample
+def test_views_before_and_after_the_pass_are_those_of_a_direct_decode(served):
+    """Any item's view of any frame, served while the frame cache's pass runs and once it
+    has stored every frame, has the bytes of the view made from a direct decode."""
+    from annotate.review_views import render_view
+    from hitme.video import PixelFormat, read_frames
+
+    br = served.review
+    n = len(br.times)
+    frames = [0, n // 3, n // 2, n - 1]
+    direct = {f.index: f for f in read_frames(SAMPLE / "overhead.mp4", PixelFormat.YUV420P)
+              if f.index in frames}
+    keys = list(br.panels)[:3]
+    want = {(key, k): render_view(direct[k], br.maps.of(key, br.panels[key].view))
+            for key in keys for k in frames}
+    for key in keys:  # the crop the pass stores holds every bounce's view
+        assert br.frames.crop.covers(br.maps.of(key, br.panels[key].view))
+    assert br.frames.pass_done.wait(120) and br.frames.stored == n
+    for (key, k), jpg in want.items():
+        assert br.views.get(key, k) in (None, jpg)  # what was served while the pass ran
+        br.views._views.pop((key, k), None)
+        assert br.view(key, k) == jpg  # from the store
+    # The fixture's store is small: the pass spilled to disk (removed when it stops).
+    assert br.frames.store.on_disk > 0 and br.frames.store.folder.exists()
 
 
 # --- the command ----------------------------------------------------------------------------
