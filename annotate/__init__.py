@@ -46,9 +46,10 @@ Modules, in the order of the automatic pass (``annotate bounces``, docs/annotate
     The rectified views around each bounce; where a bounce puts the ball near its contact.
 ``panel_drawing``, ``review_window``, ``review_sheet``
     Drawing a view, the interactive window, the PDF review sheet.
-``review_server``, ``review_routes``, ``review_session``, ``review_state``, ``review_frames``
+``review_server``, ``review_routes``, ``review_session``, ``review_state``, ``review_frames``,
+``review_views``
     ``--serve``: the local web page, its routes, a person's gestures as decisions, the
-    decision log (undo, resume), the frame and view caches.
+    decision log (undo, resume), the frame cache, the views and the detection track.
 ``cli``, ``errors``
     The console edge and the stage's exceptions.
 """

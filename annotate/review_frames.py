@@ -164,6 +164,7 @@ class FrameStore:
         self.dropped = 0
         self.folder: Path | None = None
         self._cleanup: weakref.finalize | None = None
+        self._closed = False
         self._lock = threading.Lock()
 
     def __contains__(self, index: int) -> bool:
@@ -176,7 +177,7 @@ class FrameStore:
 
     def put(self, index: int, blob: bytes) -> None:
         with self._lock:
-            if index in self._mem or index in self._disk:
+            if self._closed or index in self._mem or index in self._disk:
                 return
             self._mem[index] = blob
             self.in_memory += len(blob)
@@ -210,8 +211,9 @@ class FrameStore:
         return self.folder / f"{index:07d}.z"
 
     def close(self) -> None:
-        """Forget every frame and remove the folder."""
+        """Forget every frame and remove the folder (a store closed keeps nothing more)."""
         with self._lock:
+            self._closed = True
             self._mem.clear()
             self._disk.clear()
             self.in_memory = self.on_disk = 0

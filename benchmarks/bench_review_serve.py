@@ -229,6 +229,13 @@ def main() -> None:
     args = ap.parse_args()
     folder = ensure_video(args.dir)
     tmp = Path(tempfile.mkdtemp(prefix="bench-review-serve-"))
+    try:
+        run(args, folder, tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run(args, folder: Path, tmp: Path) -> None:
     per_frame, whole, seek = decode_floor(folder / "overhead.mp4")
     print(f"1080p video {folder / 'overhead.mp4'}")
     print(f"  decode one frame (sequential)  {1e3 * per_frame:7.1f} ms   the whole file "
@@ -267,7 +274,6 @@ def main() -> None:
         sample_ready = page_ready_ms(server.url, args.loads)
     finally:
         server.stop()
-    shutil.rmtree(tmp, ignore_errors=True)
     for name, v in (("the sample", sample_ready), ("the 1080p video", hd_ready)):
         print(f"page ready on {name:<16} "
               + ("(no Chromium/Playwright)" if v is None else f"{v:7.0f} ms (median of "

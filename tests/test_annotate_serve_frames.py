@@ -82,6 +82,8 @@ def test_store_keeps_the_cap_spills_least_recent_to_disk_and_removes_it(tmp_path
     folder = store.folder
     store.close()
     assert not folder.exists() and len(store) == 0 and store.get(0) is None
+    store.put(9, bytes(1000))  # a late put from a pass being stopped keeps nothing
+    assert len(store) == 0 and store.folder is None
 
 
 def test_keyframe_index_and_seeking_decoder(gop_video, direct):
