@@ -123,6 +123,9 @@ def page(browser, run):
     errors: list[str] = []
     pg.on("pageerror", lambda e: errors.append(str(e)))
     pg.errors = errors
+    requests: list[str] = []
+    pg.on("request", lambda r: requests.append(r.url))
+    pg.requests = requests
     yield pg
     context.close()
 
@@ -159,6 +162,9 @@ def test_page_loads_with_the_flagged_bounce_first(run, page):
     for k in ("t", "r", "b", "Enter", "Ctrl+Z", "F"):
         assert k in keys
     assert not page.errors
+    # Everything the page loads comes from this server (no CDN, nothing external).
+    assert page.requests and all(u.startswith(run.base + "/") or u.startswith("data:")
+                                 for u in page.requests), page.requests
 
 
 def test_frame_stepping(run, page):
