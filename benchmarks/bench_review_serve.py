@@ -258,7 +258,8 @@ def run(args, folder: Path, tmp: Path) -> None:
         print(f"  {'views served':<46} {'n':>4}  {'median':>17}  {'p95':>17}  {'max':>17}"
               "   (x: one frame's decode)")
         print(f"  before the pass reached them (it had stored {int(early['reached'][0])} "
-              "frames):")
+              "frames): a frame neither the pass nor an earlier request reached is decoded "
+              "from its keyframe, then the 32 before it and 60 after are stored:")
         report(f"first view of far frame {k}, the longest seek", early["first"], per_frame)
         report("then stepping forward", early["forward"], per_frame)
         report("then stepping back", early["back"], per_frame)
