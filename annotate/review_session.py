@@ -128,6 +128,7 @@ class BrowserReview:
         self.maps = ViewMaps(data.camera)
         self.panels = {panel_key(p): p for p in data.panels}
         self._added_views: dict[str, FloorView] = {}
+        self._covered: dict[str, bool] = {}  # item key: its view is inside the stored crop
         self.track: Track | None = None
         # A gesture reads the decision it changes: two at once (two tabs) must not interleave.
         self._gesture = threading.Lock()
@@ -248,7 +249,10 @@ class BrowserReview:
         maps = self.maps.of(key, p.view)
         # A view reaching past what the frame cache stores (an added bounce off the grid)
         # is made from a whole decoded frame.
-        frame = self.frames.get(index, whole=not self.frames.crop.covers(maps))
+        covered = self._covered.get(key)
+        if covered is None:
+            covered = self._covered.setdefault(key, self.frames.crop.covers(maps))
+        frame = self.frames.get(index, whole=not covered)
         out = render_view(frame, maps)
         self.views.put(key, index, out)
         return out
