@@ -14,7 +14,8 @@ import numpy as np
 
 from annotate.review_decisions import DEFAULT_CLICK_SIGMA_M
 from hitme.cli import POSITIVE, echo_json, main_exit, warn
-from hitme.fileio import check_writable, write_csv_atomic
+from hitme.fileio import write_csv_atomic
+from hitme.outputs import Outputs
 
 
 def _readout_option(ctx, param, value):
@@ -93,35 +94,44 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
 
     if force and merge:
         raise click.UsageError("--force and --merge exclude each other")
-    check_writable(output, force=force or merge)
-    if save_camera is not None:
-        check_writable(save_camera, force=force)
-        if Path(save_camera).resolve() == Path(output).resolve():
-            raise click.UsageError("--save-camera and -o name the same file")
-    if debug_dir is not None and debug_dir.exists() and any(debug_dir.iterdir()) and not force:
-        raise click.UsageError(f"--debug folder {debug_dir} is not empty (pass --force)")
-    cfg = AnnotateConfig(video=video, grid=grid_path, camera=camera_path,
-                         ball_diameter_m=ball_diameter, keyframe_every_s=keyframe_every,
-                         max_drift_px=max_drift, exposure_s=exposure, fit_drag=not no_drag,
-                         audio=audio, ball_cbcr=cbcr, readout_s=readout)
-    result = annotate_bounces(cfg)
-    table = result.columns
-    if merge:
-        from annotate.review import merge_automatic, rejections_path
+    with Outputs(force=force, inputs={"VIDEO": video, "--grid": grid_path,
+                                      "--camera": camera_path}) as outputs:
+        if debug_dir is not None:
+            from annotate.debug import DEBUG_FILES
 
-        table, dropped = merge_automatic(result.bounces, output)
-        if dropped:
-            result.warnings.append(f"{dropped} automatic bounce(s) left out: rejected in "
-                                   f"{rejections_path(output)}")
-    write_csv_atomic(output, table)
-    if save_camera is not None:
-        from hitme.camera import save_camera as write_camera
+            outputs.folder(debug_dir, "--debug", names=DEBUG_FILES, empty=True)
+        outputs.file(output, "-o", replace=merge)
+        if save_camera is not None:
+            outputs.file(save_camera, "--save-camera")
+        if merge and output.exists():
+            from annotate.review import read_rejections
+            from hitme.tables import load_bounces
 
-        write_camera(save_camera, result.rectification.camera)
-    if debug_dir is not None:
-        from annotate.debug import write_debug
+            load_bounces(output, complete=True)  # before the video: a bad file fails now
+            read_rejections(output)
+        cfg = AnnotateConfig(video=video, grid=grid_path, camera=camera_path,
+                             ball_diameter_m=ball_diameter, keyframe_every_s=keyframe_every,
+                             max_drift_px=max_drift, exposure_s=exposure, fit_drag=not no_drag,
+                             audio=audio, ball_cbcr=cbcr, readout_s=readout)
+        result = annotate_bounces(cfg)
+        if merge:
+            from annotate.review import merge_automatic, rejections_path
 
-        write_debug(debug_dir, result)
+            text, dropped = merge_automatic(result.bounces, output)
+            if dropped:
+                result.warnings.append(f"{dropped} automatic bounce(s) left out: rejected in "
+                                       f"{rejections_path(output)}")
+            outputs.write_bytes(output, text.encode("utf-8"))
+        else:
+            write_csv_atomic(outputs.stage(output), result.columns)
+        if save_camera is not None:
+            from hitme.camera import save_camera as write_camera
+
+            write_camera(outputs.stage(save_camera), result.rectification.camera)
+        if debug_dir is not None:
+            from annotate.debug import write_debug
+
+            write_debug(outputs, debug_dir, result)
     for w in result.warnings:
         warn("annotate", w)
     if as_json:
@@ -208,7 +218,7 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
       annotate review bounces.csv --video overhead.mp4 --grid grid.json --sheet review.pdf
       annotate review bounces.csv --decisions decisions.csv --video overhead.mp4 -o reviewed.csv
     """
-    from annotate.review import ReviewConfig, ReviewMode, rejections_path, run_review
+    from annotate.review import ReviewConfig, ReviewMode, rejections_path
     from annotate.review_server import ServeOptions
     from annotate.review_state import log_path
 
@@ -244,29 +254,43 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
             raise click.UsageError(str(exc)) from None
     rejections_out = rejections_path(output) if output is not None else None
     log = log_path(output) if serve else None
-    outputs = [p for p in (output, rejections_out, sheet, save_decisions) if p is not None]
-    named = [*outputs, *([log] if log is not None else [])]
-    if len({p.resolve() for p in named} | {bounces_path.resolve()}) != len(named) + 1:
-        raise click.UsageError("the output files must differ from each other and from BOUNCES")
-    for p in outputs:
-        check_writable(p, force=force)
+    with Outputs(force=force, inputs={"BOUNCES": bounces_path, "--video": video,
+                                      "--grid": grid_path, "--camera": camera_path,
+                                      "--decisions": decisions_path}) as outputs:
+        for option, p in (("-o", output), ("-o (its rejections)", rejections_out),
+                          ("--sheet", sheet), ("--save-decisions", save_decisions)):
+            if p is not None:
+                outputs.file(p, option)
+        if log is not None:
+            outputs.claim(log, "--serve (its decisions log)")
+        _review(outputs, ReviewConfig(
+            bounces_path, mode, video=video, grid=grid_path, camera=camera_path,
+            decisions=decisions_path, only_flagged=only_flagged, ball_diameter_m=ball_diameter,
+            click_sigma_m=click_sigma, serve=serve_options, log=log),
+            output, rejections_out, sheet, save_decisions, host, as_json)
+
+
+def _review(outputs: Outputs, config, output: Path | None, rejections_out: Path | None,
+            sheet: Path | None, save_decisions: Path | None, host: str, as_json: bool) -> None:
+    """Run the review and stage what it gives (``annotate review``'s second half)."""
+    from annotate.review import ReviewMode, run_review
+
+    mode, log = config.mode, config.log
     if mode is ReviewMode.WINDOW:
         _check_display()
-    if serve and not is_loopback_host(host):
+    if mode is ReviewMode.SERVE and not is_loopback_host(host):
         warn("annotate", f"serving on {host}: other machines can reach the review page "
              "(the token in its URL still guards it)")
-    result = run_review(ReviewConfig(
-        bounces_path, mode, video=video, grid=grid_path, camera=camera_path,
-        decisions=decisions_path, only_flagged=only_flagged, ball_diameter_m=ball_diameter,
-        click_sigma_m=click_sigma, serve=serve_options, log=log),
-        on_warning=lambda w: warn("annotate", w), on_ready=_announce(log, as_json))
+    result = run_review(config, on_warning=lambda w: warn("annotate", w),
+                        on_ready=_announce(log, as_json))
     if result.nothing_to_review:
         click.echo("no bounce is flagged for review: nothing to do")
         return
     if mode is ReviewMode.SHEET:
         from annotate.review_sheet import write_sheet
 
-        write_sheet(sheet, result.data)
+        write_sheet(outputs.stage(sheet), result.data)
+        outputs.commit()
         summary = {"sheet": str(sheet), **result.summary}
         if as_json:
             echo_json(summary)
@@ -283,19 +307,21 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
         if save_decisions is not None and decisions:
             from annotate.review_decisions import decisions_table
 
-            write_csv_atomic(save_decisions, decisions_table(decisions))
+            write_csv_atomic(outputs.stage(save_decisions), decisions_table(decisions))
         if result.reviewed is None:
+            outputs.commit()
             kept = f"; its decisions are in {save_decisions}" if save_decisions and decisions \
                 else f"; {len(decisions)} decision(s) discarded" if decisions else ""
             warn("annotate", f"review closed without writing (press w to write){kept}")
             return
     from hitme.tables import save_bounces
 
-    save_bounces(output, result.reviewed)
+    save_bounces(outputs.stage(output), result.reviewed)
     if len(result.rejected) or rejections_out.exists():
         # A rejections file left by an earlier review of this output (replaced with --force)
         # must not outlive it: it is rewritten, empty if need be.
-        write_csv_atomic(rejections_out, result.rejected)
+        write_csv_atomic(outputs.stage(rejections_out), result.rejected)
+    outputs.commit()
     if result.lonely_throws:
         warn("annotate", f"throw(s) {', '.join(map(str, result.lonely_throws))} have a single "
              "bounce: no flight, estimate will not use them")

@@ -22,15 +22,18 @@ import pandas as pd
 
 from annotate.fitconfig import FitConfig
 from annotate.trajectory import predict, trajectory
-from hitme.fileio import atomic_path, write_csv_atomic
+from hitme.fileio import write_csv_atomic
+from hitme.outputs import Outputs
+
+DEBUG_FILES: tuple[str, ...] = ("overlay.png", "observations.csv")
+"""The files every ``--debug`` folder gets (and one ``throw_<n>.png`` per throw)."""
 
 
-def _png(path: Path, image: np.ndarray) -> None:
+def _png(image: np.ndarray) -> bytes:
     ok, buf = cv2.imencode(".png", image)
     if not ok:
         raise RuntimeError("PNG encoding failed")
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(buf.tobytes())
+    return buf.tobytes()
 
 
 def _poly(img, pts, colour, thickness=1):
@@ -78,16 +81,16 @@ def overlay(result) -> np.ndarray:
     return img
 
 
-def write_debug(folder: str | os.PathLike, result) -> None:
-    """Write the debug pictures and tables of ``result`` into ``folder`` (created)."""
+def write_debug(outputs: Outputs, folder: str | os.PathLike, result) -> None:
+    """Stage the debug pictures and tables of ``result`` in ``folder``, an output folder
+    of ``outputs`` (published with the command's other outputs)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     d = Path(folder)
-    d.mkdir(parents=True, exist_ok=True)
-    _png(d / "overlay.png", overlay(result))
+    outputs.write_bytes(d / "overlay.png", _png(overlay(result)))
     cam = result.rectification.camera
     rows = []
     for n, (tr, fit) in enumerate(result.fits, start=1):
@@ -112,7 +115,6 @@ def write_debug(folder: str | os.PathLike, result) -> None:
         ax.set_title(f"throw {n}: image residuals of the fitted flight (red: bounces)")
         ax.legend(fontsize=7)
         fig.tight_layout()
-        with atomic_path(d / f"throw_{n}.png") as tmp:
-            fig.savefig(tmp, format="png", dpi=100)
+        fig.savefig(outputs.stage(d / f"throw_{n}.png"), format="png", dpi=100)
         plt.close(fig)
-    write_csv_atomic(d / "observations.csv", pd.DataFrame(rows))
+    write_csv_atomic(outputs.stage(d / "observations.csv"), pd.DataFrame(rows))

@@ -153,17 +153,19 @@ def read_rejections(bounces_path: str | os.PathLike) -> pd.DataFrame | None:
 
 
 def merge_automatic(new: pd.DataFrame, existing_path: str | os.PathLike,
-                    same_bounce_s: float = SAME_BOUNCE_S) -> tuple[pd.DataFrame, int]:
+                    same_bounce_s: float = SAME_BOUNCE_S) -> tuple[str, int]:
     """Re-run merge: the existing file's ``manual`` rows and its rejections win over ``new``.
 
     The existing file's ``auto`` rows are replaced by ``new``; a new automatic bounce within
     ``same_bounce_s`` of a manual row (the same bounce, corrected by hand) or of a rejected
     one (``<name>.rejected.csv``, :func:`rejections_path`) is dropped. Bounces are renumbered
-    by time within each throw.
+    by time within each throw. The manual rows come back as the person wrote them, byte for
+    byte (their line ending too) unless renumbered (:func:`hitme.tables.bounces_csv_text`).
 
     Returns
     -------
-    table : DataFrame
+    text : str
+        The merged ``bounces.csv``.
     dropped_as_rejected : int
         How many new bounces a kept rejection removed.
 
@@ -175,13 +177,14 @@ def merge_automatic(new: pd.DataFrame, existing_path: str | os.PathLike,
     """
     import pandas as pd
 
-    from hitme.tables import load_bounces
+    from hitme.tables import KEPT_ROW, bounces_csv_text, load_bounces, read_bounces_text
 
     p = Path(existing_path)
     if not p.exists():
-        return new, 0
+        return bounces_csv_text(new), 0
     old = load_bounces(p, complete=True).table
-    manual = old[old["source"] == "manual"]
+    kept = read_bounces_text(p, len(old))
+    manual = old[old["source"] == "manual"].assign(**{KEPT_ROW: lambda t: t.index.astype(float)})
     t_new = new["t_s"].to_numpy(dtype=float)
     keep = np.ones(len(new), dtype=bool)
     if len(manual):
@@ -195,7 +198,7 @@ def merge_automatic(new: pd.DataFrame, existing_path: str | os.PathLike,
         dropped = int(gone.sum())
         keep &= ~gone
     out = pd.concat([manual, new[keep]], ignore_index=True)
-    return renumber(out), dropped
+    return bounces_csv_text(renumber(out), kept), dropped
 
 
 # --- the review as one call ------------------------------------------------------------------

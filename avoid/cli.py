@@ -6,6 +6,8 @@ what they return.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 import numpy as np
 
@@ -18,6 +20,7 @@ from avoid.trigger import TriggerConfig, should_trigger
 from hitme.ballistics import G_STANDARD
 from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit
 from hitme.fileio import check_figure_path
+from hitme.outputs import Outputs
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -68,17 +71,19 @@ def compare(trajectories: int, seed: int, theta: float, half_sizes: tuple[float,
       avoid compare --trajectories 48020 --seed 0 --theta 0.3 --plot fig3.png
       avoid compare --reading first-contact --json
     """
-    if plot_path is not None:
-        check_figure_path(plot_path, force)
-    config = CompareConfig(trajectories=trajectories, seed=seed, theta=theta,
-                           half_sizes_m=_half_sizes(half_sizes), reading=reading,
-                           baseline_trajectories=baseline_trajectories,
-                           distribution=ThrowDistribution(g=g))
-    result = run_comparison(config)
-    if plot_path is not None:
-        k = min(2, trajectories)
-        figure3(plot_path, result.p0_m[:k], result.v0_mps[:k], theta=theta,
-                half_size_m=config.half_sizes_m[0], reading=reading, g=g)
+    with Outputs(force=force) as outputs:
+        if plot_path is not None:
+            outputs.file(check_figure_path(plot_path, force), "--plot")
+        config = CompareConfig(trajectories=trajectories, seed=seed, theta=theta,
+                               half_sizes_m=_half_sizes(half_sizes), reading=reading,
+                               baseline_trajectories=baseline_trajectories,
+                               distribution=ThrowDistribution(g=g))
+        result = run_comparison(config)
+        if plot_path is not None:
+            k = min(2, trajectories)
+            figure3(outputs.stage(plot_path), result.p0_m[:k], result.v0_mps[:k],
+                    theta=theta, half_size_m=config.half_sizes_m[0], reading=reading, g=g,
+                    fmt=Path(plot_path).suffix.lstrip(".").lower())
     if as_json:
         payload = result.as_dict()
         if plot_path is not None:

@@ -110,8 +110,12 @@ def figure3(
     reading: Reading | str = Reading.CROSS_PLANES,
     g: float = G_STANDARD,
     dpi: int = 120,
+    fmt: str | None = None,
 ) -> None:
     """Write a Figure 3-style picture of a few trajectories and their two decisions.
+
+    ``fmt`` is the image format (default: ``path``'s suffix; given when ``path`` is a staged
+    file of :class:`hitme.outputs.Outputs`).
 
     Parameters
     ----------
@@ -142,6 +146,6 @@ def figure3(
                  f"gold and the parallelepipedic direction (R = {half_size_m:g} m, {reading}) "
                  f"in purple", fontsize=10)
     fig.axes[0].legend(loc="upper left", fontsize=7)
-    dest = check_figure_path(path, force=True)
-    with atomic_path(dest) as tmp:
-        fig.savefig(tmp, format=dest.suffix.lstrip(".").lower(), dpi=dpi)
+    fmt = fmt or check_figure_path(path, force=True).suffix.lstrip(".").lower()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=fmt, dpi=dpi)

@@ -32,7 +32,8 @@ from campaign.manifest import Manifest
 from campaign.pooling import THROW_STRIDE, load_samples, pooled_metrics, pooled_paired
 from campaign.runner import RunOutcome
 from hitme.cli import dumps_json
-from hitme.fileio import sha256_file, write_bytes_atomic
+from hitme.fileio import sha256_file
+from hitme.outputs import Outputs
 from reports.metrics import METRICS, RANGE_BANDS_M, SPEC_BY_KEY, TABLE4_KEYS, Metric
 from reports.tables import fmt_cell
 
@@ -440,8 +441,9 @@ def write_campaign_report(manifest: Manifest, outcome: RunOutcome, out_dir: Path
     report = build_report(manifest, outcome, settings)
     rendered = {"campaign.json": (dumps_json(report) + "\n").encode(),
                 "campaign.md": to_markdown(report).encode(), "campaign.pdf": to_pdf(report)}
-    for n, data in rendered.items():
-        write_bytes_atomic(out_dir / n, data)
+    with Outputs(force=True) as outputs:  # the campaign replaces its own report: all three
+        for n, data in rendered.items():
+            outputs.write_bytes(outputs.file(out_dir / n, "-o"), data)
     write_record(out_dir, Record("campaign-report", key, "done",
                                  {n: hashlib.sha256(d).hexdigest() for n, d in rendered.items()},
                                  {}))

@@ -16,7 +16,8 @@ from estimate.truth import BoundConfig, TruthConfig, estimate_truth
 from hitme.ballistics import G_STANDARD
 from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit, warn
 from hitme.errors import SkippedRowWarning
-from hitme.fileio import check_writable, read_table
+from hitme.fileio import read_table
+from hitme.outputs import Outputs
 from hitme.tables import TruthFormat, load_bounces, load_run_times, save_truth
 
 PROG = "estimate"
@@ -107,30 +108,32 @@ def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, bal
             skip_bad=skip_bad, use_release=use_release)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
-    check_writable(output, force)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", SkippedRowWarning)
-        table = load_bounces(bounces, skip_bad=skip_bad)
-        times = load_run_times(at_run).t_s if at_run else None
-        points = read_table(fit_drag_points, ["t_s", "x_m", "y_m", "z_m"]) \
-            if fit_drag_points else None
-        result = estimate_truth(
-            table, times, rate_hz=None if at_run else (rate or 200.0),
-            time_offset_s=time_offset, time_offset_sigma_s=time_offset_sigma, config=config,
-            fit_points=points, source=bounces)
-    for w in caught:
-        if issubclass(w.category, SkippedRowWarning):
-            warn(PROG, str(w.message))
-    if check_mc:
-        result = result.check_monte_carlo(check_mc, seed)
-        mc = result.monte_carlo
-        if mc.max_rel_sigma_diff > max(0.05, 6 * mc.expected_rel_noise):
-            warn(PROG, f"Monte Carlo sigmas differ from the propagated ones by up to "
-                       f"{100 * mc.max_rel_sigma_diff:.1f}% (the linearisation is strained)")
-    if len(result.samples) == 0:
-        raise SamplesError(f"none of the {result.requested} times falls inside a flight "
-                           "(check --time-offset: truth time = run time + offset)", at_run)
-    save_truth(output, result.samples, TruthFormat(fmt))
+    with Outputs(force=force, inputs={"BOUNCES": bounces, "--at": at_run,
+                                      "--fit-drag": fit_drag_points}) as outputs:
+        outputs.file(output, "-o")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", SkippedRowWarning)
+            table = load_bounces(bounces, skip_bad=skip_bad)
+            times = load_run_times(at_run).t_s if at_run else None
+            points = read_table(fit_drag_points, ["t_s", "x_m", "y_m", "z_m"]) \
+                if fit_drag_points else None
+            result = estimate_truth(
+                table, times, rate_hz=None if at_run else (rate or 200.0),
+                time_offset_s=time_offset, time_offset_sigma_s=time_offset_sigma, config=config,
+                fit_points=points, source=bounces)
+        for w in caught:
+            if issubclass(w.category, SkippedRowWarning):
+                warn(PROG, str(w.message))
+        if check_mc:
+            result = result.check_monte_carlo(check_mc, seed)
+            mc = result.monte_carlo
+            if mc.max_rel_sigma_diff > max(0.05, 6 * mc.expected_rel_noise):
+                warn(PROG, f"Monte Carlo sigmas differ from the propagated ones by up to "
+                           f"{100 * mc.max_rel_sigma_diff:.1f}% (the linearisation is strained)")
+        if len(result.samples) == 0:
+            raise SamplesError(f"none of the {result.requested} times falls inside a flight "
+                               "(check --time-offset: truth time = run time + offset)", at_run)
+        save_truth(outputs.stage(output), result.samples, TruthFormat(fmt))
     summary = result.summary()
     if as_json:
         echo_json({"bounces": bounces, "output": output, "format": fmt, **summary})

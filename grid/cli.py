@@ -26,7 +26,8 @@ from grid.render_cli import render
 from grid.validate import Noise, plot_validation, validate_bound
 from hitme.ballistics import G_STANDARD
 from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, dumps_json, echo_json, main_exit, warn
-from hitme.fileio import atomic_path, check_figure_path
+from hitme.fileio import check_figure_path
+from hitme.outputs import Outputs
 
 
 def _inputs(fps: float | None, timing_error: float | None, flight_time: float, g: float,
@@ -215,22 +216,22 @@ def validate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
         raise click.BadParameter("must be < 1", param_hint="--flight-time-spread")
     if inputs.timing_error_s >= inputs.flight_time_s * (1 - flight_time_spread):
         raise click.UsageError("the timing error must be smaller than the shortest flight time")
-    if plot is not None:
-        check_figure_path(plot, force)
-    result = validate_bound(size, cells, inputs, throws, Noise(noise), seed, position_error,
-                            flight_time_spread)
-    if plot is not None:
-        import matplotlib
+    with Outputs(force=force) as outputs:
+        if plot is not None:
+            outputs.file(check_figure_path(plot, force), "--plot")
+        result = validate_bound(size, cells, inputs, throws, Noise(noise), seed,
+                                position_error, flight_time_spread)
+        if plot is not None:
+            import matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(7, 4))
-        plot_validation(ax, result)
-        fig.tight_layout()
-        with atomic_path(plot) as tmp:
-            fig.savefig(tmp, format=plot.suffix.lstrip(".") or "png", dpi=120)
-        plt.close(fig)
+            fig, ax = plt.subplots(figsize=(7, 4))
+            plot_validation(ax, result)
+            fig.tight_layout()
+            fig.savefig(outputs.stage(plot), format=plot.suffix.lstrip(".") or "png", dpi=120)
+            plt.close(fig)
     s = result.summary()
     if as_json:
         click.echo(dumps_json(s))

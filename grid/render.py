@@ -34,8 +34,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from grid.errors import LayoutError
 from grid.floor import INK_RGB, LINE_GREY, bit_runs, floor_texture
-from hitme.fileio import atomic_path, check_writable
 from hitme.gridfile import QUIET_BITS, GridSpec, get_family, save_grid
+from hitme.outputs import Outputs
 from hitme.tags import tag_bits
 
 INCH_M = 0.0254
@@ -445,18 +445,17 @@ def render_grid(
     ``wrap_pages`` wraps the page loop (the command line passes a progress bar).
     """
     pages = plan_pages(spec, paper, margin_m, overlap_m)
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [check_writable(out / name, force) for name in ("grid.json", "grid.pdf",
-                                                           "overview.png")]
+    names = ("grid.json", "grid.pdf", "overview.png")
     from matplotlib.backends.backend_pdf import PdfPages
 
-    with atomic_path(paths[1]) as tmp:
-        with PdfPages(tmp, metadata={"Title": f"hitme floor grid {spec.size_m:g} m"}) as pdf:
+    with Outputs(force=force) as outputs:  # all three or none; a new folder is removed again
+        out = outputs.folder(outdir, "-o", names=names)
+        paths = [out / name for name in names]
+        with PdfPages(outputs.stage(paths[1]),
+                      metadata={"Title": f"hitme floor grid {spec.size_m:g} m"}) as pdf:
             for page in (wrap_pages or iter)(pages):
                 pdf.savefig(page_figure(spec, page))
-    with atomic_path(paths[2]) as tmp:
-        overview_figure(spec, pages).savefig(tmp, format="png")
-    save_grid(paths[0], spec)
+        overview_figure(spec, pages).savefig(outputs.stage(paths[2]), format="png")
+        save_grid(outputs.stage(paths[0]), spec)
     return RenderResult(paths[0], paths[1], paths[2], pages, tuple(split_tags(spec, pages)))
 

@@ -520,21 +520,21 @@ def load_camera(path: str | os.PathLike) -> CameraModel:
 
 
 def save_camera(path: str | os.PathLike, camera: CameraModel) -> None:
-    """Write a camera file atomically (OpenCV FileStorage YAML)."""
-    from hitme.fileio import atomic_path
+    """Write a camera file atomically (OpenCV FileStorage YAML).
 
-    dest = Path(path)
-    with atomic_path(dest) as tmp:
-        yml = tmp.with_suffix(".yaml")
-        fs = cv2.FileStorage(str(yml), cv2.FILE_STORAGE_WRITE)
-        fs.write("camera_matrix", camera.camera_matrix)
-        fs.write("distortion_coefficients", camera.distortion.reshape(1, -1))
-        fs.write("image_width", int(camera.width))
-        fs.write("image_height", int(camera.height))
-        if camera.has_pose:
-            fs.write("rvec", camera.rvec.reshape(3, 1))
-            fs.write("tvec", camera.tvec.reshape(3, 1))
-        if camera.rolling_shutter_readout_s is not None:
-            fs.write(READOUT_KEY, float(camera.rolling_shutter_readout_s))
-        fs.release()
-        os.replace(yml, tmp)
+    The YAML is made in memory and written by Python, so a full disk is an error rather than
+    a file OpenCV truncated without saying so.
+    """
+    from hitme.fileio import write_text_atomic
+
+    fs = cv2.FileStorage("camera.yaml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
+    fs.write("camera_matrix", camera.camera_matrix)
+    fs.write("distortion_coefficients", camera.distortion.reshape(1, -1))
+    fs.write("image_width", int(camera.width))
+    fs.write("image_height", int(camera.height))
+    if camera.has_pose:
+        fs.write("rvec", camera.rvec.reshape(3, 1))
+        fs.write("tvec", camera.tvec.reshape(3, 1))
+    if camera.rolling_shutter_readout_s is not None:
+        fs.write(READOUT_KEY, float(camera.rolling_shutter_readout_s))
+    write_text_atomic(path, fs.releaseAndGetString())

@@ -51,9 +51,12 @@ def run(group: click.Command, prog: str, argv: list[str] | None = None) -> int:
     int
         The exit code (0, or 2 for a user error).
     """
+    from hitme.outputs import Interrupted, interrupts
+
     args = sys.argv[1:] if argv is None else argv
     try:
-        rv = group.main(args=args, prog_name=prog, standalone_mode=False)
+        with interrupts():
+            rv = group.main(args=args, prog_name=prog, standalone_mode=False)
     except _NO_ARGS_IS_HELP as exc:
         click.echo(exc.ctx.get_help() if exc.ctx else str(exc), err=True)
         return EXIT_USAGE
@@ -66,11 +69,26 @@ def run(group: click.Command, prog: str, argv: list[str] | None = None) -> int:
     except click.Abort:
         click.echo(f"{prog}: aborted", err=True)
         return 130
+    except Interrupted as exc:  # SIGINT or SIGTERM: the outputs were discarded on the way
+        click.echo(f"{prog}: aborted", err=True)
+        return exc.exit_code
     except HitmeError as exc:
         click.echo(f"{prog}: error: {_one_line(str(exc))}", err=True)
         return EXIT_USAGE
     except BrokenPipeError:
         return 0
+    except OSError as exc:
+        from hitme.outputs import USER_ERRNOS
+
+        if exc.errno not in USER_ERRNOS:
+            raise
+        reason = exc.strerror or type(exc).__name__
+        # an error without a file name outside the outputs (hitme.outputs names those) is
+        # the one stream every command writes to
+        line = f"{os.fspath(exc.filename)}: {reason}" if exc.filename is not None else \
+            f"stdout: cannot write it ({reason})"
+        click.echo(f"{prog}: error: {line}", err=True)
+        return EXIT_USAGE
     return int(rv) if isinstance(rv, int) else 0
 
 
@@ -91,10 +109,10 @@ def main_exit(group: click.Command, prog: str) -> None:
         pass  # a reader that stopped early (| head), or a stream already closed
     except OSError as exc:  # the output did not get written (a full disk): say so
         try:
-            sys.stderr.write(f"{prog}: error: cannot write the output ({exc.strerror})\n")
+            sys.stderr.write(f"{prog}: error: stdout: cannot write it ({exc.strerror})\n")
         except (OSError, ValueError, AttributeError):
             pass
-        code = code or 1
+        code = code or EXIT_USAGE
     try:
         if sys.stderr is not None:
             sys.stderr.flush()

@@ -42,6 +42,11 @@ class OverwriteError(HitmeError):
     """An output file exists and the user did not ask to replace it."""
 
 
+class OutputError(HitmeError):
+    """An output cannot be written: it is an input or another output of the command, or
+    the file system refused it (no permission, read-only, full, file too large)."""
+
+
 class VideoError(InputError):
     """A video cannot be opened or decoded, has no video stream or broken timestamps.
 

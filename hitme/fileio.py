@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import hashlib
+import io
 import os
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
@@ -114,6 +115,15 @@ def write_csv_atomic(
         with atomic_path(path) as tmp:
             table.to_csv(tmp, index=False, float_format=float_format)
         return
+    text = csv_text(*csv_cells(table, float_format))
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(text.encode("utf-8"))
+
+
+def csv_cells(table: Mapping[str, ArrayLike],
+              float_format: str = "%.9g") -> tuple[list[str], list[list[str]]]:
+    """The header and the rows of a table of columns as the text of each cell (what
+    :func:`write_csv_atomic` writes: floats by ``float_format``, NaN as an empty field)."""
     names = list(table)
     columns = [np.asarray(table[n]) for n in names]
     if any(c.ndim != 1 for c in columns):
@@ -138,11 +148,19 @@ def write_csv_atomic(
         return [str(v) for v in col.tolist()]
 
     text = [cells(c) for c in columns]
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="", encoding="utf-8") as fh:
-            writer = csv.writer(fh, lineterminator="\n")
-            writer.writerow(names)
-            writer.writerows(zip(*text, strict=True))
+    return names, [list(r) for r in zip(*text, strict=True)]
+
+
+def csv_line(cells: Sequence[str], newline: str = "\n") -> str:
+    """One CSV line of ``cells``, quoted only where the CSV needs it."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator=newline).writerow(cells)
+    return buf.getvalue()
+
+
+def csv_text(names: Sequence[str], rows: Sequence[Sequence[str]], newline: str = "\n") -> str:
+    """The CSV text of a header and rows of cell texts."""
+    return "".join(csv_line(r, newline) for r in (names, *rows))
 
 
 def read_table(

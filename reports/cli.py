@@ -9,6 +9,7 @@ import click
 import hitme
 from hitme.ballistics import G_STANDARD
 from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit, warn
+from hitme.outputs import Outputs
 from reports.compare import OutputRequest, compare, config_from_options, render_outputs, write_outputs
 from reports.metrics import SPEC_BY_KEY, TABLE4_KEYS
 from reports.tables import fmt_cell
@@ -82,12 +83,13 @@ def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, est
         pdf=pdf, json=None if stdout_json else json_path, tables=tuple(tables),
         preview_png=preview, force=force,
     )
-    inputs = (*runs, *(p for p in (truth, bounces, camera_file) if p is not None))
-    request.check(inputs)
-    cfg = config_from_options(click.get_current_context().params)
-    result = compare(cfg)
-    rendered = render_outputs(result, request)
-    write_outputs(rendered, force)
+    with Outputs(force=force, inputs={"RUNS": runs, "--truth": truth, "--bounces": bounces,
+                                      "--camera": camera_file}) as outputs:
+        request.check(outputs=outputs)
+        cfg = config_from_options(click.get_current_context().params)
+        result = compare(cfg)
+        rendered = render_outputs(result, request)
+        write_outputs(rendered, outputs)
     for w in result.warnings:
         warn(PROG, w)
     if stdout_json:

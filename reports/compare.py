@@ -21,7 +21,8 @@ import hitme
 from estimate.truth_model import Truth, TruthAtTimes, truth_from_bounces, truth_from_table
 from hitme.ballistics import G_STANDARD
 from hitme.camera import RobotPose
-from hitme.fileio import check_writable, sha256_file, write_bytes_atomic
+from hitme.fileio import sha256_file
+from hitme.outputs import Outputs
 from hitme.tables import LengthUnit, RunTable, load_bounces, load_run, load_truth
 from reports.clock import OffsetEstimate, estimate_offset, given_offset
 from reports.errors import AssociationError, ReportError
@@ -419,31 +420,37 @@ class OutputRequest:
     force: bool = False
 
     def paths(self) -> list[Path]:
-        out = [self.pdf, *self.tables]
-        out += [p for p in (self.json, self.preview_png) if p is not None]
+        return [p for _, p in self.named()]
+
+    def named(self) -> list[tuple[str, Path]]:
+        """Each output with its option."""
+        out = [("-o", self.pdf), *(("--table", t) for t in self.tables)]
+        out += [(o, p) for o, p in (("--json", self.json), ("--preview", self.preview_png))
+                if p is not None]
         return out
 
-    def check(self, inputs: tuple[Path, ...] = ()) -> None:
-        """Refuse an existing output (without ``force``), an unknown table format, an output
-        that is also an input, or the same output twice."""
-        paths = self.paths()
-        resolved = [p.resolve() for p in paths]
-        if len(set(resolved)) != len(resolved):
-            raise ReportError("the same output file is named twice")
-        ins = {Path(p).resolve() for p in inputs}
-        for p, rp in zip(paths, resolved, strict=True):
-            if rp in ins:
-                raise ReportError("an output would overwrite an input", str(p))
+    def check(self, inputs: tuple[Path, ...] = (), outputs: Outputs | None = None) -> None:
+        """Refuse an unknown format, an existing output (without ``force``), an output that
+        is also an input, or the same output twice; declare them in ``outputs``."""
+        own = outputs if outputs is not None else Outputs(force=self.force,
+                                                          inputs={"an input": list(inputs)})
+        try:
+            for option, p in self.named():
+                own.file(p, option)
+        finally:
+            if outputs is None:
+                own.discard()  # a check only
         if self.pdf.suffix.lower() != ".pdf":
             raise ReportError(f"the report is a PDF: name it .pdf, not {self.pdf.suffix!r}",
                               str(self.pdf))
+        if self.preview_png is not None and self.preview_png.suffix.lower() != ".png":
+            raise ReportError("the preview is a PNG: name it .png, not "
+                              f"{self.preview_png.suffix!r}", f"--preview {self.preview_png}")
         for t in self.tables:
             if t.suffix.lower() not in TABLE_FORMATS:
                 raise ReportError(
                     f"unknown table format {t.suffix!r}: use .tex, .md or .csv", str(t)
                 )
-        for p in paths:
-            check_writable(p, self.force)
 
 
 def render_outputs(result: CompareResult, request: OutputRequest) -> dict[Path, bytes]:
@@ -462,12 +469,10 @@ def render_outputs(result: CompareResult, request: OutputRequest) -> dict[Path, 
     return out
 
 
-def write_outputs(rendered: dict[Path, bytes], force: bool = False) -> None:
-    """Write rendered outputs atomically, after checking all of them are writable."""
-    for p in rendered:
-        check_writable(p, force)
+def write_outputs(rendered: dict[Path, bytes], outputs: Outputs) -> None:
+    """Stage the rendered outputs in ``outputs`` (declared by :meth:`OutputRequest.check`)."""
     for p, data in rendered.items():
-        write_bytes_atomic(p, data)
+        outputs.write_bytes(p, data)
 
 
 __all__ = [

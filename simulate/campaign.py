@@ -15,10 +15,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from hitme.fileio import check_writable, write_text_atomic
+from hitme.outputs import Outputs
 from simulate.config import SceneConfig, load_config
 from simulate.errors import ConfigError
-from simulate.experiment import FILES, ExperimentResult, run_experiment
+from simulate.experiment import ExperimentResult, declare_experiment, run_experiment
 from simulate.presets import preset
 from simulate.validation import validate
 
@@ -128,27 +128,26 @@ def write_campaign(outdir: str | os.PathLike, n: int, *, seed: int = 1,
     out = Path(outdir)
     if out.exists() and not out.is_dir():
         raise ConfigError("output path exists and is not a folder", str(out))
-    if out.is_dir():
-        check_writable(out / MANIFEST, force)
-    configs = []
-    for i in range(n):
-        base = preset(presets[i % len(presets)])
-        if config is not None:
-            base = load_config(config, base)
-        if throws is not None:
-            base = dataclasses.replace(base, throws=dataclasses.replace(base.throws, count=throws))
-        name = experiment_name(i, n)
-        configs.append((name, validate(experiment_config(base, i, seed))))
-        if (out / name).is_dir():
-            for f in FILES:
-                check_writable(out / name / f, force)
-    results = []
-    out.mkdir(parents=True, exist_ok=True)
-    for name, cfg in configs:
-        results.append((name, run_experiment(cfg, out / name, force=force, progress=progress)))
-    text = manifest_text([nm for nm, _ in configs], [c.ball.diameter_m for _, c in configs],
-                         trackers)
-    write_text_atomic(out / MANIFEST, text)
+    with Outputs(force=force) as outputs:
+        outputs.folder(out, "-o", names=(MANIFEST,))
+        configs = []
+        for i in range(n):
+            base = preset(presets[i % len(presets)])
+            if config is not None:
+                base = load_config(config, base)
+            if throws is not None:
+                base = dataclasses.replace(base, throws=dataclasses.replace(base.throws,
+                                                                            count=throws))
+            name = experiment_name(i, n)
+            configs.append((name, validate(experiment_config(base, i, seed))))
+            declare_experiment(outputs, out / name)
+        results = []
+        for name, cfg in configs:
+            results.append((name, run_experiment(cfg, out / name, progress=progress,
+                                                 outputs=outputs)))
+        text = manifest_text([nm for nm, _ in configs], [c.ball.diameter_m for _, c in configs],
+                             trackers)
+        outputs.write_text(out / MANIFEST, text)
     return CampaignResult(out / MANIFEST, tuple(results))
 
 

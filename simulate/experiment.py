@@ -8,7 +8,6 @@ The file formats are in ``docs/simulate.md``.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 from collections.abc import Callable
@@ -21,9 +20,9 @@ import pandas as pd
 
 from hitme.camera import CameraModel, RobotPose, save_camera
 from hitme.errors import InputError
-from hitme.fileio import atomic_path, check_writable
 from hitme.gridfile import GridSpec, save_grid
 from hitme.gridlayout import layout_grid
+from hitme.outputs import Outputs
 from hitme.schemas import BOUNCES_COLUMNS
 from hitme.video import TIME_BASE, VideoWriter
 from simulate.audio import impact_track
@@ -332,7 +331,8 @@ def robot_pose_from_scene(scene: dict[str, Any]) -> RobotPose:
 
 
 def run_experiment(config: SceneConfig, outdir: str | os.PathLike, *, force: bool = False,
-                   progress: Callable | None = None) -> ExperimentResult:
+                   progress: Callable | None = None,
+                   outputs: Outputs | None = None) -> ExperimentResult:
     """Simulate one experiment and write its files into ``outdir`` (created if missing).
 
     Parameters
@@ -343,35 +343,42 @@ def run_experiment(config: SceneConfig, outdir: str | os.PathLike, *, force: boo
         Replace existing output files (otherwise an existing one is an error, before any work).
     progress : callable, optional
         ``progress(iterable, total, desc)`` wrapper for the frame loops.
+    outputs : Outputs, optional
+        A larger command's outputs, ``outdir`` declared in it (:func:`declare_experiment`):
+        the files are staged there and published with the others. Without it they are
+        published together when the experiment is complete.
 
     Raises
     ------
     ConfigError, SceneError, OverwriteError, InputError
         Before anything is written.
     """
+    if outputs is None:
+        with Outputs(force=force) as own:
+            declare_experiment(own, outdir)
+            return run_experiment(config, outdir, progress=progress, outputs=own)
     out = Path(outdir)
-    if out.exists() and not out.is_dir():
-        raise InputError("output path exists and is not a folder", str(out))
-    if out.is_dir():
-        for name in FILES:
-            check_writable(out / name, force)
     scene = plan_scene(config)
-    out.mkdir(parents=True, exist_ok=True)
     tables = {
         "truth_bounces.csv": truth_bounces(scene),
         "truth_trajectory.csv": truth_trajectory(scene),
         "frames_overhead.csv": frames_table(scene.frames["overhead"], scene.exposure["overhead"]),
         "frames_webcam.csv": frames_table(scene.frames["webcam"], scene.exposure["webcam"]),
     }
-    with contextlib.ExitStack() as stack:
-        tmp = {name: stack.enter_context(atomic_path(out / name)) for name in FILES}
-        for name in CAMERAS:
-            render_video(scene, name, tmp[f"{name}.mp4"], progress)
-            save_camera(tmp[f"{name}_camera.yaml"], scene.cameras[name])
-        save_grid(tmp["grid.json"], scene.grid)
-        for name, table in tables.items():
-            table.to_csv(tmp[name], index=False, float_format="%.12g")
-        tmp["scene.json"].write_text(
-            json.dumps(scene_document(scene), indent=2) + "\n", encoding="utf-8")
+    tmp = {name: outputs.stage(out / name) for name in FILES}
+    for name in CAMERAS:
+        render_video(scene, name, tmp[f"{name}.mp4"], progress)
+        save_camera(tmp[f"{name}_camera.yaml"], scene.cameras[name])
+    save_grid(tmp["grid.json"], scene.grid)
+    for name, table in tables.items():
+        table.to_csv(tmp[name], index=False, float_format="%.12g")
+    tmp["scene.json"].write_text(
+        json.dumps(scene_document(scene), indent=2) + "\n", encoding="utf-8")
     return ExperimentResult(out, FILES, {k: len(v.pts) for k, v in scene.frames.items()},
                             len(scene.motion.bounces()), scene.motion.duration_s)
+
+
+def declare_experiment(outputs: Outputs, outdir: str | os.PathLike,
+                       option: str = "-o") -> Path:
+    """Declare an experiment's folder and files in ``outputs`` (checked now, before work)."""
+    return outputs.folder(outdir, option, names=FILES)

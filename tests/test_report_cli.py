@@ -13,10 +13,9 @@ import pytest
 import estimate.truth as est
 from hitme.camera import RobotPose
 from hitme.cli import run as run_cli
-from hitme.errors import OverwriteError
+from hitme.errors import OutputError, OverwriteError
 from reports.cli import cli
 from reports.compare import CompareConfig, OutputRequest, compare
-from reports.errors import ReportError
 from reports.synthetic import make_flights, tracker_run, truth_at
 
 REPO_SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
@@ -225,7 +224,7 @@ def test_existing_outputs_are_not_overwritten(experiment, tmp_path, capsys):
     with pytest.raises(OverwriteError):
         OutputRequest(pdf=tmp_path / "out.pdf").check()
     OutputRequest(pdf=tmp_path / "out.pdf", force=True).check()
-    with pytest.raises(ReportError, match="overwrite an input"):
+    with pytest.raises(OutputError, match="must differ from the inputs"):
         OutputRequest(pdf=experiment / "truth.csv", force=True).check((experiment / "truth.csv",))
 
 

@@ -15,7 +15,8 @@ import cv2
 import numpy as np
 
 from hitme.cli import FINITE, POSITIVE, PositiveInt, echo_json, main_exit, warn
-from hitme.fileio import check_writable, write_csv_atomic, write_text_atomic
+from hitme.fileio import write_csv_atomic
+from hitme.outputs import Outputs
 from track.errors import CalibrationError, TrackError
 from track.pinhole import DEFAULT_BALL_DIAMETER_M, PositionModel
 
@@ -59,11 +60,20 @@ def calibrate() -> None:
     """
 
 
-def _write_camera(out: str | None, camera, force: bool) -> None:
+def _camera_outputs(output: str | None, force: bool, inputs: dict) -> Outputs:
+    """The outputs of a calibration: the camera file ``-o``, when given."""
+    outputs = Outputs(force=force, inputs=inputs)
+    if output is not None:
+        outputs.file(output, "-o")
+    return outputs
+
+
+def _write_camera(outputs: Outputs, out: str | None, camera) -> None:
     from hitme.camera import save_camera
 
     if out is not None:
-        save_camera(check_writable(out, force), camera)
+        save_camera(outputs.stage(out), camera)
+    outputs.commit()
 
 
 @calibrate.command("ball")
@@ -89,19 +99,18 @@ def calibrate_ball(images, depth_m, histogram, ball_diameter_m, output, force, a
     from track.detect import detect_ball
     from track.histogram import load_histogram
 
-    hist = load_histogram(histogram)
-    radii, size = [], None
-    for path in images:
-        img = _read_image(path)
-        size = (img.shape[1], img.shape[0])
-        c = detect_ball(img, hist)
-        if c is None:
-            raise CalibrationError("no ball found", path)
-        radii.append(c.r_px)
-    f = float(np.median(focal_from_ball(np.array(radii), depth_m, ball_diameter_m)))
-    if output:
-        check_writable(output, force)
-    _write_camera(output, pinhole_camera(f, *size), force)
+    with _camera_outputs(output, force, {"IMAGES": images, "--histogram": histogram}) as outputs:
+        hist = load_histogram(histogram)
+        radii, size = [], None
+        for path in images:
+            img = _read_image(path)
+            size = (img.shape[1], img.shape[0])
+            c = detect_ball(img, hist)
+            if c is None:
+                raise CalibrationError("no ball found", path)
+            radii.append(c.r_px)
+        f = float(np.median(focal_from_ball(np.array(radii), depth_m, ball_diameter_m)))
+        _write_camera(outputs, output, pinhole_camera(f, *size))
     result = {"focal_px": f, "radii_px": radii, "depth_m": depth_m, "ball_diameter_m": ball_diameter_m,
               "camera_file": output}
     if as_json:
@@ -148,10 +157,10 @@ def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json) 
     """
     from track.calibrate import calibrate_chessboard
 
-    check_writable(output, force)
-    grays = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in images]
-    cal = calibrate_chessboard(grays, _parse_pattern(pattern), square_m)
-    _write_camera(output, cal.camera, True)
+    with _camera_outputs(output, force, {"IMAGES": images}) as outputs:
+        grays = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in images]
+        cal = calibrate_chessboard(grays, _parse_pattern(pattern), square_m)
+        _write_camera(outputs, output, cal.camera)
     _report_calibration(cal, output, as_json)
 
 
@@ -171,10 +180,10 @@ def calibrate_grid_cmd(images, grid_path, output, force, as_json) -> None:
     """
     from track.calibrate import calibrate_tag_grid
 
-    check_writable(output, force)
-    grays = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in images]
-    cal = calibrate_tag_grid(grays, grid_path)
-    _write_camera(output, cal.camera, True)
+    with _camera_outputs(output, force, {"IMAGES": images, "--grid": grid_path}) as outputs:
+        grays = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in images]
+        cal = calibrate_tag_grid(grays, grid_path)
+        _write_camera(outputs, output, cal.camera)
     _report_calibration(cal, output, as_json)
 
 
@@ -205,14 +214,16 @@ def fit_focal(data, principal, ball_diameter_m, output, force, as_json) -> None:
     from hitme.fileio import read_table
     from track.calibrate import curves_to_dict, fit_focal_curves, focal_samples
 
-    check_writable(output, force)
-    table = read_table(data, ["u_px", "v_px", "r_px", "x_m", "y_m", "z_m"])
-    samples = focal_samples(table["u_px"], table["v_px"], table["r_px"],
-                            table[["x_m", "y_m", "z_m"]].to_numpy(), tuple(principal), ball_diameter_m)
-    fit = fit_focal_curves(*samples)
-    doc = {**curves_to_dict(fit.curves), "depth_rms_px": fit.depth_rms_px,
-           "lateral_rms_px": fit.lateral_rms_px, "source": str(data)}
-    write_text_atomic(output, dumps_json(doc) + "\n")
+    with Outputs(force=force, inputs={"DATA": data}) as outputs:
+        outputs.file(output, "-o")
+        table = read_table(data, ["u_px", "v_px", "r_px", "x_m", "y_m", "z_m"])
+        samples = focal_samples(table["u_px"], table["v_px"], table["r_px"],
+                                table[["x_m", "y_m", "z_m"]].to_numpy(), tuple(principal),
+                                ball_diameter_m)
+        fit = fit_focal_curves(*samples)
+        doc = {**curves_to_dict(fit.curves), "depth_rms_px": fit.depth_rms_px,
+               "lateral_rms_px": fit.lateral_rms_px, "source": str(data)}
+        outputs.write_text(output, dumps_json(doc) + "\n")
     if as_json:
         echo_json(doc)
     else:
@@ -247,18 +258,19 @@ def train_histogram_cmd(images, masks, check_threshold, output, force, as_json) 
     """
     from track.histogram import save_histogram, train_histogram
 
-    check_writable(output, force)
     if masks and len(masks) != len(images):
         raise click.UsageError(f"{len(images)} images but {len(masks)} masks")
-    imgs = [_read_image(p) for p in images]
-    mask_imgs = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in masks] if masks else None
-    for i, (img, m) in enumerate(zip(imgs, mask_imgs or [None] * len(imgs), strict=True)):
-        if m is not None and m.shape != img.shape[:2]:
-            raise TrackError(f"mask is {m.shape[1]}x{m.shape[0]}, image is "
-                             f"{img.shape[1]}x{img.shape[0]}", masks[i])
-    hist = train_histogram(imgs, mask_imgs, check_threshold=check_threshold,
-                           meta={"images": [str(p) for p in images]})
-    save_histogram(output, hist)
+    with Outputs(force=force, inputs={"IMAGES": images, "--masks": masks}) as outputs:
+        outputs.file(output, "-o")
+        imgs = [_read_image(p) for p in images]
+        mask_imgs = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in masks] if masks else None
+        for i, (img, m) in enumerate(zip(imgs, mask_imgs or [None] * len(imgs), strict=True)):
+            if m is not None and m.shape != img.shape[:2]:
+                raise TrackError(f"mask is {m.shape[1]}x{m.shape[0]}, image is "
+                                 f"{img.shape[1]}x{img.shape[0]}", masks[i])
+        hist = train_histogram(imgs, mask_imgs, check_threshold=check_threshold,
+                               meta={"images": [str(p) for p in images]})
+        save_histogram(outputs.stage(output), hist)
     result = {"histogram_file": output, "images": len(imgs),
               "check_threshold": hist.check_threshold,
               "training_distance_mean": float(hist.training_distances.mean()),
@@ -350,45 +362,48 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
     from track.pipeline import FilterKind, TrackerConfig, track_video
     from track.tracker import VelocitySource
 
-    check_writable(output, force)
-    if detections_out:
-        check_writable(detections_out, force)
-    if stop is not None and stop <= start:
-        raise click.BadParameter("--stop must be greater than --start")
-    hist = load_histogram(histogram)
-    camera = load_camera(camera_file) if camera_file else None
-    model = PositionModel(position_model)
-    if model is PositionModel.UNDISTORTED and camera is None:
-        raise click.UsageError("--position-model undistorted needs --camera")
-    if model is PositionModel.PINHOLE and camera is None and focal_px is None:
-        raise click.UsageError("the pinhole model needs --camera or --focal-px")
-    curves = FocalCurves()
-    if focal_curves:
-        try:
-            doc = json.loads(Path(focal_curves).read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise TrackError(f"not a readable JSON file ({type(exc).__name__})",
-                             focal_curves) from None
-        curves = curves_from_dict(doc, focal_curves)
-    if not (beta > alpha and delta > gamma):
-        warn("track", "the paper chooses beta > alpha and delta > gamma (§1.5)")
-    config = TrackerConfig(
-        ball_diameter_m=ball_diameter_m, position_model=model,
-        focal_px=(focal_px, focal_px) if focal_px else None, curves=curves,
-        detector=DetectorConfig(
-            threshold=threshold, check=not no_check, check_threshold=check_threshold,
-            method=HoughMethod(hough),
-            accumulator=accumulator or (14.0 if hough == "gradient" else 0.8)),
-        filter=FilterKind(filter_kind),
-        velocity=VelocitySource(velocity) if velocity else None, smooth=smooth,
-        paper_model=PaperModel(alpha, beta, gamma, delta), accel_psd=accel_psd,
-        sigma_r_px=sigma_r_px, sigma_centre_px=sigma_centre_px, use_floor=not no_floor,
-        gate_nis=gate, max_gap_s=max_gap_s, start=start, stop=stop, step=step,
-    )
-    result = track_video(video, hist, config, camera, allow_empty=allow_empty)
-    write_csv_atomic(output, result.run)
-    if detections_out:
-        write_csv_atomic(detections_out, result.detections)
+    with Outputs(force=force, inputs={"VIDEO": video, "--camera": camera_file,
+                                      "--histogram": histogram,
+                                      "--focal-curves": focal_curves}) as outputs:
+        outputs.file(output, "-o")
+        if detections_out:
+            outputs.file(detections_out, "--detections")
+        if stop is not None and stop <= start:
+            raise click.BadParameter("--stop must be greater than --start")
+        hist = load_histogram(histogram)
+        camera = load_camera(camera_file) if camera_file else None
+        model = PositionModel(position_model)
+        if model is PositionModel.UNDISTORTED and camera is None:
+            raise click.UsageError("--position-model undistorted needs --camera")
+        if model is PositionModel.PINHOLE and camera is None and focal_px is None:
+            raise click.UsageError("the pinhole model needs --camera or --focal-px")
+        curves = FocalCurves()
+        if focal_curves:
+            try:
+                doc = json.loads(Path(focal_curves).read_text(encoding="utf-8"))
+            except (OSError, json.JSONDecodeError) as exc:
+                raise TrackError(f"not a readable JSON file ({type(exc).__name__})",
+                                 focal_curves) from None
+            curves = curves_from_dict(doc, focal_curves)
+        if not (beta > alpha and delta > gamma):
+            warn("track", "the paper chooses beta > alpha and delta > gamma (§1.5)")
+        config = TrackerConfig(
+            ball_diameter_m=ball_diameter_m, position_model=model,
+            focal_px=(focal_px, focal_px) if focal_px else None, curves=curves,
+            detector=DetectorConfig(
+                threshold=threshold, check=not no_check, check_threshold=check_threshold,
+                method=HoughMethod(hough),
+                accumulator=accumulator or (14.0 if hough == "gradient" else 0.8)),
+            filter=FilterKind(filter_kind),
+            velocity=VelocitySource(velocity) if velocity else None, smooth=smooth,
+            paper_model=PaperModel(alpha, beta, gamma, delta), accel_psd=accel_psd,
+            sigma_r_px=sigma_r_px, sigma_centre_px=sigma_centre_px, use_floor=not no_floor,
+            gate_nis=gate, max_gap_s=max_gap_s, start=start, stop=stop, step=step,
+        )
+        result = track_video(video, hist, config, camera, allow_empty=allow_empty)
+        write_csv_atomic(outputs.stage(output), result.run)
+        if detections_out:
+            write_csv_atomic(outputs.stage(detections_out), result.detections)
     summary = {**result.summary, "run_csv": output, "detections_csv": detections_out}
     if as_json:
         echo_json(summary)

@@ -19,11 +19,15 @@ The modules: :mod:`hitme.tables.bounces`, :mod:`hitme.tables.truth`, :mod:`hitme
 from hitme.tables.bounces import (
     BOUNCE_REQUIRED,
     EVENTS,
+    KEPT_ROW,
+    BouncesText,
     BounceTable,
     as_bounce_table,
     bounce_covariance,
+    bounces_csv_text,
     fail_or_warn,
     load_bounces,
+    read_bounces_text,
     save_bounces,
     validate_bounces,
 )
@@ -45,8 +49,9 @@ from hitme.tables.truth import (
 )
 
 __all__ = [
-    "BOUNCE_REQUIRED", "EVENTS", "BounceTable", "LengthUnit", "RunTable", "RunTimes",
-    "TruthFormat", "TruthTable", "as_bounce_table", "bounce_covariance", "fail_or_warn",
-    "load_bounces", "load_run", "load_run_times", "load_truth", "save_bounces", "save_run",
-    "save_truth", "truth_to_tum", "validate_bounces", "validate_truth",
+    "BOUNCE_REQUIRED", "EVENTS", "KEPT_ROW", "BounceTable", "BouncesText", "LengthUnit",
+    "RunTable", "RunTimes", "TruthFormat", "TruthTable", "as_bounce_table", "bounce_covariance",
+    "bounces_csv_text", "fail_or_warn", "load_bounces", "load_run", "load_run_times",
+    "load_truth", "read_bounces_text", "save_bounces", "save_run", "save_truth", "truth_to_tum",
+    "validate_bounces", "validate_truth",
 ]

@@ -17,6 +17,7 @@ import os
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -128,6 +129,83 @@ def save_bounces(path: str | os.PathLike,
     """
     table = bounces.table if isinstance(bounces, BounceTable) else bounces
     write_csv_atomic(path, table, float_format=BOUNCES_FLOAT_FORMAT)
+
+
+KEPT_ROW = "_kept_row"
+"""Column of a merged table: the 0-based data row of the existing file a row was kept from
+(NaN for a new row); :func:`bounces_csv_text` gives those rows back as they were written."""
+
+
+@dataclass(frozen=True)
+class BouncesText:
+    """A ``bounces.csv`` as it was written: line ending, header, each data row's text.
+
+    What ``--merge`` needs to give a person's rows back byte for byte instead of parsing and
+    reformatting them (which would round their values to :data:`BOUNCES_FLOAT_FORMAT`).
+    """
+
+    newline: str
+    header_line: str
+    header: tuple[str, ...]
+    lines: tuple[str, ...]
+    fields: tuple[tuple[str, ...], ...]
+
+
+def read_bounces_text(path: str | os.PathLike, rows: int) -> BouncesText | None:
+    """The text of ``path``'s data rows, or None when they do not match ``rows`` parsed rows
+    one to one (quoted line breaks): the caller then formats the values instead."""
+    import csv
+
+    raw = Path(path).read_bytes().decode("utf-8", errors="surrogateescape")
+    lines = [ln for ln in raw.splitlines(keepends=True)
+             if ln.strip() and not ln.lstrip().startswith("#")]
+    if len(lines) != rows + 1:
+        return None
+    newline = "\r\n" if lines[0].endswith("\r\n") else "\n"
+    bare = [ln.rstrip("\r\n") for ln in lines]
+    fields = [tuple(f.strip() for f in next(csv.reader([ln]), [])) for ln in bare]
+    return BouncesText(newline, bare[0], fields[0], tuple(bare[1:]), tuple(fields[1:]))
+
+
+def bounces_csv_text(table: pd.DataFrame, kept: BouncesText | None = None) -> str:
+    """The CSV text of a bounce table whose :data:`KEPT_ROW` rows come from ``kept``.
+
+    A kept row is given back as its line of ``kept`` when the columns are the same and its
+    ``bounce`` number did not change; otherwise its cells are the texts it had (the new
+    number in ``bounce``). Other rows are formatted by :data:`BOUNCES_FLOAT_FORMAT`; the
+    line ending is ``kept``'s (a CRLF file stays CRLF).
+    """
+    from hitme.fileio import csv_cells, csv_line
+
+    rows_from = table[KEPT_ROW].to_numpy(dtype=float) if KEPT_ROW in table else \
+        np.full(len(table), np.nan)
+    plain = table.drop(columns=[KEPT_ROW], errors="ignore")
+    names, cells = csv_cells({c: plain[c].to_numpy() for c in plain.columns},
+                             BOUNCES_FLOAT_FORMAT)
+    newline = kept.newline if kept is not None else "\n"
+    same_header = kept is not None and kept.header == tuple(names)
+    out = [kept.header_line + newline if same_header else csv_line(names, newline)]
+    for row, k in zip(cells, rows_from, strict=True):
+        if kept is None or not np.isfinite(k):
+            out.append(csv_line(row, newline))
+            continue
+        given = dict(zip(kept.header, kept.fields[int(k)], strict=False))
+        bounce = given.get("bounce", "")
+        renumbered = _as_number(bounce) != _as_number(row[names.index("bounce")])
+        if same_header and not renumbered:
+            out.append(kept.lines[int(k)] + newline)
+            continue
+        text = [row[i] if n == "bounce" and renumbered else given.get(n, row[i])
+                for i, n in enumerate(names)]
+        out.append(csv_line(text, newline))
+    return "".join(out)
+
+
+def _as_number(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
 
 
 def as_bounce_table(bounces: BounceTable | pd.DataFrame, *, source: str | None = None,
