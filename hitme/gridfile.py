@@ -403,7 +403,8 @@ def load_grid(path: str | os.PathLike) -> GridSpec:
 def save_grid(path: str | os.PathLike, spec: GridSpec) -> None:
     """Validate ``spec`` and write it to ``path`` atomically (replaces an existing file).
 
-    Callers that must not overwrite check first with :func:`hitme.fileio.check_writable`.
+    A command passes the staged path of its :class:`hitme.outputs.Outputs` (which refuses to
+    overwrite without ``--force``).
     """
     check_grid(spec, str(path))
     write_text_atomic(path, json.dumps(spec.to_json(), indent=2) + "\n")

@@ -43,14 +43,19 @@ def invoke(prog: str, argv: list[str], capsys) -> CliResult:
     return CliResult(code, out, err)
 
 
-def console(prog: str, argv: list[str], cwd: Path | None = None, timeout: float = 300,
-            **popen) -> CliResult:
-    """Run an installed console script in a child process (signals, disks, concurrency)."""
+def command(prog: str, argv: list[str]) -> list[str]:
+    """The command line of an installed console script (for ``subprocess.Popen``)."""
     script = Path(sys.executable).with_name(prog)
     exe = [str(script)] if script.exists() else [sys.executable, "-c",
                                                  f"import {TOOLS[prog]} as m; m.main()"]
-    proc = subprocess.run(exe + [str(a) for a in argv], cwd=cwd, capture_output=True,
-                          text=True, timeout=timeout, **popen)
+    return exe + [str(a) for a in argv]
+
+
+def console(prog: str, argv: list[str], cwd: Path | None = None, timeout: float = 300,
+            **popen) -> CliResult:
+    """Run an installed console script in a child process (signals, disks, concurrency)."""
+    popen.setdefault("capture_output", "stdout" not in popen and "stderr" not in popen)
+    proc = subprocess.run(command(prog, argv), cwd=cwd, text=True, timeout=timeout, **popen)
     return CliResult(proc.returncode, proc.stdout, proc.stderr)
 
 

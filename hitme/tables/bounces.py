@@ -125,7 +125,8 @@ def save_bounces(path: str | os.PathLike,
     as it is, or a DataFrame or a mapping of columns (what ``annotate`` builds), floats by
     :data:`BOUNCES_FLOAT_FORMAT`.
 
-    The caller checks beforehand that ``path`` may be written (:func:`hitme.fileio.check_writable`).
+    A command passes the staged path of its :class:`hitme.outputs.Outputs`, which checked
+    beforehand that the file may be written.
     """
     table = bounces.table if isinstance(bounces, BounceTable) else bounces
     write_csv_atomic(path, table, float_format=BOUNCES_FLOAT_FORMAT)

@@ -216,7 +216,8 @@ def save_truth(path: str | os.PathLike, samples: pd.DataFrame,
                fmt: TruthFormat | str = TruthFormat.CSV) -> None:
     """Write a truth table atomically as ``csv`` (all columns) or ``tum`` (positions).
 
-    The caller checks beforehand that ``path`` may be written (:func:`hitme.fileio.check_writable`).
+    A command passes the staged path of its :class:`hitme.outputs.Outputs`, which checked
+    beforehand that the file may be written.
     """
     fmt = TruthFormat(fmt)
     if fmt is TruthFormat.CSV:
