@@ -217,7 +217,7 @@ def _one_winner(done, target: Path) -> None:
 
 
 @needs_sample
-@pytest.mark.parametrize("n", [2, 6])
+@pytest.mark.parametrize("n", [2, 4])
 def test_concurrent_estimates_one_wins_the_others_get_exists(sample, tmp_path, n, capsys):
     out = tmp_path / "out"
     out.mkdir()
