@@ -22,6 +22,13 @@ from numpy.typing import ArrayLike, NDArray
 G_STANDARD = 9.81
 """The paper's gravity, m/s^2 (§3.3 uses g = 9.81)."""
 
+DEFAULT_BALL_DIAMETER_M = 0.17
+"""The ball's diameter D when none is given, m: the paper's experiment ball (§4.1).
+
+Every command that needs D defaults to this one value, so that the centre of the ball sits
+D/2 above the floor at a bounce unless a user says otherwise.
+"""
+
 E_Z = np.array([0.0, 0.0, 1.0])
 """The unit vector up (frame G's z axis); the one definition every package uses."""
 

@@ -8,11 +8,13 @@ never a traceback for a user's mistake.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
 import sys
-from collections.abc import Iterable, Iterator
+import time
+from collections.abc import Iterable, Iterator, Sequence
 from typing import Any, TypeVar
 
 import click
@@ -52,6 +54,7 @@ def run(group: click.Command, prog: str, argv: list[str] | None = None) -> int:
         The exit code (0, or 2 for a user error).
     """
     args = sys.argv[1:] if argv is None else argv
+    apply_conventions(group)
     try:
         rv = group.main(args=args, prog_name=prog, standalone_mode=False)
     except _NO_ARGS_IS_HELP as exc:
@@ -128,15 +131,190 @@ def echo_json(payload: Any) -> None:
 
 
 def warn(prog: str, message: str) -> None:
-    """One diagnostic line on stderr."""
-    click.echo(f"{prog}: warning: {_one_line(message)}", err=True)
+    """One diagnostic line on stderr (none with ``-q``)."""
+    if verbosity() >= 0:
+        click.echo(f"{prog}: warning: {_one_line(message)}", err=True)
+
+
+def detail(prog: str, message: str) -> None:
+    """One extra diagnostic line on stderr, printed only with ``-v``."""
+    if verbosity() > 0:
+        click.echo(f"{prog}: {_one_line(message)}", err=True)
 
 
 def progress(items: Iterable[T], total: int | None = None, desc: str = "") -> Iterator[T]:
-    """Wrap an iterable in a progress bar shown only when stderr is a terminal."""
+    """Wrap an iterable in a progress bar shown only when stderr is a terminal and not ``-q``."""
     from tqdm import tqdm
 
-    yield from tqdm(items, total=total, desc=desc, disable=not sys.stderr.isatty(), leave=False)
+    off = not sys.stderr.isatty() or verbosity() < 0
+    yield from tqdm(items, total=total, desc=desc, disable=off, leave=False)
+
+
+class Progress:
+    """A progress bar advanced by hand (for loops inside the library, e.g. over frames).
+
+    Shown only when stderr is a terminal and not ``-q``; a no-op otherwise. Use as a context
+    manager and pass :meth:`step` (or the object itself: it is callable) as the library's
+    per-item callback.
+    """
+
+    def __init__(self, total: int | None = None, desc: str = "", unit: str = "it") -> None:
+        from tqdm import tqdm
+
+        off = not sys.stderr.isatty() or verbosity() < 0
+        self._bar = tqdm(total=total, desc=desc, unit=unit, disable=off, leave=False)
+
+    def step(self, n: int = 1) -> None:
+        """Advance the bar by ``n`` items."""
+        self._bar.update(n)
+
+    __call__ = step
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._bar.close()
+
+
+# --------------------------------------------------------------------------- conventions
+# Every command of every console script gets the same -h/--help, --version, -q/--quiet and
+# -v/--verbose, added by :func:`apply_conventions` (which :func:`run` calls), so that no
+# stage repeats them and none can forget one.
+
+HELP_OPTION_NAMES = ["-h", "--help"]
+"""The help options of every command."""
+
+_VERBOSITY = "hitme.verbosity"
+"""Key of the verbosity in ``click.Context.meta`` (shared by a group and its subcommand)."""
+
+
+def verbosity() -> int:
+    """-1 with ``-q`` (no warnings, no progress bars), 1 with ``-v``, else 0.
+
+    Read from the running command's context, so that nothing leaks from one in-process run
+    to the next; 0 outside a command.
+    """
+    ctx = click.get_current_context(silent=True)
+    return int(ctx.meta.get(_VERBOSITY, 0)) if ctx is not None else 0
+
+
+def is_quiet() -> bool:
+    """True with ``-q``/``--quiet``."""
+    return verbosity() < 0
+
+
+def _set_verbosity(level: int):
+    def callback(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+        if not value or ctx.resilient_parsing:
+            return
+        current = ctx.meta.get(_VERBOSITY, 0)
+        if current and current != level:
+            raise click.UsageError("-q/--quiet and -v/--verbose exclude each other", ctx)
+        ctx.meta[_VERBOSITY] = level
+
+    return callback
+
+
+def _print_version(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    if not value or ctx.resilient_parsing:
+        return
+    from hitme import __version__
+
+    click.echo(f"{ctx.find_root().info_name} (hitme) {__version__}")
+    ctx.exit(0)
+
+
+def _convention_options() -> list[click.Option]:
+    return [
+        click.Option(["--version"], is_flag=True, expose_value=False, is_eager=True,
+                     callback=_print_version, help="Show the version and exit."),
+        click.Option(["-q", "--quiet"], is_flag=True, expose_value=False, is_eager=True,
+                     callback=_set_verbosity(-1),
+                     help="No warnings and no progress bars (errors are still printed)."),
+        click.Option(["-v", "--verbose"], is_flag=True, expose_value=False, is_eager=True,
+                     callback=_set_verbosity(1),
+                     help="Extra diagnostics on stderr: every option's value and where it "
+                          "came from, and the run time."),
+    ]
+
+
+def _with_details(callback):
+    """Wrap a command's callback: with ``-v``, say the options' values first and the time last."""
+    @functools.wraps(callback)
+    def wrapped(*args, **kwargs):
+        ctx = click.get_current_context()
+        prog = ctx.command_path
+        if verbosity() > 0:
+            for name, value in ctx.params.items():
+                source = ctx.get_parameter_source(name)
+                where = source.name.lower().replace("_", " ") if source is not None else "?"
+                detail(prog, f"{name} = {value!r} ({where})")
+        start = time.perf_counter()
+        try:
+            return callback(*args, **kwargs)
+        finally:
+            detail(prog, f"done in {time.perf_counter() - start:.2f} s")
+
+    return wrapped
+
+
+def apply_conventions(command: click.Command) -> click.Command:
+    """Give ``command`` and every subcommand -h/--help, --version, -q/--quiet, -v/--verbose.
+
+    Idempotent; an option a command already has (by any of its names) is not added twice.
+    """
+    if getattr(command, "_hitme_conventions", False):
+        return command
+    command._hitme_conventions = True  # type: ignore[attr-defined]
+    command.context_settings.setdefault("help_option_names", list(HELP_OPTION_NAMES))
+    taken = {o for p in command.params for o in (*p.opts, *p.secondary_opts)}
+    for option in _convention_options():
+        if not taken & set(option.opts):
+            command.params.append(option)
+    if command.callback is not None and not isinstance(command, click.Group):
+        command.callback = _with_details(command.callback)
+    if isinstance(command, click.Group):
+        for sub in command.commands.values():
+            apply_conventions(sub)
+    return command
+
+
+class RenamedOption(click.Option):
+    """An option under a new name that still takes its old one, hidden, for one version.
+
+    The old name is not shown in ``--help``; using it prints one warning line naming the new
+    one. Giving both is a usage error. Declare with ``cls=RenamedOption, old="--old-name"``.
+    """
+
+    def __init__(self, *args: Any, old: str | Sequence[str], **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.old_names: tuple[str, ...] = (old,) if isinstance(old, str) else tuple(old)
+
+    @property
+    def _old_dest(self) -> str:
+        return f"{self.name}__renamed"
+
+    def add_to_parser(self, parser: Any, ctx: click.Context) -> None:
+        super().add_to_parser(parser, ctx)
+        if self.is_flag:
+            parser.add_option(obj=self, opts=list(self.old_names), dest=self._old_dest,
+                              action="store_const", const=True)
+        else:
+            parser.add_option(obj=self, opts=list(self.old_names), dest=self._old_dest,
+                              action="append" if self.multiple else "store", nargs=self.nargs)
+
+    def handle_parse_result(self, ctx: click.Context, opts: Any, args: list[str]) -> Any:
+        if self._old_dest in opts:
+            opts = dict(opts)
+            value = opts.pop(self._old_dest)
+            new, old = self.opts[0], "/".join(self.old_names)
+            if self.name in opts:
+                raise click.UsageError(f"give {new} or its old name {old}, not both", ctx)
+            opts[self.name] = value
+            warn(ctx.command_path, f"{old} is deprecated: it is now {new} (the old name goes "
+                 "in the next version)")
+        return super().handle_parse_result(ctx, opts, args)
 
 
 class PositiveFloat(click.ParamType):
