@@ -13,7 +13,8 @@ import click
 import numpy as np
 
 from annotate.review_decisions import DEFAULT_CLICK_SIGMA_M
-from hitme.cli import POSITIVE, echo_json, main_exit, warn
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
+from hitme.cli import POSITIVE, RenamedOption, echo_json, main_exit, warn
 from hitme.fileio import check_writable, write_csv_atomic
 
 
@@ -38,8 +39,8 @@ def cli() -> None:
 @click.option("--camera", "camera_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Camera file (OpenCV YAML) with the intrinsics; without it "
               "they are calibrated from the tags.")
-@click.option("--ball-diameter", type=POSITIVE, default=0.17, show_default=True,
-              help="Ball diameter D, m (paper §4.1: 0.17).")
+@click.option("--ball-diameter", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M, show_default=True,
+              help="Ball diameter D, m (paper §4.1).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="bounces.csv to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
@@ -51,11 +52,14 @@ def cli() -> None:
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--merge", is_flag=True, help="Merge into an existing output file: keep its "
               "source=manual rows, replace its automatic ones.")
-@click.option("--exposure", type=POSITIVE, default=None,
+@click.option("--exposure-s", "exposure", cls=RenamedOption, old="--exposure", type=POSITIVE,
+              default=None,
               help="Exposure time, s (default: measured from the motion blur).")
-@click.option("--keyframe-every", type=POSITIVE, default=2.0, show_default=True,
+@click.option("--keyframe-every-s", "keyframe_every", cls=RenamedOption, old="--keyframe-every",
+              type=POSITIVE, default=2.0, show_default=True,
               help="Re-detect the tags every this many seconds.")
-@click.option("--max-drift", type=POSITIVE, default=1.5, show_default=True,
+@click.option("--max-drift-px", "max_drift", cls=RenamedOption, old="--max-drift", type=POSITIVE,
+              default=1.5, show_default=True,
               help="Tag drift between keyframes, px, that means the camera moved.")
 @click.option("--no-drag", is_flag=True, help="Drag-free flights (eq. 10 exactly).")
 @click.option("--ball-colour", default="#e6c828", show_default=True,
@@ -173,10 +177,10 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
 @click.option("--only-flagged", is_flag=True,
               help="Window, page (--serve) or sheet: only the flagged bounces (low confidence or large "
               "error bars).")
-@click.option("--ball-diameter", type=POSITIVE, default=0.17, show_default=True,
+@click.option("--ball-diameter", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M, show_default=True,
               help="Ball diameter D, m (the one annotate bounces used).")
-@click.option("--click-sigma", type=POSITIVE, default=DEFAULT_CLICK_SIGMA_M,
-              show_default=True,
+@click.option("--click-sigma-m", "click_sigma", cls=RenamedOption, old="--click-sigma",
+              type=POSITIVE, default=DEFAULT_CLICK_SIGMA_M, show_default=True,
               help="Error bar of a floor point placed by a person, m (per axis).")
 @click.option("--serve", is_flag=True, help="Review in a web browser: serve the review as a "
               "local page (its URL, with a secret token, is printed); every decision is "

@@ -22,6 +22,7 @@ import pandas as pd
 
 from annotate.fitconfig import FitConfig
 from annotate.trajectory import predict, trajectory
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 from hitme.fileio import atomic_path, write_csv_atomic
 
 
@@ -64,7 +65,7 @@ def overlay(result) -> np.ndarray:
     h = None
     for n, (tr, fit) in enumerate(result.fits, start=1):
         nb = len(fit.t_s)
-        cfg = FitConfig(ball_diameter_m=result.summary.get("diameter_m", 0.17))
+        cfg = FitConfig(ball_diameter_m=result.summary.get("diameter_m", DEFAULT_BALL_DIAMETER_M))
         h = cfg.contact_height_m
         t = np.linspace(tr.t_s[fit.inliers][0], tr.t_s[-1], 400)
         xg = trajectory(fit.params, fit.layout, t, cfg)
@@ -91,7 +92,7 @@ def write_debug(folder: str | os.PathLike, result) -> None:
     cam = result.rectification.camera
     rows = []
     for n, (tr, fit) in enumerate(result.fits, start=1):
-        cfg = FitConfig(ball_diameter_m=result.summary.get("diameter_m", 0.17),
+        cfg = FitConfig(ball_diameter_m=result.summary.get("diameter_m", DEFAULT_BALL_DIAMETER_M),
                         exposure_s=result.summary.get("exposure_s") or 0.0)
         uv, r = predict(fit.params, fit.layout, tr.t_s, cam, cfg)
         res = tr.uv_px - uv

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hitme.ballistics import G_STANDARD
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ class FitConfig:
         absorbed by it.
     """
 
-    ball_diameter_m: float = 0.17
+    ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
     g: float = G_STANDARD
     exposure_s: float = 0.0
     exposure_samples: int = 3

@@ -25,7 +25,7 @@ from annotate.contact_motion import BounceMotion, ball_centre_at, bounce_motion
 from annotate.errors import RectificationError
 from annotate.floorview import FloorView, grid_lines_in_view, view_bgr
 from annotate.review import flagged
-from hitme.ballistics import G_STANDARD
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
 from hitme.camera import CameraModel
 from hitme.gridfile import GridSpec
 
@@ -105,7 +105,7 @@ def collect_panels(
     order: Sequence[int],
     spec: GridSpec,
     camera_in: CameraModel | None,
-    ball_diameter_m: float = 0.17,
+    ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M,
     frames_around: int = 2,
     half_m: float = 0.3,
     m_per_px: float = 0.002,

@@ -46,6 +46,7 @@ from annotate.rectification import (
 from annotate.throwfits import fit_at_readout
 from annotate.throws import Track
 from annotate.video import probe, read_frames
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 from hitme.camera import CameraModel, load_camera
 from hitme.errors import VideoError
 from hitme.gridfile import GridSpec, load_grid
@@ -110,7 +111,7 @@ class AnnotateConfig:
     video: str | os.PathLike
     grid: str | os.PathLike
     camera: str | os.PathLike | None = None
-    ball_diameter_m: float = 0.17
+    ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
     keyframe_every_s: float = 2.0
     max_drift_px: float = 1.5
     exposure_s: float | None = None

@@ -43,6 +43,7 @@ from annotate.review_decisions import (
     read_decisions,
     renumber,
 )
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -250,7 +251,7 @@ class ReviewConfig:
     camera: Path | None = None
     decisions: Path | None = None
     only_flagged: bool = False
-    ball_diameter_m: float = 0.17
+    ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
     click_sigma_m: float = DEFAULT_CLICK_SIGMA_M
     serve: ServeOptions | None = None
     log: Path | None = None

@@ -16,17 +16,17 @@ from avoid.plot import figure3
 from avoid.trajectories import ThrowDistribution
 from avoid.trigger import TriggerConfig, should_trigger
 from hitme.ballistics import G_STANDARD
-from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit
+from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, RenamedOption, echo_json, main_exit
 from hitme.fileio import check_figure_path
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group()
 def cli() -> None:
     """Decide how the robot dodges the ball (paper §2).
 
     \b
     Example:
-      avoid compare --trajectories 48020 --seed 0 --theta 0.3 --plot fig3.png
+      avoid compare --trajectories 48020 --seed 0 --theta-rad 0.3 --plot fig3.png
     """
 
 
@@ -39,7 +39,8 @@ def _half_sizes(values: tuple[float, ...]) -> tuple[float, ...]:
               help="Number of throws (the paper uses 48020).")
 @click.option("--seed", type=PositiveInt(0), default=0, show_default=True,
               help="Seed of the random generator.")
-@click.option("--theta", type=float, default=0.3, show_default=True,
+@click.option("--theta-rad", "theta", cls=RenamedOption, old="--theta", type=float, default=0.3,
+              show_default=True,
               help="θ of the 'optimal' method, radians in [0, π/2].")
 @click.option("--half-size", "-R", "half_sizes", type=NONNEGATIVE, multiple=True,
               help="R of the parallelepipedic method, metres; repeat for several "
@@ -65,7 +66,7 @@ def compare(trajectories: int, seed: int, theta: float, half_sizes: tuple[float,
 
     \b
     Example:
-      avoid compare --trajectories 48020 --seed 0 --theta 0.3 --plot fig3.png
+      avoid compare --trajectories 48020 --seed 0 --theta-rad 0.3 --plot fig3.png
       avoid compare --reading first-contact --json
     """
     if plot_path is not None:
@@ -95,7 +96,8 @@ def compare(trajectories: int, seed: int, theta: float, half_sizes: tuple[float,
               help="Ball position in the paper frame P (x right, y forward, z up), metres.")
 @click.option("--velocity", type=float, nargs=3, required=True, metavar="VX VY VZ",
               help="Ball velocity, m/s.")
-@click.option("--theta", type=float, default=0.3, show_default=True,
+@click.option("--theta-rad", "theta", cls=RenamedOption, old="--theta", type=float, default=0.3,
+              show_default=True,
               help="θ of the 'optimal' method, radians in [0, π/2].")
 @click.option("--half-size", "-R", "half_size", type=NONNEGATIVE, default=0.2,
               show_default=True, help="R of the parallelepipedic method, metres.")
@@ -105,7 +107,8 @@ def compare(trajectories: int, seed: int, theta: float, half_sizes: tuple[float,
               help="Measurements the Kalman filter has had.")
 @click.option("--fear-radius", type=POSITIVE, default=0.5, show_default=True,
               help="Fear factor r: radius of the sphere around the robot, metres.")
-@click.option("--reaction-time", type=POSITIVE, default=0.5, show_default=True,
+@click.option("--reaction-time-s", "reaction_time", cls=RenamedOption, old="--reaction-time",
+              type=POSITIVE, default=0.5, show_default=True,
               help="Reaction time t: look-ahead horizon, seconds.")
 @click.option("--g", "g", type=POSITIVE, default=G_STANDARD, show_default=True, help="Gravity, m/s^2.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output on stdout.")
@@ -116,7 +119,7 @@ def decide(position: tuple[float, float, float], velocity: tuple[float, float, f
 
     \b
     Example:
-      avoid decide --position 0 2 0.5 --velocity 0 -5 1.5 --theta 0.3
+      avoid decide --position 0 2 0.5 --velocity 0 -5 1.5 --theta-rad 0.3
     """
     theta = check_theta(theta)
     p, v = np.array(position), np.array(velocity)

@@ -6,16 +6,14 @@ from pathlib import Path
 
 import click
 
-import hitme
 from campaign.errors import CampaignError
 from campaign.graph import KINDS
-from hitme.cli import NONNEGATIVE, PositiveInt, dumps_json, echo_json, main_exit
+from hitme.cli import NONNEGATIVE, PositiveInt, dumps_json, echo_json, is_quiet, main_exit
 
 PROG = "campaign"
 
 
 @click.group()
-@click.version_option(hitme.__version__, prog_name=PROG)
 def cli() -> None:
     """Many experiments, every stage, one report — on Dask, from a laptop to a cluster."""
 
@@ -62,12 +60,12 @@ def _summary_lines(outcome, report) -> list[str]:
               help="Replicates of the pooled intervals (resampled by throw across experiments).")
 @click.option("--seed", type=PositiveInt(0), default=0, show_default=True,
               help="Seed of the pooled bootstrap.")
-@click.option("--confidence", type=NONNEGATIVE, default=0.95, show_default=True)
+@click.option("--confidence", type=NONNEGATIVE, default=0.95, show_default=True,
+              help="Confidence level of the pooled intervals, in (0, 1).")
 @click.option("--dry-run", is_flag=True, help="Only say which stages would run.")
-@click.option("-q", "--quiet", is_flag=True, help="No progress bar, no dashboard line.")
 @click.option("--json", "as_json", is_flag=True, help="Print the run's summary as JSON.")
 def run_cmd(manifest, outdir, serial, scheduler, cluster, jobs, workers, force, bootstrap,
-            seed, confidence, dry_run, quiet, as_json) -> int:
+            seed, confidence, dry_run, as_json) -> int:
     """Run every stage of every experiment of MANIFEST (campaign.toml) that is not cached.
 
     Each experiment's outputs go to OUTDIR/<name>/, exactly as the single commands write
@@ -87,6 +85,7 @@ def run_cmd(manifest, outdir, serial, scheduler, cluster, jobs, workers, force, 
 
     if not 0 < confidence < 1:
         raise click.BadParameter("must be in (0, 1)", param_hint="--confidence")
+    quiet = is_quiet()  # -q: no progress bar, no dashboard line
     where = Where(serial=serial, scheduler=scheduler, cluster=cluster, workers=workers,
                   jobs=jobs)
     where.check()

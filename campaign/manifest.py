@@ -24,6 +24,7 @@ from typing import Any
 import click
 
 from campaign.errors import ManifestError
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 
 EXPERIMENT_KEYS = frozenset({
     "name", "folder", "overhead_video", "grid", "overhead_camera", "webcam_camera",
@@ -36,7 +37,6 @@ FILE_KEYS = ("overhead_video", "grid", "overhead_camera", "webcam_camera", "webc
              "decisions")
 OPTION_TABLES = ("annotate", "review", "estimate", "report")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
-DEFAULT_BALL_DIAMETER_M = 0.17
 
 # Parameters each tool gets from the campaign itself (by click parameter name).
 MANAGED: dict[str, frozenset[str]] = {

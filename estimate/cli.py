@@ -13,8 +13,18 @@ import click
 from estimate.errors import SamplesError
 from estimate.flights import PlausibilityLimits
 from estimate.truth import BoundConfig, TruthConfig, estimate_truth
-from hitme.ballistics import G_STANDARD
-from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit, warn
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
+from hitme.cli import (
+    FINITE,
+    NONNEGATIVE,
+    POSITIVE,
+    PositiveInt,
+    RenamedOption,
+    echo_json,
+    main_exit,
+    progress,
+    warn,
+)
 from hitme.errors import SkippedRowWarning
 from hitme.fileio import check_writable, read_table
 from hitme.tables import TruthFormat, load_bounces, load_run_times, save_truth
@@ -22,7 +32,7 @@ from hitme.tables import TruthFormat, load_bounces, load_run_times, save_truth
 PROG = "estimate"
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group()
 def cli() -> None:
     """Ballistic ground truth (paper §3.1-3.2) from bounce events."""
 
@@ -35,14 +45,17 @@ def cli() -> None:
               help="Sample at the t_s timestamps of this CSV (a tracker's run.csv).")
 @click.option("--rate", type=POSITIVE, default=None,
               help="Sample at this fixed rate on the truth clock, Hz [default: 200].")
-@click.option("--time-offset", type=FINITE, default=0.0, show_default=True,
+@click.option("--time-offset-s", "time_offset", cls=RenamedOption, old="--time-offset", type=FINITE,
+              default=0.0, show_default=True,
               help="Truth time = run time + this offset, s (with --at).")
-@click.option("--time-offset-sigma", type=NONNEGATIVE, default=0.0, show_default=True,
+@click.option("--time-offset-sigma-s", "time_offset_sigma", cls=RenamedOption,
+              old="--time-offset-sigma", type=NONNEGATIVE, default=0.0, show_default=True,
               help="1-sigma of the offset, s; propagated into the sigmas.")
-@click.option("--ball-diameter", type=POSITIVE, default=None,
-              help="Model the ball centre at D/2 above the floor at each bounce, m.")
+@click.option("--ball-diameter", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M, show_default=True,
+              help="Ball diameter D, m: the ball's centre is D/2 above the floor at each bounce.")
 @click.option("--centre-height", type=NONNEGATIVE, default=None,
-              help="The centre's height at contact directly, m (instead of --ball-diameter).")
+              help="The centre's height at contact directly, m (instead of --ball-diameter; "
+                   "0 is the paper's model, the centre on the floor, warned).")
 @click.option("--drag", type=NONNEGATIVE, default=None,
               help="Quadratic drag coefficient k of -k|v|v, 1/m (about 0.02 for a 17 cm ball).")
 @click.option("--drag-sigma", type=NONNEGATIVE, default=0.0, show_default=True,
@@ -53,15 +66,16 @@ def cli() -> None:
 @click.option("--g", "g", type=POSITIVE, default=G_STANDARD, show_default=True, help="Gravity, m/s^2.")
 @click.option("--cell", type=POSITIVE, default=None,
               help="Eq. 12's Δx as the paper's reading resolution L/n, m (default: from sigmas).")
-@click.option("--dtau", type=POSITIVE, default=None,
+@click.option("--dtau-s", "dtau", cls=RenamedOption, old="--dtau", type=POSITIVE, default=None,
               help="Eq. 12's Δτ as the paper's timer error, e.g. 1/fps, s (default: from sigmas).")
 @click.option("--bound-k", type=POSITIVE, default=2.0, show_default=True,
-              help="Δx = k·σ_xy and Δτ = k·σ_τ when --cell / --dtau are not given.")
+              help="Δx = k·σ_xy and Δτ = k·σ_τ when --cell / --dtau-s are not given.")
 @click.option("--ceiling", type=POSITIVE, default=5.0, show_default=True,
               help="Highest plausible apex, m.")
 @click.option("--max-speed", type=POSITIVE, default=30.0, show_default=True,
               help="Highest plausible speed, m/s.")
-@click.option("--max-flight", type=POSITIVE, default=3.0, show_default=True,
+@click.option("--max-flight-s", "max_flight", cls=RenamedOption, old="--max-flight", type=POSITIVE,
+              default=3.0, show_default=True,
               help="Longest plausible flight, s.")
 @click.option("--max-growth", type=NONNEGATIVE, default=0.05, show_default=True,
               help="A flight may be this fraction longer than the previous one of its throw.")
@@ -73,7 +87,7 @@ def cli() -> None:
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of --check-mc.")
 @click.option("--format", "fmt", type=click.Choice([f.value for f in TruthFormat]), default="csv",
               show_default=True,
-              help="csv: truth.csv per DESIGN.md; tum: 'timestamp tx ty tz qx qy qz qw' for evo.")
+              help="csv: truth.csv (docs/formats.md); tum: 'timestamp tx ty tz qx qy qz qw' for evo.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, ball_diameter,
@@ -85,20 +99,25 @@ def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, bal
     \b
     Example:
       estimate truth bounces.csv --rate 200 -o truth.csv
-      estimate truth bounces.csv --at run.csv --time-offset 0.033 --ball-diameter 0.17 \\
+      estimate truth bounces.csv --at run.csv --time-offset-s 0.033 --ball-diameter 0.17 \\
           -o truth.csv --check-mc 2000 --json
     """
     if at_run is not None and rate is not None:
         raise click.UsageError("give --at or --rate, not both")
     if at_run is None and (time_offset != 0.0 or time_offset_sigma != 0.0):
         raise click.UsageError("--time-offset applies to --at timestamps only")
-    if ball_diameter is not None and centre_height is not None:
+    diameter_given = click.get_current_context().get_parameter_source("ball_diameter") \
+        is not click.core.ParameterSource.DEFAULT
+    if diameter_given and centre_height is not None:
         raise click.UsageError("give --ball-diameter or --centre-height, not both")
     if drag is not None and fit_drag_points is not None:
         raise click.UsageError("give --drag or --fit-drag, not both")
     if drag is None and drag_sigma > 0:
         raise click.UsageError("--drag-sigma needs --drag")
-    height = 0.5 * ball_diameter if ball_diameter is not None else (centre_height or 0.0)
+    height = 0.5 * ball_diameter if centre_height is None else centre_height
+    if height == 0:
+        warn(PROG, "--centre-height 0 puts the ball's centre on the floor at every bounce (the "
+             "paper's model): a tracker measures the centre, D/2 higher")
     try:
         config = TruthConfig(
             g=g, centre_height_m=height, drag_per_m=drag or 0.0, drag_sigma_per_m=drag_sigma,
@@ -122,7 +141,8 @@ def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, bal
         if issubclass(w.category, SkippedRowWarning):
             warn(PROG, str(w.message))
     if check_mc:
-        result = result.check_monte_carlo(check_mc, seed)
+        result = result.check_monte_carlo(
+            check_mc, seed, progress=lambda chunks: progress(chunks, desc="Monte Carlo"))
         mc = result.monte_carlo
         if mc.max_rel_sigma_diff > max(0.05, 6 * mc.expected_rel_noise):
             warn(PROG, f"Monte Carlo sigmas differ from the propagated ones by up to "

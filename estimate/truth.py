@@ -30,6 +30,7 @@ flight) gets no row: the truth is never invented.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -263,13 +264,16 @@ class TruthResult:
             "monte_carlo": self.monte_carlo.as_dict() if self.monte_carlo else None,
         }
 
-    def check_monte_carlo(self, draws: int = 2000, seed: int = 0) -> TruthResult:
+    def check_monte_carlo(self, draws: int = 2000, seed: int = 0,
+                          progress: Callable[[Iterable[int]], Iterable[int]] | None = None,
+                          ) -> TruthResult:
         """This result with :attr:`monte_carlo` filled in.
 
         Draws every bounce's ``(t, x, y)`` (each once per draw, so shared bounces stay
         shared), the clock offset and the drag coefficient from their covariances,
         re-evaluates the truth exactly (not linearised) at up to :data:`MC_MAX_SAMPLES` evenly
-        spaced samples, and compares σ and correlations with the propagated ones.
+        spaced samples, and compares σ and correlations with the propagated ones. ``progress``
+        wraps the loop over chunks of draws (a progress bar; one chunk without drag).
         """
         if draws < 10:
             raise ValueError(f"draws must be >= 10, got {draws}")
@@ -294,7 +298,8 @@ class TruthResult:
         chunk = max(1, 20000 // len(self.flights)) if cfg.has_drag else draws
         states = np.concatenate([
             _evaluate(params[i:i + chunk], z, t[i:i + chunk], flight_of, k[i:i + chunk],
-                      cfg.g, cfg.has_drag) for i in range(0, draws, chunk)])
+                      cfg.g, cfg.has_drag)
+            for i in (progress or iter)(range(0, draws, chunk))])
         sigma_lin = sub[list(SIGMA_NAMES)].to_numpy()
         picked = np.unique(np.linspace(0, len(rows) - 1, min(len(rows), 100)).round()
                            .astype(int))

@@ -25,7 +25,17 @@ from grid.design import (
 from grid.render_cli import render
 from grid.validate import Noise, plot_validation, validate_bound
 from hitme.ballistics import G_STANDARD
-from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, dumps_json, echo_json, main_exit, warn
+from hitme.cli import (
+    NONNEGATIVE,
+    POSITIVE,
+    PositiveInt,
+    RenamedOption,
+    dumps_json,
+    echo_json,
+    main_exit,
+    progress,
+    warn,
+)
 from hitme.fileio import atomic_path, check_figure_path
 
 
@@ -33,7 +43,7 @@ def _inputs(fps: float | None, timing_error: float | None, flight_time: float, g
             throw_speed: float) -> DesignInputs:
     if timing_error is None:
         if fps is None:
-            raise click.UsageError("give --fps or --timing-error")
+            raise click.UsageError("give --fps or --timing-error-s")
         timing_error = 1.0 / fps
     try:
         return DesignInputs(flight_time, timing_error, g, throw_speed)
@@ -46,9 +56,11 @@ def _timing_options(f):
                      help="Throw speed for the relative error, m/s (§3.3 uses 3).")(f)
     f = click.option("--g", "g", type=POSITIVE, default=G_STANDARD, show_default=True,
                      help="Gravity, m/s^2.")(f)
-    f = click.option("--timing-error", type=POSITIVE, default=None,
+    f = click.option("--timing-error-s", "timing_error", cls=RenamedOption, old="--timing-error",
+                     type=POSITIVE, default=None,
                      help="Bounce-timing error Δτ in seconds, replacing 1/fps (sub-frame timing).")(f)
-    f = click.option("--flight-time", type=POSITIVE, default=1.0, show_default=True,
+    f = click.option("--flight-time-s", "flight_time", cls=RenamedOption, old="--flight-time",
+                     type=POSITIVE, default=1.0, show_default=True,
                      help="Nominal flight time τ between bounces, s.")(f)
     f = click.option("--fps", type=POSITIVE, default=None,
                      help="Overhead camera frame rate; Δτ = 1/fps.")(f)
@@ -84,8 +96,7 @@ def _design_payload(d: GridDesign) -> dict:
     return payload
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(package_name="hitme")
+@click.group()
 def cli() -> None:
     """Design, evaluate, validate and render the floor grid of a ball-tracking experiment.
 
@@ -110,7 +121,8 @@ _RESOLUTION = re.compile(r"^\s*(\d+)\s*[xX×]\s*(\d+)\s*$")
 @click.option("--camera-height", type=POSITIVE, default=None, help="Overhead camera height, m.")
 @click.option("--localisation-px", type=POSITIVE, default=0.3, show_default=True,
               help="Worst-case sub-pixel localisation error of a bounce point, px.")
-@click.option("--camera-fov", type=POSITIVE, default=None,
+@click.option("--camera-fov-deg", "camera_fov", cls=RenamedOption, old="--camera-fov", type=POSITIVE,
+              default=None,
               help="Lens field of view across the image's short side, degrees "
                    "(default: a lens that frames the grid).")
 @click.option("--margin", type=NONNEGATIVE, default=0.05, show_default=True,
@@ -123,7 +135,7 @@ def design(fps, flight_time, timing_error, g, throw_speed, camera_resolution, ca
     \b
     Examples:
       grid design --fps 30
-      grid design --fps 30 --timing-error 0.005
+      grid design --fps 30 --timing-error-s 0.005
       grid design --fps 30 --camera-resolution 1920x1080 --camera-height 3.5
     """
     inputs = _inputs(fps, timing_error, flight_time, g, throw_speed)
@@ -192,12 +204,14 @@ def evaluate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
 @_timing_options
 @click.option("--position-error", type=NONNEGATIVE, default=None,
               help="Bounce-point error in m, replacing L/n.")
-@click.option("--throws", type=PositiveInt(1), default=1_000_000, show_default=True)
+@click.option("--throws", type=PositiveInt(1), default=1_000_000, show_default=True,
+              help="Simulated throws of the Monte Carlo.")
 @click.option("--noise", type=click.Choice([n.value for n in Noise]), default="uniform",
               show_default=True, help="uniform: within ±Δx, ±Δτ; gaussian: Δx, Δτ as 1σ.")
 @click.option("--flight-time-spread", type=NONNEGATIVE, default=0.1, show_default=True,
               help="Flight times uniform in τ(1 ± spread).")
-@click.option("--seed", type=PositiveInt(0), default=0, show_default=True)
+@click.option("--seed", type=PositiveInt(0), default=0, show_default=True,
+              help="Seed of the random generator.")
 @click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write a histogram of |Δv| against the bounds (PNG or PDF).")
 @click.option("--force", is_flag=True, help="Replace an existing --plot file.")
@@ -218,7 +232,8 @@ def validate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
     if plot is not None:
         check_figure_path(plot, force)
     result = validate_bound(size, cells, inputs, throws, Noise(noise), seed, position_error,
-                            flight_time_spread)
+                            flight_time_spread,
+                            progress=lambda chunks: progress(chunks, desc="throws"))
     if plot is not None:
         import matplotlib
 

@@ -19,6 +19,7 @@ uncertainties, the reading a metrologist would give them.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -87,8 +88,11 @@ def sample_velocity_errors(
     noise: Noise = Noise.UNIFORM,
     flight_time_spread: float = 0.1,
     chunk: int = 250_000,
+    progress: Callable[[Iterable[int]], Iterable[int]] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     r"""Sample throws and their exact eq.-10 velocity errors, vectorised in chunks.
+
+    ``progress`` wraps the loop over the chunks (a progress bar).
 
     Returns
     -------
@@ -107,7 +111,7 @@ def sample_velocity_errors(
     errors = np.empty(throws)
     own_bound = np.empty(throws)
     own_worst = np.empty(throws)
-    for start in range(0, throws, chunk):
+    for start in (progress or iter)(range(0, throws, chunk)):
         m = min(chunk, throws - start)
         x0 = rng.uniform(0.0, size_m, (m, 2))
         x1 = rng.uniform(0.0, size_m, (m, 2))
@@ -144,8 +148,9 @@ def validate_bound(
     seed: int = 0,
     position_error_m: float | None = None,
     flight_time_spread: float = 0.1,
+    progress: Callable[[Iterable[int]], Iterable[int]] | None = None,
 ) -> ValidationResult:
-    """Monte Carlo validation of the bound of a grid.
+    """Monte Carlo validation of the bound of a grid (``progress`` wraps its chunks).
 
     Examples
     --------
@@ -156,7 +161,8 @@ def validate_bound(
     terms = grid_terms(size_m, cells, inputs, position_error_m)
     rng = np.random.default_rng(seed)
     errors, own_bound, own_worst = sample_velocity_errors(
-        size_m, terms.position_error_m, inputs, throws, rng, noise, flight_time_spread
+        size_m, terms.position_error_m, inputs, throws, rng, noise, flight_time_spread,
+        progress=progress,
     )
     shortest = DesignInputs(
         flight_time_s=inputs.flight_time_s * (1.0 - flight_time_spread),

@@ -6,9 +6,17 @@ from pathlib import Path
 
 import click
 
-import hitme
-from hitme.ballistics import G_STANDARD
-from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit, warn
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
+from hitme.cli import (
+    FINITE,
+    NONNEGATIVE,
+    POSITIVE,
+    PositiveInt,
+    RenamedOption,
+    echo_json,
+    main_exit,
+    warn,
+)
 from reports.compare import OutputRequest, compare, config_from_options, render_outputs, write_outputs
 from reports.metrics import SPEC_BY_KEY, TABLE4_KEYS
 from reports.tables import fmt_cell
@@ -17,7 +25,6 @@ PROG = "report"
 
 
 @click.group()
-@click.version_option(hitme.__version__, prog_name="report")
 def cli() -> None:
     """Table 4-style accuracy reports for ball trackers."""
 
@@ -32,11 +39,13 @@ def cli() -> None:
 @click.option("--camera", "camera_file", type=click.Path(path_type=Path), default=None,
               help="The robot camera's file (OpenCV YAML with rvec, tvec: grid -> camera); "
                    "its pose replaces --camera-pose.")
-@click.option("--time-offset", type=FINITE, default=None, metavar="S",
+@click.option("--time-offset-s", "time_offset", cls=RenamedOption, old="--time-offset", type=FINITE,
+              default=None, metavar="S",
               help="Truth clock = tracker clock + S (the search centre with --estimate-offset).")
 @click.option("--estimate-offset", is_flag=True,
               help="Estimate each run's clock offset by least squares (reported with its SE).")
-@click.option("--offset-window", type=POSITIVE, default=0.5, show_default=True, metavar="S",
+@click.option("--offset-window-s", "offset_window", cls=RenamedOption, old="--offset-window",
+              type=POSITIVE, default=0.5, show_default=True, metavar="S",
               help="Half-width of the offset search window, seconds.")
 @click.option("--frame", type=click.Choice(["P", "G"]), default="P", show_default=True,
               help="Frame of the runs: P (robot camera, paper §1.1) or G (grid).")
@@ -47,7 +56,7 @@ def cli() -> None:
 @click.option("--strict", is_flag=True, help="NaN rows are an error, not a warned drop.")
 @click.option("--ball-diameter", type=POSITIVE, default=None, metavar="M",
               help="With --bounces: the ball centre is D/2 above the floor at each bounce "
-                   "(what a tracker measures). Default: the paper's model, centre on the floor.")
+                   f"(what a tracker measures) [default with --bounces: {DEFAULT_BALL_DIAMETER_M}].")
 @click.option("--g", "g", type=POSITIVE, default=G_STANDARD, show_default=True,
               help="Gravity of the truth's flights, m/s^2 (as given to `estimate truth --g`).")
 @click.option("-o", "--output", "pdf", required=True, type=click.Path(path_type=Path),
@@ -60,8 +69,10 @@ def cli() -> None:
               help="Also write page 1 as PNG.")
 @click.option("--bootstrap", type=PositiveInt(0), default=1000, show_default=True,
               help="Bootstrap replicates (resampled by throw; 0: no CIs).")
-@click.option("--seed", type=PositiveInt(0), default=0, show_default=True)
-@click.option("--confidence", type=NONNEGATIVE, default=0.95, show_default=True)
+@click.option("--seed", type=PositiveInt(0), default=0, show_default=True,
+              help="Seed of the bootstrap.")
+@click.option("--confidence", type=NONNEGATIVE, default=0.95, show_default=True,
+              help="Confidence level of the intervals, in (0, 1).")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, estimate_offset, offset_window,
                 frame, units, align, strict, ball_diameter, g, pdf, json_path, tables, preview,
@@ -84,7 +95,10 @@ def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, est
     )
     inputs = (*runs, *(p for p in (truth, bounces, camera_file) if p is not None))
     request.check(inputs)
-    cfg = config_from_options(click.get_current_context().params)
+    params = click.get_current_context().params
+    if bounces is not None and params["ball_diameter"] is None:
+        params["ball_diameter"] = DEFAULT_BALL_DIAMETER_M  # the centre D/2 up, not on the floor
+    cfg = config_from_options(params)
     result = compare(cfg)
     rendered = render_outputs(result, request)
     write_outputs(rendered, force)

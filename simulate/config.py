@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hitme.ballistics import G_STANDARD
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
 from simulate.errors import ConfigError
 
 PRESETS: tuple[str, ...] = ("small", "paper", "hd", "phone", "actioncam")
@@ -63,7 +63,7 @@ class BallConfig:
         hollow ball that starts rolling, ``1 / (1 + m r^2 / I)`` with ``I = 2/3 m r^2``).
     """
 
-    diameter_m: float = 0.17
+    diameter_m: float = DEFAULT_BALL_DIAMETER_M
     mass_kg: float = 0.3
     colour_bgr: tuple[int, int, int] = (0, 215, 245)
     drag_coefficient: float = 0.0

@@ -14,10 +14,11 @@ import click
 import cv2
 import numpy as np
 
-from hitme.cli import FINITE, POSITIVE, PositiveInt, echo_json, main_exit, warn
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
+from hitme.cli import FINITE, POSITIVE, PositiveInt, RenamedOption, echo_json, main_exit, warn
 from hitme.fileio import check_writable, write_csv_atomic, write_text_atomic
 from track.errors import CalibrationError, TrackError
-from track.pinhole import DEFAULT_BALL_DIAMETER_M, PositionModel
+from track.pinhole import PositionModel
 
 DEFAULT_HISTOGRAM = Path(str(resources.files("track") / "data" / "yellow_ball.npz"))
 """The colour model shipped with the package (trained on simulated footage; track/data/README.md)."""
@@ -68,16 +69,18 @@ def _write_camera(out: str | None, camera, force: bool) -> None:
 
 @calibrate.command("ball")
 @click.argument("images", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("--depth", "depth_m", type=POSITIVE, required=True,
+@click.option("--depth-m", "depth_m", cls=RenamedOption, old="--depth", type=POSITIVE, required=True,
               help="Distance of the ball's centre along the optical axis, metres.")
 @click.option("--histogram", type=click.Path(dir_okay=False), default=str(DEFAULT_HISTOGRAM),
-              show_default=True)
+              show_default=True,
+              help="The ball's colour model (.npz from `track train-histogram`; default: the "
+                   "yellow ball shipped with hitme).")
 @click.option("--ball-diameter", "ball_diameter_m", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M,
-              show_default=True)
+              show_default=True, help="Ball diameter D, m.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False),
               help="Write a distortion-free camera file with this focal length.")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
-@click.option("--json", "as_json", is_flag=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def calibrate_ball(images, depth_m, histogram, ball_diameter_m, output, force, as_json) -> None:
     """Focal length in pixels from the ball at a known depth (eq. 3, §1.2.1).
 
@@ -135,10 +138,12 @@ def _report_calibration(cal, output, as_json) -> None:
 @calibrate.command("chessboard")
 @click.argument("images", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--pattern", required=True, help="Inner corners COLSxROWS, e.g. 9x6.")
-@click.option("--square", "square_m", type=POSITIVE, required=True, help="Square side, metres.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True)
-@click.option("--force", is_flag=True)
-@click.option("--json", "as_json", is_flag=True)
+@click.option("--square-m", "square_m", cls=RenamedOption, old="--square", type=POSITIVE,
+              required=True, help="Square side, metres.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
+              help="Camera file to write (OpenCV YAML).")
+@click.option("--force", is_flag=True, help="Replace an existing output file.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json) -> None:
     """Full OpenCV model (intrinsics, distortion) from chessboard views.
 
@@ -159,9 +164,10 @@ def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json) 
 @click.argument("images", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--grid", "grid_path", type=click.Path(dir_okay=False), required=True,
               help="The floor grid's grid.json.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True)
-@click.option("--force", is_flag=True)
-@click.option("--json", "as_json", is_flag=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
+              help="Camera file to write (OpenCV YAML).")
+@click.option("--force", is_flag=True, help="Replace an existing output file.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def calibrate_grid_cmd(images, grid_path, output, force, as_json) -> None:
     """Full OpenCV model from views of the AprilTag floor grid.
 
@@ -186,10 +192,11 @@ def calibrate_grid_cmd(images, grid_path, output, force, as_json) -> None:
 @click.option("--principal", nargs=2, type=FINITE, required=True, metavar="CX CY",
               help="Principal point (the image centre), pixels.")
 @click.option("--ball-diameter", "ball_diameter_m", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M,
-              show_default=True)
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True)
-@click.option("--force", is_flag=True)
-@click.option("--json", "as_json", is_flag=True)
+              show_default=True, help="Ball diameter D, m.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
+              help="The fitted curves to write (JSON).")
+@click.option("--force", is_flag=True, help="Replace an existing output file.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def fit_focal(data, principal, ball_diameter_m, output, force, as_json) -> None:
     """Fit the range-dependent focal curves of §1.2.3 to your own measurements.
 
@@ -233,9 +240,10 @@ def fit_focal(data, principal, ball_diameter_m, output, force, as_json) -> None:
                    "per image. Without masks each image is taken to be all ball (a crop).")
 @click.option("--check-threshold", type=POSITIVE, default=None,
               help="Chi-square threshold of the circle check (default: from the training).")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True)
-@click.option("--force", is_flag=True)
-@click.option("--json", "as_json", is_flag=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
+              help="The colour model to write (.npz).")
+@click.option("--force", is_flag=True, help="Replace an existing output file.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def train_histogram_cmd(images, masks, check_threshold, output, force, as_json) -> None:
     """Train the ball's YCrCb back-projection and HSV check histograms (§1.3-1.4).
 
@@ -284,9 +292,11 @@ def _choice(enum_cls):
 @click.option("--camera", "camera_file", type=click.Path(dir_okay=False),
               help="OpenCV camera file (intrinsics; its pose, if any, gives gravity in P).")
 @click.option("--histogram", type=click.Path(dir_okay=False), default=str(DEFAULT_HISTOGRAM),
-              show_default=True)
+              show_default=True,
+              help="The ball's colour model (.npz from `track train-histogram`; default: the "
+                   "yellow ball shipped with hitme).")
 @click.option("--ball-diameter", "ball_diameter_m", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M,
-              show_default=True)
+              show_default=True, help="Ball diameter D, m.")
 @click.option("--position-model", type=_choice(PositionModel), default="pinhole",
               show_default=True, help="eqs. 2-3, the fitted curves of §1.2.3, or undistorted.")
 @click.option("--focal-px", type=POSITIVE, help="Focal length, pixels (else the camera's).")
@@ -299,7 +309,7 @@ def _choice(enum_cls):
               help="eq9 (default for paper) or the filter's velocity (default for gravity).")
 @click.option("--smooth", is_flag=True, help="Rauch-Tung-Striebel smoothing (offline).")
 @click.option("--threshold", type=click.IntRange(0, 255), default=60, show_default=True,
-              help="Back-projection threshold.")
+              help="Back-projection threshold, 0-255 (8-bit likelihood).")
 @click.option("--check-threshold", type=POSITIVE, help="Chi-square limit (default: the file's).")
 @click.option("--no-check", is_flag=True, help="Skip the chi-square circle check (§1.4).")
 @click.option("--alpha", type=POSITIVE, default=1e-4, show_default=True, help="Q, x and y, m^2.")
@@ -308,9 +318,11 @@ def _choice(enum_cls):
 @click.option("--delta", type=POSITIVE, default=4e-3, show_default=True, help="R, y (depth), m^2.")
 @click.option("--accel-psd", type=POSITIVE, default=0.5, show_default=True,
               help="Gravity model: unmodelled acceleration, m^2/s^3.")
-@click.option("--sigma-r", "sigma_r_px", type=POSITIVE, default=3.0, show_default=True,
+@click.option("--sigma-r-px", "sigma_r_px", cls=RenamedOption, old="--sigma-r", type=POSITIVE,
+              default=3.0, show_default=True,
               help="Gravity model: Hough radius noise, px (range-dependent R).")
-@click.option("--sigma-centre", "sigma_centre_px", type=POSITIVE, default=3.0,
+@click.option("--sigma-centre-px", "sigma_centre_px", cls=RenamedOption, old="--sigma-centre",
+              type=POSITIVE, default=3.0,
               show_default=True, help="Gravity model: Hough centre noise, px.")
 @click.option("--no-floor", is_flag=True,
               help="Gravity model: do not model floor bounces even if the camera has a pose.")
@@ -319,16 +331,18 @@ def _choice(enum_cls):
 @click.option("--accumulator", type=POSITIVE, default=None,
               help="Hough param2 (default 14 for gradient, 0.8 for gradient-alt).")
 @click.option("--gate", type=POSITIVE, help="NIS gate to restart a segment (gravity: 16.27).")
-@click.option("--max-gap", "max_gap_s", type=POSITIVE, default=0.25, show_default=True,
+@click.option("--max-gap-s", "max_gap_s", cls=RenamedOption, old="--max-gap", type=POSITIVE,
+              default=0.25, show_default=True,
               help="Restart after the ball is lost this long, seconds.")
-@click.option("--start", type=PositiveInt(0), default=0, help="First frame.")
-@click.option("--stop", type=PositiveInt(1), default=None, help="Frame to stop before.")
+@click.option("--start", type=PositiveInt(0), default=0, help="First frame (a frame index).")
+@click.option("--stop", type=PositiveInt(1), default=None,
+              help="Frame to stop before (a frame index).")
 @click.option("--step", type=PositiveInt(1), default=1, help="Search every n-th frame.")
 @click.option("--detections", "detections_out", type=click.Path(dir_okay=False),
               help="Also write the per-frame circles and unfiltered positions (CSV).")
 @click.option("--allow-empty", is_flag=True, help="Write an empty run.csv if no ball is seen.")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
-@click.option("--json", "as_json", is_flag=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_model, focal_px,
             focal_curves, filter_kind, velocity, smooth, threshold, check_threshold, no_check,
             alpha, beta, gamma, delta, accel_psd, sigma_r_px, sigma_centre_px, no_floor, hough,

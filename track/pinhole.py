@@ -44,10 +44,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 from hitme.camera import CameraModel, cv_to_paper, pixel_offsets_paper
 
-DEFAULT_BALL_DIAMETER_M = 0.17
-"""The experiment's ball (§1.3, §4.1); §1.1 says 6.7 cm (DESIGN.md erratum 4): a parameter."""
+# The experiment's ball (§1.3, §4.1); §1.1 says 6.7 cm (docs/paper-errata.md, erratum 4): a
+# parameter, whose one default lives in hitme.ballistics.
 
 
 class PositionModel(enum.Enum):
