@@ -14,7 +14,7 @@ import numpy as np
 
 from annotate.review_decisions import DEFAULT_CLICK_SIGMA_M
 from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
-from hitme.cli import POSITIVE, RenamedOption, echo_json, main_exit, warn
+from hitme.cli import POSITIVE, RenamedOption, echo_json, main_exit, progress_wrapper, warn
 from hitme.fileio import check_writable, write_csv_atomic
 
 
@@ -108,7 +108,7 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
                          ball_diameter_m=ball_diameter, keyframe_every_s=keyframe_every,
                          max_drift_px=max_drift, exposure_s=exposure, fit_drag=not no_drag,
                          audio=audio, ball_cbcr=cbcr, readout_s=readout)
-    result = annotate_bounces(cfg)
+    result = annotate_bounces(cfg, progress=progress_wrapper("frames", "frame"))
     table = result.columns
     if merge:
         from annotate.review import merge_automatic, rejections_path

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import enum
 import os
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -270,7 +271,7 @@ def _first_keyframe(fp: _FramePass, pool: ThreadPoolExecutor, t_s: float, y: NDA
         fp.audio_job = pool.submit(audio.read_audio, inp.video)
 
 
-def _decode_pass(inp: _Inputs) -> _FramePass:
+def _decode_pass(inp: _Inputs, progress: Callable | None = None) -> _FramePass:
     """Decode every frame once: the ball detector on each, the keyframes to the worker."""
     cfg = inp.cfg
     detector = ballmod.BallDetector(ballmod.BallConfig(ball_cbcr=cfg.ball_cbcr))
@@ -283,7 +284,8 @@ def _decode_pass(inp: _Inputs) -> _FramePass:
     prev_thumb = None
     next_key = -np.inf
     try:
-        for frame in read_frames(inp.video):
+        frames = read_frames(inp.video)
+        for frame in progress(frames, inp.info.frame_count_hint) if progress else frames:
             fp.times.append(frame.t_s)
             thumb = frame.y[::16, ::16]
             fp.same.append(prev_thumb is not None and bool(np.array_equal(thumb, prev_thumb)))
@@ -392,14 +394,15 @@ def _summary(inp: _Inputs, fp: _FramePass, *, timing, rect: Rectification, drift
     }
 
 
-def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
+def annotate_bounces(cfg: AnnotateConfig, progress: Callable | None = None) -> AnnotateResult:
     """Run the whole annotation; raise an :class:`annotate.errors.AnnotateError` on bad input.
 
-    Nothing is written here: the caller writes the returned table.
+    Nothing is written here: the caller writes the returned table. ``progress(frames, total)``
+    wraps the decoding pass (a progress bar).
     """
     inp = _Inputs.read(cfg)
     video = inp.video
-    fp = _decode_pass(inp)
+    fp = _decode_pass(inp, progress)
     warnings: list[str] = []
     timing = _timing(fp, video, warnings)
     matched, rect, drift = _camera(fp, video, warnings)

@@ -143,38 +143,28 @@ def detail(prog: str, message: str) -> None:
 
 
 def progress(items: Iterable[T], total: int | None = None, desc: str = "") -> Iterator[T]:
-    """Wrap an iterable in a progress bar shown only when stderr is a terminal and not ``-q``."""
+    """Wrap an iterable in a progress bar shown only when stderr is a terminal and not ``-q``.
+
+    Whether to show it is decided at the call (in the command's thread), not at the first item.
+    """
+    return progress_wrapper(desc)(items, total)
+
+
+def progress_wrapper(desc: str = "", unit: str = "it"):
+    """A ``wrap(items, total=None)`` that shows a progress bar as ``progress`` does.
+
+    Decided now, in the command's thread: give it to library code that iterates in another
+    thread (where the command's ``-q`` cannot be seen).
+    """
     from tqdm import tqdm
 
     off = not sys.stderr.isatty() or verbosity() < 0
-    yield from tqdm(items, total=total, desc=desc, disable=off, leave=False)
 
+    def wrap(items: Iterable[T], total: int | None = None) -> Iterator[T]:
+        return iter(tqdm(items, total=total or None, desc=desc, unit=unit, disable=off,
+                         leave=False))
 
-class Progress:
-    """A progress bar advanced by hand (for loops inside the library, e.g. over frames).
-
-    Shown only when stderr is a terminal and not ``-q``; a no-op otherwise. Use as a context
-    manager and pass :meth:`step` (or the object itself: it is callable) as the library's
-    per-item callback.
-    """
-
-    def __init__(self, total: int | None = None, desc: str = "", unit: str = "it") -> None:
-        from tqdm import tqdm
-
-        off = not sys.stderr.isatty() or verbosity() < 0
-        self._bar = tqdm(total=total, desc=desc, unit=unit, disable=off, leave=False)
-
-    def step(self, n: int = 1) -> None:
-        """Advance the bar by ``n`` items."""
-        self._bar.update(n)
-
-    __call__ = step
-
-    def __enter__(self) -> Progress:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._bar.close()
+    return wrap
 
 
 # --------------------------------------------------------------------------- conventions

@@ -15,7 +15,16 @@ import cv2
 import numpy as np
 
 from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
-from hitme.cli import FINITE, POSITIVE, PositiveInt, RenamedOption, echo_json, main_exit, warn
+from hitme.cli import (
+    FINITE,
+    POSITIVE,
+    PositiveInt,
+    RenamedOption,
+    echo_json,
+    main_exit,
+    progress_wrapper,
+    warn,
+)
 from hitme.fileio import check_writable, write_csv_atomic, write_text_atomic
 from track.errors import CalibrationError, TrackError
 from track.pinhole import PositionModel
@@ -399,7 +408,8 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
         sigma_r_px=sigma_r_px, sigma_centre_px=sigma_centre_px, use_floor=not no_floor,
         gate_nis=gate, max_gap_s=max_gap_s, start=start, stop=stop, step=step,
     )
-    result = track_video(video, hist, config, camera, allow_empty=allow_empty)
+    result = track_video(video, hist, config, camera, allow_empty=allow_empty,
+                         progress=progress_wrapper("frames", "frame"))
     write_csv_atomic(output, result.run)
     if detections_out:
         write_csv_atomic(detections_out, result.detections)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import enum
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -168,16 +169,17 @@ class TrackResult:
 
 def detect_video(
     path: str | os.PathLike, hist: BallHistogram, detector: DetectorConfig | None = None,
-    *, start: int = 0, stop: int | None = None, step: int = 1,
+    *, start: int = 0, stop: int | None = None, step: int = 1, progress: Callable | None = None,
 ) -> tuple[pd.DataFrame, int, tuple[int, int]]:
     """Find ball candidates in each frame: ``(detections, frames_searched, (width, height))``.
 
     ``detections`` has one row per circle that passed the colour check, ``rank`` 0 for the
-    nearest in colour.
+    nearest in colour. ``progress(frames, total)`` wraps the frames (a progress bar).
     """
     detector = DetectorConfig() if detector is None else detector
     rows, searched, size = [], 0, (0, 0)
-    for frame in read_frames(path, start=start, stop=stop, step=step):
+    frames = read_frames(path, start=start, stop=stop, step=step)
+    for frame in progress(frames, None) if progress else frames:
         searched += 1
         size = (frame.image_bgr.shape[1], frame.image_bgr.shape[0])
         for rank, c in enumerate(detect_balls(frame.image_bgr, hist, detector)):
@@ -311,6 +313,7 @@ def _summary_settings(config: TrackerConfig, model: PaperModel | GravityModel,
 def track_video(
     path: str | os.PathLike, hist: BallHistogram, config: TrackerConfig = TrackerConfig(),
     camera: CameraModel | None = None, *, allow_empty: bool = False,
+    progress: Callable | None = None,
 ) -> TrackResult:
     """Run the whole tracker on a video: detect, locate, filter (the module's three steps).
 
@@ -323,7 +326,8 @@ def track_video(
     """
     t0 = time.perf_counter()
     detections, searched, size = detect_video(
-        path, hist, config.detector, start=config.start, stop=config.stop, step=config.step
+        path, hist, config.detector, start=config.start, stop=config.stop, step=config.step,
+        progress=progress,
     )
     t_detect = time.perf_counter() - t0
     if len(detections) == 0 and not allow_empty:
