@@ -45,7 +45,7 @@ def match_corners(
     ids : ndarray, shape (N,)
         Detected tag ids.
     corners_px : ndarray, shape (N, 4, 2)
-        Their corners, DESIGN.md order (TL, TR, BR, BL), OpenCV pixel convention.
+        Their corners, grid.json order (docs/formats.md) (TL, TR, BR, BL), OpenCV pixel convention.
     grid_ids : ndarray, shape (T,)
     grid_corners_m : ndarray, shape (T, 4, 2)
         From ``GridSpec.tag_corners_m()``.

@@ -14,7 +14,7 @@ class FitConfig:
     Attributes
     ----------
     ball_diameter_m : float
-        Ball diameter D (DESIGN.md erratum 4: a parameter, default 0.17 m); the centre is
+        Ball diameter D (docs/paper-errata.md, erratum 4: a parameter, default 0.17 m); the centre is
         D/2 above the floor at contact.
     g : float
         Gravity, m/s^2.

@@ -157,7 +157,7 @@ class AnnotateResult:
 
     @property
     def bounces(self) -> pd.DataFrame:
-        """The bounces table (DESIGN.md's ``bounces.csv`` columns first)."""
+        """The bounces table (``bounces.csv``'s (docs/formats.md) columns first)."""
         import pandas as pd
 
         return pd.DataFrame(self.columns)

@@ -416,7 +416,7 @@ def rectify_tags(tags: TagDetections, spec: GridSpec, camera_in: CameraModel | N
     Parameters
     ----------
     tags : hitme.tags.TagDetections
-        The frame's tags (DESIGN.md corner order).
+        The frame's tags (grid.json corner order, docs/formats.md).
     spec : GridSpec
         The grid the tags belong to (their floor corners).
     camera_in : CameraModel, optional

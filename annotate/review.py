@@ -17,7 +17,7 @@ moves or adds bounces (:mod:`annotate.review_decisions`). Three ways (:class:`Re
 Nothing is written here: :func:`run_review` returns a :class:`ReviewResult` and
 ``annotate/cli.py`` writes what it holds (the reviewed table, the rejections, the sheet).
 
-A rejection must survive re-running the automatic pass (DESIGN.md: manual edits survive), but a
+A rejection must survive re-running the automatic pass (docs/formats.md: manual edits survive), but a
 rejected bounce cannot stay in ``bounces.csv`` (every reader of the file would take it for a
 bounce). So the rejected bounces are kept beside the table, in ``<name>.rejected.csv``
 (:func:`rejections_path`), and ``annotate bounces --merge`` drops a new automatic bounce within

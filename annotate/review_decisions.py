@@ -4,7 +4,7 @@ A decision is one small record (:class:`Decision`); the review window
 (:mod:`annotate.review_window`) and a decisions CSV written by hand after reading the review
 sheet (:mod:`annotate.review_sheet`) produce the same records, and :func:`apply_decisions` is
 the one place that turns them into a new table. What a decision does
-(:class:`DecisionAction`, DESIGN.md, "bounces.csv"):
+(:class:`DecisionAction`, docs/formats.md, "bounces.csv"):
 
 - ``reject``: the row is removed;
 - ``move``: the given ``t_s`` / ``x_m`` / ``y_m`` replace the automatic ones, the row becomes

@@ -17,7 +17,7 @@ Conventions (``docs/estimate.md`` has the full list):
   no flight (the paper's flights are bounce to bounce); with ``use_release`` it does, at the
   height given in its ``z_m`` column.
 - Optional correlation columns ``corr_tx``, ``corr_ty``, ``corr_xy`` fill the off-diagonal of
-  each bounce's 3x3 covariance (default 0: DESIGN.md's bounces.csv has sigmas only).
+  each bounce's 3x3 covariance (default 0: bounces.csv (docs/formats.md) has sigmas only).
 
 Examples
 --------

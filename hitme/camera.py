@@ -1,4 +1,4 @@
-r"""Camera files and every conversion between frames (DESIGN.md, "Frames and units").
+r"""Camera files and every conversion between frames (docs/formats.md, "Conventions").
 
 Frames
 ------
@@ -430,7 +430,7 @@ def row_time_s(pts_s: ArrayLike, row_px: ArrayLike, readout_s: float,
                height: int) -> NDArray[np.float64]:
     r"""The instant row ``row_px`` of a frame was exposed (the centre of its exposure).
 
-    The convention (DESIGN.md, docs/formats.md): a frame's PTS is the centre of row 0's
+    The convention (docs/formats.md): a frame's PTS is the centre of row 0's
     exposure and row v (OpenCV's pixel-centre rows, 0 at the top; fractional rows allowed) is
     exposed :math:`t_v = \mathrm{PTS} + \mathrm{readout}\cdot v / H` — the readout is H line
     times, so the last row comes ``readout (H - 1) / H`` after row 0.
@@ -473,7 +473,7 @@ def _sphere_normalised(X: NDArray[np.float64], radius_m: float, f: float):
 
 
 def load_camera(path: str | os.PathLike) -> CameraModel:
-    """Read a camera file (OpenCV FileStorage YAML, DESIGN.md).
+    """Read a camera file (OpenCV FileStorage YAML, docs/formats.md).
 
     Raises
     ------

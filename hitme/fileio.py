@@ -1,8 +1,8 @@
 """File I/O at the edges: atomic writes, no silent overwrite, validated table reads.
 
 Annotations are hours of a person's work, so every write goes to a temporary file in the
-destination folder and is renamed into place only when complete (DESIGN.md, "Bad input and
-user data"); an existing file is replaced only when the caller says so.
+destination folder and is renamed into place only when complete (README,
+"The tools"); an existing file is replaced only when the caller says so.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The floor grid and its tags: the ``grid.json`` contract (DESIGN.md, "File contracts").
+"""The floor grid and its tags: the ``grid.json`` contract (docs/formats.md).
 
 ``grid.json`` is ``{"family": "tag36h11", "size_m": L, "cells": n, "tags": [{"id": int,
 "corners_m": [[x, y], [x, y], [x, y], [x, y]]}, ...]}``. ``corners_m`` are the floor coordinates
@@ -173,7 +173,7 @@ class GridSpec:
         -------
         ids : ndarray, shape (T,)
         corners : ndarray, shape (T, 4, 2)
-            Floor coordinates in the order TL, TR, BR, BL (DESIGN.md).
+            Floor coordinates in the order TL, TR, BR, BL (docs/formats.md).
 
         Examples
         --------

@@ -1,4 +1,4 @@
-"""The column contracts of the pipeline's files (DESIGN.md, "File contracts").
+"""The column contracts of the pipeline's files (docs/formats.md).
 
 Other tools read these files: columns may be added, never renamed or removed. Inside the
 project they are read, validated and written by :mod:`hitme.tables` only.

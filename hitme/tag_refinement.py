@@ -1,6 +1,6 @@
 """Sub-pixel tag corners from straight-line fits to the four outer edges of the black border.
 
-:func:`refine_corners` replaces a detector's corners (:mod:`hitme.tags`, DESIGN.md order TL,
+:func:`refine_corners` replaces a detector's corners (:mod:`hitme.tags`, grid.json order (docs/formats.md) TL,
 TR, BR, BL, OpenCV's pixel convention) by the intersections of edge lines:
 
 1. along the middle 76 % of each side, the grey level is sampled (bilinear) across the edge
@@ -185,7 +185,7 @@ def refine_corners(
     ----------
     gray : ndarray of uint8 or float32, shape (H, W)
     corners_px : array_like, shape (4, 2) or (N, 4, 2)
-        A detector's corners, DESIGN.md order (TL, TR, BR, BL: clockwise on screen); several
+        A detector's corners, grid.json order (docs/formats.md) (TL, TR, BR, BL: clockwise on screen); several
         tags of one image are refined together (one image sampling for all their sides).
     family : str
     iterations : int

@@ -1,6 +1,6 @@
 """AprilTag images and detection: the project's one tag module.
 
-Corner order and pixel convention (DESIGN.md)
+Corner order and pixel convention (docs/formats.md)
 ---------------------------------------------
 Every function here returns tag corners in the order top-left, top-right, bottom-right,
 bottom-left of the tag as it appears upright in the official AprilTag image set, in OpenCV's
@@ -76,7 +76,7 @@ _ARUCO_DICTIONARIES = {
 }
 
 # Measured lazily, once per process: quarter turns (np.rot90) from OpenCV's drawing to the
-# official image, and the aruco detector's corner order in DESIGN.md indices, per family.
+# official image, and the aruco detector's corner order in grid.json indices (docs/formats.md), per family.
 _QUARTER_TURNS: dict[str, int] = {}
 _ARUCO_ORDER: dict[str, NDArray[np.int64]] = {}
 
@@ -94,7 +94,7 @@ class TagDetections:
     ----------
     ids : ndarray, shape (N,)
     corners_px : ndarray, shape (N, 4, 2)
-        Corners TL, TR, BR, BL of the black border (DESIGN.md order), OpenCV pixel convention.
+        Corners TL, TR, BR, BL of the black border (the grid.json order), OpenCV pixel convention.
     decision_margin : ndarray, shape (N,)
         AprilTag's decision margin; NaN for the aruco back end, which has none.
     hamming : ndarray, shape (N,)
@@ -124,7 +124,7 @@ class TagDetections:
 
 def apriltag_to_design(corners_c: ArrayLike) -> NDArray[np.float64]:
     """Map AprilTag C-library corners (p0 bottom-left, counter-clockwise on screen, +0.5 px) to
-    DESIGN.md order (TL, TR, BR, BL) in OpenCV's pixel convention.
+    grid.json order (docs/formats.md) (TL, TR, BR, BL) in OpenCV's pixel convention.
 
     Parameters
     ----------
@@ -251,7 +251,7 @@ def tag_image(
 
 
 def aruco_corner_order(family: str) -> NDArray[np.int64]:
-    """Indices ``order`` such that ``aruco_corners[order]`` is in DESIGN.md order.
+    """Indices ``order`` such that ``aruco_corners[order]`` is in the grid.json order (docs/formats.md).
 
     Measured on first use in this process by detecting :func:`tag_image` (official
     orientation, so its corners are known exactly) with cv2.aruco.
@@ -267,7 +267,7 @@ def aruco_corner_order(family: str) -> NDArray[np.int64]:
         if len(raw) != 1:
             raise RuntimeError(f"cv2.aruco does not find its own {family} tag 0")
         corners = raw[0][1]
-        # order[d] = the aruco corner nearest DESIGN.md corner d
+        # order[d] = the aruco corner nearest grid.json corner d
         dist = np.linalg.norm(truth[:, None, :] - corners[None, :, :], axis=2)
         order = dist.argmin(axis=1)
         if sorted(order.tolist()) != [0, 1, 2, 3] or dist.min(axis=1).max() > 2.0:
@@ -371,7 +371,7 @@ def _apriltag_detections(
     refine_edges: bool,
     decode_sharpening: float,
 ) -> TagDetections:
-    """Every pupil-apriltags detection, corners mapped to DESIGN.md order (unfiltered)."""
+    """Every pupil-apriltags detection, corners in the grid.json order (unfiltered)."""
     raw = _detect_apriltag_raw(
         img, family, quad_decimate, quad_sigma, refine_edges, decode_sharpening
     )
@@ -386,7 +386,7 @@ def _apriltag_detections(
 
 
 def _aruco_detections(img: NDArray[np.uint8], family: str) -> TagDetections:
-    """Every cv2.aruco detection, corners in DESIGN.md order; no decision margin (NaN)."""
+    """Every cv2.aruco detection, corners in the grid.json order; no decision margin (NaN)."""
     raw = _detect_aruco_raw(img, family)
     if not raw:
         return TagDetections.empty()
@@ -467,7 +467,7 @@ def detect_tags(
     Returns
     -------
     TagDetections
-        Sorted by id, corners in DESIGN.md order and OpenCV's pixel convention.
+        Sorted by id, corners in the grid.json order (docs/formats.md) and OpenCV's pixel convention.
 
     Examples
     --------

@@ -1,4 +1,4 @@
-"""Reading video with its real timestamps (DESIGN.md, "Video I/O").
+"""Reading video with its real timestamps (docs/formats.md, "Conventions": clocks).
 
 Every stage that reads footage goes through :func:`decoded_frames`: PyAV decodes each frame once
 and its time is its presentation timestamp ``pts * time_base`` on the video's own clock, never

@@ -46,7 +46,7 @@ class BallConfig:
     Attributes
     ----------
     diameter_m : float
-        D; the paper's experiment ball is 0.17 m (DESIGN.md, erratum 4).
+        D; the paper's experiment ball is 0.17 m (docs/paper-errata.md, erratum 4).
     mass_kg : float
         Only used by air drag.
     colour_bgr : tuple of 3 int

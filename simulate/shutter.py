@@ -1,7 +1,7 @@
 r"""When each row of a frame sees the scene, and how much light it gets: rolling shutter,
 mains flicker, auto-exposure steps.
 
-Row times (the convention of DESIGN.md and ``docs/formats.md``, :func:`hitme.camera.row_time_s`).
+Row times (the convention of ``docs/formats.md``, :func:`hitme.camera.row_time_s`).
 A frame's timestamp is the centre of row 0's exposure; row v (pixel-centre rows, 0 at the
 top) is exposed over
 

@@ -186,7 +186,7 @@ def test_rate_sampling_covers_each_flight_on_a_fixed_clock():
 
 
 def test_paper_bound_on_the_paper_grid_matches_table_4_scale():
-    # L = 4 m, n = 40 (Δx = 0.1 m), 30 fps: DESIGN.md erratum 2 gives 0.55 m/s for a 1 s
+    # L = 4 m, n = 40 (Δx = 0.1 m), 30 fps: docs/paper-errata.md, erratum 2 gives 0.55 m/s for a 1 s
     # flight across the diagonal; hand computation of eq. 12's three terms.
     f = Flight(1, 1, 2, 0.0, 1.0, np.zeros(3), np.array([4.0, 4.0, 0.0]), np.zeros((6, 6)),
                (0, 1))

@@ -104,7 +104,7 @@ def test_tag_image_rejects_unknown_ids_and_families():
 
 @pytest.mark.parametrize("blur", [0.0, 1.2])
 def test_apriltag_half_pixel_offset_is_corrected(blur):
-    """Regression pin (DESIGN.md, apriltag issue #121): the C library's +0.5 px is removed."""
+    """Regression pin (docs/grid-render.md, apriltag issue #121): the C library's +0.5 px is removed."""
     canvas, truth = _canvas("tag36h11", 5, blur=blur)
     # edges on pixel edges: the C library's unrefined corners are exact once shifted
     found = tags.detect_tags(canvas, refine_edges=False, corner_refine="none")
@@ -208,7 +208,7 @@ def _reference(txt):
 
 def test_realdata_matches_the_apriltag_c_library_reference(realdata):
     """With the reference's settings (quad_decimate 1, refine_edges off, up to 2 corrected
-    bits) the module finds >= 95 % of the C library's detections to 0.2 px in DESIGN.md order,
+    bits) the module finds >= 95 % of the C library's detections to 0.2 px in the grid.json order,
     and nothing else."""
     images = sorted((realdata / "apriltag").glob("apriltag3_nasa_*.jpg"))
     assert len(images) == 3

@@ -125,7 +125,7 @@ def calibrate_chessboard(
 def calibrate_tag_grid(images_gray: Sequence[ArrayLike], grid_path) -> Calibration:
     """Intrinsics and distortion from views of the AprilTag floor grid (``grid.json``).
 
-    Each view's tag corners (DESIGN.md order) are matched by id to their floor coordinates.
+    Each view's tag corners (grid.json order (docs/formats.md)) are matched by id to their floor coordinates.
     """
     from hitme.gridfile import load_grid
     from hitme.tags import detect_tags

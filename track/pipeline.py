@@ -61,7 +61,7 @@ class TrackerConfig:
     Attributes
     ----------
     ball_diameter_m : float
-        The ball's diameter (DESIGN.md erratum 4), metres.
+        The ball's diameter (docs/paper-errata.md, erratum 4), metres.
     position_model : PositionModel
     focal_px, principal_px : (float, float) or None
         Override or replace the camera file's ``f_x, f_y`` and ``c_x, c_y``; the principal

@@ -1,4 +1,4 @@
-"""Reading frames with their real timestamps (DESIGN.md, "Video I/O").
+"""Reading frames with their real timestamps (docs/formats.md, "Conventions": clocks).
 
 Frames come from PyAV as :class:`hitme.video.Frame` in OpenCV-ordered **BGR** (``frame.image_bgr``,
 ``uint8``, shape ``(H, W, 3)``); the timestamp of each frame is its presentation time

@@ -12,7 +12,7 @@ closest to the robot, :math:`\vec r_{opt} = \vec p(t_{opt})` and :math:`\vec v_{
 
 At an interior closest point :math:`\vec r_{opt} \perp \vec v_{opt}`, so :math:`\|\vec d\| = 1`
 and :math:`\vec d\cdot\hat v_{opt} = \sin\theta` — not the :math:`\cos\theta` printed in
-Table 1 (erratum 5 of DESIGN.md).
+Table 1 (erratum 5 of docs/paper-errata.md).
 
 **Exact closest point.** :math:`\tfrac12\,\mathrm d\|\vec p\|^2/\mathrm dt = \vec p\cdot\vec v`
 is the cubic

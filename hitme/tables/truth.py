@@ -1,6 +1,6 @@
 """``truth.csv``: read and validate once, write (as CSV or as TUM text for evo).
 
-A truth file holds samples of ballistic flights in frame G (DESIGN.md, "File contracts").
+A truth file holds samples of ballistic flights in frame G (docs/formats.md).
 Reading it checks the columns, NaN and infinite values, orders the samples on the truth clock
 and tells its flights apart:
 
@@ -50,7 +50,7 @@ class TruthFormat(enum.Enum):
     """How :func:`save_truth` writes a truth table."""
 
     CSV = "csv"
-    """``truth.csv`` per DESIGN.md, every column."""
+    """``truth.csv`` per docs/formats.md, every column."""
     TUM = "tum"
     """``timestamp tx ty tz qx qy qz qw`` text (positions only), for evo."""
 
