@@ -14,7 +14,15 @@ import numpy as np
 
 from annotate.review_decisions import DEFAULT_CLICK_SIGMA_M
 from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
-from hitme.cli import POSITIVE, RenamedOption, echo_json, main_exit, progress_wrapper, warn
+from hitme.cli import (
+    POSITIVE,
+    RenamedOption,
+    echo_json,
+    main_exit,
+    progress_wrapper,
+    to_stdout,
+    warn,
+)
 from hitme.fileio import check_writable, write_csv_atomic
 
 
@@ -42,7 +50,7 @@ def cli() -> None:
 @click.option("--ball-diameter", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M, show_default=True,
               help="Ball diameter D, m (paper §4.1).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="bounces.csv to write.")
+              help="bounces.csv to write ('-': stdout).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option("--debug", "debug_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Write overlay PNGs and the per-frame detections here.")
@@ -97,7 +105,10 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
 
     if force and merge:
         raise click.UsageError("--force and --merge exclude each other")
-    check_writable(output, force=force or merge)
+    piped = to_stdout(output, as_json)
+    if piped and merge:
+        raise click.UsageError("--merge needs -o to name the file to merge into, not -")
+    check_writable(output, force=force or merge, stdout_ok=True)
     if save_camera is not None:
         check_writable(save_camera, force=force)
         if Path(save_camera).resolve() == Path(output).resolve():
@@ -128,6 +139,8 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
         write_debug(debug_dir, result)
     for w in result.warnings:
         warn("annotate", w)
+    if piped:
+        return  # standard output holds the table
     if as_json:
         echo_json(result.summary)
         return

@@ -23,6 +23,7 @@ from hitme.cli import (
     echo_json,
     main_exit,
     progress,
+    to_stdout,
     warn,
 )
 from hitme.errors import SkippedRowWarning
@@ -40,7 +41,7 @@ def cli() -> None:
 @cli.command("truth")
 @click.argument("bounces", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Output truth file (truth.csv, or TUM text with --format tum).")
+              help="Output truth file (truth.csv, or TUM text with --format tum; '-': stdout).")
 @click.option("--at", "at_run", type=click.Path(dir_okay=False), default=None,
               help="Sample at the t_s timestamps of this CSV (a tracker's run.csv).")
 @click.option("--rate", type=POSITIVE, default=None,
@@ -126,7 +127,8 @@ def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, bal
             skip_bad=skip_bad, use_release=use_release)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
-    check_writable(output, force)
+    piped = to_stdout(output, as_json)
+    check_writable(output, force, stdout_ok=True)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SkippedRowWarning)
         table = load_bounces(bounces, skip_bad=skip_bad)
@@ -151,6 +153,8 @@ def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, bal
         raise SamplesError(f"none of the {result.requested} times falls inside a flight "
                            "(check --time-offset: truth time = run time + offset)", at_run)
     save_truth(output, result.samples, TruthFormat(fmt))
+    if piped:
+        return  # standard output holds the table
     summary = result.summary()
     if as_json:
         echo_json({"bounces": bounces, "output": output, "format": fmt, **summary})

@@ -307,6 +307,19 @@ class RenamedOption(click.Option):
         return super().handle_parse_result(ctx, opts, args)
 
 
+def to_stdout(output: Any, as_json: bool = False) -> bool:
+    """Whether ``-o`` names standard output (``-o -``); refused beside ``--json`` (one stdout).
+
+    A command that allows it passes ``stdout_ok=True`` to :func:`hitme.fileio.check_writable`
+    and prints no human summary on stdout when this is true (the file is the output).
+    """
+    if str(output) != "-":
+        return False
+    if as_json:
+        raise click.UsageError("-o - and --json both write to standard output: choose one")
+    return True
+
+
 class PositiveFloat(click.ParamType):
     """A float strictly greater than zero (or at least zero with ``allow_zero``)."""
 

@@ -11,6 +11,7 @@ import contextlib
 import csv
 import hashlib
 import os
+import sys
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -25,14 +26,25 @@ if TYPE_CHECKING:  # pandas costs a quarter of a second to import: only the read
     import pandas as pd
 
 
-def check_writable(path: str | os.PathLike, force: bool = False) -> Path:
+STDOUT = "-"
+"""The output name that means standard output (``-o -``), where a command allows it."""
+
+
+def check_writable(path: str | os.PathLike, force: bool = False, stdout_ok: bool = False) -> Path:
     """Refuse to replace an existing file unless ``force``; return the path.
+
+    ``-`` is standard output where the caller allows it (``stdout_ok``: the writers below send
+    it there), and refused elsewhere rather than written as a file named ``-``.
 
     Raises
     ------
     OverwriteError
         When ``path`` exists and ``force`` is false.
     """
+    if str(path) == STDOUT:
+        if not stdout_ok:
+            raise InputError("this output cannot go to standard output: name a file", STDOUT)
+        return Path(STDOUT)
     p = Path(path)
     if p.is_dir():
         raise InputError("is a folder, not a file", str(p))
@@ -68,8 +80,13 @@ def check_figure_path(path: str | os.PathLike, force: bool = False) -> Path:
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
 
-    On any exception the temporary file is removed and ``path`` is left untouched.
+    On any exception the temporary file is removed and ``path`` is left untouched. ``-`` is
+    standard output: the complete file is copied there on success.
     """
+    if str(path) == STDOUT:
+        with _stdout_path() as tmp:
+            yield tmp
+        return
     dest = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent or ".")
     os.close(fd)
@@ -84,6 +101,24 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+@contextlib.contextmanager
+def _stdout_path() -> Iterator[Path]:
+    fd, tmp = tempfile.mkstemp(prefix=".hitme-stdout.", suffix=".tmp")
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        data = tmp_path.read_bytes()
+        sys.stdout.flush()
+        if hasattr(sys.stdout, "buffer"):
+            sys.stdout.buffer.write(data)
+        else:  # a text-only stream (some test harnesses)
+            sys.stdout.write(data.decode("utf-8"))
+        sys.stdout.flush()
+    finally:
+        tmp_path.unlink(missing_ok=True)
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:

@@ -23,6 +23,7 @@ from hitme.cli import (
     echo_json,
     main_exit,
     progress_wrapper,
+    to_stdout,
     warn,
 )
 from hitme.fileio import check_writable, write_csv_atomic, write_text_atomic
@@ -297,7 +298,7 @@ def _choice(enum_cls):
 @cli.command("run")
 @click.argument("video", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
-              help="run.csv: t_s,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps in frame P.")
+              help="run.csv: t_s,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps in frame P ('-': stdout).")
 @click.option("--camera", "camera_file", type=click.Path(dir_okay=False),
               help="OpenCV camera file (intrinsics; its pose, if any, gives gravity in P).")
 @click.option("--histogram", type=click.Path(dir_okay=False), default=str(DEFAULT_HISTOGRAM),
@@ -373,7 +374,8 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
     from track.pipeline import FilterKind, TrackerConfig, track_video
     from track.tracker import VelocitySource
 
-    check_writable(output, force)
+    piped = to_stdout(output, as_json)
+    check_writable(output, force, stdout_ok=True)
     if detections_out:
         check_writable(detections_out, force)
     if stop is not None and stop <= start:
@@ -416,7 +418,7 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
     summary = {**result.summary, "run_csv": output, "detections_csv": detections_out}
     if as_json:
         echo_json(summary)
-    else:
+    elif not piped:
         click.echo(f"{result.summary['frames_with_ball']} of {result.frames_searched} frames "
                    f"with a ball, {len(result.run)} rows -> {output}")
     if len(result.run) == 0:
