@@ -46,11 +46,9 @@ def cli() -> None:
               help="Sample at the t_s timestamps of this CSV (a tracker's run.csv).")
 @click.option("--rate", type=POSITIVE, default=None,
               help="Sample at this fixed rate on the truth clock, Hz [default: 200].")
-@click.option("--time-offset-s", "time_offset", cls=RenamedOption, old="--time-offset", type=FINITE,
-              default=0.0, show_default=True,
+@click.option("--time-offset", type=FINITE, default=0.0, show_default=True,
               help="Truth time = run time + this offset, s (with --at).")
-@click.option("--time-offset-sigma-s", "time_offset_sigma", cls=RenamedOption,
-              old="--time-offset-sigma", type=NONNEGATIVE, default=0.0, show_default=True,
+@click.option("--time-offset-sigma", type=NONNEGATIVE, default=0.0, show_default=True,
               help="1-sigma of the offset, s; propagated into the sigmas.")
 @click.option("--ball-diameter", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M, show_default=True,
               help="Ball diameter D, m: the ball's centre is D/2 above the floor at each bounce.")
@@ -100,7 +98,7 @@ def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, bal
     \b
     Example:
       estimate truth bounces.csv --rate 200 -o truth.csv
-      estimate truth bounces.csv --at run.csv --time-offset-s 0.033 --ball-diameter 0.17 \\
+      estimate truth bounces.csv --at run.csv --time-offset 0.033 --ball-diameter 0.17 \\
           -o truth.csv --check-mc 2000 --json
     """
     if at_run is not None and rate is not None:

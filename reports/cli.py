@@ -12,7 +12,6 @@ from hitme.cli import (
     NONNEGATIVE,
     POSITIVE,
     PositiveInt,
-    RenamedOption,
     echo_json,
     main_exit,
     warn,
@@ -39,13 +38,11 @@ def cli() -> None:
 @click.option("--camera", "camera_file", type=click.Path(path_type=Path), default=None,
               help="The robot camera's file (OpenCV YAML with rvec, tvec: grid -> camera); "
                    "its pose replaces --camera-pose.")
-@click.option("--time-offset-s", "time_offset", cls=RenamedOption, old="--time-offset", type=FINITE,
-              default=None, metavar="S",
+@click.option("--time-offset", type=FINITE, default=None, metavar="S",
               help="Truth clock = tracker clock + S (the search centre with --estimate-offset).")
 @click.option("--estimate-offset", is_flag=True,
               help="Estimate each run's clock offset by least squares (reported with its SE).")
-@click.option("--offset-window-s", "offset_window", cls=RenamedOption, old="--offset-window",
-              type=POSITIVE, default=0.5, show_default=True, metavar="S",
+@click.option("--offset-window", type=POSITIVE, default=0.5, show_default=True, metavar="S",
               help="Half-width of the offset search window, seconds.")
 @click.option("--frame", type=click.Choice(["P", "G"]), default="P", show_default=True,
               help="Frame of the runs: P (robot camera, paper §1.1) or G (grid).")

@@ -113,13 +113,13 @@ def test_cli_compare_text_and_plot(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["compare", "--theta", "2"], "theta"),
-    (["compare", "--theta", "nan"], "theta"),
+    (["compare", "--theta-rad", "2"], "theta"),
+    (["compare", "--theta-rad", "nan"], "theta"),
     (["compare", "--trajectories", "0"], "--trajectories"),
     (["compare", "--plot", "fig3.xyz"], "suffix"),
     (["compare", "-R", "-1"], "-R"),
     (["decide", "--position", "nan", "2", "1", "--velocity", "0", "-3", "1"], "not finite"),
-    (["decide", "--position", "0", "2", "1", "--velocity", "0", "-3", "1", "--theta", "-1"],
+    (["decide", "--position", "0", "2", "1", "--velocity", "0", "-3", "1", "--theta-rad", "-1"],
      "theta"),
     (["decide", "--position", "0", "2", "--velocity", "0", "-3", "1"], "error:"),
 ])
@@ -148,7 +148,7 @@ def test_cli_decide(capsys):
 
 def test_console_script_subprocess():
     proc = subprocess.run([sys.executable, "-c", "from avoid.cli import main; main()",
-                           "compare", "--theta", "3"], capture_output=True, text=True)
+                           "compare", "--theta-rad", "3"], capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
         "avoid: error: theta must be in [0, pi/2] radians, got 3.0"]

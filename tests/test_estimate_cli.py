@@ -97,11 +97,11 @@ def test_tum_format_is_readable_as_evo_reads_it(tmp_path, capsys):
 def test_drag_and_paper_bound_options(tmp_path, capsys):
     b = write_bounces(tmp_path / "bounces.csv")
     out = tmp_path / "truth.csv"
-    code, stdout, err = call(capsys, "truth", b, "--drag", 0.02, "--cell", 0.1, "--dtau",
+    code, stdout, err = call(capsys, "truth", b, "--drag", 0.02, "--cell", 0.1, "--dtau-s",
                              1 / 30, "--json", "-o", out)
     assert code == 0, err
     s = json.loads(stdout)
-    assert s["model"]["terms"] == "eq10+drag"
+    assert s["model"]["terms"] == "eq10+centre+drag"  # the default ball: centre D/2 up
     assert s["flights"][0]["dx_m"] == pytest.approx(0.1)
     assert (pd.read_csv(out)["drag_per_m"] == 0.02).all()
 

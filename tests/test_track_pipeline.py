@@ -186,7 +186,7 @@ def test_cli_train_histogram_and_calibrate_ball(tmp_path, capsys):
                             "--json"], capsys)
     assert code == 0 and "check_threshold" in stdout
     # the ball's radius is 30 px: at 2 m depth a 0.17 m ball means f = 2 * 60 / 0.17
-    code, stdout, _ = _cli(["calibrate", "ball", str(tmp_path / "ball.png"), "--depth", "2.0",
+    code, stdout, _ = _cli(["calibrate", "ball", str(tmp_path / "ball.png"), "--depth-m", "2.0",
                             "--histogram", str(tmp_path / "h.npz"), "--json",
                             "-o", str(tmp_path / "cam.yaml")], capsys)
     assert code == 0
