@@ -1,8 +1,8 @@
 """The camera must not move: the tags re-measured on keyframes, by phase correlation.
 
 The first keyframe's tags are the reference; on each later keyframe (every
-``--keyframe-every`` seconds) patches around up to 12 of them are located again, and a
-median shift above ``--max-drift`` px is an error (:class:`annotate.errors.CameraMovedError`),
+``--keyframe-every-s`` seconds) patches around up to 12 of them are located again, and a
+median shift above ``--max-drift-px`` is an error (:class:`annotate.errors.CameraMovedError`),
 not a silently wrong annotation.
 """
 

@@ -65,8 +65,8 @@ def calibrate() -> None:
 
     \b
     Example:
-      track calibrate ball ball_at_1m.png --depth 1.0 -o camera.yaml
-      track calibrate chessboard board*.png --pattern 9x6 --square 0.025 -o camera.yaml
+      track calibrate ball ball_at_1m.png --depth-m 1.0 -o camera.yaml
+      track calibrate chessboard board*.png --pattern 9x6 --square-m 0.025 -o camera.yaml
     """
 
 
@@ -96,7 +96,7 @@ def calibrate_ball(images, depth_m, histogram, ball_diameter_m, output, force, a
 
     \b
     Example:
-      track calibrate ball at_1m_a.png at_1m_b.png --depth 1.0 -o camera.yaml
+      track calibrate ball at_1m_a.png at_1m_b.png --depth-m 1.0 -o camera.yaml
     """
     from track.calibrate import focal_from_ball, pinhole_camera
     from track.detect import detect_ball
@@ -159,7 +159,7 @@ def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json) 
 
     \b
     Example:
-      track calibrate chessboard board*.png --pattern 9x6 --square 0.025 -o camera.yaml
+      track calibrate chessboard board*.png --pattern 9x6 --square-m 0.025 -o camera.yaml
     """
     from track.calibrate import calibrate_chessboard
 
