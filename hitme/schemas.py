@@ -1,10 +1,15 @@
-"""The column contracts of the pipeline's files (docs/formats.md).
+"""The contracts of the pipeline's files (docs/formats.md): CSV columns and JSON Schemas.
 
 Other tools read these files: columns may be added, never renamed or removed. Inside the
-project they are read, validated and written by :mod:`hitme.tables` only.
+project they are read, validated and written by :mod:`hitme.tables` only. The JSON Schemas
+(draft 2020-12) of ``grid.json`` and of every command's ``--json`` output ship in the
+package, in ``hitme/json_schemas/``: :func:`json_schema` reads one.
 """
 
 from __future__ import annotations
+
+import json
+from importlib import resources
 
 BOUNCES_COLUMNS: tuple[str, ...] = (
     "throw", "bounce", "t_s", "x_m", "y_m", "sigma_t_s", "sigma_x_m", "sigma_y_m",
@@ -40,3 +45,28 @@ RUN_COLUMNS: tuple[str, ...] = ("t_s", "x_m", "y_m", "z_m")
 
 RUN_VELOCITY_COLUMNS: tuple[str, ...] = ("vx_mps", "vy_mps", "vz_mps")
 """Optional velocity columns of ``run.csv``."""
+
+
+JSON_SCHEMAS: tuple[str, ...] = (
+    "grid", "grid-design", "grid-evaluate", "grid-validate", "grid-render",
+    "annotate-bounces", "annotate-review", "estimate-truth", "report-compare", "track-run",
+    "track-calibrate-ball", "track-calibration", "track-fit-focal", "track-train-histogram",
+    "avoid-compare", "avoid-decide", "simulate-experiment", "simulate-campaign", "campaign-run",
+)
+"""The shipped JSON Schemas: ``grid`` (grid.json) and one per command's ``--json`` output
+(``track-calibration`` serves ``track calibrate chessboard`` and ``track calibrate grid``;
+``track-fit-focal`` its output file as well)."""
+
+
+def json_schema(name: str) -> dict:
+    """The JSON Schema ``name`` (one of :data:`JSON_SCHEMAS`), read from the installed package.
+
+    Examples
+    --------
+    >>> json_schema("grid")["title"]
+    'grid.json'
+    """
+    if name not in JSON_SCHEMAS:
+        raise KeyError(f"no JSON Schema {name!r}; the schemas are {', '.join(JSON_SCHEMAS)}")
+    path = resources.files("hitme").joinpath("json_schemas", f"{name}.schema.json")
+    return json.loads(path.read_text(encoding="utf-8"))
