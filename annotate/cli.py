@@ -275,7 +275,8 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
     result = run_review(ReviewConfig(
         bounces_path, mode, video=video, grid=grid_path, camera=camera_path,
         decisions=decisions_path, only_flagged=only_flagged, ball_diameter_m=ball_diameter,
-        click_sigma_m=click_sigma, serve=serve_options, log=log),
+        click_sigma_m=click_sigma, serve=serve_options, log=log,
+        progress=progress_wrapper("frames", "frame")),
         on_warning=lambda w: warn("annotate", w), on_ready=_announce(log, as_json))
     if result.nothing_to_review:
         click.echo("no bounce is flagged for review: nothing to do")

@@ -14,7 +14,7 @@ the same panels (:mod:`annotate.panel_drawing`).
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -111,6 +111,7 @@ def collect_panels(
     m_per_px: float = 0.002,
     tag_backend: str = "apriltag",
     g: float = G_STANDARD,
+    progress: Callable | None = None,
 ) -> ReviewData:
     """Decode ``video`` once and build the panels of the rows ``order`` of ``table``.
 
@@ -137,6 +138,8 @@ def collect_panels(
     tag_backend : str
     g : float
         Gravity, for the ball's motion near the contact.
+    progress : callable, optional
+        ``progress(frames, total)`` wraps the decode (a progress bar).
 
     Raises
     ------
@@ -154,7 +157,7 @@ def collect_panels(
     radius_m = ball_diameter_m / 2
     panels = _empty_panels(table, order, radius_m, half_m, m_per_px, g)
     camera, method, times, warnings = _decode_views(path, info, panels, spec, camera_in,
-                                                    half_window, tag_backend)
+                                                    half_window, tag_backend, progress)
     for p in panels:
         _keep_nearest(p, frames_around, camera, radius_m)
     return ReviewData(panels, camera, method, np.asarray(times),
@@ -200,9 +203,11 @@ def _empty_panels(table: pd.DataFrame, order: Sequence[int], radius_m: float, ha
 
 
 def _decode_views(path: str, info: VideoInfo, panels: list[Panel], spec: GridSpec,
-                  camera_in: CameraModel | None, half_window: float, tag_backend: str):
+                  camera_in: CameraModel | None, half_window: float, tag_backend: str,
+                  progress: Callable | None = None):
     """One decode: the camera from the first frame, then every panel's views of the frames
-    within ``half_window`` of its bounce. Returns (camera, method, frame times, warnings)."""
+    within ``half_window`` of its bounce. Returns (camera, method, frame times, warnings).
+    ``progress(frames, total)`` wraps the decode (a progress bar)."""
     from annotate.video import read_frames
 
     t_end = max((p.t_s + half_window for p in panels), default=-np.inf)
@@ -211,7 +216,8 @@ def _decode_views(path: str, info: VideoInfo, panels: list[Panel], spec: GridSpe
     warnings: list[str] = []
     maps: list = []
     times: list[float] = []
-    for frame in read_frames(path):
+    frames = read_frames(path)
+    for frame in progress(frames, info.frame_count_hint) if progress else frames:
         times.append(frame.t_s)
         if camera is None:
             camera, method, solve_warnings = _solve_camera(frame.y, spec, camera_in, info, path,

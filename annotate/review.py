@@ -255,6 +255,7 @@ class ReviewConfig:
     click_sigma_m: float = DEFAULT_CLICK_SIGMA_M
     serve: ServeOptions | None = None
     log: Path | None = None
+    progress: Callable | None = None  # wraps the decode of the video: progress(frames, total)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mode", ReviewMode(self.mode))
@@ -353,7 +354,8 @@ def run_review(config: ReviewConfig, *,
         return ReviewResult(config.mode, table)
     from annotate.panels import collect_panels
 
-    data = collect_panels(config.video, table, order, spec, camera_in, config.ball_diameter_m)
+    data = collect_panels(config.video, table, order, spec, camera_in, config.ball_diameter_m,
+                          progress=config.progress)
     if on_warning is not None:
         for w in data.warnings:
             on_warning(w)
