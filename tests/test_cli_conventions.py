@@ -293,3 +293,23 @@ def test_users_never_see_design_md():
     if hits.returncode not in (0, 1):
         pytest.skip("not a git checkout")
     assert hits.stdout == ""
+
+
+@pytest.mark.parametrize("prog, argv, desc", [
+    ("track", ["run", SAMPLE / "webcam.mp4", "--camera", SAMPLE / "webcam_camera.yaml",
+               "--stop", "15", "-o", "run.csv"], "frames"),
+    ("grid", ["validate", "--size", "4", "--cells", "40", "--fps", "30", "--throws", "1000"],
+     "throws"),
+    ("estimate", ["truth", SAMPLE / "truth_bounces.csv", "--rate", "20", "--drag", "0.02",
+                  "--check-mc", "20", "-o", "truth.csv"], "Monte Carlo"),
+], ids=["track run", "grid validate", "estimate truth --check-mc"])
+def test_long_commands_show_a_progress_bar_on_a_terminal_only(prog, argv, desc, tmp_path,
+                                                             monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    off = invoke(prog, argv, capsys)
+    assert off.code == 0 and desc not in off.err  # stderr is not a terminal under pytest
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    on = invoke(prog, [*argv, "--force"] if "-o" in argv else argv, capsys)
+    assert on.code == 0 and f"{desc}:" in on.err, on.err
+    quiet = invoke(prog, [*argv, "--force", "-q"] if "-o" in argv else [*argv, "-q"], capsys)
+    assert quiet.code == 0 and desc not in quiet.err and quiet.out == on.out
