@@ -107,8 +107,7 @@ def collect_panels(
     camera_in: CameraModel | None,
     ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M,
     frames_around: int = 2,
-    half_m: float = 0.3,
-    m_per_px: float = 0.002,
+    half_m: float = 0.3, m_per_px: float = 0.002,
     tag_backend: str = "apriltag",
     g: float = G_STANDARD,
     progress: Callable | None = None,
@@ -117,7 +116,7 @@ def collect_panels(
 
     The camera comes from the first frame's tags exactly as ``annotate bounces`` solves it
     (PnP with ``camera_in``'s intrinsics, or calibration from the tags without). Decoding
-    stops after the last frame any panel needs.
+    stops after the last frame any panel needs; ``progress(frames, total)`` wraps it.
 
     Parameters
     ----------
@@ -138,8 +137,6 @@ def collect_panels(
     tag_backend : str
     g : float
         Gravity, for the ball's motion near the contact.
-    progress : callable, optional
-        ``progress(frames, total)`` wraps the decode (a progress bar).
 
     Raises
     ------
