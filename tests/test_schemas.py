@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from clitools import invoke
-from conftest import SAMPLE, simulate_tiny
+from conftest import SAMPLE
 
 from hitme.schemas import JSON_SCHEMAS, json_schema
 
@@ -207,7 +207,8 @@ def test_simulate_and_campaign(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_a_whole_campaign_run(tmp_path, capsys):
-    exp, toml = simulate_tiny(tmp_path, TINY)
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(TINY)
     sim = run_json("simulate", ["campaign", "-o", tmp_path / "sim", "--experiments", "1",
                                 "--config", toml], capsys)
     r = invoke("campaign", ["run", sim["manifest"], "-o", tmp_path / "out", "--serial",
