@@ -6,9 +6,11 @@ from each other's internals:
 
 - :mod:`hitme.errors`     the base exception every stage's errors derive from, and the
   errors of the pipeline's files;
-- :mod:`hitme.cli`        the console-script edge: one error line, exit 2, progress bars;
+- :mod:`hitme.cli`        the console-script edge: one error line, exit 2, progress bars, the
+  conventions of every command (-h, --version, -q, -v, renamed options);
 - :mod:`hitme.fileio`     atomic writes, no-overwrite guards, validated CSV reading;
-- :mod:`hitme.schemas`    the column contracts of ``bounces.csv``, ``truth.csv``, ``run.csv``;
+- :mod:`hitme.schemas`    the column contracts of ``bounces.csv``, ``truth.csv``, ``run.csv``,
+  and the JSON Schemas of ``grid.json`` and every ``--json`` output;
 - :mod:`hitme.tables`     the one reader and writer of those three files, validating once;
 - :mod:`hitme.ballistics` the drag-free flight between two bounces (paper eq. 10) and the
   velocity-error bound (eq. 12, and its strict variant);
