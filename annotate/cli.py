@@ -13,7 +13,16 @@ import click
 import numpy as np
 
 from annotate.review_decisions import DEFAULT_CLICK_SIGMA_M
-from hitme.cli import POSITIVE, echo_json, main_exit, warn
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
+from hitme.cli import (
+    POSITIVE,
+    RenamedOption,
+    echo_json,
+    main_exit,
+    progress_wrapper,
+    to_stdout,
+    warn,
+)
 from hitme.fileio import write_csv_atomic
 from hitme.outputs import Outputs
 
@@ -39,10 +48,10 @@ def cli() -> None:
 @click.option("--camera", "camera_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Camera file (OpenCV YAML) with the intrinsics; without it "
               "they are calibrated from the tags.")
-@click.option("--ball-diameter", type=POSITIVE, default=0.17, show_default=True,
-              help="Ball diameter D, m (paper §4.1: 0.17).")
+@click.option("--ball-diameter", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M, show_default=True,
+              help="Ball diameter D, m (paper §4.1).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="bounces.csv to write.")
+              help="bounces.csv to write ('-': stdout).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option("--debug", "debug_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Write overlay PNGs and the per-frame detections here.")
@@ -52,11 +61,14 @@ def cli() -> None:
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--merge", is_flag=True, help="Merge into an existing output file: keep its "
               "source=manual rows, replace its automatic ones.")
-@click.option("--exposure", type=POSITIVE, default=None,
+@click.option("--exposure-s", "exposure", cls=RenamedOption, old="--exposure", type=POSITIVE,
+              default=None,
               help="Exposure time, s (default: measured from the motion blur).")
-@click.option("--keyframe-every", type=POSITIVE, default=2.0, show_default=True,
+@click.option("--keyframe-every-s", "keyframe_every", cls=RenamedOption, old="--keyframe-every",
+              type=POSITIVE, default=2.0, show_default=True,
               help="Re-detect the tags every this many seconds.")
-@click.option("--max-drift", type=POSITIVE, default=1.5, show_default=True,
+@click.option("--max-drift-px", "max_drift", cls=RenamedOption, old="--max-drift", type=POSITIVE,
+              default=1.5, show_default=True,
               help="Tag drift between keyframes, px, that means the camera moved.")
 @click.option("--no-drag", is_flag=True, help="Drag-free flights (eq. 10 exactly).")
 @click.option("--ball-colour", default="#e6c828", show_default=True,
@@ -94,13 +106,17 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
 
     if force and merge:
         raise click.UsageError("--force and --merge exclude each other")
+    piped = to_stdout(output, as_json)
+    if piped and merge:
+        raise click.UsageError("--merge needs -o to name the file to merge into, not -")
     with Outputs(force=force, inputs={"VIDEO": video, "--grid": grid_path,
                                       "--camera": camera_path}) as outputs:
         if debug_dir is not None:
             from annotate.debug import DEBUG_FILES
 
             outputs.folder(debug_dir, "--debug", names=DEBUG_FILES, empty=True)
-        outputs.file(output, "-o", replace=merge)
+        if not piped:
+            outputs.file(output, "-o", replace=merge)
         if save_camera is not None:
             outputs.file(save_camera, "--save-camera")
         if merge and output.exists():
@@ -113,7 +129,7 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
                              ball_diameter_m=ball_diameter, keyframe_every_s=keyframe_every,
                              max_drift_px=max_drift, exposure_s=exposure, fit_drag=not no_drag,
                              audio=audio, ball_cbcr=cbcr, readout_s=readout)
-        result = annotate_bounces(cfg)
+        result = annotate_bounces(cfg, progress=progress_wrapper("frames", "frame"))
         if merge:
             from annotate.review import merge_automatic, rejections_path
 
@@ -122,7 +138,7 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
                 result.warnings.append(f"{dropped} automatic bounce(s) left out: rejected in "
                                        f"{rejections_path(output)}")
             outputs.write_bytes(output, text.encode("utf-8"))
-        else:
+        elif not piped:
             write_csv_atomic(outputs.stage(output), result.columns)
         if save_camera is not None:
             from hitme.camerafile import save_camera as write_camera
@@ -134,6 +150,9 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
             write_debug(outputs, debug_dir, result)
     for w in result.warnings:
         warn("annotate", w)
+    if piped:  # after every file is published: standard output holds the table
+        write_csv_atomic("-", result.columns)
+        return
     if as_json:
         echo_json(result.summary)
         return
@@ -183,10 +202,10 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
 @click.option("--only-flagged", is_flag=True,
               help="Window, page (--serve) or sheet: only the flagged bounces (low confidence or large "
               "error bars).")
-@click.option("--ball-diameter", type=POSITIVE, default=0.17, show_default=True,
+@click.option("--ball-diameter", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M, show_default=True,
               help="Ball diameter D, m (the one annotate bounces used).")
-@click.option("--click-sigma", type=POSITIVE, default=DEFAULT_CLICK_SIGMA_M,
-              show_default=True,
+@click.option("--click-sigma-m", "click_sigma", cls=RenamedOption, old="--click-sigma",
+              type=POSITIVE, default=DEFAULT_CLICK_SIGMA_M, show_default=True,
               help="Error bar of a floor point placed by a person, m (per axis).")
 @click.option("--serve", is_flag=True, help="Review in a web browser: serve the review as a "
               "local page (its URL, with a secret token, is printed); every decision is "
@@ -266,7 +285,8 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
         _review(outputs, ReviewConfig(
             bounces_path, mode, video=video, grid=grid_path, camera=camera_path,
             decisions=decisions_path, only_flagged=only_flagged, ball_diameter_m=ball_diameter,
-            click_sigma_m=click_sigma, serve=serve_options, log=log),
+            click_sigma_m=click_sigma, serve=serve_options, log=log,
+            progress=progress_wrapper("frames", "frame")),
             output, rejections_out, sheet, save_decisions, host, as_json)
 
 

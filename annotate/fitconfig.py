@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hitme.ballistics import G_STANDARD
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
 
 
 @dataclass(frozen=True)
@@ -14,7 +14,7 @@ class FitConfig:
     Attributes
     ----------
     ball_diameter_m : float
-        Ball diameter D (DESIGN.md erratum 4: a parameter, default 0.17 m); the centre is
+        Ball diameter D (docs/paper-errata.md, erratum 4: a parameter, default 0.17 m); the centre is
         D/2 above the floor at contact.
     g : float
         Gravity, m/s^2.
@@ -38,7 +38,7 @@ class FitConfig:
         absorbed by it.
     """
 
-    ball_diameter_m: float = 0.17
+    ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
     g: float = G_STANDARD
     exposure_s: float = 0.0
     exposure_samples: int = 3

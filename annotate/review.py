@@ -17,7 +17,7 @@ moves or adds bounces (:mod:`annotate.review_decisions`). Three ways (:class:`Re
 Nothing is written here: :func:`run_review` returns a :class:`ReviewResult` and
 ``annotate/cli.py`` writes what it holds (the reviewed table, the rejections, the sheet).
 
-A rejection must survive re-running the automatic pass (DESIGN.md: manual edits survive), but a
+A rejection must survive re-running the automatic pass (docs/formats.md: manual edits survive), but a
 rejected bounce cannot stay in ``bounces.csv`` (every reader of the file would take it for a
 bounce). So the rejected bounces are kept beside the table, in ``<name>.rejected.csv``
 (:func:`rejections_path`), and ``annotate bounces --merge`` drops a new automatic bounce within
@@ -43,6 +43,7 @@ from annotate.review_decisions import (
     read_decisions,
     renumber,
 )
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -253,10 +254,11 @@ class ReviewConfig:
     camera: Path | None = None
     decisions: Path | None = None
     only_flagged: bool = False
-    ball_diameter_m: float = 0.17
+    ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
     click_sigma_m: float = DEFAULT_CLICK_SIGMA_M
     serve: ServeOptions | None = None
     log: Path | None = None
+    progress: Callable | None = None  # wraps the decode of the video: progress(frames, total)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mode", ReviewMode(self.mode))
@@ -355,7 +357,8 @@ def run_review(config: ReviewConfig, *,
         return ReviewResult(config.mode, table)
     from annotate.panels import collect_panels
 
-    data = collect_panels(config.video, table, order, spec, camera_in, config.ball_diameter_m)
+    data = collect_panels(config.video, table, order, spec, camera_in, config.ball_diameter_m,
+                          progress=config.progress)
     if on_warning is not None:
         for w in data.warnings:
             on_warning(w)

@@ -6,9 +6,16 @@ from pathlib import Path
 
 import click
 
-import hitme
-from hitme.ballistics import G_STANDARD
-from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit, warn
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
+from hitme.cli import (
+    FINITE,
+    NONNEGATIVE,
+    POSITIVE,
+    PositiveInt,
+    echo_json,
+    main_exit,
+    warn,
+)
 from hitme.outputs import Outputs
 from reports.compare import OutputRequest, compare, config_from_options, render_outputs, write_outputs
 from reports.metrics import SPEC_BY_KEY, TABLE4_KEYS
@@ -18,7 +25,6 @@ PROG = "report"
 
 
 @click.group()
-@click.version_option(hitme.__version__, prog_name="report")
 def cli() -> None:
     """Table 4-style accuracy reports for ball trackers."""
 
@@ -48,7 +54,7 @@ def cli() -> None:
 @click.option("--strict", is_flag=True, help="NaN rows are an error, not a warned drop.")
 @click.option("--ball-diameter", type=POSITIVE, default=None, metavar="M",
               help="With --bounces: the ball centre is D/2 above the floor at each bounce "
-                   "(what a tracker measures). Default: the paper's model, centre on the floor.")
+                   f"(what a tracker measures) [default with --bounces: {DEFAULT_BALL_DIAMETER_M}].")
 @click.option("--g", "g", type=POSITIVE, default=G_STANDARD, show_default=True,
               help="Gravity of the truth's flights, m/s^2 (as given to `estimate truth --g`).")
 @click.option("-o", "--output", "pdf", required=True, type=click.Path(path_type=Path),
@@ -61,8 +67,10 @@ def cli() -> None:
               help="Also write page 1 as PNG.")
 @click.option("--bootstrap", type=PositiveInt(0), default=1000, show_default=True,
               help="Bootstrap replicates (resampled by throw; 0: no CIs).")
-@click.option("--seed", type=PositiveInt(0), default=0, show_default=True)
-@click.option("--confidence", type=NONNEGATIVE, default=0.95, show_default=True)
+@click.option("--seed", type=PositiveInt(0), default=0, show_default=True,
+              help="Seed of the bootstrap.")
+@click.option("--confidence", type=NONNEGATIVE, default=0.95, show_default=True,
+              help="Confidence level of the intervals, in (0, 1).")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, estimate_offset, offset_window,
                 frame, units, align, strict, ball_diameter, g, pdf, json_path, tables, preview,
@@ -86,7 +94,10 @@ def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, est
     with Outputs(force=force, inputs={"RUNS": runs, "--truth": truth, "--bounces": bounces,
                                       "--camera": camera_file}) as outputs:
         request.check(outputs=outputs)
-        cfg = config_from_options(click.get_current_context().params)
+        params = click.get_current_context().params
+        if bounces is not None and params["ball_diameter"] is None:
+            params["ball_diameter"] = DEFAULT_BALL_DIAMETER_M  # the centre D/2 up, not on the floor
+        cfg = config_from_options(params)
         result = compare(cfg)
         rendered = render_outputs(result, request)
         write_outputs(rendered, outputs)

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hitme.ballistics import G_STANDARD
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
 from simulate.errors import ConfigError
 
 PRESETS: tuple[str, ...] = ("small", "paper", "hd", "phone", "actioncam")
@@ -46,7 +46,7 @@ class BallConfig:
     Attributes
     ----------
     diameter_m : float
-        D; the paper's experiment ball is 0.17 m (DESIGN.md, erratum 4).
+        D; the paper's experiment ball is 0.17 m (docs/paper-errata.md, erratum 4).
     mass_kg : float
         Only used by air drag.
     colour_bgr : tuple of 3 int
@@ -63,7 +63,7 @@ class BallConfig:
         hollow ball that starts rolling, ``1 / (1 + m r^2 / I)`` with ``I = 2/3 m r^2``).
     """
 
-    diameter_m: float = 0.17
+    diameter_m: float = DEFAULT_BALL_DIAMETER_M
     mass_kg: float = 0.3
     colour_bgr: tuple[int, int, int] = (0, 215, 245)
     drag_coefficient: float = 0.0
