@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from annotate.video import VideoInfo
+    from hitme.video import Frame
 
 
 @dataclass
@@ -116,7 +117,8 @@ def collect_panels(
 
     The camera comes from the first frame's tags exactly as ``annotate bounces`` solves it
     (PnP with ``camera_in``'s intrinsics, or calibration from the tags without). Decoding
-    stops after the last frame any panel needs.
+    stops after the last frame any panel needs. (The served review feeds a
+    :class:`PanelCollector` from its own one decode instead, :mod:`annotate.review_scan`.)
 
     Parameters
     ----------
@@ -143,22 +145,84 @@ def collect_panels(
     VideoError, RectificationError
         An unreadable video, or no usable tags on its first frame.
     """
-    from annotate.video import probe
+    from annotate.video import read_frames
 
-    path = str(video)
-    info = probe(path)
-    if camera_in is not None:
-        camera_in.check_image_size(info.width, info.height)
-    # Trimmed to the nearest frame +- frames_around once decoded (the real times).
-    half_window = (frames_around + 1.0) * _nominal_interval_s(info)
-    radius_m = ball_diameter_m / 2
-    panels = _empty_panels(table, order, radius_m, half_m, m_per_px, g)
-    camera, method, times, warnings = _decode_views(path, info, panels, spec, camera_in,
-                                                    half_window, tag_backend)
-    for p in panels:
-        _keep_nearest(p, frames_around, camera, radius_m)
-    return ReviewData(panels, camera, method, np.asarray(times),
-                      warnings + _review_warnings(method, panels))
+    collector = PanelCollector(video, table, order, spec, camera_in, ball_diameter_m,
+                               frames_around, half_m, m_per_px, tag_backend, g)
+    times: list[float] = []
+    for frame in read_frames(str(video)):
+        times.append(frame.t_s)
+        if not collector.see(frame):
+            break
+    # read_frames raises on a video without a decodable frame, so the camera is solved here.
+    return collector.result(times)
+
+
+class PanelCollector:
+    """The panels of :func:`collect_panels` built from frames handed over in decode order
+    (:meth:`see`), so that one decode of the video can feed them and other work at once.
+
+    The parameters are :func:`collect_panels`'; :attr:`camera` is solved from the first frame
+    seen (:attr:`panels` then have their grid lines), :meth:`result` makes the panels'
+    frames the nearest one and ``frames_around`` on each side.
+
+    Raises
+    ------
+    VideoError, RectificationError
+        (:meth:`see`) An unreadable video, or no usable tags on its first frame.
+    """
+
+    def __init__(self, video: str | os.PathLike, table: pd.DataFrame, order: Sequence[int],
+                 spec: GridSpec, camera_in: CameraModel | None, ball_diameter_m: float = 0.17,
+                 frames_around: int = 2, half_m: float = 0.3, m_per_px: float = 0.002,
+                 tag_backend: str = "apriltag", g: float = G_STANDARD) -> None:
+        from annotate.video import probe
+
+        self.path = str(video)
+        self.info = probe(self.path)
+        if camera_in is not None:
+            camera_in.check_image_size(self.info.width, self.info.height)
+        self.spec = spec
+        self.camera_in = camera_in
+        self.tag_backend = tag_backend
+        self.frames_around = frames_around
+        self.radius_m = ball_diameter_m / 2
+        # Trimmed to the nearest frame +- frames_around by result() (the real times).
+        self.half_window = (frames_around + 1.0) * _nominal_interval_s(self.info)
+        self.panels = _empty_panels(table, order, self.radius_m, half_m, m_per_px, g)
+        self.t_end = max((p.t_s + self.half_window for p in self.panels), default=-np.inf)
+        self.camera: CameraModel | None = None
+        self.method = ""
+        self.warnings: list[str] = []
+        self._maps: list = []
+
+    def see(self, frame: Frame) -> bool:
+        """Take the next frame (views of it for the panels near its time); whether any panel
+        needs a later frame."""
+        if self.camera is None:
+            self.camera, self.method, solve_warnings = _solve_camera(
+                frame.y, self.spec, self.camera_in, self.info, self.path, self.tag_backend)
+            self.warnings.extend(solve_warnings)
+            self._maps = [p.view.maps(self.camera) for p in self.panels]
+            for p in self.panels:
+                p.grid_lines = grid_lines_in_view(self.camera, p.view, self.spec.size_m,
+                                                  self.spec.cells)
+        for p, m in zip(self.panels, self._maps, strict=True):
+            if abs(frame.t_s - p.t_s) <= self.half_window:
+                p.frame_times_s.append(frame.t_s)
+                p.images.append(view_bgr(frame.y, frame.cb, frame.cr, m))
+        return frame.t_s <= self.t_end
+
+    def result(self, frame_times_s: Sequence[float]) -> ReviewData:
+        """The panels (each with its nearest frame and ``frames_around`` on each side) and
+        the times of the frames seen."""
+        if self.camera is None:
+            raise RectificationError("no frame was decoded to solve the camera from", self.path)
+        for p in self.panels:
+            _keep_nearest(p, self.frames_around, self.camera, self.radius_m)
+        return ReviewData(self.panels, self.camera, self.method,
+                          np.asarray(frame_times_s, dtype=float),
+                          self.warnings + _review_warnings(self.method, self.panels))
 
 
 def _nominal_interval_s(info: VideoInfo) -> float:
@@ -174,7 +238,7 @@ def _review_warnings(method: str, panels: Sequence[Panel]) -> list[str]:
                    "view): floor points placed in the review carry its uncertainty; pass "
                    "the camera that annotate bounces --save-camera wrote")
     for p in panels:
-        if not p.images:
+        if not p.frame_times_s:
             out.append(f"throw {p.throw} bounce {p.bounce}: no frame of the video near "
                        f"t = {p.t_s:.3f} s")
     return out
@@ -197,37 +261,6 @@ def _empty_panels(table: pd.DataFrame, order: Sequence[int], radius_m: float, ha
             corr_xy=corr, motion=bounce_motion(rows, int(i), radius_m, g),
         ))
     return panels
-
-
-def _decode_views(path: str, info: VideoInfo, panels: list[Panel], spec: GridSpec,
-                  camera_in: CameraModel | None, half_window: float, tag_backend: str):
-    """One decode: the camera from the first frame, then every panel's views of the frames
-    within ``half_window`` of its bounce. Returns (camera, method, frame times, warnings)."""
-    from annotate.video import read_frames
-
-    t_end = max((p.t_s + half_window for p in panels), default=-np.inf)
-    camera: CameraModel | None = None
-    method = ""
-    warnings: list[str] = []
-    maps: list = []
-    times: list[float] = []
-    for frame in read_frames(path):
-        times.append(frame.t_s)
-        if camera is None:
-            camera, method, solve_warnings = _solve_camera(frame.y, spec, camera_in, info, path,
-                                                           tag_backend)
-            warnings.extend(solve_warnings)
-            maps = [p.view.maps(camera) for p in panels]
-            for p in panels:
-                p.grid_lines = grid_lines_in_view(camera, p.view, spec.size_m, spec.cells)
-        for p, m in zip(panels, maps, strict=True):
-            if abs(frame.t_s - p.t_s) <= half_window:
-                p.frame_times_s.append(frame.t_s)
-                p.images.append(view_bgr(frame.y, frame.cb, frame.cr, m))
-        if frame.t_s > t_end:
-            break
-    # read_frames raises on a video without a decodable frame, so the camera is solved here.
-    return camera, method, times, warnings
 
 
 def _solve_camera(y: NDArray[np.uint8], spec: GridSpec, camera_in: CameraModel | None,
@@ -289,4 +322,4 @@ def _seen_on_plane(camera: CameraModel, centre_g: NDArray[np.float64], radius_m:
     return xy, outline
 
 
-__all__ = ["Panel", "ReviewData", "collect_panels", "expected_at"]
+__all__ = ["Panel", "PanelCollector", "ReviewData", "collect_panels", "expected_at"]

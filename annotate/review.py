@@ -350,20 +350,25 @@ def run_review(config: ReviewConfig, *,
     order = review_order(table, only_flagged=config.only_flagged)
     if not order:
         return ReviewResult(config.mode, table)
+    if config.mode is ReviewMode.SERVE:
+        return _served(config, table, spec, camera_in, order, earlier, log, on_warning,
+                       on_ready)
     from annotate.panels import collect_panels
 
     data = collect_panels(config.video, table, order, spec, camera_in, config.ball_diameter_m)
-    if on_warning is not None:
-        for w in data.warnings:
-            on_warning(w)
+    _warn(data, on_warning)
     if config.mode is ReviewMode.SHEET:
         summary = {"bounces": len(table), "reviewed": len(data.panels),
                    "flagged": int(flagged(table).sum())}
         return ReviewResult(config.mode, table, data, warnings=tuple(data.warnings),
                             summary=summary)
-    if config.mode is ReviewMode.SERVE:
-        return _served(config, table, spec, data, earlier, log, on_ready)
     return _windowed(config, table, data, earlier)
+
+
+def _warn(data: ReviewData, on_warning: Callable[[str], None] | None) -> None:
+    if on_warning is not None:
+        for w in data.warnings:
+            on_warning(w)
 
 
 def _windowed(config: ReviewConfig, table: pd.DataFrame, data: ReviewData,
@@ -394,18 +399,27 @@ def _resumed_log(config: ReviewConfig, table: pd.DataFrame) -> ReviewLog | None:
     return log
 
 
-def _served(config: ReviewConfig, table: pd.DataFrame, spec: GridSpec, data: ReviewData,
-            earlier: pd.DataFrame | None, log: ReviewLog,
+def _served(config: ReviewConfig, table: pd.DataFrame, spec: GridSpec,
+            camera_in: CameraModel | None, order: Sequence[int], earlier: pd.DataFrame | None,
+            log: ReviewLog, on_warning: Callable[[str], None] | None,
             on_ready: Callable[[str, int], None] | None) -> ReviewResult:
-    """Serve the review page until the person finishes; the result as the window's."""
+    """Decode the video once (:func:`annotate.review_scan.scan_video`: the panels, the frame
+    clock, the stored frames, the track), then serve the review page until the person
+    finishes; the result as the window's."""
+    from annotate.review_scan import scan_video
     from annotate.review_server import ReviewServer
     from annotate.review_session import BrowserReview
-    from hitme.video import read_frame_times
 
-    times = read_frame_times(config.video)
-    review = BrowserReview(data, table, spec, config.video, times, log,
-                           config.ball_diameter_m / 2, config.click_sigma_m)
-    server = ReviewServer(review, config.serve)
+    scan = scan_video(config.video, table, order, spec, camera_in, config.ball_diameter_m)
+    data, times = scan.data, scan.frame_times_s
+    _warn(data, on_warning)
+    review = BrowserReview(scan, table, spec, config.video, log, config.ball_diameter_m / 2,
+                           config.click_sigma_m)
+    try:
+        server = ReviewServer(review, config.serve)
+    except BaseException:
+        review.close()
+        raise
     if on_ready is not None:
         on_ready(server.url, len(log.decisions()))
     decisions = server.serve()

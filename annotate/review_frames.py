@@ -4,28 +4,25 @@ A view of a bounce (:mod:`annotate.review_views`) is resampled from one decoded 
 decoder already at the frame costs a few milliseconds, but reaching a frame far from the
 decoder on long-GOP H.264 decodes every frame from the keyframe before it (a second for a
 250-frame GOP at 1080p). Raw frames cannot all be kept (20 minutes of 1080p30 is 110 GB of
-YUV planes), so :class:`FrameCache` keeps a compact, lossless copy of the part of every
-frame the views can see:
+YUV planes), so the review's one decode of the video (:mod:`annotate.review_scan`) keeps a
+compact, lossless copy of the part of every frame the views can see:
 
 - :class:`Crop`: the rectangle of the image the floor's views can reach (the grid square,
-  widened by a view's half side, on the views' plane), its three YUV planes deflated (zlib,
-  fast level): lossless, so a view made from the stored copy has exactly the pixels of one
-  made from a direct decode;
-- :class:`FrameStore`: those copies in memory up to a byte cap, the least recently used
+  widened by a view's half side, on the views' plane), its three YUV planes;
+- :class:`FramePacker`: each frame's rectangle as a blob, deflated (zlib's fastest level)
+  either whole (a key frame) or as its bytewise difference from the last key frame, which a
+  fixed camera's codec makes mostly zeros: lossless, so a view made from the stored copy has
+  exactly the pixels of one made from a direct decode; :func:`inflate` undoes it;
+- :class:`FrameStore`: those blobs in memory up to a byte cap, the least recently used
   spilled to files in a temporary folder beyond it (up to a disk cap; past both, a frame is
   not kept and is decoded again when asked), the folder removed by :meth:`FrameStore.close`;
-- :class:`SeekingDecoder`: the on-demand decoder for frames not stored yet, positioned by a
-  keyframe index (read from the packets, nothing decoded): it decodes on when the frame is a
-  little ahead of it and otherwise seeks to the keyframe at or before the frame;
-- the pass (:meth:`FrameCache.start`): one sequential decode of the whole video in a
-  background thread (at a lower CPU priority than the requests), every frame decoded once,
-  handed to a callback (the detection track) and stored; and a fill thread that, after each
-  request for a frame not stored, stores the frames around it (the ones decoded on the way
-  and the next :attr:`FrameCache.fill_ahead`) first, so the person's neighbourhood is cached
-  before the pass gets there.
-
-Before the pass has reached a frame and outside the filled neighbourhoods, a request costs
-what the on-demand decoder costs (up to one GOP's decode); once stored, one inflate and paste.
+- :class:`SeekingDecoder`: the on-demand decoder for frames the store cannot answer (past its
+  caps, or a whole frame for a view off the rectangle), positioned by a keyframe index (read
+  from the packets, nothing decoded): it decodes on when the frame is a little ahead of it and
+  otherwise seeks to the keyframe at or before the frame;
+- :class:`FrameCache`: a frame by index, from the store (one inflate and paste) or else the
+  on-demand decoder, whose fill thread then stores the frames around it (the ones decoded on
+  the way and the next :attr:`FrameCache.fill_ahead`).
 """
 
 from __future__ import annotations
@@ -45,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitme.errors import VideoError
-from hitme.video import Frame, PixelFormat, open_video, read_frames
+from hitme.video import Frame, PixelFormat, open_video
 
 ZLIB_LEVEL = 1
 """Deflate's fastest level: a stored 1080p frame's floor is ~0.4 MB (of 1.8 MB raw)."""
@@ -70,7 +67,9 @@ class Crop:
     >>> c = Crop(2, 0, 6, 4, 8, 4)
     >>> f = Frame.from_planes(0, 0.0, np.arange(32, dtype=np.uint8).reshape(4, 8),
     ...                       np.full((2, 4), 7, np.uint8), np.full((2, 4), 9, np.uint8))
-    >>> g = c.unpack(c.pack(f), 0, 0.0)
+    >>> c.raw_size, c.raw(f)[:4].tolist()
+    (24, [2, 3, 4, 5])
+    >>> g = c.frame(c.raw(f), 0, 0.0)
     >>> g.y[:, 2:6].tolist() == f.y[:, 2:6].tolist(), int(g.y[0, 0]), int(g.cr[1, 2])
     (True, 0, 9)
     """
@@ -86,18 +85,28 @@ class Crop:
     def whole(cls, width: int, height: int) -> Crop:
         return cls(0, 0, width, height, width, height)
 
-    def pack(self, frame: Frame) -> bytes:
-        """The rectangle of ``frame``'s planes, deflated."""
-        x0, y0, x1, y1 = self.x0, self.y0, self.x1, self.y1
-        parts = (frame.y[y0:y1, x0:x1], frame.cb[y0 // 2:y1 // 2, x0 // 2:x1 // 2],
-                 frame.cr[y0 // 2:y1 // 2, x0 // 2:x1 // 2])
-        return zlib.compress(b"".join(np.ascontiguousarray(p).tobytes() for p in parts),
-                             ZLIB_LEVEL)
-
-    def unpack(self, blob: bytes, index: int, t_s: float) -> Frame:
-        """A full-size frame with the stored rectangle (zeros elsewhere: no view reads there)."""
+    @property
+    def raw_size(self) -> int:
+        """Bytes of the rectangle's three planes."""
         w, h = self.x1 - self.x0, self.y1 - self.y0
-        raw = np.frombuffer(zlib.decompress(blob), np.uint8)
+        return w * h + 2 * (w // 2) * (h // 2)
+
+    def raw(self, frame: Frame) -> NDArray[np.uint8]:
+        """The rectangle of ``frame``'s planes (Y, then Cb, then Cr), one flat copy."""
+        x0, y0, x1, y1 = self.x0, self.y0, self.x1, self.y1
+        w, h = x1 - x0, y1 - y0
+        q = (w // 2) * (h // 2)
+        out = np.empty(self.raw_size, np.uint8)
+        out[:w * h].reshape(h, w)[...] = frame.y[y0:y1, x0:x1]
+        cy, cx = slice(y0 // 2, y1 // 2), slice(x0 // 2, x1 // 2)
+        out[w * h:w * h + q].reshape(h // 2, w // 2)[...] = frame.cb[cy, cx]
+        out[w * h + q:].reshape(h // 2, w // 2)[...] = frame.cr[cy, cx]
+        return out
+
+    def frame(self, raw: NDArray[np.uint8], index: int, t_s: float) -> Frame:
+        """A full-size frame with the rectangle's planes ``raw`` (:meth:`raw`) in place and
+        zeros elsewhere (no view reads there)."""
+        w, h = self.x1 - self.x0, self.y1 - self.y0
         pixels = np.zeros((self.height * 3 // 2, self.width), np.uint8)
         out = Frame(index, t_s, pixels, PixelFormat.YUV420P)
         out.y[self.y0:self.y1, self.x0:self.x1] = raw[:w * h].reshape(h, w)
@@ -142,6 +151,65 @@ def floor_crop(pixels_uv: NDArray[np.float64], width: int, height: int,
     if x1 <= x0 or y1 <= y0:
         return Crop.whole(width, height)
     return Crop(x0, y0, x1, y1, width, height)
+
+
+_KEY, _DELTA = b"K", b"D"
+
+
+class FramePacker:
+    """Frames of one :class:`Crop`, in decode order, as the store's compact blobs.
+
+    A *key* blob is the rectangle's planes deflated; a *delta* blob the bytewise difference
+    (mod 256, so exactly invertible) from the last key frame packed, deflated, with that key
+    frame's index. A fixed camera's codec copies most of the floor unchanged from frame to
+    frame within a group of pictures, so a difference is mostly zeros, which deflate several
+    times faster and smaller than the picture (on the 1080p hd clip: ~0.1 MB, not 0.45 MB).
+    A frame differing from the key frame in more than ``max_changed`` of its bytes (a new
+    keyframe of the video, a change of light) is stored as a key and becomes the reference.
+    Not thread-safe (the pass packs in order); :func:`inflate` is the inverse.
+
+    Examples
+    --------
+    >>> p = FramePacker(Crop.whole(4, 4))
+    >>> f0 = Frame.from_planes(0, 0.0, np.full((4, 4), 9, np.uint8),
+    ...                        np.full((2, 2), 5, np.uint8), np.full((2, 2), 6, np.uint8))
+    >>> y = f0.y.copy()
+    >>> y[0, 0] = 250  # one byte of 24 changed
+    >>> b0, b1 = p.pack(f0), p.pack(Frame.from_planes(1, 0.1, y, f0.cb, f0.cr))
+    >>> b0[:1], b1[:1], inflate(b1, {0: inflate(b0, {}.get)}.get)[:3].tolist()
+    (b'K', b'D', [250, 9, 9])
+    """
+
+    def __init__(self, crop: Crop, max_changed: float = 0.25, level: int = ZLIB_LEVEL) -> None:
+        self.crop = crop
+        self.max_changed = max_changed
+        self.level = level
+        self._key: tuple[int, NDArray[np.uint8]] | None = None
+        self._diff = np.empty(crop.raw_size, np.uint8)
+
+    def pack(self, frame: Frame, key: bool = False) -> bytes:
+        """``frame``'s blob (``key``: a key blob whatever the difference)."""
+        raw = self.crop.raw(frame)
+        if not key and self._key is not None:
+            np.subtract(raw, self._key[1], out=self._diff)
+            if np.count_nonzero(self._diff) <= self.max_changed * raw.size:
+                return (_DELTA + self._key[0].to_bytes(4, "little")
+                        + zlib.compress(self._diff, self.level))
+        self._key = (frame.index, raw)
+        return _KEY + zlib.compress(raw, self.level)
+
+
+def inflate(blob: bytes, key_raw: Callable[[int], NDArray[np.uint8] | None]
+            ) -> NDArray[np.uint8] | None:
+    """The rectangle's planes (:meth:`Crop.raw`) a :class:`FramePacker` blob holds;
+    ``key_raw(index)`` gives a key frame's (None: not kept, and so neither is this frame)."""
+    data = memoryview(blob)
+    if data[:1] == _KEY:
+        return np.frombuffer(zlib.decompress(data[1:]), np.uint8)
+    ref = key_raw(int.from_bytes(data[1:5], "little"))
+    if ref is None:
+        return None
+    return np.frombuffer(zlib.decompress(data[5:]), np.uint8) + ref  # mod 256, as packed
 
 
 class FrameStore:
@@ -353,16 +421,6 @@ class SeekingDecoder:
         self._container, self._frames, self.pos = None, None, -1
 
 
-def _lower_this_threads_priority(step: int = 5) -> None:
-    """Nice the calling thread (Linux: per thread; the decoder threads it starts inherit
-    it) so that the background pass yields the CPU to the requests; elsewhere a no-op."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
-                       os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + step)
-    except (AttributeError, OSError):
-        pass
-
-
 class FrameCache:
     """Every frame of one video by index, for the review page (see the module notes).
 
@@ -370,12 +428,14 @@ class FrameCache:
     ----------
     path : path-like
     frame_times_s : array_like, shape (n,)
-        Every frame's presentation time (:func:`hitme.video.read_frame_times`).
+        Every frame's presentation time.
     crop : Crop
         The part of each frame stored (:func:`floor_crop`); the frames :meth:`get` returns
         hold only it (zeros elsewhere) when they come from the store.
     store : FrameStore, optional
-        Where the compact frames go (default: 512 MB in memory, 16 GB on disk).
+        The compact frames (:class:`FramePacker` blobs), filled by the caller's pass
+        (:mod:`annotate.review_scan`; default: an empty store with 512 MB in memory, 16 GB
+        on disk).
     recent : int
         Whole frames kept as the on-demand decoder decoded them (a 1080p frame is 3 MB).
     fill_ahead : int
@@ -393,15 +453,14 @@ class FrameCache:
         self.fill_ahead = fill_ahead
         self._recent: OrderedDict[int, Frame] = OrderedDict()
         self._recent_lock = threading.Lock()
+        self._keys: OrderedDict[int, NDArray[np.uint8]] = OrderedDict()  # key frames inflated
         self._decoder: SeekingDecoder | None = None
         self._decoder_lock = threading.Lock()
+        self._fill_packer = FramePacker(crop)
         self._stop = threading.Event()
         self._hinted = threading.Event()
         self._hint = -1
         self._threads: list[threading.Thread] = []
-        self.pass_done = threading.Event()
-        self.pass_seconds: float | None = None
-        self.pass_error: str | None = None
 
     def get(self, index: int, whole: bool = False) -> Frame:
         """Frame ``index`` (0-based, as :attr:`times`); ``whole``: all of it, not only the
@@ -421,8 +480,9 @@ class FrameCache:
                 self._recent.move_to_end(index)
                 return self._recent[index]
         blob = None if whole else self.store.get(index)
-        if blob is not None:  # (not kept among the recent: those are whole frames)
-            return self.crop.unpack(blob, index, float(self.times[index]))
+        raw = None if blob is None else inflate(blob, self._key_raw)
+        if raw is not None:  # (not kept among the recent: those are whole frames)
+            return self.crop.frame(raw, index, float(self.times[index]))
         with self._decoder_lock:
             if self._decoder is None:
                 self._decoder = SeekingDecoder(self.path, self.times,
@@ -433,6 +493,22 @@ class FrameCache:
         self._hinted.set()
         return frame
 
+    def _key_raw(self, index: int, kept: int = 4) -> NDArray[np.uint8] | None:
+        """Key frame ``index``'s planes, the last ``kept`` used held inflated."""
+        with self._recent_lock:
+            if index in self._keys:
+                self._keys.move_to_end(index)
+                return self._keys[index]
+        blob = self.store.get(index)
+        if blob is None or blob[:1] != _KEY:
+            return None
+        raw = inflate(blob, self._key_raw)
+        with self._recent_lock:
+            self._keys[index] = raw
+            while len(self._keys) > kept:
+                self._keys.popitem(last=False)
+        return raw
+
     def _remember(self, frame: Frame) -> None:
         with self._recent_lock:
             self._recent[frame.index] = frame
@@ -442,58 +518,18 @@ class FrameCache:
 
     def _keep(self, frame: Frame) -> None:
         if frame.index not in self.store:
-            self.store.put(frame.index, self.crop.pack(frame))
+            self.store.put(frame.index, self._fill_packer.pack(frame, key=True))
 
     @property
     def stored(self) -> int:
         """How many frames the store holds."""
         return len(self.store)
 
-    # --- the background work ------------------------------------------------------------
-
-    def start(self, on_frame: Callable[[Frame], None] | None = None,
-              on_done: Callable[[], None] | None = None, run_pass: bool = True) -> None:
-        """Start the pass (``on_frame`` sees every frame once, in order; ``on_done`` is
-        called at its end, also after an error; ``run_pass`` False: none) and the fill
-        thread."""
+    def start(self) -> None:
+        """Start the fill thread (frames the store could not answer, and those after them)."""
         self._threads = [threading.Thread(target=self._fill, name="frames-fill", daemon=True)]
-        if run_pass:
-            self._threads.append(threading.Thread(target=self._pass, args=(on_frame, on_done),
-                                                  name="frames-pass", daemon=True))
         for t in self._threads:
             t.start()
-
-    def _pass(self, on_frame, on_done) -> None:
-        import time
-        from collections import deque
-        from concurrent.futures import ThreadPoolExecutor
-
-        _lower_this_threads_priority()
-        t0 = time.perf_counter()
-        # Deflating costs several decodes: it runs on the other cores (zlib releases the
-        # GIL), at most two frames per worker in flight (bounded memory).
-        workers = max(1, os.cpu_count() or 1)
-        pending: deque = deque()
-        try:
-            with ThreadPoolExecutor(workers, thread_name_prefix="frames-pack") as pool:
-                for frame in read_frames(self.path, PixelFormat.YUV420P):
-                    if self._stop.is_set():
-                        return
-                    if on_frame is not None:
-                        on_frame(frame)
-                    if frame.index not in self.store:
-                        pending.append(pool.submit(self._keep, frame))
-                    while len(pending) > 2 * workers or (pending and pending[0].done()):
-                        pending.popleft().result()
-                for f in pending:
-                    f.result()
-            self.pass_seconds = time.perf_counter() - t0
-        except VideoError as exc:
-            self.pass_error = str(exc)  # the requests decode what they need on demand
-        finally:
-            self.pass_done.set()
-            if on_done is not None:
-                on_done()
 
     def _fill(self) -> None:
         """After a request the store could not answer: store the frames decoded on the way,
@@ -534,5 +570,5 @@ class FrameCache:
         self.store.close()
 
 
-__all__ = ["Crop", "FrameCache", "FrameStore", "SeekingDecoder", "floor_crop",
-           "keyframe_indices"]
+__all__ = ["Crop", "FrameCache", "FramePacker", "FrameStore", "SeekingDecoder", "floor_crop",
+           "inflate", "keyframe_indices"]

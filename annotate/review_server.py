@@ -228,11 +228,11 @@ class ReviewServer:
 
     def serve(self) -> list[Decision] | None:
         """Serve until finished (the decisions) or stopped (None)."""
-        self.review.start_scan()
+        self.review.start()
         try:
             self.server.run(sockets=[self.sock])
         finally:
-            self.review.stop_scan()
+            self.review.close()
             self.sock.close()
         return self.decisions
 

@@ -1,7 +1,8 @@
 """A review in the browser, as the server sees it: the bounces, their views, the decisions.
 
-:class:`BrowserReview` holds what :func:`annotate.panels.collect_panels` collected (the camera,
-one :class:`annotate.panels.Panel` per bounce in review order), every frame's time, the
+:class:`BrowserReview` holds what the one decode of the video collected
+(:func:`annotate.review_scan.scan_video`: the camera, one :class:`annotate.panels.Panel` per
+bounce in review order, every frame's time, the stored frames, the ball's track), the
 decision log (:class:`annotate.review_state.ReviewLog`), the frame cache
 (:mod:`annotate.review_frames`) and the views made from it (:mod:`annotate.review_views`).
 The server (:mod:`annotate.review_server`) turns requests into its calls; it answers in plain
@@ -26,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
-from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,27 +34,15 @@ import numpy as np
 from annotate.floorview import FloorView, grid_lines_in_view
 from annotate.panels import Panel, expected_at
 from annotate.review_decisions import Decision, DecisionAction, apply_decisions, nearest_frames
-from annotate.review_frames import Crop, FrameCache, FrameStore
-from annotate.review_views import (
-    Track,
-    TrackBuilder,
-    ViewCache,
-    ViewMaps,
-    encode_view,
-    render_view,
-    views_crop,
-)
+from annotate.review_frames import FrameCache
+from annotate.review_views import ViewCache, ViewMaps, encode_view, render_view
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from annotate.panels import ReviewData
+    from annotate.review_scan import Scan
     from annotate.review_state import ReviewLog
     from hitme.gridfile import GridSpec
-    from hitme.video import Frame
-
-PREFETCH_FRAMES = 30
-"""Frames on each side of every bounce whose views the background pass renders ahead."""
 
 KEYS: tuple[tuple[str, str], ...] = (
     ("← / →", "previous / next frame (Shift: 5 frames)"),
@@ -95,41 +83,37 @@ class BrowserReview:
 
     Parameters
     ----------
-    data : ReviewData
-        From :func:`annotate.panels.collect_panels` on the bounces in review order.
+    scan : Scan
+        The one decode of the video (:func:`annotate.review_scan.scan_video`) on the bounces
+        in review order; its store becomes the frame cache's (:meth:`close` removes it).
     table : DataFrame
         The bounces as read.
     spec : GridSpec
     video : path-like
-    frame_times_s : array_like
-        Every frame's time (:func:`hitme.video.read_frame_times`).
     log : ReviewLog
     radius_m : float
         D/2: the views' plane and the outlines' ball.
     click_sigma_m : float
         For the check at finish (:func:`apply_decisions`).
-    frame_store : FrameStore, optional
-        Where the frame cache keeps its frames (default: its default caps).
     """
 
-    def __init__(self, data: ReviewData, table: pd.DataFrame, spec: GridSpec, video,
-                 frame_times_s: Sequence[float], log: ReviewLog, radius_m: float,
-                 click_sigma_m: float, frame_store: FrameStore | None = None) -> None:
-        self.data = data
+    def __init__(self, scan: Scan, table: pd.DataFrame, spec: GridSpec, video,
+                 log: ReviewLog, radius_m: float, click_sigma_m: float) -> None:
+        self.data = scan.data
         self.table = table
         self.spec = spec
         self.video = str(video)
-        self.times = np.asarray(frame_times_s, dtype=float)
+        self.times = np.asarray(scan.frame_times_s, dtype=float)
         self.log = log
         self.radius_m = radius_m
         self.click_sigma_m = click_sigma_m
-        self.frames = FrameCache(video, self.times, self._crop(video), frame_store)
+        self.frames = FrameCache(video, self.times, scan.crop, scan.store)
         self.views = ViewCache()
-        self.maps = ViewMaps(data.camera)
-        self.panels = {panel_key(p): p for p in data.panels}
+        self.maps = ViewMaps(self.data.camera)
+        self.panels = {panel_key(p): p for p in self.data.panels}
         self._added_views: dict[str, FloorView] = {}
         self._covered: dict[str, bool] = {}  # item key: its view is inside the stored crop
-        self.track: Track | None = None
+        self.track = scan.track
         # A gesture reads the decision it changes: two at once (two tabs) must not interleave.
         self._gesture = threading.Lock()
         self._seed_views()
@@ -158,24 +142,16 @@ class BrowserReview:
         ref = self.data.panels[0].view
         return FloorView(x_m, y_m, ref.half_m, ref.m_per_px, ref.z_m)
 
-    def _crop(self, video) -> Crop:
-        """The part of each frame the frame cache stores: what the views can see."""
-        from annotate.video import probe
-
-        info = probe(video)
-        if not self.data.panels:
-            return Crop.whole(info.width, info.height)
-        return views_crop(self.data.camera, self.spec.size_m, self.data.panels[0].view,
-                          info.width, info.height)
-
     def nearest_index(self, t_s: float) -> int:
         return int(nearest_frames(self.times, t_s)[0])
 
     def _seed_views(self) -> None:
-        """The frames collect_panels already rectified go straight into the view cache."""
+        """The frames the panels rectified during the decode go into the view cache,
+        encoded, and out of the panels (raw, 0.27 MB each)."""
         for key, p in self.panels.items():
             for t, image in zip(p.frame_times_s, p.images, strict=True):
                 self.views.put(key, self.nearest_index(t), encode_view(image))
+            p.images = []
 
     # --- what the page shows ----------------------------------------------------------------
 
@@ -381,32 +357,15 @@ class BrowserReview:
                         click_sigma_m=self.click_sigma_m, source=str(self.log.path))
         return decisions
 
-    # --- the background pass ---------------------------------------------------------------
+    # --- the background work --------------------------------------------------------------
 
-    def start_scan(self) -> None:
-        """Start the frame cache's pass (:meth:`annotate.review_frames.FrameCache.start`):
-        it measures the detection track and renders the views around every bounce ahead of
-        the person as it stores the frames."""
-        builder = TrackBuilder(self.data.camera, self.radius_m)
-        near = [(k, self.nearest_index(p.t_s), p) for k, p in self.panels.items()]
+    def start(self) -> None:
+        """Start the frame cache's fill thread (:meth:`annotate.review_frames.FrameCache.start`)."""
+        self.frames.start()
 
-        def on_frame(frame: Frame) -> None:
-            builder.see(frame)
-            for key, k, p in near:
-                if abs(frame.index - k) <= PREFETCH_FRAMES and \
-                        self.views.get(key, frame.index) is None:
-                    self.views.put(key, frame.index,
-                                   render_view(frame, self.maps.of(key, p.view)))
-
-        def on_done() -> None:
-            # The track is an aid: a pass that failed leaves the review without it.
-            self.track = Track.empty() if self.frames.pass_error else builder.track()
-
-        self.frames.start(on_frame, on_done)
-
-    def stop_scan(self) -> None:
-        """Stop the pass and remove the frames it stored (memory and temporary folder)."""
+    def close(self) -> None:
+        """Stop it and remove the stored frames (memory and temporary folder)."""
         self.frames.close()
 
 
-__all__ = ["KEYS", "PREFETCH_FRAMES", "BrowserReview", "panel_key"]
+__all__ = ["KEYS", "BrowserReview", "panel_key"]

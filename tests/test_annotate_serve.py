@@ -18,9 +18,9 @@ import pytest  # noqa: E402
 
 from annotate import review  # noqa: E402
 from annotate.cli import cli  # noqa: E402
-from annotate.panels import collect_panels  # noqa: E402
 from annotate.review_decisions import Decision, DecisionAction, read_decisions  # noqa: E402
 from annotate.review_frames import FrameStore  # noqa: E402
+from annotate.review_scan import scan_video  # noqa: E402
 from annotate.review_server import ReviewServer, ServeOptions, allowed_hosts  # noqa: E402
 from annotate.review_session import BrowserReview  # noqa: E402
 from annotate.review_state import ReviewLog, log_path  # noqa: E402
@@ -28,7 +28,6 @@ from hitme.camerafile import load_camera  # noqa: E402
 from hitme.cli import run  # noqa: E402
 from hitme.gridfile import load_grid  # noqa: E402
 from hitme.schemas import BOUNCES_COLUMNS  # noqa: E402
-from hitme.video import read_frame_times  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
 needs_sample = pytest.mark.skipif(not (SAMPLE / "overhead.mp4").exists(), reason="no data/sample")
@@ -94,14 +93,12 @@ def served(tmp_path_factory):
     table = sample_table()
     order = review.review_order(table)
     spec = load_grid(SAMPLE / "grid.json")
-    data = collect_panels(SAMPLE / "overhead.mp4", table, order, spec,
-                          load_camera(SAMPLE / "overhead_camera.yaml"))
     log = ReviewLog(tmp / "out.decisions.csv")
     # A small store: the frame cache spills to its folder, which stopping removes.
-    store = FrameStore(memory_bytes=4 << 20, folder=tmp)
-    br = BrowserReview(data, table, spec, SAMPLE / "overhead.mp4",
-                       read_frame_times(SAMPLE / "overhead.mp4"), log, 0.085, 0.005,
-                       frame_store=store)
+    store = FrameStore(memory_bytes=1 << 20, folder=tmp)
+    scan = scan_video(SAMPLE / "overhead.mp4", table, order, spec,
+                      load_camera(SAMPLE / "overhead_camera.yaml"), store=store)
+    br = BrowserReview(scan, table, spec, SAMPLE / "overhead.mp4", log, 0.085, 0.005)
     server = ReviewServer(br, ServeOptions(port=0))
     server.start()
     yield server
@@ -218,29 +215,32 @@ def test_gestures_mean_what_they_mean_in_the_window(served):
 
 
 @needs_sample
-def test_views_before_and_after_the_pass_are_those_of_a_direct_decode(served):
-    """Any item's view of any frame, served while the frame cache's pass runs and once it
-    has stored every frame, has the bytes of the view made from a direct decode."""
+def test_views_from_the_store_are_those_of_a_direct_decode(served):
+    """Any item's view of any frame, made from the frames the one decode stored (key and
+    delta blobs, some spilled to disk), has the bytes of the view made from a direct decode;
+    the track and every frame were there before the server started."""
     from annotate.review_views import render_view
     from hitme.video import PixelFormat, read_frames
 
     br = served.review
     n = len(br.times)
-    frames = [0, n // 3, n // 2, n - 1]
+    assert br.frames.stored == n and br.track is not None and len(br.track.t_s) > n // 3
+    frames = [0, 1, n // 3, n // 2, n - 2, n - 1]
     direct = {f.index: f for f in read_frames(SAMPLE / "overhead.mp4", PixelFormat.YUV420P)
               if f.index in frames}
     keys = list(br.panels)[:3]
-    want = {(key, k): render_view(direct[k], br.maps.of(key, br.panels[key].view))
-            for key in keys for k in frames}
-    for key in keys:  # the crop the pass stores holds every bounce's view
+    for key in keys:  # the crop the store keeps holds every bounce's view
         assert br.frames.crop.covers(br.maps.of(key, br.panels[key].view))
-    assert br.frames.pass_done.wait(120) and br.frames.stored == n
-    for (key, k), jpg in want.items():
-        assert br.views.get(key, k) in (None, jpg)  # what was served while the pass ran
-        br.views._views.pop((key, k), None)
-        assert br.view(key, k) == jpg  # from the store
-    # The fixture's store is small: the pass spilled to disk (removed when it stops).
+    for key in keys:
+        for k in frames:
+            br.views._views.pop((key, k), None)
+            assert br.view(key, k) == render_view(direct[k],
+                                                  br.maps.of(key, br.panels[key].view))
+    blobs = [br.frames.store.get(k)[:1] for k in range(n)]
+    assert blobs.count(b"K") < n // 4 and blobs.count(b"D") > n // 2  # mostly differences
+    # The fixture's store is small: the decode spilled to disk (removed when it stops).
     assert br.frames.store.on_disk > 0 and br.frames.store.folder.exists()
+    assert br.frames._decoder is None  # nothing was decoded again
 
 
 # --- the command ----------------------------------------------------------------------------

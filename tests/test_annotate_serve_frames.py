@@ -1,6 +1,6 @@
 """The review page's frame cache (:mod:`annotate.review_frames`): the compact store's memory
-cap, disk spill and cleanup, the keyframe index, and frames served before and after the pass
-reaches them having the pixels of a direct decode."""
+cap, disk spill and cleanup, the keyframe index, the key and delta blobs, and frames served
+before and after the store holds them having the pixels of a direct decode."""
 
 from __future__ import annotations
 
@@ -15,9 +15,11 @@ from annotate.floorview import view_bgr
 from annotate.review_frames import (
     Crop,
     FrameCache,
+    FramePacker,
     FrameStore,
     SeekingDecoder,
     floor_crop,
+    inflate,
     keyframe_indices,
 )
 from annotate.review_views import ViewCache, encode_view
@@ -115,7 +117,7 @@ def test_crop_packs_losslessly_and_knows_what_a_view_can_reach():
     assert Crop.whole(W, H).covers((mu - 500.0, mv))  # replicated borders: whole frame
 
 
-def test_frames_before_and_after_the_pass_have_the_pixels_of_a_direct_decode(
+def test_frames_before_and_after_they_are_stored_have_the_pixels_of_a_direct_decode(
         gop_video, direct, tmp_path):
     times = read_frame_times(gop_video)
     crop = Crop(16, 8, 80, 56, W, H)
@@ -124,11 +126,15 @@ def test_frames_before_and_after_the_pass_have_the_pixels_of_a_direct_decode(
     cache = FrameCache(gop_video, times, crop, store, recent=2, fill_ahead=4)
     before = {k: _view(cache.get(k), maps) for k in (29, 30, 3, 17)}  # on demand, seeking
     np.testing.assert_array_equal(cache.get(30).pixels, direct[30].pixels)
-    seen: list[int] = []
-    cache.start(lambda f: seen.append(f.index))
-    assert cache.pass_done.wait(30) and cache.pass_error is None
-    assert seen == list(range(N_FRAMES)) and cache.stored == N_FRAMES
+    # The pass (annotate.review_scan) packs every frame in order; a whole-picture change
+    # (this clip scrolls 2 px a frame) makes key frames, a small one differences.
+    packer = FramePacker(crop, max_changed=0.999)
+    for k in range(N_FRAMES):
+        store.put(k, packer.pack(direct[k]))
+    assert cache.stored == N_FRAMES
     assert store.on_disk > 0 and store.in_memory <= store.memory_bytes
+    kinds = [store.get(k)[:1] for k in range(N_FRAMES)]
+    assert kinds[0] == b"K" and kinds.count(b"D") > N_FRAMES // 2
     for k in range(N_FRAMES):
         got = cache.get(k)
         want = direct[k]
@@ -143,15 +149,33 @@ def test_frames_before_and_after_the_pass_have_the_pixels_of_a_direct_decode(
     np.testing.assert_array_equal(cache.get(12, whole=True).pixels, direct[12].pixels)
     folder = store.folder
     cache.close()
-    assert not folder.exists() and not any(t.is_alive() for t in cache._threads)
+    assert not folder.exists()
     with pytest.raises(IndexError):
         cache.get(N_FRAMES)
+
+
+def test_packer_makes_a_key_frame_when_a_difference_is_large_and_inflates_exactly(direct):
+    crop = Crop.whole(W, H)
+    packer = FramePacker(crop, max_changed=0.25)
+    f0 = direct[0]
+    y = f0.y.copy()
+    y[5, 7] -= 3  # one byte (wrapping below 0 where it is small): a difference
+    still = type(f0).from_planes(1, 0.1, y, f0.cb, f0.cr)
+    blobs = [packer.pack(f0), packer.pack(still), packer.pack(direct[1])]  # 2 px scroll: key
+    assert [b[:1] for b in blobs] == [b"K", b"D", b"K"]
+    assert int.from_bytes(blobs[1][1:5], "little") == 0  # the key frame it differs from
+    assert len(blobs[1]) < len(blobs[0]) // 10
+    keys = {0: inflate(blobs[0], {}.get)}
+    np.testing.assert_array_equal(crop.frame(inflate(blobs[1], keys.get), 1, 0.1).pixels,
+                                  still.pixels)
+    assert inflate(blobs[1], {}.get) is None  # its key frame not kept: not kept either
+    np.testing.assert_array_equal(inflate(blobs[2], {}.get), crop.raw(direct[1]))
 
 
 def test_a_request_the_store_cannot_answer_fills_the_frames_after_it(gop_video, direct):
     times = read_frame_times(gop_video)
     cache = FrameCache(gop_video, times, Crop.whole(W, H), recent=3, fill_ahead=6)
-    cache.start(run_pass=False)
+    cache.start()
     cache.get(20)
     deadline = time.monotonic() + 20
     while 26 not in cache.store and time.monotonic() < deadline:
@@ -159,7 +183,8 @@ def test_a_request_the_store_cannot_answer_fills_the_frames_after_it(gop_video, 
     # The frames decoded on the way that were still held (18-20), then the next six.
     assert [k for k in range(N_FRAMES) if k in cache.store] == list(range(18, 27))
     np.testing.assert_array_equal(
-        cache.crop.unpack(cache.store.get(24), 24, times[24]).pixels, direct[24].pixels)
+        cache.crop.frame(inflate(cache.store.get(24), {}.get), 24, times[24]).pixels,
+        direct[24].pixels)
     cache.close()
 
 
