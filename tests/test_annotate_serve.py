@@ -28,6 +28,7 @@ from hitme.camerafile import load_camera  # noqa: E402
 from hitme.cli import run  # noqa: E402
 from hitme.gridfile import load_grid  # noqa: E402
 from hitme.schemas import BOUNCES_COLUMNS  # noqa: E402
+from hitme.video import read_frame_times  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
 needs_sample = pytest.mark.skipif(not (SAMPLE / "overhead.mp4").exists(), reason="no data/sample")
@@ -241,6 +242,88 @@ def test_views_from_the_store_are_those_of_a_direct_decode(served):
     # The fixture's store is small: the decode spilled to disk (removed when it stops).
     assert br.frames.store.on_disk > 0 and br.frames.store.folder.exists()
     assert br.frames._decoder is None  # nothing was decoded again
+
+
+class _CountingContainer:
+    """A PyAV container that counts the decodes started on it and the frames they gave."""
+
+    def __init__(self, container, counts: dict) -> None:
+        self._c = container
+        self._counts = counts
+
+    def decode(self, *args, **kwargs):
+        self._counts["decodes"] += 1
+        for frame in self._c.decode(*args, **kwargs):
+            self._counts["frames"] += 1
+            yield frame
+
+    def __getattr__(self, name):
+        return getattr(self._c, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return self._c.__exit__(*exc)
+
+
+@needs_sample
+def test_one_review_session_decodes_the_video_once(tmp_path, monkeypatch):
+    """A whole served review (start-up, the page's session and track, every frame's view of
+    a bounce, an overlay, finish) decodes the video exactly once, in order: no second decode
+    for the frame clock, none for the frame cache, no seek."""
+    import threading
+
+    import av
+
+    counts = {"decodes": 0, "frames": 0}
+    real_open = av.open
+    monkeypatch.setattr(av, "open", lambda *a, **k: _CountingContainer(real_open(*a, **k),
+                                                                      counts))
+    table = sample_table()
+    bounces = tmp_path / "bounces.csv"
+    table.to_csv(bounces, index=False)
+    log = log_path(tmp_path / "reviewed.csv")
+    config = review.ReviewConfig(bounces, review.ReviewMode.SERVE, SAMPLE / "overhead.mp4",
+                                 SAMPLE / "grid.json", SAMPLE / "overhead_camera.yaml",
+                                 serve=ServeOptions(port=0), log=log)
+    served: dict = {}
+
+    def person(url: str) -> None:
+        port, token = int(url.split(":")[2].split("/")[0]), url.split("token=")[1]
+        conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+
+        def ask(method, path, body=None):
+            for _ in range(200):  # until the server listens
+                try:
+                    conn.request(method, path, body=body, headers={
+                        "Host": f"127.0.0.1:{port}", "X-Review-Token": token,
+                        "Content-Type": "application/json"})
+                    break
+                except ConnectionRefusedError:
+                    threading.Event().wait(0.05)
+            r = conn.getresponse()
+            return r.status, r.read()
+
+        session = json.loads(ask("GET", "/api/session")[1])
+        key = session["items"][0]["key"]
+        served["views"] = [ask("GET", f"/api/view/{key}/{k}")[0]
+                           for k in range(len(session["frame_times_s"]))]
+        served["track"] = json.loads(ask("GET", "/api/track")[1])["ready"]
+        served["overlay"] = ask("GET", f"/api/overlay/{key}/3")[0]
+        served["finish"] = ask("POST", "/api/finish", b"{}")[0]
+        conn.close()
+
+    def on_ready(url: str, resumed: int) -> None:
+        threading.Thread(target=person, args=(url,), daemon=True).start()
+
+    result = review.run_review(config, on_ready=on_ready)
+    decoded = dict(counts)
+    n = len(read_frame_times(SAMPLE / "overhead.mp4"))
+    assert served["views"] == [200] * n and served["track"] is True
+    assert served["overlay"] == 200 and served["finish"] == 200
+    assert result.reviewed is not None and len(result.reviewed) == len(table)
+    assert decoded == {"decodes": 1, "frames": n}
 
 
 # --- the command ----------------------------------------------------------------------------
