@@ -9,9 +9,9 @@ compact, lossless copy of the part of every frame the views can see:
 
 - :class:`Crop`: the rectangle of the image the floor's views can reach (the grid square,
   widened by a view's half side, on the views' plane), its three YUV planes;
-- :class:`FramePacker`: each frame's rectangle as a blob, deflated (zlib's fastest level)
-  either whole (a key frame) or as its bytewise difference from the last key frame, which a
-  fixed camera's codec makes mostly zeros: lossless, so a view made from the stored copy has
+- :class:`FramePacker`: each frame's rectangle as a blob, either deflated whole (a key frame)
+  or as only the blocks of it that differ from the last key frame (a fixed camera's codec
+  leaves most of the floor unchanged): lossless, so a view made from the stored copy has
   exactly the pixels of one made from a direct decode; :func:`inflate` undoes it;
 - :class:`FrameStore`: those blobs in memory up to a byte cap, the least recently used
   spilled to files in a temporary folder beyond it (up to a disk cap; past both, a frame is
@@ -155,46 +155,55 @@ def floor_crop(pixels_uv: NDArray[np.float64], width: int, height: int,
 
 _KEY, _DELTA = b"K", b"D"
 
+BLOCK = 64
+"""Bytes of the rectangle's planes compared (and kept) together in a delta blob."""
+
 
 class FramePacker:
     """Frames of one :class:`Crop`, in decode order, as the store's compact blobs.
 
-    A *key* blob is the rectangle's planes deflated; a *delta* blob the bytewise difference
-    (mod 256, so exactly invertible) from the last key frame packed, deflated, with that key
-    frame's index. A fixed camera's codec copies most of the floor unchanged from frame to
-    frame within a group of pictures, so a difference is mostly zeros, which deflate several
-    times faster and smaller than the picture (on the 1080p hd clip: ~0.1 MB, not 0.45 MB).
-    A frame differing from the key frame in more than ``max_changed`` of its bytes (a new
-    keyframe of the video, a change of light) is stored as a key and becomes the reference.
-    Not thread-safe (the pass packs in order); :func:`inflate` is the inverse.
+    A *key* blob is the rectangle's planes deflated (zlib's fastest level). A *delta* blob
+    names the last key frame packed and keeps only the :data:`BLOCK`-byte blocks of the planes
+    that differ from it, as they are (a bit mask of which, then those blocks, then the few
+    bytes past the last whole block). A fixed camera's codec copies most of the floor
+    unchanged from frame to frame within a group of pictures, so most blocks are the key
+    frame's: on the 1080p hd clip a delta is ~0.15 MB of the 2 MB rectangle, made in a third
+    of the time deflating the frame takes (``benchmarks/bench_review_serve.py``). Lossless
+    either way. A frame with more than ``max_changed`` of its blocks changed (a new keyframe
+    of the video, a change of light) is packed as a key and becomes the reference. Not
+    thread-safe (the pass packs in order); :func:`inflate` is the inverse.
 
     Examples
     --------
-    >>> p = FramePacker(Crop.whole(4, 4))
-    >>> f0 = Frame.from_planes(0, 0.0, np.full((4, 4), 9, np.uint8),
-    ...                        np.full((2, 2), 5, np.uint8), np.full((2, 2), 6, np.uint8))
+    >>> p = FramePacker(Crop.whole(16, 8))
+    >>> f0 = Frame.from_planes(0, 0.0, np.full((8, 16), 9, np.uint8),
+    ...                        np.full((4, 8), 5, np.uint8), np.full((4, 8), 6, np.uint8))
     >>> y = f0.y.copy()
-    >>> y[0, 0] = 250  # one byte of 24 changed
+    >>> y[0, 0] = 250  # one block of three changed
     >>> b0, b1 = p.pack(f0), p.pack(Frame.from_planes(1, 0.1, y, f0.cb, f0.cr))
-    >>> b0[:1], b1[:1], inflate(b1, {0: inflate(b0, {}.get)}.get)[:3].tolist()
-    (b'K', b'D', [250, 9, 9])
+    >>> b0[:1], b1[:1], len(b1), inflate(b1, {0: inflate(b0, {}.get)}.get)[:3].tolist()
+    (b'K', b'D', 70, [250, 9, 9])
     """
 
-    def __init__(self, crop: Crop, max_changed: float = 0.25, level: int = ZLIB_LEVEL) -> None:
+    def __init__(self, crop: Crop, max_changed: float = 0.5, level: int = ZLIB_LEVEL) -> None:
         self.crop = crop
         self.max_changed = max_changed
         self.level = level
         self._key: tuple[int, NDArray[np.uint8]] | None = None
-        self._diff = np.empty(crop.raw_size, np.uint8)
+        self._differs = np.empty(crop.raw_size, bool)
 
     def pack(self, frame: Frame, key: bool = False) -> bytes:
         """``frame``'s blob (``key``: a key blob whatever the difference)."""
         raw = self.crop.raw(frame)
         if not key and self._key is not None:
-            np.subtract(raw, self._key[1], out=self._diff)
-            if np.count_nonzero(self._diff) <= self.max_changed * raw.size:
-                return (_DELTA + self._key[0].to_bytes(4, "little")
-                        + zlib.compress(self._diff, self.level))
+            full = raw.size - raw.size % BLOCK
+            np.not_equal(raw, self._key[1], out=self._differs)
+            changed = self._differs[:full].reshape(-1, BLOCK).any(axis=1)
+            if changed.mean() <= self.max_changed:
+                return b"".join((_DELTA, self._key[0].to_bytes(4, "little"),
+                                 np.packbits(changed).tobytes(),
+                                 raw[:full].reshape(-1, BLOCK)[changed].tobytes(),
+                                 raw[full:].tobytes()))
         self._key = (frame.index, raw)
         return _KEY + zlib.compress(raw, self.level)
 
@@ -209,7 +218,16 @@ def inflate(blob: bytes, key_raw: Callable[[int], NDArray[np.uint8] | None]
     ref = key_raw(int.from_bytes(data[1:5], "little"))
     if ref is None:
         return None
-    return np.frombuffer(zlib.decompress(data[5:]), np.uint8) + ref  # mod 256, as packed
+    full = ref.size - ref.size % BLOCK
+    blocks = full // BLOCK
+    at = 5 + (blocks + 7) // 8
+    changed = np.unpackbits(np.frombuffer(data[5:at], np.uint8), count=blocks).astype(bool)
+    end = at + int(changed.sum()) * BLOCK
+    out = ref.copy()
+    out[:full].reshape(-1, BLOCK)[changed] = np.frombuffer(data[at:end], np.uint8).reshape(
+        -1, BLOCK)
+    out[full:] = np.frombuffer(data[end:], np.uint8)
+    return out
 
 
 class FrameStore:
@@ -570,5 +588,5 @@ class FrameCache:
         self.store.close()
 
 
-__all__ = ["Crop", "FrameCache", "FramePacker", "FrameStore", "SeekingDecoder", "floor_crop",
+__all__ = ["BLOCK", "Crop", "FrameCache", "FramePacker", "FrameStore", "SeekingDecoder", "floor_crop",
            "inflate", "keyframe_indices"]

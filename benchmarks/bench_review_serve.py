@@ -5,16 +5,19 @@ Measured side by side in one run and quoted as ratios to decoding one frame of t
 absolute time in a test:
 
 - the floor: that one frame's decode, the whole file's pure decode, and a cold seek (the
-  on-demand decoder reaching the middle frame from its keyframe);
-- before the frame cache's pass has reached a frame (:mod:`annotate.review_frames`): the first
-  view of a frame far from every bounce, asked the moment the server is up (the on-demand
-  decoder: a decode from the keyframe), and the next frames stepped forward and back;
-- the pass: the time from the server's start until every frame is stored, as a multiple of
-  the pure decode, and the bytes it stored per frame (what a 20-minute 1080p30 session
-  would hold, extrapolated);
-- after the pass, through a real HTTP client: (a) each bounce's view at the frames within 30
-  of it, (b) the FIRST view of frames far from every bounce (never asked before, for one
-  bounce's view each), (c) random views at random frames;
+  on-demand decoder reaching the middle frame from its keyframe: what a frame the store
+  cannot answer costs);
+- how to store a frame's floor losslessly (:mod:`annotate.review_frames`), each way on the
+  same 80 decoded frames around the clip's second keyframe: a raw copy (what keeping raw
+  planes in memory costs), zlib levels 1, 2 and 6 on the planes, cv2 PNG (levels 0 and 1,
+  the planes as images), and the one used: the difference from the last key frame, deflated
+  at level 1 (:class:`annotate.review_frames.FramePacker`);
+- the start-up: the one decode of the video (:func:`annotate.review_scan.scan_video`:
+  panels, frame clock, every frame stored, the track) as a multiple of the pure decode, and
+  the bytes stored per frame (what a 20-minute 1080p30 session would hold, extrapolated);
+- then, through a real HTTP client: (a) each bounce's view at the frames within 30 of it,
+  (b) the FIRST view of frames far from every bounce (never asked before, for one bounce's
+  view each), (c) random views at random frames;
 - the page ready time (navigation to the first view shown) in Chromium via Playwright, on
   the bundled sample and on the 1080p video, median of ``--loads`` loads.
 
@@ -85,33 +88,69 @@ def decode_floor(video: Path) -> tuple[float, float, float]:
     return whole / n, whole, time.perf_counter() - t0
 
 
+def pack_alternatives(video: Path, crop, first: int = 200, count: int = 80
+                      ) -> list[tuple[str, float, float]]:
+    """Each way of storing a frame's floor on frames ``first..first+count``: (name, s per
+    frame, bytes per frame)."""
+    import zlib
+
+    import cv2
+
+    from annotate.review_frames import FramePacker
+    from hitme.video import PixelFormat, read_frames
+
+    frames = list(read_frames(video, PixelFormat.YUV420P, start=first, stop=first + count))
+
+    def planes(f):
+        raw = crop.raw(f)
+        w, h = crop.x1 - crop.x0, crop.y1 - crop.y0
+        q = (w // 2) * (h // 2)
+        return (raw[:w * h].reshape(h, w), raw[w * h:w * h + q].reshape(h // 2, w // 2),
+                raw[w * h + q:].reshape(h // 2, w // 2))
+
+    def png(level):
+        return lambda f: sum(len(cv2.imencode(".png", p, [cv2.IMWRITE_PNG_COMPRESSION, level])[1])
+                             for p in planes(f))
+
+    packer = FramePacker(crop)
+    ways = [("raw copy (kept in memory)", lambda f: crop.raw(f).size)]
+    ways += [(f"zlib level {lv}", lambda f, lv=lv: len(zlib.compress(crop.raw(f), lv)))
+             for lv in (1, 2, 6)]
+    ways += [(f"cv2 PNG level {lv}", png(lv)) for lv in (0, 1)]
+    ways += [("difference from key frame, zlib 1 (used)", lambda f: len(packer.pack(f)))]
+    out = []
+    for name, way in ways:
+        t0 = time.perf_counter()
+        sizes = [way(f) for f in frames]
+        out.append((name, (time.perf_counter() - t0) / len(frames), float(np.mean(sizes))))
+    return out
+
+
 def start_review(folder: Path, bounces: Path, tmp: Path, memory_mb: float = 512):
-    """A server in this process, as ``run_review`` builds it; (server, start-up s)."""
+    """A server in this process, as ``run_review`` builds it; (server, start-up s, the one
+    decode's s)."""
     from annotate import review
-    from annotate.panels import collect_panels
     from annotate.review_frames import FrameStore
+    from annotate.review_scan import scan_video
     from annotate.review_server import ReviewServer, ServeOptions
     from annotate.review_session import BrowserReview
     from annotate.review_state import ReviewLog
     from hitme.camerafile import load_camera
     from hitme.gridfile import load_grid
-    from hitme.video import read_frame_times
 
     t0 = time.perf_counter()
     table = pd.read_csv(bounces)
     spec = load_grid(folder / "grid.json")
     camera = folder / "overhead_camera.yaml"
-    data = collect_panels(folder / "overhead.mp4", table, review.review_order(table), spec,
-                          load_camera(camera))
-    times = read_frame_times(folder / "overhead.mp4")
-    log = ReviewLog(tmp / f"{folder.name}.decisions.csv")
     store = FrameStore(memory_bytes=int(memory_mb * 2**20), folder=tmp)
-    br = BrowserReview(data, table, spec, folder / "overhead.mp4", times, log, 0.085, 0.005,
-                       frame_store=store)
+    scan = scan_video(folder / "overhead.mp4", table, review.review_order(table), spec,
+                      load_camera(camera), store=store)
+    log = ReviewLog(tmp / f"{folder.name}.decisions.csv")
+    br = BrowserReview(scan, table, spec, folder / "overhead.mp4", log, 0.085, 0.005)
     server = ReviewServer(br, ServeOptions(port=0))
     startup = time.perf_counter() - t0
     server.start()
-    return server, startup
+    return server, startup, scan.seconds
 
 
 def timed_get(conn: http.client.HTTPConnection, server, path: str) -> float:
@@ -125,44 +164,18 @@ def timed_get(conn: http.client.HTTPConnection, server, path: str) -> float:
     return time.perf_counter() - t0
 
 
-def far_views(br, rng: np.random.Generator) -> list[tuple[str, int]]:
-    """Every (bounce, frame) whose view the pass does not render ahead (farther than
-    PREFETCH_FRAMES from that bounce), shuffled."""
-    from annotate.review_session import PREFETCH_FRAMES
+SEEDED = 2
+"""Frames on each side of a bounce whose views the decode rendered (the panels')."""
 
+
+def far_views(br, rng: np.random.Generator) -> list[tuple[str, int]]:
+    """Every (bounce, frame) whose view was not rendered during the decode, shuffled."""
     pairs = [(key, k) for key, p in br.panels.items() for k in range(len(br.times))
-             if abs(k - br.nearest_index(p.t_s)) > PREFETCH_FRAMES]
+             if abs(k - br.nearest_index(p.t_s)) > SEEDED]
     return [pairs[i] for i in rng.permutation(len(pairs))]
 
 
-def worst_far_view(br, pairs: list[tuple[str, int]]) -> tuple[str, int]:
-    """The far view whose frame is the farthest after its keyframe (the longest on-demand
-    decode), leaving 10 frames on either side."""
-    from annotate.review_frames import keyframe_indices
-
-    kf = keyframe_indices(br.video, br.times)
-    n = len(br.times)
-
-    def after_keyframe(k: int) -> int:
-        return k - int(kf[np.searchsorted(kf, k, side="right") - 1])
-
-    return max((p for p in pairs if 10 <= p[1] < n - 11), key=lambda p: after_keyframe(p[1]))
-
-
-def before_pass(server, key: str, far: int) -> dict[str, np.ndarray]:
-    """The first view of a far frame the moment the server is up, then steps from it."""
-    br = server.review
-    conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
-    reached = br.frames.stored
-    first = timed_get(conn, server, f"/api/view/{key}/{far}")
-    fwd = [timed_get(conn, server, f"/api/view/{key}/{k}") for k in range(far + 1, far + 11)]
-    back = [timed_get(conn, server, f"/api/view/{key}/{k}") for k in range(far - 1, far - 11, -1)]
-    conn.close()
-    return {"first": np.array([first]), "forward": np.array(fwd), "back": np.array(back),
-            "reached": np.array([reached])}
-
-
-def after_pass(server, far: list[tuple[str, int]], rng: np.random.Generator
+def served_views(server, far: list[tuple[str, int]], rng: np.random.Generator
                ) -> dict[str, np.ndarray]:
     br = server.review
     conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
@@ -207,16 +220,16 @@ def report(name: str, s: np.ndarray, floor_s: float) -> None:
         f"{1e3 * v:7.1f} ms {v / floor_s:6.1f}x" for v in q))
 
 
-def pass_line(br, whole_s: float, pass_s: float) -> None:
+def scan_line(br, whole_s: float, scan_s: float, startup_s: float) -> None:
     st = br.frames.store
     n = len(br.times)
     per_frame = (st.in_memory + st.on_disk) / max(len(st), 1)
     c = br.frames.crop
-    print(f"  pass: every frame stored {pass_s:6.2f} s after the server started = "
-          f"{pass_s / whole_s:4.1f}x the pure decode of the file ({n} frames, "
-          f"{len(st)} stored)")
+    print(f"  start-up {startup_s:6.2f} s, of which the one decode (panels, clock, every "
+          f"frame stored, track) {scan_s:6.2f} s = {scan_s / whole_s:4.2f}x the pure decode "
+          f"of the file ({n} frames, {len(st)} stored)")
     print(f"  stored: crop {c.x1 - c.x0}x{c.y1 - c.y0} of {c.width}x{c.height}, "
-          f"{per_frame / 1e3:.0f} kB/frame deflated; {st.in_memory / 2**20:.0f} MB in memory "
+          f"{per_frame / 1e3:.0f} kB/frame; {st.in_memory / 2**20:.0f} MB in memory "
           f"(cap {st.memory_bytes / 2**20:.0f} MB), {st.on_disk / 2**20:.0f} MB on disk; "
           f"20 min of 1080p30 would be {36000 * per_frame / 2**30:.1f} GB")
 
@@ -236,41 +249,34 @@ def main() -> None:
 
 
 def run(args, folder: Path, tmp: Path) -> None:
-    per_frame, whole, seek = decode_floor(folder / "overhead.mp4")
-    print(f"1080p video {folder / 'overhead.mp4'}")
+    video = folder / "overhead.mp4"
+    per_frame, whole, seek = decode_floor(video)
+    print(f"1080p video {video}")
     print(f"  decode one frame (sequential)  {1e3 * per_frame:7.1f} ms   the whole file "
           f"{whole:6.2f} s   cold seek to the middle frame {1e3 * seek:6.1f} ms "
           f"({seek / per_frame:.0f}x)")
-    server, startup = start_review(folder, bounces_of(folder, tmp), tmp, args.memory_mb)
-    t_start = time.perf_counter()
+    server, startup, scan_s = start_review(folder, bounces_of(folder, tmp), tmp,
+                                           args.memory_mb)
     rng = np.random.default_rng(1)
     br = server.review
     try:
-        pairs = far_views(br, rng)
-        key, k = worst_far_view(br, pairs)
-        early = before_pass(server, key, k)
-        asked = {(key, j) for j in range(k - 10, k + 11)}
-        br.frames.pass_done.wait(600)
-        pass_s = time.perf_counter() - t_start
-        late = after_pass(server, [p for p in pairs if p not in asked][:60], rng)
-        print(f"  start-up until the URL is printed {startup:6.2f} s")
-        pass_line(br, whole, pass_s)
+        late = served_views(server, far_views(br, rng)[:60], rng)
+        scan_line(br, whole, scan_s, startup)
         print(f"  {'views served':<46} {'n':>4}  {'median':>17}  {'p95':>17}  {'max':>17}"
               "   (x: one frame's decode)")
-        print(f"  before the pass reached them (it had stored {int(early['reached'][0])} "
-              "frames): a frame neither the pass nor an earlier request reached is decoded "
-              "from its keyframe, then the 32 before it and 60 after are stored:")
-        report(f"first view of far frame {k}, the longest seek", early["first"], per_frame)
-        report("then stepping forward", early["forward"], per_frame)
-        report("then stepping back", early["back"], per_frame)
-        print("  after the pass:")
         report("near a bounce (within 30 frames)", late["around"], per_frame)
         report("far frames, first view", late["far_first"], per_frame)
         report("random frames, random bounces", late["random"], per_frame)
+        print("  frames decoded again on demand: "
+              + ("none" if br.frames._decoder is None else f"{br.frames._decoder.decoded}"))
         hd_ready = page_ready_ms(server.url, args.loads)
+        print("  storing one frame's floor losslessly, per frame (x: one frame's decode):")
+        for name, t, size in pack_alternatives(video, br.frames.crop):
+            print(f"    {name:<44} {1e3 * t:7.1f} ms {t / per_frame:5.2f}x  "
+                  f"{size / 1e3:6.0f} kB")
     finally:
         server.stop()
-    server, _ = start_review(SAMPLE, bounces_of(SAMPLE, tmp), tmp)
+    server, _, _ = start_review(SAMPLE, bounces_of(SAMPLE, tmp), tmp)
     try:
         sample_ready = page_ready_ms(server.url, args.loads)
     finally:

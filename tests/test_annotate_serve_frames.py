@@ -126,9 +126,9 @@ def test_frames_before_and_after_they_are_stored_have_the_pixels_of_a_direct_dec
     cache = FrameCache(gop_video, times, crop, store, recent=2, fill_ahead=4)
     before = {k: _view(cache.get(k), maps) for k in (29, 30, 3, 17)}  # on demand, seeking
     np.testing.assert_array_equal(cache.get(30).pixels, direct[30].pixels)
-    # The pass (annotate.review_scan) packs every frame in order; a whole-picture change
-    # (this clip scrolls 2 px a frame) makes key frames, a small one differences.
-    packer = FramePacker(crop, max_changed=0.999)
+    # The pass (annotate.review_scan) packs every frame in order (this clip scrolls 2 px a
+    # frame: every block changes; allowed here, so that deltas of deltas' keys are tested).
+    packer = FramePacker(crop, max_changed=1.0)
     for k in range(N_FRAMES):
         store.put(k, packer.pack(direct[k]))
     assert cache.stored == N_FRAMES
@@ -159,12 +159,12 @@ def test_packer_makes_a_key_frame_when_a_difference_is_large_and_inflates_exactl
     packer = FramePacker(crop, max_changed=0.25)
     f0 = direct[0]
     y = f0.y.copy()
-    y[5, 7] -= 3  # one byte (wrapping below 0 where it is small): a difference
+    y[5, 7] ^= 0xFF  # one byte: one block of 144 differs
     still = type(f0).from_planes(1, 0.1, y, f0.cb, f0.cr)
     blobs = [packer.pack(f0), packer.pack(still), packer.pack(direct[1])]  # 2 px scroll: key
     assert [b[:1] for b in blobs] == [b"K", b"D", b"K"]
     assert int.from_bytes(blobs[1][1:5], "little") == 0  # the key frame it differs from
-    assert len(blobs[1]) < len(blobs[0]) // 10
+    assert len(blobs[1]) == 5 + 144 // 8 + 64  # header, mask, the one block
     keys = {0: inflate(blobs[0], {}.get)}
     np.testing.assert_array_equal(crop.frame(inflate(blobs[1], keys.get), 1, 0.1).pixels,
                                   still.pixels)
