@@ -194,7 +194,8 @@ class PanelCollector:
         self.camera: CameraModel | None = None
         self.method = ""
         self.warnings: list[str] = []
-        self._maps: list = []
+        self.maps: list = []
+        """Each panel's view's remap tables (:meth:`FloorView.maps`), once the camera is known."""
 
     def see(self, frame: Frame) -> bool:
         """Take the next frame (views of it for the panels near its time); whether any panel
@@ -203,11 +204,11 @@ class PanelCollector:
             self.camera, self.method, solve_warnings = _solve_camera(
                 frame.y, self.spec, self.camera_in, self.info, self.path, self.tag_backend)
             self.warnings.extend(solve_warnings)
-            self._maps = [p.view.maps(self.camera) for p in self.panels]
+            self.maps = [p.view.maps(self.camera) for p in self.panels]
             for p in self.panels:
                 p.grid_lines = grid_lines_in_view(self.camera, p.view, self.spec.size_m,
                                                   self.spec.cells)
-        for p, m in zip(self.panels, self._maps, strict=True):
+        for p, m in zip(self.panels, self.maps, strict=True):
             if abs(frame.t_s - p.t_s) <= self.half_window:
                 p.frame_times_s.append(frame.t_s)
                 p.images.append(view_bgr(frame.y, frame.cb, frame.cr, m))

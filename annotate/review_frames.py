@@ -175,30 +175,31 @@ class FramePacker:
 
     Examples
     --------
-    >>> p = FramePacker(Crop.whole(16, 8))
-    >>> f0 = Frame.from_planes(0, 0.0, np.full((8, 16), 9, np.uint8),
-    ...                        np.full((4, 8), 5, np.uint8), np.full((4, 8), 6, np.uint8))
+    >>> p = FramePacker(Crop.whole(32, 16))
+    >>> f0 = Frame.from_planes(0, 0.0, np.full((16, 32), 9, np.uint8),
+    ...                        np.full((8, 16), 5, np.uint8), np.full((8, 16), 6, np.uint8))
     >>> y = f0.y.copy()
-    >>> y[0, 0] = 250  # one block of three changed
+    >>> y[0, 0] = 250  # one block of 12 changed
     >>> b0, b1 = p.pack(f0), p.pack(Frame.from_planes(1, 0.1, y, f0.cb, f0.cr))
     >>> b0[:1], b1[:1], len(b1), inflate(b1, {0: inflate(b0, {}.get)}.get)[:3].tolist()
-    (b'K', b'D', 70, [250, 9, 9])
+    (b'K', b'D', 71, [250, 9, 9])
     """
 
-    def __init__(self, crop: Crop, max_changed: float = 0.5, level: int = ZLIB_LEVEL) -> None:
+    def __init__(self, crop: Crop, max_changed: float = 0.2, level: int = ZLIB_LEVEL) -> None:
         self.crop = crop
         self.max_changed = max_changed
         self.level = level
         self._key: tuple[int, NDArray[np.uint8]] | None = None
-        self._differs = np.empty(crop.raw_size, bool)
 
     def pack(self, frame: Frame, key: bool = False) -> bytes:
         """``frame``'s blob (``key``: a key blob whatever the difference)."""
         raw = self.crop.raw(frame)
         if not key and self._key is not None:
             full = raw.size - raw.size % BLOCK
-            np.not_equal(raw, self._key[1], out=self._differs)
-            changed = self._differs[:full].reshape(-1, BLOCK).any(axis=1)
+            # Compared 8 bytes at a time (a block is 8 words).
+            words = raw[:full].view(np.uint64).reshape(-1, BLOCK // 8)
+            changed = (words != self._key[1][:full].view(np.uint64).reshape(words.shape)
+                       ).any(axis=1)
             if changed.mean() <= self.max_changed:
                 return b"".join((_DELTA, self._key[0].to_bytes(4, "little"),
                                  np.packbits(changed).tobytes(),

@@ -62,6 +62,8 @@ class Scan:
         Every frame's :class:`annotate.review_frames.FramePacker` blob (the caller closes it).
     track : Track
         The ball's detections, on the plane z = D/2.
+    maps : tuple
+        Each panel's view's remap tables (as ``data.panels``).
     seconds : float
         How long the decode took.
     """
@@ -71,6 +73,7 @@ class Scan:
     crop: Crop
     store: FrameStore
     track: Track
+    maps: tuple
     seconds: float
 
 
@@ -122,7 +125,7 @@ def scan_video(video: str | os.PathLike, table: pd.DataFrame, order: Sequence[in
         store.close()
         raise
     return Scan(data, np.asarray(times, dtype=float), packer.crop, store, builder.track(),
-                time.perf_counter() - t0)
+                tuple(collector.maps), time.perf_counter() - t0)
 
 
 def _put(store: FrameStore, packer: FramePacker, frame: Frame) -> None:

@@ -116,7 +116,7 @@ class BrowserReview:
         self.track = scan.track
         # A gesture reads the decision it changes: two at once (two tabs) must not interleave.
         self._gesture = threading.Lock()
-        self._seed_views()
+        self._seed_views(scan.maps)
 
     # --- items: the table's bounces under review, and the added ones ------------------------
 
@@ -145,10 +145,11 @@ class BrowserReview:
     def nearest_index(self, t_s: float) -> int:
         return int(nearest_frames(self.times, t_s)[0])
 
-    def _seed_views(self) -> None:
+    def _seed_views(self, maps_of_panels: tuple) -> None:
         """The frames the panels rectified during the decode go into the view cache,
-        encoded, and out of the panels (raw, 0.27 MB each)."""
-        for key, p in self.panels.items():
+        encoded, and out of the panels (raw, 0.27 MB each); their remap tables are kept."""
+        for (key, p), maps in zip(self.panels.items(), maps_of_panels, strict=True):
+            self.maps.seed(key, p.view, maps)
             for t, image in zip(p.frame_times_s, p.images, strict=True):
                 self.views.put(key, self.nearest_index(t), encode_view(image))
             p.images = []

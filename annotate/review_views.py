@@ -103,16 +103,20 @@ class ViewMaps:
         self._maps: OrderedDict[str, tuple] = OrderedDict()
         self._lock = threading.Lock()
 
+    def seed(self, key: str, view: FloorView, maps: tuple) -> None:
+        """Keep ``view``'s tables ``maps``, computed elsewhere, for item ``key``."""
+        with self._lock:
+            self._maps[key] = (view, maps)
+            while len(self._maps) > self.max_items:
+                self._maps.popitem(last=False)
+
     def of(self, key: str, view: FloorView) -> tuple:
         with self._lock:
             if key in self._maps and self._maps[key][0] == view:
                 self._maps.move_to_end(key)
                 return self._maps[key][1]
         maps = view.maps(self.camera)
-        with self._lock:
-            self._maps[key] = (view, maps)
-            while len(self._maps) > self.max_items:
-                self._maps.popitem(last=False)
+        self.seed(key, view, maps)
         return maps
 
 
