@@ -10,8 +10,8 @@ absolute time in a test:
 - how to store a frame's floor losslessly (:mod:`annotate.review_frames`), each way on the
   same 80 decoded frames around the clip's second keyframe: a raw copy (what keeping raw
   planes in memory costs), zlib levels 1, 2 and 6 on the planes, cv2 PNG (levels 0 and 1,
-  the planes as images), and the one used: the difference from the last key frame, deflated
-  at level 1 (:class:`annotate.review_frames.FramePacker`);
+  the planes as images), and the one used: key frames deflated at level 1, the others as
+  the blocks that differ from the last key frame (:class:`annotate.review_frames.FramePacker`);
 - the start-up: the one decode of the video (:func:`annotate.review_scan.scan_video`:
   panels, frame clock, every frame stored, the track) as a multiple of the pure decode, and
   the bytes stored per frame (what a 20-minute 1080p30 session would hold, extrapolated);
@@ -117,7 +117,7 @@ def pack_alternatives(video: Path, crop, first: int = 200, count: int = 80
     ways += [(f"zlib level {lv}", lambda f, lv=lv: len(zlib.compress(crop.raw(f), lv)))
              for lv in (1, 2, 6)]
     ways += [(f"cv2 PNG level {lv}", png(lv)) for lv in (0, 1)]
-    ways += [("difference from key frame, zlib 1 (used)", lambda f: len(packer.pack(f)))]
+    ways += [("blocks changed since the key frame (used)", lambda f: len(packer.pack(f)))]
     out = []
     for name, way in ways:
         t0 = time.perf_counter()
