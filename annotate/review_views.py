@@ -10,7 +10,7 @@ largest y on top (the page draws it with y up, as the window does). The frames c
 - :class:`ViewMaps`: each item's remap tables, computed once (a few hundred kB each, capped);
 - :func:`views_crop`: the part of a frame any view of the floor can see, what the frame cache
   stores;
-- :class:`TrackBuilder`: the ball's detection in every frame of the frame cache's pass,
+- :class:`TrackBuilder`: the ball's detection in every frame of the review's one decode,
   mapped onto the plane of its centre at contact (the page's timeline).
 """
 

@@ -74,7 +74,7 @@ def bounces_of(folder: Path, tmp: Path) -> Path:
 def decode_floor(video: Path) -> tuple[float, float, float]:
     """(one frame decoded sequentially, s; the whole file, s; a cold seek to the middle
     frame by the on-demand decoder, s)."""
-    from annotate.review_frames import SeekingDecoder, keyframe_indices
+    from annotate.review_seek import SeekingDecoder, keyframe_indices
     from hitme.video import decode_only, read_frame_times
 
     t0 = time.perf_counter()

@@ -17,11 +17,10 @@ from annotate.review_frames import (
     FrameCache,
     FramePacker,
     FrameStore,
-    SeekingDecoder,
     floor_crop,
     inflate,
-    keyframe_indices,
 )
+from annotate.review_seek import SeekingDecoder, keyframe_indices
 from annotate.review_views import ViewCache, encode_view
 from hitme.video import PixelFormat, read_frame_times, read_frames
 
