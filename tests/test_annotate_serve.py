@@ -326,6 +326,30 @@ def test_one_review_session_decodes_the_video_once(tmp_path, monkeypatch):
     assert decoded == {"decodes": 1, "frames": n}
 
 
+@needs_sample
+def test_the_sheet_decodes_the_video_once_up_to_the_last_bounce(tmp_path, monkeypatch):
+    """The other reviews built on collect_panels (the sheet; the window shares the path)
+    decode once too, and no further than the last bounce's frames."""
+    import av
+
+    counts = {"decodes": 0, "frames": 0}
+    real_open = av.open
+    monkeypatch.setattr(av, "open", lambda *a, **k: _CountingContainer(real_open(*a, **k),
+                                                                      counts))
+    table = sample_table()
+    bounces = tmp_path / "bounces.csv"
+    table.to_csv(bounces, index=False)
+    result = review.run_review(review.ReviewConfig(
+        bounces, review.ReviewMode.SHEET, SAMPLE / "overhead.mp4", SAMPLE / "grid.json",
+        SAMPLE / "overhead_camera.yaml"))
+    decoded = dict(counts)
+    times = read_frame_times(SAMPLE / "overhead.mp4")
+    last = int(np.searchsorted(times, table["t_s"].max()))
+    assert len(result.data.panels) == len(table)
+    assert all(len(p.images) == 5 for p in result.data.panels)
+    assert decoded["decodes"] == 1 and last + 3 <= decoded["frames"] <= last + 6
+
+
 # --- the command ----------------------------------------------------------------------------
 
 def _fails(capsys, *args, match):
