@@ -10,7 +10,7 @@ largest y on top (the page draws it with y up, as the window does). The frames c
 - :class:`ViewMaps`: each item's remap tables, computed once (a few hundred kB each, capped);
 - :func:`views_crop`: the part of a frame any view of the floor can see, what the frame cache
   stores;
-- :class:`TrackBuilder`: the ball's detection in every frame of the frame cache's pass,
+- :class:`TrackBuilder`: the ball's detection in every frame of the review's one decode,
   mapped onto the plane of its centre at contact (the page's timeline).
 """
 
@@ -103,16 +103,20 @@ class ViewMaps:
         self._maps: OrderedDict[str, tuple] = OrderedDict()
         self._lock = threading.Lock()
 
+    def seed(self, key: str, view: FloorView, maps: tuple) -> None:
+        """Keep ``view``'s tables ``maps``, computed elsewhere, for item ``key``."""
+        with self._lock:
+            self._maps[key] = (view, maps)
+            while len(self._maps) > self.max_items:
+                self._maps.popitem(last=False)
+
     def of(self, key: str, view: FloorView) -> tuple:
         with self._lock:
             if key in self._maps and self._maps[key][0] == view:
                 self._maps.move_to_end(key)
                 return self._maps[key][1]
         maps = view.maps(self.camera)
-        with self._lock:
-            self._maps[key] = (view, maps)
-            while len(self._maps) > self.max_items:
-                self._maps.popitem(last=False)
+        self.seed(key, view, maps)
         return maps
 
 

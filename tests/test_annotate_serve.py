@@ -18,9 +18,9 @@ import pytest  # noqa: E402
 
 from annotate import review  # noqa: E402
 from annotate.cli import cli  # noqa: E402
-from annotate.panels import collect_panels  # noqa: E402
 from annotate.review_decisions import Decision, DecisionAction, read_decisions  # noqa: E402
 from annotate.review_frames import FrameStore  # noqa: E402
+from annotate.review_scan import scan_video  # noqa: E402
 from annotate.review_server import ReviewServer, ServeOptions, allowed_hosts  # noqa: E402
 from annotate.review_session import BrowserReview  # noqa: E402
 from annotate.review_state import ReviewLog, log_path  # noqa: E402
@@ -94,14 +94,12 @@ def served(tmp_path_factory):
     table = sample_table()
     order = review.review_order(table)
     spec = load_grid(SAMPLE / "grid.json")
-    data = collect_panels(SAMPLE / "overhead.mp4", table, order, spec,
-                          load_camera(SAMPLE / "overhead_camera.yaml"))
     log = ReviewLog(tmp / "out.decisions.csv")
     # A small store: the frame cache spills to its folder, which stopping removes.
-    store = FrameStore(memory_bytes=4 << 20, folder=tmp)
-    br = BrowserReview(data, table, spec, SAMPLE / "overhead.mp4",
-                       read_frame_times(SAMPLE / "overhead.mp4"), log, 0.085, 0.005,
-                       frame_store=store)
+    store = FrameStore(memory_bytes=1 << 20, folder=tmp)
+    scan = scan_video(SAMPLE / "overhead.mp4", table, order, spec,
+                      load_camera(SAMPLE / "overhead_camera.yaml"), store=store)
+    br = BrowserReview(scan, table, spec, SAMPLE / "overhead.mp4", log, 0.085, 0.005)
     server = ReviewServer(br, ServeOptions(port=0))
     server.start()
     yield server
@@ -218,29 +216,138 @@ def test_gestures_mean_what_they_mean_in_the_window(served):
 
 
 @needs_sample
-def test_views_before_and_after_the_pass_are_those_of_a_direct_decode(served):
-    """Any item's view of any frame, served while the frame cache's pass runs and once it
-    has stored every frame, has the bytes of the view made from a direct decode."""
+def test_views_from_the_store_are_those_of_a_direct_decode(served):
+    """Any item's view of any frame, made from the frames the one decode stored (key and
+    delta blobs, some spilled to disk), has the bytes of the view made from a direct decode;
+    the track and every frame were there before the server started."""
     from annotate.review_views import render_view
     from hitme.video import PixelFormat, read_frames
 
     br = served.review
     n = len(br.times)
-    frames = [0, n // 3, n // 2, n - 1]
+    assert br.frames.stored == n and br.track is not None and len(br.track.t_s) > n // 3
+    frames = [0, 1, n // 3, n // 2, n - 2, n - 1]
     direct = {f.index: f for f in read_frames(SAMPLE / "overhead.mp4", PixelFormat.YUV420P)
               if f.index in frames}
     keys = list(br.panels)[:3]
-    want = {(key, k): render_view(direct[k], br.maps.of(key, br.panels[key].view))
-            for key in keys for k in frames}
-    for key in keys:  # the crop the pass stores holds every bounce's view
+    for key in keys:  # the crop the store keeps holds every bounce's view
         assert br.frames.crop.covers(br.maps.of(key, br.panels[key].view))
-    assert br.frames.pass_done.wait(120) and br.frames.stored == n
-    for (key, k), jpg in want.items():
-        assert br.views.get(key, k) in (None, jpg)  # what was served while the pass ran
-        br.views._views.pop((key, k), None)
-        assert br.view(key, k) == jpg  # from the store
-    # The fixture's store is small: the pass spilled to disk (removed when it stops).
+    for key in keys:
+        for k in frames:
+            br.views._views.pop((key, k), None)
+            assert br.view(key, k) == render_view(direct[k],
+                                                  br.maps.of(key, br.panels[key].view))
+    blobs = [br.frames.store.get(k)[:1] for k in range(n)]
+    assert blobs.count(b"K") < n // 4 and blobs.count(b"D") > n // 2  # mostly differences
+    # The fixture's store is small: the decode spilled to disk (removed when it stops).
     assert br.frames.store.on_disk > 0 and br.frames.store.folder.exists()
+    assert br.frames._decoder is None  # nothing was decoded again
+
+
+class _CountingContainer:
+    """A PyAV container that counts the decodes started on it and the frames they gave."""
+
+    def __init__(self, container, counts: dict) -> None:
+        self._c = container
+        self._counts = counts
+
+    def decode(self, *args, **kwargs):
+        self._counts["decodes"] += 1
+        for frame in self._c.decode(*args, **kwargs):
+            self._counts["frames"] += 1
+            yield frame
+
+    def __getattr__(self, name):
+        return getattr(self._c, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return self._c.__exit__(*exc)
+
+
+@needs_sample
+def test_one_review_session_decodes_the_video_once(tmp_path, monkeypatch):
+    """A whole served review (start-up, the page's session and track, every frame's view of
+    a bounce, an overlay, finish) decodes the video exactly once, in order: no second decode
+    for the frame clock, none for the frame cache, no seek."""
+    import threading
+
+    import av
+
+    counts = {"decodes": 0, "frames": 0}
+    real_open = av.open
+    monkeypatch.setattr(av, "open", lambda *a, **k: _CountingContainer(real_open(*a, **k),
+                                                                      counts))
+    table = sample_table()
+    bounces = tmp_path / "bounces.csv"
+    table.to_csv(bounces, index=False)
+    log = log_path(tmp_path / "reviewed.csv")
+    config = review.ReviewConfig(bounces, review.ReviewMode.SERVE, SAMPLE / "overhead.mp4",
+                                 SAMPLE / "grid.json", SAMPLE / "overhead_camera.yaml",
+                                 serve=ServeOptions(port=0), log=log)
+    served: dict = {}
+
+    def person(url: str) -> None:
+        port, token = int(url.split(":")[2].split("/")[0]), url.split("token=")[1]
+        conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+
+        def ask(method, path, body=None):
+            for _ in range(200):  # until the server listens
+                try:
+                    conn.request(method, path, body=body, headers={
+                        "Host": f"127.0.0.1:{port}", "X-Review-Token": token,
+                        "Content-Type": "application/json"})
+                    break
+                except ConnectionRefusedError:
+                    threading.Event().wait(0.05)
+            r = conn.getresponse()
+            return r.status, r.read()
+
+        session = json.loads(ask("GET", "/api/session")[1])
+        key = session["items"][0]["key"]
+        served["views"] = [ask("GET", f"/api/view/{key}/{k}")[0]
+                           for k in range(len(session["frame_times_s"]))]
+        served["track"] = json.loads(ask("GET", "/api/track")[1])["ready"]
+        served["overlay"] = ask("GET", f"/api/overlay/{key}/3")[0]
+        served["finish"] = ask("POST", "/api/finish", b"{}")[0]
+        conn.close()
+
+    def on_ready(url: str, resumed: int) -> None:
+        threading.Thread(target=person, args=(url,), daemon=True).start()
+
+    result = review.run_review(config, on_ready=on_ready)
+    decoded = dict(counts)
+    n = len(read_frame_times(SAMPLE / "overhead.mp4"))
+    assert served["views"] == [200] * n and served["track"] is True
+    assert served["overlay"] == 200 and served["finish"] == 200
+    assert result.reviewed is not None and len(result.reviewed) == len(table)
+    assert decoded == {"decodes": 1, "frames": n}
+
+
+@needs_sample
+def test_the_sheet_decodes_the_video_once_up_to_the_last_bounce(tmp_path, monkeypatch):
+    """The other reviews built on collect_panels (the sheet; the window shares the path)
+    decode once too, and no further than the last bounce's frames."""
+    import av
+
+    counts = {"decodes": 0, "frames": 0}
+    real_open = av.open
+    monkeypatch.setattr(av, "open", lambda *a, **k: _CountingContainer(real_open(*a, **k),
+                                                                      counts))
+    table = sample_table()
+    bounces = tmp_path / "bounces.csv"
+    table.to_csv(bounces, index=False)
+    result = review.run_review(review.ReviewConfig(
+        bounces, review.ReviewMode.SHEET, SAMPLE / "overhead.mp4", SAMPLE / "grid.json",
+        SAMPLE / "overhead_camera.yaml"))
+    decoded = dict(counts)
+    times = read_frame_times(SAMPLE / "overhead.mp4")
+    last = int(np.searchsorted(times, table["t_s"].max()))
+    assert len(result.data.panels) == len(table)
+    assert all(len(p.images) == 5 for p in result.data.panels)
+    assert decoded["decodes"] == 1 and last + 3 <= decoded["frames"] <= last + 6
 
 
 # --- the command ----------------------------------------------------------------------------
