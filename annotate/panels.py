@@ -176,7 +176,8 @@ class PanelCollector:
     """
 
     def __init__(self, video: str | os.PathLike, table: pd.DataFrame, order: Sequence[int],
-                 spec: GridSpec, camera_in: CameraModel | None, ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M,
+                 spec: GridSpec, camera_in: CameraModel | None,
+                 ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M,
                  frames_around: int = 2, half_m: float = 0.3, m_per_px: float = 0.002,
                  tag_backend: str = "apriltag", g: float = G_STANDARD) -> None:
         from annotate.video import probe

@@ -79,7 +79,8 @@ class Scan:
 
 
 def scan_video(video: str | os.PathLike, table: pd.DataFrame, order: Sequence[int],
-               spec: GridSpec, camera_in: CameraModel | None, ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M,
+               spec: GridSpec, camera_in: CameraModel | None,
+               ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M,
                store: FrameStore | None = None, progress: Callable | None = None) -> Scan:
     """Decode ``video`` once and build everything a served review needs (module notes).
 
