@@ -377,8 +377,13 @@ def load_camera(path: str | os.PathLike, video: str | os.PathLike | None = None,
         raise _fail(str(exc), src) from None
 
 
-def save_camera(path: str | os.PathLike, camera: CameraModel) -> None:
-    """Write a camera file atomically (hitme's OpenCV FileStorage YAML, ``opencv`` format)."""
+def save_camera(path: str | os.PathLike, camera: CameraModel,
+                notes: dict[str, object] | None = None) -> None:
+    """Write a camera file atomically (hitme's OpenCV FileStorage YAML, ``opencv`` format).
+
+    ``notes`` are extra keys written after the camera (a calibration's figures,
+    :func:`hitme.calibration.calibration_notes`); the readers ignore them.
+    """
     from hitme.fileio import atomic_path
 
     dest = Path(path)
@@ -396,5 +401,7 @@ def save_camera(path: str | os.PathLike, camera: CameraModel) -> None:
             fs.write("tvec", camera.tvec.reshape(3, 1))
         if camera.rolling_shutter_readout_s is not None:
             fs.write(READOUT_KEY, float(camera.rolling_shutter_readout_s))
+        for key, value in (notes or {}).items():
+            fs.write(key, value)
         fs.release()
         os.replace(yml, tmp)

@@ -34,6 +34,11 @@ class InputError(HitmeError):
     """A file or value given by the user is unreadable or inconsistent."""
 
 
+class CalibrationError(InputError):
+    """A camera calibration that cannot be computed or would not be trustworthy (too few views,
+    all views nearly parallel: :mod:`hitme.calibration`)."""
+
+
 class EstimationError(HitmeError):
     """A fit or solve could not produce a result (too few points, degenerate geometry)."""
 

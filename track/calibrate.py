@@ -4,7 +4,9 @@ r"""Camera calibration for the tracker (paper §1.2.1, §1.2.3).
   with image radius ``r`` gives, by eq. 3 with :math:`d' = 2r`, :math:`f = y \cdot 2r / d`.
 * :func:`calibrate_chessboard` and :func:`calibrate_tag_grid` — the full OpenCV model
   (intrinsics and distortion, eqs. 4–8) from several views of a chessboard or of the
-  project's AprilTag floor grid (``grid.json``), the better alternative.
+  project's AprilTag floor grid (``grid.json``), the better alternative: the target's
+  points are found here, the calibration itself (σ, outliers, degeneracy) is
+  :func:`hitme.calibration.calibrate_views`.
 * :func:`fit_focal_curves` — the paper's range-dependent focal corrections (§1.2.3) fitted to a
   user's own measurements with SciPy.
 
@@ -25,11 +27,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import curve_fit
 
+from hitme.calibration import MIN_VIEWS as MIN_CALIBRATION_VIEWS
+from hitme.calibration import Calibration, calibrate_views
 from hitme.camera import CameraModel
+from hitme.errors import CalibrationError as HitmeCalibrationError
 from track.errors import CalibrationError
 from track.pinhole import DEFAULT_BALL_DIAMETER_M, FocalCurves
 
-MIN_VIEWS = 3
+MIN_VIEWS = MIN_CALIBRATION_VIEWS
 
 
 def focal_from_ball(r_px: ArrayLike, depth_m: ArrayLike, ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M):
@@ -54,44 +59,18 @@ def pinhole_camera(focal_px: float, width: int, height: int) -> CameraModel:
     return CameraModel(k, np.zeros(5), int(width), int(height))
 
 
-@dataclass(frozen=True)
-class Calibration:
-    """A full calibration: the camera and how well it fits.
-
-    Attributes
-    ----------
-    camera : CameraModel
-        Without pose (each view had its own).
-    rms_px : float
-        Root-mean-square reprojection error over all points.
-    views : int
-        Views used.
-    points : int
-    """
-
-    camera: CameraModel
-    rms_px: float
-    views: int
-    points: int
-
-
-def _calibrate(object_points, image_points, size_wh, source: str) -> Calibration:
-    if len(object_points) < MIN_VIEWS:
-        raise CalibrationError(
-            f"the pattern was found in {len(object_points)} view(s); need at least {MIN_VIEWS}",
-            source,
-        )
-    rms, k, dist, _, _ = cv2.calibrateCamera(
-        [np.asarray(o, np.float32) for o in object_points],
-        [np.asarray(i, np.float32).reshape(-1, 1, 2) for i in image_points],
-        tuple(int(s) for s in size_wh), None, None,
-    )
-    n = int(sum(len(o) for o in object_points))
-    return Calibration(CameraModel(k, dist.ravel()[:5], *size_wh), float(rms), len(object_points), n)
+def _calibrate(object_points, image_points, size_wh, source: str,
+               model: str = "pinhole5") -> Calibration:
+    """:func:`hitme.calibration.calibrate_views`, its errors as the tracker's."""
+    try:
+        return calibrate_views(object_points, image_points, size_wh, model, source)
+    except HitmeCalibrationError as exc:
+        raise CalibrationError(exc.message, exc.source) from None
 
 
 def calibrate_chessboard(
-    images_gray: Sequence[ArrayLike], pattern: tuple[int, int], square_m: float
+    images_gray: Sequence[ArrayLike], pattern: tuple[int, int], square_m: float,
+    model: str = "pinhole5",
 ) -> Calibration:
     """Intrinsics and distortion from views of a chessboard.
 
@@ -119,10 +98,11 @@ def calibrate_chessboard(
         corners = cv2.cornerSubPix(g, corners, (5, 5), (-1, -1), criteria)
         obj.append(board)
         img.append(corners.reshape(-1, 2))
-    return _calibrate(obj, img, size or (0, 0), "chessboard")
+    return _calibrate(obj, img, size or (0, 0), "chessboard", model)
 
 
-def calibrate_tag_grid(images_gray: Sequence[ArrayLike], grid_path) -> Calibration:
+def calibrate_tag_grid(images_gray: Sequence[ArrayLike], grid_path,
+                       model: str = "pinhole5") -> Calibration:
     """Intrinsics and distortion from views of the AprilTag floor grid (``grid.json``).
 
     Each view's tag corners (DESIGN.md order) are matched by id to their floor coordinates.
@@ -143,7 +123,7 @@ def calibrate_tag_grid(images_gray: Sequence[ArrayLike], grid_path) -> Calibrati
         floor = np.concatenate([lookup[int(i)] for i in found.ids])
         obj.append(np.column_stack([floor, np.zeros(len(floor))]))
         img.append(found.corners_px.reshape(-1, 2))
-    return _calibrate(obj, img, size or (0, 0), str(grid_path))
+    return _calibrate(obj, img, size or (0, 0), str(grid_path), model)
 
 
 def _lateral(x, a, b, c):

@@ -59,11 +59,11 @@ def calibrate() -> None:
     """
 
 
-def _write_camera(out: str | None, camera, force: bool) -> None:
+def _write_camera(out: str | None, camera, force: bool, notes: dict | None = None) -> None:
     from hitme.camerafile import save_camera
 
     if out is not None:
-        save_camera(check_writable(out, force), camera)
+        save_camera(check_writable(out, force), camera, notes)
 
 
 @calibrate.command("ball")
@@ -121,15 +121,14 @@ def _parse_pattern(text: str) -> tuple[int, int]:
 
 
 def _report_calibration(cal, output, as_json) -> None:
-    result = {"camera_matrix": cal.camera.camera_matrix, "distortion": cal.camera.distortion,
-              "rms_px": cal.rms_px, "views": cal.views, "points": cal.points,
-              "camera_file": output}
+    from hitme.calibration import calibration_lines
+
+    for line in cal.warnings:
+        warn("track", line)
     if as_json:
-        echo_json(result)
+        echo_json({**cal.to_dict(), "camera_file": output})
     else:
-        k = cal.camera.camera_matrix
-        click.echo(f"fx={k[0, 0]:.2f} fy={k[1, 1]:.2f} cx={k[0, 2]:.2f} cy={k[1, 2]:.2f} px, "
-                   f"rms {cal.rms_px:.3f} px over {cal.views} views")
+        click.echo("\n".join(calibration_lines(cal)))
 
 
 @calibrate.command("chessboard")
@@ -139,19 +138,22 @@ def _report_calibration(cal, output, as_json) -> None:
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True)
 @click.option("--force", is_flag=True)
 @click.option("--json", "as_json", is_flag=True)
-def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json) -> None:
+@click.option("--model", type=click.Choice(["pinhole5", "pinhole8", "pinhole14"]),
+              default="pinhole5", show_default=True, help="Distortion coefficients: 5, 8 or 14.")
+def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json, model) -> None:
     """Full OpenCV model (intrinsics, distortion) from chessboard views.
 
     \b
     Example:
       track calibrate chessboard board*.png --pattern 9x6 --square 0.025 -o camera.yaml
     """
+    from hitme.calibration import calibration_notes
     from track.calibrate import calibrate_chessboard
 
     check_writable(output, force)
     grays = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in images]
-    cal = calibrate_chessboard(grays, _parse_pattern(pattern), square_m)
-    _write_camera(output, cal.camera, True)
+    cal = calibrate_chessboard(grays, _parse_pattern(pattern), square_m, model)
+    _write_camera(output, cal.camera, True, calibration_notes(cal))
     _report_calibration(cal, output, as_json)
 
 
@@ -162,19 +164,22 @@ def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json) 
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True)
 @click.option("--force", is_flag=True)
 @click.option("--json", "as_json", is_flag=True)
-def calibrate_grid_cmd(images, grid_path, output, force, as_json) -> None:
+@click.option("--model", type=click.Choice(["pinhole5", "pinhole8", "pinhole14"]),
+              default="pinhole5", show_default=True, help="Distortion coefficients: 5, 8 or 14.")
+def calibrate_grid_cmd(images, grid_path, output, force, as_json, model) -> None:
     """Full OpenCV model from views of the AprilTag floor grid.
 
     \b
     Example:
       track calibrate grid view*.png --grid grid.json -o camera.yaml
     """
+    from hitme.calibration import calibration_notes
     from track.calibrate import calibrate_tag_grid
 
     check_writable(output, force)
     grays = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in images]
-    cal = calibrate_tag_grid(grays, grid_path)
-    _write_camera(output, cal.camera, True)
+    cal = calibrate_tag_grid(grays, grid_path, model)
+    _write_camera(output, cal.camera, True, calibration_notes(cal))
     _report_calibration(cal, output, as_json)
 
 

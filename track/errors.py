@@ -7,6 +7,7 @@ line and exits 2 (:func:`hitme.cli.run`). A video that cannot be read is
 
 from __future__ import annotations
 
+from hitme import errors as hitme_errors
 from hitme.errors import HitmeError
 
 
@@ -30,5 +31,5 @@ class NoBallError(TrackError):
         self.frames_searched = frames_searched
 
 
-class CalibrationError(TrackError):
+class CalibrationError(TrackError, hitme_errors.CalibrationError):
     """A calibration or curve fit could not be computed (too few points, no pattern found)."""
