@@ -11,6 +11,7 @@ from pathlib import Path
 
 import click
 
+from grid.board_cli import board
 from grid.design import (
     CameraSpec,
     DesignInputs,
@@ -250,6 +251,7 @@ def validate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
 
 
 cli.add_command(render)
+cli.add_command(board)
 
 
 def main() -> None:
