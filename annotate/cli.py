@@ -12,6 +12,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from annotate.calibrate_cli import calibrate
 from annotate.review_decisions import DEFAULT_CLICK_SIGMA_M
 from hitme.cli import POSITIVE, echo_json, main_exit, warn
 from hitme.fileio import check_writable, write_csv_atomic
@@ -340,6 +341,9 @@ def _check_display() -> None:
         raise click.UsageError(f"no interactive display (matplotlib backend {backend}): write "
                                "a review sheet with --sheet and apply corrections with "
                                "--decisions")
+
+
+cli.add_command(calibrate)
 
 
 def main() -> None:

@@ -110,15 +110,17 @@ class Calibration:
     def views(self) -> int:
         return len(self.view_ids)
 
-    def to_dict(self) -> dict:
-        """The calibration's figures, for ``--json`` (arrays as lists)."""
+    def to_dict(self, labels: Sequence[str] | None = None) -> dict:
+        """The calibration's figures, for ``--json`` (arrays as lists); views are named by
+        ``labels[view id]`` when given."""
         k = self.camera.camera_matrix
+        name = (lambda i: str(i)) if labels is None else (lambda i: labels[i])
         return {"model": self.model, "camera_matrix": k.tolist(),
                 "distortion": self.camera.distortion.tolist(), "sigma": self.sigma,
                 "rms_px": self.rms_px, "views": self.views, "points": self.points,
-                "view_errors_px": dict(zip(map(str, self.view_ids),
+                "view_errors_px": dict(zip(map(name, self.view_ids),
                                            self.view_errors_px.tolist(), strict=True)),
-                "dropped_views": {str(i): e for i, e in self.dropped},
+                "dropped_views": {name(i): e for i, e in self.dropped},
                 "normal_spread_deg": self.normal_spread_deg, "warnings": list(self.warnings)}
 
 
@@ -286,9 +288,10 @@ def calibration_notes(cal: Calibration) -> dict[str, object]:
             "distortion_sigma": np.array([[cal.sigma[n] for n in names[4:]]])}
 
 
-def calibration_lines(cal: Calibration) -> list[str]:
+def calibration_lines(cal: Calibration, labels: Sequence[str] | None = None) -> list[str]:
     """The calibration as a person reads it: every parameter with its σ, every view's error,
-    the views dropped."""
+    the views dropped (named by ``labels[view id]`` when given)."""
+    name = (lambda i: str(i)) if labels is None else (lambda i: labels[i])
     k, d = cal.camera.camera_matrix, cal.camera.distortion
     values = [k[0, 0], k[1, 1], k[0, 2], k[1, 2], *d]
     names = PARAMETERS[:4 + MODELS[cal.model][0]]
@@ -296,8 +299,9 @@ def calibration_lines(cal: Calibration) -> list[str]:
              f"points), target normals spread {cal.normal_spread_deg:.1f} deg"]
     lines += [f"  {n:6s} {v:12.6g} +- {cal.sigma[n]:.3g}{' px' if i < 4 else ''}"
               for i, (n, v) in enumerate(zip(names, values, strict=True))]
-    lines.append("  view errors (px): " + " ".join(
-        f"{i}:{e:.3f}" for i, e in zip(cal.view_ids, cal.view_errors_px, strict=True)))
+    lines.append("  view errors (px): " + ", ".join(
+        f"{name(i)}: {e:.3f}" for i, e in zip(cal.view_ids, cal.view_errors_px, strict=True)))
     if cal.dropped:
-        lines.append("  dropped (px): " + " ".join(f"{i}:{e:.3f}" for i, e in cal.dropped))
+        lines.append("  dropped views (px): " + ", ".join(f"{name(i)}: {e:.3f}"
+                                                          for i, e in cal.dropped))
     return lines

@@ -113,5 +113,47 @@ def campaign(outdir: Path, n: int, seed: int, presets: str, throws: int | None,
                    f"`campaign run {result.manifest} -o OUT`")
 
 
+@cli.command("calibration")
+@click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Folder to write the footage into (created if missing).")
+@click.option("--seed", type=int, default=1, show_default=True, help="Random seed.")
+@click.option("--views", type=PositiveInt(3), default=40, show_default=True,
+              help="Board poses (one frame each).")
+@click.option("--size", default="1280x720", show_default=True, help="Image WIDTHxHEIGHT.")
+@click.option("--force", is_flag=True, help="Replace existing output files.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def calibration(outdir: Path, seed: int, views: int, size: str, force: bool,
+                as_json: bool) -> None:
+    """Film a ChArUco board held at many angles through a random distorting lens.
+
+    Writes board.mp4 (one pose a frame), camera_true.yaml (the exact camera) and poses.csv;
+    the board is charuco:9x6:0.04:0.03 (see docs/calibration.md).
+
+    Example:
+
+        simulate calibration -o calib1 --seed 3
+    """
+    from simulate.calibration import plan_footage, write_footage
+
+    try:
+        width, height = (int(v) for v in size.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"{size!r} is not WIDTHxHEIGHT", param_hint="--size") from None
+    if width < 64 or height < 64:
+        raise click.BadParameter("at least 64x64", param_hint="--size")
+    footage = plan_footage(seed, width, height, views)
+    paths = write_footage(outdir, footage, force=force)
+    k = footage.camera.camera_matrix
+    summary = {"outdir": str(outdir), "board": footage.board.text, "views": views,
+               "camera_matrix": k.tolist(), "distortion": footage.camera.distortion.tolist(),
+               "files": [str(p) for p in paths.values()]}
+    if as_json:
+        echo_json(summary)
+    else:
+        click.echo(f"{views} views of {footage.board.text} through fx={k[0, 0]:.1f} "
+                   f"cx={k[0, 2]:.1f} cy={k[1, 2]:.1f} k1={footage.camera.distortion[0]:.3f}"
+                   f" into {outdir}")
+
+
 def main() -> None:
     main_exit(cli, "simulate")

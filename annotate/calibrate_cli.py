@@ -1,0 +1,64 @@
+"""``annotate calibrate``: the overhead camera's file from footage of a board (a command of
+the ``annotate`` script)."""
+
+from __future__ import annotations
+
+import click
+
+from hitme.calibration import MODELS
+from hitme.charuco import BoardParam
+from hitme.cli import PositiveInt, echo_json, warn
+
+
+@click.command("calibrate")
+@click.argument("inputs", nargs=-1, required=True, metavar="VIDEO|IMAGES...",
+                type=click.Path(dir_okay=False))
+@click.option("--board", type=BoardParam(), default=None,
+              help="A ChArUco board: charuco:COLSxROWS:SQUARE_M:MARKER_M[:DICT].")
+@click.option("--grid", "grid_path", type=click.Path(dir_okay=False), default=None,
+              help="The tag grid's grid.json (its pages held at many angles).")
+@click.option("--model", type=click.Choice(list(MODELS)), default="pinhole5", show_default=True,
+              help="Pinhole lens with 5, 8 or 14 distortion coefficients.")
+@click.option("--every", type=PositiveInt(1), default=1, show_default=True,
+              help="Search every N-th frame of a video.")
+@click.option("--max-views", type=PositiveInt(3), default=40, show_default=True,
+              help="Keep at most this many well-spread views.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
+              help="The camera file to write.")
+@click.option("--force", is_flag=True, help="Replace an existing output file.")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
+def calibrate(inputs, board, grid_path, model, every, max_views, output, force,
+              as_json) -> None:
+    """Calibrate a camera from a video or images of a board held at many angles.
+
+    Prints every parameter with its σ, every view's reprojection error and the views dropped
+    as outliers; refuses views that all face the camera the same way (the focal length is
+    then undetermined). See docs/calibration.md.
+
+    \b
+    Examples:
+      annotate calibrate board.mp4 --board charuco:7x5:0.04:0.03 --every 3 -o overhead.yaml
+      annotate calibrate page*.png --grid grid.json --model pinhole8 -o overhead.yaml
+    """
+    from annotate.calibrate import calibrate_footage, charuco_finder, grid_finder
+    from hitme.calibration import calibration_lines, calibration_notes
+    from hitme.camerafile import save_camera
+    from hitme.fileio import check_writable
+
+    if (board is None) == (grid_path is None):
+        raise click.UsageError("give exactly one of --board and --grid")
+    dest = check_writable(output, force)
+    find = charuco_finder(board) if board is not None else grid_finder(grid_path)
+    res = calibrate_footage(inputs, find, model, every, max_views)
+    cal = res.calibration
+    save_camera(dest, cal.camera, calibration_notes(cal))
+    for line in cal.warnings:
+        warn("annotate calibrate", line)
+    if as_json:
+        echo_json({**cal.to_dict(res.labels), "searched": res.searched, "found": res.found,
+                   "camera_file": str(dest)})
+        return
+    click.echo(f"board found in {res.found} of {res.searched} frames, {len(res.labels)} "
+               f"well-spread views used")
+    click.echo("\n".join(calibration_lines(cal, res.labels)))
+    click.echo(f"  {dest}")
