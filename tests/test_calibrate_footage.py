@@ -1,0 +1,117 @@
+"""annotate calibrate on simulated footage (against the simulator's exact camera), grid board,
+simulate calibration, and their refusals."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+from clitools import assert_refused, invoke, snapshot
+
+from hitme.camerafile import load_camera
+from hitme.charuco import CharucoBoard, parse_board
+from simulate.calibration import CalibrationFootage, plan_footage, write_footage
+
+BOARD = "charuco:9x6:0.04:0.03"
+
+
+@pytest.fixture(scope="module")
+def footage(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("calib")
+    plan = plan_footage(5, 480, 360, 10)
+    write_footage(folder, plan, samples=2)
+    return folder, plan
+
+
+def test_calibration_from_a_video_recovers_the_exact_camera(footage, capsys):
+    folder, plan = footage
+    res = invoke("annotate", ["calibrate", folder / "board.mp4", "--board", BOARD,
+                              "-o", folder / "cam.yaml", "--json"], capsys)
+    assert res.code == 0, res.err
+    doc = json.loads(res.out)
+    truth, cam = plan.camera.camera_matrix, load_camera(folder / "cam.yaml").camera_matrix
+    # two of the ten poses are too oblique or too far out for 480x360 pixels
+    assert doc["searched"] == 10 and doc["views"] == doc["found"] == 8
+    assert not doc["dropped_views"]
+    assert doc["rms_px"] < 0.3
+    assert cam[0, 0] == pytest.approx(truth[0, 0], rel=0.005)       # fx within 0.5 %
+    assert cam[1, 1] == pytest.approx(truth[1, 1], rel=0.005)
+    assert np.hypot(*(cam[:2, 2] - truth[:2, 2])) < 3.0               # principal point, px
+    assert 0 < doc["sigma"]["fx"] < 0.01 * truth[0, 0]
+    assert len(doc["view_errors_px"]) == 8 and all(k.startswith("frame ")
+                                                   for k in doc["view_errors_px"])
+    text = invoke("annotate", ["calibrate", folder / "board.mp4", "--board", BOARD,
+                               "-o", folder / "cam2.yaml", "--model", "pinhole8"], capsys)
+    assert text.code == 0 and re.search(r"^  k6 .* \+- ", text.out, re.MULTILINE)
+    assert load_camera(folder / "cam2.yaml").distortion.shape == (8,)
+
+
+def test_one_board_pose_filmed_again_and_again_is_refused(tmp_path, capsys):
+    plan = plan_footage(6, 480, 360, 1)
+    # the board facing the camera, 0.6 m away, slightly tilted; four copies of that view
+    tvec = np.array([-0.18, -0.12, 0.6]) + np.array([[0.0, 0, 0], [0.002, 0, 0], [0, 0.002, 0],
+                                                     [0, 0, 0.003]])
+    rvec = np.repeat([[0.05, -0.03, 0.0]], 4, axis=0)
+    same = CalibrationFootage(plan.camera, plan.board, rvec, tvec)
+    write_footage(tmp_path, same, samples=1)
+    before = snapshot(tmp_path)
+    res = invoke("annotate", ["calibrate", tmp_path / "board.mp4", "--board", BOARD,
+                              "-o", tmp_path / "cam.yaml"], capsys)
+    assert_refused(res, "board.mp4", "nearly the same direction", "fx = ", "+-", "tilted",
+                   before=before, folders=(tmp_path,))
+
+
+@pytest.mark.parametrize(("args", "names"), [
+    (["--board", BOARD, "--grid", "g.json"], ["exactly one of --board and --grid"]),
+    ([], ["exactly one of --board and --grid"]),
+    (["--board", "charuco:9x6:0.04:0.05"], ["--board", "marker"]),
+    (["--board", "charuco:9x6:40:30"], ["--board", "metres"]),
+    (["--board", "chessboard:9x6"], ["--board", "COLSxROWS"]),
+])
+def test_bad_board_options_are_refused(tmp_path, capsys, args, names):
+    (tmp_path / "a.png").write_bytes(b"")
+    before = snapshot(tmp_path)
+    res = invoke("annotate", ["calibrate", tmp_path / "a.png", *args, "-o",
+                              tmp_path / "cam.yaml"], capsys)
+    assert_refused(res, *names, before=before, folders=(tmp_path,))
+
+
+def test_an_unreadable_image_and_an_existing_output_are_refused(footage, tmp_path, capsys):
+    folder, _ = footage
+    (tmp_path / "a.png").write_text("not an image")
+    before = snapshot(tmp_path)
+    res = invoke("annotate", ["calibrate", tmp_path / "a.png", "--board", BOARD, "-o",
+                              tmp_path / "cam.yaml"], capsys)
+    assert_refused(res, "a.png", "not a readable image", before=before, folders=(tmp_path,))
+    (tmp_path / "cam.yaml").write_text("mine")
+    before = snapshot(tmp_path)
+    res = invoke("annotate", ["calibrate", folder / "board.mp4", "--board", BOARD, "-o",
+                              tmp_path / "cam.yaml"], capsys)
+    assert_refused(res, "cam.yaml", before=before, folders=(tmp_path,))
+
+
+def test_grid_board_writes_a_true_scale_pdf(tmp_path, capsys):
+    res = invoke("grid", ["board", "--board", "charuco:7x5:0.04:0.03", "-o",
+                          tmp_path / "board.pdf", "--json"], capsys)
+    assert res.code == 0, res.err
+    assert json.loads(res.out)["corners"] == 24
+    box = re.search(rb"MediaBox \[ 0 0 ([\d.]+) ([\d.]+) \]", (tmp_path / "board.pdf").read_bytes())
+    # 28 x 20 cm board, 15 mm margins, a 2 cm label band: 31 x 25 cm in points
+    assert float(box[1]) == pytest.approx(31.0 / 2.54 * 72, abs=0.01)
+    assert float(box[2]) == pytest.approx(25.0 / 2.54 * 72, abs=0.01)
+    before = snapshot(tmp_path)
+    res = invoke("grid", ["board", "--board", "charuco:7x5:0.04:0.03", "-o",
+                          tmp_path / "board.pdf"], capsys)
+    assert_refused(res, "board.pdf", before=before, folders=(tmp_path,))
+    res = invoke("grid", ["board", "--board", "charuco:30x20:0.01:0.007:4x4_50", "-o",
+                          tmp_path / "b2.pdf"], capsys)
+    assert_refused(res, "--board", "300 markers", before=before, folders=(tmp_path,))
+
+
+def test_board_specification():
+    b = parse_board("charuco:9x6:0.04:0.03:6x6_250")
+    assert b == CharucoBoard(9, 6, 0.04, 0.03, "6x6_250") and b.size_m == (0.36, 0.24)
+    assert b.corners_m().shape == (40, 3)
+    np.testing.assert_allclose(b.corners_m()[1], [0.08, 0.04, 0.0])
