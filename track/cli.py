@@ -404,6 +404,62 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
         warn("track", f"no ball in any of the {result.frames_searched} frames searched")
 
 
+# --------------------------------------------------------------------------- pose
+
+
+@cli.command("pose")
+@click.argument("image", type=click.Path(dir_okay=False))
+@click.option("--grid", "grid_path", type=click.Path(dir_okay=False), required=True,
+              help="The floor grid's grid.json.")
+@click.option("--camera", "camera_path", type=click.Path(dir_okay=False), required=True,
+              help="The robot camera's calibrated file (intrinsics).")
+@click.option("--frame", type=PositiveInt(0), default=0, show_default=True,
+              help="When IMAGE is a video: the frame to use.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
+              help="The camera file with its pose (rvec, tvec) to write.")
+@click.option("--force", is_flag=True, help="Replace an existing output file.")
+@click.option("--json", "as_json", is_flag=True)
+def pose(image, grid_path, camera_path, frame, output, force, as_json) -> None:
+    """The robot camera's pose on the grid from one view of its tags, for `report compare
+    --camera`.
+
+    \b
+    Example:
+      track pose webcam_view.png --grid grid.json --camera webcam.yaml -o webcam_posed.yaml
+    """
+    from hitme.camerafile import load_camera, save_camera
+    from track.grid_pose import pose_from_grid
+
+    dest = check_writable(output, force)
+    camera = load_camera(camera_path)
+    if Path(image).suffix.lower() in {".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v"}:
+        from hitme.video import PixelFormat, read_frames
+
+        gray = next(iter(read_frames(image, PixelFormat.YUV420P, start=frame, stop=frame + 1)),
+                    None)
+        if gray is None:
+            raise CalibrationError(f"has no frame {frame}", image)
+        gray = np.ascontiguousarray(gray.y)
+    else:
+        gray = _read_image(image, cv2.IMREAD_GRAYSCALE)
+    camera.check_image_size(gray.shape[1], gray.shape[0])
+    res = pose_from_grid(gray, grid_path, camera, image)
+    save_camera(dest, res.camera)
+    c = res.camera.centre_g()
+    yaw, pitch, roll = np.degrees(res.camera.robot_pose().angles_rad())
+    summary = {"rvec": res.camera.rvec, "tvec": res.camera.tvec, "centre_g_m": c,
+               "centre_sigma_m": res.centre_sigma_m, "angles_deg": [yaw, pitch, roll],
+               "tags": res.tags, "corners": res.corners, "rms_px": res.rms_px,
+               "camera_file": str(dest)}
+    if as_json:
+        echo_json(summary)
+        return
+    s = res.centre_sigma_m * 1e3
+    click.echo(f"camera centre on G: x {c[0]:.4f} y {c[1]:.4f} z {c[2]:.4f} m (σ {s[0]:.1f}, "
+               f"{s[1]:.1f}, {s[2]:.1f} mm) from {res.tags} tags ({res.corners} corners, rms "
+               f"{res.rms_px:.2f} px)\n  {dest}")
+
+
 def main() -> None:
     main_exit(cli, "track")
 
