@@ -115,3 +115,37 @@ def test_board_specification():
     assert b == CharucoBoard(9, 6, 0.04, 0.03, "6x6_250") and b.size_m == (0.36, 0.24)
     assert b.corners_m().shape == (40, 3)
     np.testing.assert_allclose(b.corners_m()[1], [0.08, 0.04, 0.0])
+
+
+def test_calibration_from_the_tag_grid_pages(tmp_path, capsys):
+    """Images of a printed grid sheet (grid.floor's texture) tilted before an ideal camera."""
+    import cv2
+
+    from grid import floor
+    from hitme.gridfile import save_grid
+    from hitme.gridlayout import layout_grid
+
+    K = np.array([[520.0, 0.0, 318.0], [0.0, 520.0, 242.0], [0.0, 0.0, 1.0]])  # noqa: N806
+    spec = layout_grid(1.2, 4, tag_size_m=0.12, tag_every=1)
+    texture, p = floor.floor_texture(spec, 400)
+    gray = cv2.cvtColor(texture, cv2.COLOR_RGB2GRAY)
+    M = np.array([[1 / p, 0, 0.5 / p], [0, -1 / p, 1.2 - 0.5 / p], [0, 0, 1]])  # noqa: N806
+    paths = []
+    for n, (rv, tv) in enumerate([([2.6, 0.1, 0.1], [-0.6, 0.5, 1.6]),
+                                  ([2.4, -0.3, 0.2], [-0.5, 0.6, 1.5]),
+                                  ([2.8, 0.3, -0.2], [-0.7, 0.4, 1.7]),
+                                  ([2.5, 0.2, 0.4], [-0.6, 0.7, 1.6])]):
+        R = cv2.Rodrigues(np.array(rv))[0]  # noqa: N806
+        H = K @ np.column_stack([R[:, 0], R[:, 1], tv]) @ M  # noqa: N806
+        paths.append(tmp_path / f"view{n}.png")
+        cv2.imwrite(str(paths[-1]), cv2.warpPerspective(gray, H, (640, 480), flags=cv2.INTER_AREA,
+                                                        borderValue=128))
+    save_grid(tmp_path / "grid.json", spec)
+    res = invoke("annotate", ["calibrate", *paths, "--grid", tmp_path / "grid.json", "-o",
+                              tmp_path / "cam.yaml", "--json"], capsys)
+    assert res.code == 0, res.err
+    doc = json.loads(res.out)
+    k = np.array(doc["camera_matrix"])
+    assert doc["views"] == 4 and set(doc["view_errors_px"]) == {str(p) for p in paths}
+    assert k[0, 0] == pytest.approx(520.0, rel=0.01)
+    assert np.hypot(k[0, 2] - 318.0, k[1, 2] - 242.0) < 4.0
