@@ -130,7 +130,7 @@ def normal_spread_deg(rvecs: ArrayLike) -> float:
     Examples
     --------
     >>> round(normal_spread_deg([[0, 0, 0], [0.2, 0, 0], [0, -0.1, 0]]), 3)
-    12.815
+    12.795
     """
     r = np.asarray(rvecs, np.float64).reshape(-1, 3)
     normals = np.array([cv2.Rodrigues(v)[0][:, 2] for v in r])
