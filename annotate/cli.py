@@ -12,6 +12,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from annotate.calibrate_cli import calibrate
 from annotate.review_decisions import DEFAULT_CLICK_SIGMA_M
 from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 from hitme.cli import (
@@ -386,6 +387,9 @@ def _check_display() -> None:
         raise click.UsageError(f"no interactive display (matplotlib backend {backend}): write "
                                "a review sheet with --sheet and apply corrections with "
                                "--decisions")
+
+
+cli.add_command(calibrate)
 
 
 def main() -> None:

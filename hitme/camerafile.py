@@ -377,11 +377,14 @@ def load_camera(path: str | os.PathLike, video: str | os.PathLike | None = None,
         raise _fail(str(exc), src) from None
 
 
-def save_camera(path: str | os.PathLike, camera: CameraModel) -> None:
+def save_camera(path: str | os.PathLike, camera: CameraModel,
+                notes: dict[str, object] | None = None) -> None:
     """Write a camera file atomically (hitme's OpenCV FileStorage YAML, ``opencv`` format).
 
-    The YAML is made in memory and written by Python, so a full disk is an error rather than
-    a file OpenCV truncated without saying so.
+    ``notes`` are extra keys written after the camera (a calibration's figures,
+    :func:`hitme.calibration.calibration_notes`); the readers ignore them. The YAML is made in
+    memory and written by Python, so a full disk is an error rather than a file OpenCV
+    truncated without saying so.
     """
     from hitme.fileio import write_text_atomic
 
@@ -396,4 +399,6 @@ def save_camera(path: str | os.PathLike, camera: CameraModel) -> None:
         fs.write("tvec", camera.tvec.reshape(3, 1))
     if camera.rolling_shutter_readout_s is not None:
         fs.write(READOUT_KEY, float(camera.rolling_shutter_readout_s))
+    for key, value in (notes or {}).items():
+        fs.write(key, value)
     write_text_atomic(path, fs.releaseAndGetString())

@@ -79,11 +79,12 @@ def _camera_outputs(output: str | None, force: bool, inputs: dict) -> Outputs:
     return outputs
 
 
-def _write_camera(outputs: Outputs, out: str | None, camera) -> None:
+def _write_camera(outputs: Outputs, out: str | None, camera,
+                  notes: dict | None = None) -> None:
     from hitme.camerafile import save_camera
 
     if out is not None:
-        save_camera(outputs.stage(out), camera)
+        save_camera(outputs.stage(out), camera, notes)
     outputs.commit()
 
 
@@ -143,15 +144,14 @@ def _parse_pattern(text: str) -> tuple[int, int]:
 
 
 def _report_calibration(cal, output, as_json) -> None:
-    result = {"camera_matrix": cal.camera.camera_matrix, "distortion": cal.camera.distortion,
-              "rms_px": cal.rms_px, "views": cal.views, "points": cal.points,
-              "camera_file": output}
+    from hitme.calibration import calibration_lines
+
+    for line in cal.warnings:
+        warn("track", line)
     if as_json:
-        echo_json(result)
+        echo_json({**cal.to_dict(), "camera_file": output})
     else:
-        k = cal.camera.camera_matrix
-        click.echo(f"fx={k[0, 0]:.2f} fy={k[1, 1]:.2f} cx={k[0, 2]:.2f} cy={k[1, 2]:.2f} px, "
-                   f"rms {cal.rms_px:.3f} px over {cal.views} views")
+        click.echo("\n".join(calibration_lines(cal)))
 
 
 @calibrate.command("chessboard")
@@ -163,19 +163,23 @@ def _report_calibration(cal, output, as_json) -> None:
               help="Camera file to write (OpenCV YAML).")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json) -> None:
+@click.option("--model", type=click.Choice(["pinhole5", "pinhole8", "pinhole14"]),
+              default="pinhole5", show_default=True, help="Distortion coefficients: 5, 8 or 14.")
+def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json,
+                             model) -> None:
     """Full OpenCV model (intrinsics, distortion) from chessboard views.
 
     \b
     Example:
       track calibrate chessboard board*.png --pattern 9x6 --square-m 0.025 -o camera.yaml
     """
+    from hitme.calibration import calibration_notes
     from track.calibrate import calibrate_chessboard
 
     with _camera_outputs(output, force, {"IMAGES": images}) as outputs:
         grays = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in images]
-        cal = calibrate_chessboard(grays, _parse_pattern(pattern), square_m)
-        _write_camera(outputs, output, cal.camera)
+        cal = calibrate_chessboard(grays, _parse_pattern(pattern), square_m, model)
+        _write_camera(outputs, output, cal.camera, calibration_notes(cal))
     _report_calibration(cal, output, as_json)
 
 
@@ -187,19 +191,22 @@ def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json) 
               help="Camera file to write (OpenCV YAML).")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-def calibrate_grid_cmd(images, grid_path, output, force, as_json) -> None:
+@click.option("--model", type=click.Choice(["pinhole5", "pinhole8", "pinhole14"]),
+              default="pinhole5", show_default=True, help="Distortion coefficients: 5, 8 or 14.")
+def calibrate_grid_cmd(images, grid_path, output, force, as_json, model) -> None:
     """Full OpenCV model from views of the AprilTag floor grid.
 
     \b
     Example:
       track calibrate grid view*.png --grid grid.json -o camera.yaml
     """
+    from hitme.calibration import calibration_notes
     from track.calibrate import calibrate_tag_grid
 
     with _camera_outputs(output, force, {"IMAGES": images, "--grid": grid_path}) as outputs:
         grays = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in images]
-        cal = calibrate_tag_grid(grays, grid_path)
-        _write_camera(outputs, output, cal.camera)
+        cal = calibrate_tag_grid(grays, grid_path, model)
+        _write_camera(outputs, output, cal.camera, calibration_notes(cal))
     _report_calibration(cal, output, as_json)
 
 
@@ -442,6 +449,64 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
                    f"with a ball, {len(result.run)} rows -> {output}")
     if len(result.run) == 0:
         warn("track", f"no ball in any of the {result.frames_searched} frames searched")
+
+
+# --------------------------------------------------------------------------- pose
+
+
+@cli.command("pose")
+@click.argument("image", type=click.Path(dir_okay=False))
+@click.option("--grid", "grid_path", type=click.Path(dir_okay=False), required=True,
+              help="The floor grid's grid.json.")
+@click.option("--camera", "camera_path", type=click.Path(dir_okay=False), required=True,
+              help="The robot camera's calibrated file (intrinsics).")
+@click.option("--frame", type=PositiveInt(0), default=0, show_default=True,
+              help="When IMAGE is a video: the frame to use.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
+              help="The camera file with its pose (rvec, tvec) to write.")
+@click.option("--force", is_flag=True, help="Replace an existing output file.")
+@click.option("--json", "as_json", is_flag=True)
+def pose(image, grid_path, camera_path, frame, output, force, as_json) -> None:
+    """The robot camera's pose on the grid from one view of its tags, for `report compare
+    --camera`.
+
+    \b
+    Example:
+      track pose webcam_view.png --grid grid.json --camera webcam.yaml -o webcam_posed.yaml
+    """
+    from hitme.camerafile import load_camera, save_camera
+    from track.grid_pose import pose_from_grid
+
+    with Outputs(force=force, inputs={"IMAGE": image, "--grid": grid_path,
+                                      "--camera": camera_path}) as outputs:
+        dest = outputs.file(output, "-o")
+        camera = load_camera(camera_path)
+        if Path(image).suffix.lower() in {".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v"}:
+            from hitme.video import PixelFormat, read_frames
+
+            first = next(iter(read_frames(image, PixelFormat.YUV420P, start=frame,
+                                          stop=frame + 1)), None)
+            if first is None:
+                raise CalibrationError(f"has no frame {frame}", image)
+            gray = np.ascontiguousarray(first.y)
+        else:
+            gray = _read_image(image, cv2.IMREAD_GRAYSCALE)
+        camera.check_image_size(gray.shape[1], gray.shape[0])
+        res = pose_from_grid(gray, grid_path, camera, image)
+        save_camera(outputs.stage(dest), res.camera)
+    c = res.camera.centre_g()
+    yaw, pitch, roll = np.degrees(res.camera.robot_pose().angles_rad())
+    summary = {"rvec": res.camera.rvec, "tvec": res.camera.tvec, "centre_g_m": c,
+               "centre_sigma_m": res.centre_sigma_m, "angles_deg": [yaw, pitch, roll],
+               "tags": res.tags, "corners": res.corners, "rms_px": res.rms_px,
+               "camera_file": str(dest)}
+    if as_json:
+        echo_json(summary)
+        return
+    s = res.centre_sigma_m * 1e3
+    click.echo(f"camera centre on G: x {c[0]:.4f} y {c[1]:.4f} z {c[2]:.4f} m (σ {s[0]:.1f}, "
+               f"{s[1]:.1f}, {s[2]:.1f} mm) from {res.tags} tags ({res.corners} corners, rms "
+               f"{res.rms_px:.2f} px)\n  {dest}")
 
 
 def main() -> None:
