@@ -465,7 +465,7 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
               help="The camera file with its pose (rvec, tvec) to write.")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
-@click.option("--json", "as_json", is_flag=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def pose(image, grid_path, camera_path, frame, output, force, as_json) -> None:
     """The robot camera's pose on the grid from one view of its tags, for `report compare
     --camera`.
