@@ -11,6 +11,7 @@ from pathlib import Path
 
 import click
 
+from grid.check_cli import check
 from grid.design import (
     CameraSpec,
     DesignInputs,
@@ -250,6 +251,7 @@ def validate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
 
 
 cli.add_command(render)
+cli.add_command(check)
 
 
 def main() -> None:

@@ -5,7 +5,9 @@
 (frame G, metres) of the outer corners of each tag's black border, in the order top-left,
 top-right, bottom-right, bottom-left of the tag as it appears upright in the official AprilTag
 image set. Seen from above (z up, x to the right, y away from the viewer) that order runs
-clockwise. More top-level keys may be present; they are kept in :attr:`GridSpec.extra`.
+clockwise. The grid lines cover the play area ``[0, L]^2``; tags may lie anywhere on the floor
+plane, inside it or around it. More top-level keys may be present; they are kept in
+:attr:`GridSpec.extra`.
 
 This module is pure data: it reads, validates and writes grids. Drawing tags is
 :mod:`hitme.tags`; drawing the floor is :mod:`grid.floor`.
@@ -67,9 +69,16 @@ DEFAULT_LINE_WIDTH_M = 0.002
 """Width of the printed grid lines unless grid.json's ``line_width_m`` says otherwise."""
 
 # Tolerances of the validation: a grid.json may come from a tape measure, not only from
-# layout_grid, so squareness is checked to 1 % and containment to 0.1 mm.
+# layout_grid, so squareness is checked to 1 %.
 _SQUARE_RTOL = 0.01
-_OUTSIDE_TOL_M = 1e-4
+
+MAX_GRID_SIZE_M = 50.0
+"""The largest play area taken as metres: a larger ``size_m`` is a file in mm or cm."""
+
+MAX_TAG_SIDE_M = 2.0
+"""The largest tag taken as metres (a printed tag of 2 m is already a poster)."""
+
+_UNITS = (("millimetres", 1000.0), ("centimetres", 100.0))
 
 
 def get_family(name: str) -> TagFamily:
@@ -129,7 +138,8 @@ class GridTag:
 
 @dataclass(frozen=True)
 class GridSpec:
-    """A floor grid of ``cells`` x ``cells`` square cells over ``[0, size_m]^2``, with tags.
+    """A floor grid of ``cells`` x ``cells`` square cells over ``[0, size_m]^2``, with tags
+    anywhere on the floor plane (inside that play area or around it).
 
     Attributes
     ----------
@@ -249,25 +259,44 @@ def _check_header(spec: GridSpec, source: str | None) -> TagFamily:
         raise InputError(f"size_m must be a number > 0, got {spec.size_m}", source)
     if spec.cells < 1:
         raise InputError(f"cells must be a whole number >= 1, got {spec.cells}", source)
+    if spec.size_m > MAX_GRID_SIZE_M:
+        unit, factor = _likely_unit(spec.size_m)
+        raise InputError(
+            f"size_m {spec.size_m:g} looks like {unit} (a {spec.size_m / factor:g} m grid); "
+            f"grid.json is in metres (at most {MAX_GRID_SIZE_M:g} m)", source)
     return FAMILIES[spec.family]
 
 
+def _likely_unit(value_m: float, typical_m: float = 3.0) -> tuple[str, float]:
+    """The unit (name, factor to metres) that turns ``value_m`` nearest to ``typical_m``."""
+    return min(_UNITS, key=lambda u: abs(math.log(value_m / u[1] / typical_m)))
+
+
 def _check_tag_shape(tag: GridTag, size: float, source: str | None) -> None:
-    """Reject a tag outside ``[0, size]^2``, not square, or with its corners counter-clockwise."""
+    """Reject a tag far from the play area, in other units, not square, or mirrored.
+
+    Tags may lie anywhere on the floor plane (a border of tags around ``[0, L]^2`` keeps the
+    ball off them), but not more than ``L`` beyond the play area: that is a typo or a unit.
+    """
     c = tag.corners_m
     if not np.isfinite(c).all():
         raise InputError(f"tag {tag.id}: corners_m has a non-finite value", source)
-    outside = (c < -_OUTSIDE_TOL_M) | (c > size + _OUTSIDE_TOL_M)
-    if outside.any():
-        x, y = c[int(np.flatnonzero(outside.any(axis=1))[0])]
-        raise InputError(
-            f"tag {tag.id}: corner ({x:g}, {y:g}) m lies outside the grid "
-            f"[0, {size:g}] x [0, {size:g}] m",
-            source,
-        )
     sides = _side_lengths(c)
-    diagonals = np.linalg.norm(c[2:] - c[:2], axis=1)
     side = sides.mean()
+    if side > min(MAX_TAG_SIDE_M, size):
+        unit, factor = _likely_unit(side, 0.1)
+        raise InputError(
+            f"tag {tag.id}: sides of {side:.4g} m (larger than the {size:g} m grid or "
+            f"{MAX_TAG_SIDE_M:g} m) look like {unit} ({side / factor:.4g} m); corners_m is "
+            f"in metres", source)
+    beyond = np.maximum(-c, c - size).max(axis=1)
+    if beyond.max() > size:
+        x, y = c[int(np.argmax(beyond))]
+        raise InputError(
+            f"tag {tag.id}: corner ({x:g}, {y:g}) m lies {beyond.max():.3g} m outside the play "
+            f"area [0, {size:g}] x [0, {size:g}] m, farther than the grid's own size "
+            f"(a typo, or not metres?)", source)
+    diagonals = np.linalg.norm(c[2:] - c[:2], axis=1)
     if (
         side <= 0
         or np.ptp(sides) > _SQUARE_RTOL * side
@@ -306,9 +335,11 @@ def check_grid(spec: GridSpec, source: str | None = None) -> None:
     Raises
     ------
     InputError
-        Unknown family, bad size or cell count, an id out of the family's range, a duplicate
-        id, a tag outside the grid, a tag that is not a square seen from above in the
-        documented corner order, or two overlapping tags. One line, naming ``source``.
+        Unknown family, bad size or cell count, a size or tags in millimetres or centimetres,
+        an id out of the family's range, a duplicate id, a tag farther than ``L`` from the
+        play area ``[0, L]^2`` (tags may lie outside it), a tag that is not a square seen from
+        above in the documented corner order, or two overlapping tags. One line, naming
+        ``source``.
     """
     fam = _check_header(spec, source)
     seen: dict[int, int] = {}

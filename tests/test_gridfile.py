@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -85,7 +86,7 @@ def test_round_trip_keeps_corners_and_extra_keys(tmp_path):
 def test_save_refuses_an_invalid_grid_and_writes_nothing(tmp_path):
     bad = GridSpec("tag36h11", 1.0, 10, (GridTag(0, upright_square([2.0, 0.5], 0.1)),))
     path = tmp_path / "grid.json"
-    with pytest.raises(InputError, match="outside the grid"):
+    with pytest.raises(InputError, match="outside the play area"):
         save_grid(path, bad)
     assert not path.exists()
 
@@ -94,7 +95,9 @@ def test_save_refuses_an_invalid_grid_and_writes_nothing(tmp_path):
     ("tags", "message"),
     [
         ([_tag(3, [0.3, 0.3]), _tag(3, [0.7, 0.7])], "duplicate tag id 3"),
-        ([_tag(1, [0.98, 0.5])], "tag 1: corner .* outside the grid"),
+        ([_tag(1, [2.5, 0.5])], "tag 1: corner .* 1.55 m outside the play area"),
+        ([_tag(1, [30.0, 40.0], side=12.0)], "tag 1: sides of 12 m .* look like centimetres"),
+        ([_tag(1, [300.0, 400.0], side=200.0)], "tag 1: sides of 200 m .* look like millimetres"),
         (
             [{"id": 2, "corners_m": [[0.1, 0.3], [0.3, 0.3], [0.3, 0.1], [0.1, 0.15]]}],
             "tag 2 is not a square",
@@ -166,3 +169,96 @@ def test_family_table_matches_opencv():
         d = cv2.aruco.getPredefinedDictionary(dictionary)
         assert get_family(name).data_bits == d.markerSize
         assert get_family(name).codes == d.bytesList.shape[0]
+
+
+def test_tags_around_the_play_area_are_accepted(tmp_path):
+    # a border of tags outside [0, L]^2 (the ball never lands on one), partly and wholly out
+    tags = [_tag(0, [-0.06, 0.56]), _tag(1, [1.1, 0.5]), _tag(2, [0.5, -0.3]), _tag(3, [0.5, 0.5])]
+    spec = load_grid(_write(tmp_path, _doc(tags)))
+    assert [t.id for t in spec.tags] == [0, 1, 2, 3]
+    np.testing.assert_allclose(spec.tag(0).centre_m, [-0.06, 0.56])
+
+
+@pytest.mark.parametrize(
+    ("size_m", "message"),
+    [
+        (3000.0, "size_m 3000 looks like millimetres \\(a 3 m grid\\)"),
+        (400.0, "size_m 400 looks like centimetres \\(a 4 m grid\\)"),
+    ],
+)
+def test_a_grid_in_mm_or_cm_is_refused_in_one_line(tmp_path, size_m, message):
+    path = _write(tmp_path, _doc([], size_m=size_m))
+    with pytest.raises(InputError, match=message) as info:
+        load_grid(path)
+    assert "\n" not in str(info.value)
+
+
+# --- through the console scripts (issue 15: tags anywhere; issue 16 item 12: units) -------
+
+SAMPLE_GRID = Path(__file__).resolve().parents[1] / "data" / "sample" / "grid.json"
+
+
+def _sample_doc():
+    return json.loads(SAMPLE_GRID.read_text())
+
+
+def _scaled(factor):
+    doc = _sample_doc()
+    doc["size_m"] *= factor
+    for t in doc["tags"]:
+        t["corners_m"] = [[factor * x, factor * y] for x, y in t["corners_m"]]
+    return doc
+
+
+def _edited(edit):
+    doc = _sample_doc()
+    edit(doc["tags"])
+    return doc
+
+
+def _set(tags, k, key, value):
+    tags[k][key] = value
+
+
+BAD_GRIDS = {
+    "millimetres": (lambda: _scaled(1000.0), "looks like millimetres"),
+    "centimetres": (lambda: _scaled(100.0), "looks like centimetres"),
+    "overlap": (lambda: _edited(lambda t: _set(t, 1, "corners_m", t[0]["corners_m"])),
+                "tags 0 and 1 overlap"),
+    "not square": (lambda: _edited(lambda t: t[2]["corners_m"][0].__setitem__(0, 0.0)),
+                   "tag 2 is not a square"),
+    "mirrored": (lambda: _edited(lambda t: _set(t, 3, "corners_m", t[3]["corners_m"][::-1])),
+                 "tag 3: corners run counter-clockwise"),
+    "id out of range": (lambda: _edited(lambda t: _set(t, 4, "id", 600)),
+                        "id 600 is outside tag36h11's ids"),
+    "duplicate id": (lambda: _edited(lambda t: _set(t, 5, "id", 0)), "duplicate tag id 0"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_GRIDS))
+def test_grid_check_and_annotate_refuse_a_bad_grid_in_one_line(tmp_path, capsys, case):
+    from clitools import assert_refused, invoke, snapshot
+
+    make, message = BAD_GRIDS[case]
+    grid = _write(tmp_path, make())
+    before = snapshot(tmp_path)
+    assert_refused(invoke("grid", ["check", grid], capsys), str(grid), message,
+                   before=before, folders=(tmp_path,))
+    result = invoke("annotate", ["bounces", SAMPLE_GRID.parent / "overhead.mp4", "--grid", grid,
+                                 "-o", tmp_path / "bounces.csv"], capsys)
+    assert_refused(result, str(grid), message, before=before, folders=(tmp_path,))
+
+
+def test_grid_check_accepts_a_border_of_tags_outside_the_play_area(tmp_path, capsys):
+    from clitools import invoke
+
+    doc = _sample_doc()
+    # a row of tags below y = 0 and one left of x = 0, as a lab lays a border around the floor
+    doc["tags"] += [_tag(100 + k, [0.5 + 0.5 * k, -0.15], 0.2) for k in range(4)]
+    doc["tags"].append(_tag(104, [-0.15, 1.0], 0.2))
+    result = invoke("grid", ["check", _write(tmp_path, doc), "--json"], capsys)
+    assert result.code == 0, result.err
+    s = json.loads(result.out)
+    assert s["tags"] == 53 and s["tags_inside_play_area"] == 48
+    assert s["tags_outside_play_area"] == [100, 101, 102, 103, 104]
+    assert s["tags_extent_m"][0] == pytest.approx([-0.25, -0.25])
