@@ -250,7 +250,8 @@ def _measure_drift(monitor_job, t_s: float, y: NDArray[np.uint8]) -> float:
 def _rectify(tag_job, inp: _Inputs):
     """(matched corners, Rectification) from the first keyframe's tags."""
     return rectify_tags(_found_tags(tag_job, inp.video), inp.spec, inp.camera_in,
-                        inp.info.width, inp.info.height, inp.video)
+                        inp.info.width, inp.info.height, inp.video,
+                        grid_source=str(inp.cfg.grid))
 
 
 def _first_keyframe(fp: _FramePass, pool: ThreadPoolExecutor, t_s: float, y: NDArray[np.uint8],

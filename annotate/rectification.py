@@ -51,6 +51,7 @@ from annotate.throws import Track
 from annotate.trajectory import predict
 from hitme.camera import CameraModel
 from hitme.gridfile import GridSpec
+from hitme.tag_orientation import check_tag_orientation
 from hitme.tags import TagDetections
 
 
@@ -410,7 +411,8 @@ def focal_from_flights(rect: Rectification, matched: CornerSet, tracks: Sequence
 
 def rectify_tags(tags: TagDetections, spec: GridSpec, camera_in: CameraModel | None,
                  width: int, height: int, video: str,
-                 leave_one_out: bool = True) -> tuple[CornerSet, Rectification]:
+                 leave_one_out: bool = True,
+                 grid_source: str | None = None) -> tuple[CornerSet, Rectification]:
     """The camera from one frame's detected tags.
 
     Parameters
@@ -428,6 +430,8 @@ def rectify_tags(tags: TagDetections, spec: GridSpec, camera_in: CameraModel | N
         Names the footage in error messages.
     leave_one_out : bool
         Also compute the leave-one-tag-out residuals (a tag predicted from the others).
+    grid_source : str, optional
+        Names the grid file in errors about it (default: ``video``).
 
     Returns
     -------
@@ -439,9 +443,13 @@ def rectify_tags(tags: TagDetections, spec: GridSpec, camera_in: CameraModel | N
     ------
     RectificationError
         Tag ids not in the grid, too few corners, a pose that cannot be solved.
+    InputError
+        grid.json's corner order disagrees with the detected tags' own orientation.
     """
     grid_ids, grid_corners = spec.tag_corners_m()
     matched = match_corners(tags.ids, tags.corners_px, grid_ids, grid_corners, video)
+    check_tag_orientation(tags.ids, matched.floor_m[:, :2].reshape(-1, 4, 2),
+                          tags.corners_px, grid_source or video)
     if camera_in is not None:
         return matched, rectify_with_camera(matched, camera_in, video, leave_one_out)
     return matched, rectify_without_camera(matched, width, height, video, leave_one_out)

@@ -262,3 +262,47 @@ def test_grid_check_accepts_a_border_of_tags_outside_the_play_area(tmp_path, cap
     assert s["tags"] == 53 and s["tags_inside_play_area"] == 48
     assert s["tags_outside_play_area"] == [100, 101, 102, 103, 104]
     assert s["tags_extent_m"][0] == pytest.approx([-0.25, -0.25])
+
+
+# --- grid.json's corner order against the detected tags (issue 16 item 8) --------------
+
+
+def _seen_from_a_tilted_camera(floor):
+    from hitme.camera import CameraModel
+
+    cam = CameraModel(np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]]),
+                      np.array([-0.25, 0.05, 0, 0, 0]), 640, 480,
+                      np.array([3.0, 0.2, 0.1]), np.array([-1.5, 1.4, 4.0]))
+    pts = np.c_[floor.reshape(-1, 2), np.zeros(floor.size // 2)]
+    return cam.project(pts).reshape(floor.shape)
+
+
+def test_corners_late_names_each_misordered_tag_through_a_distorting_lens():
+    from hitme.tag_orientation import corners_late
+
+    spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
+    ids, floor = spec.tag_corners_m()
+    image = _seen_from_a_tilted_camera(floor)
+    assert corners_late(floor, image).tolist() == [0] * len(ids)
+    bad = floor.copy()
+    bad[3] = np.roll(floor[3], -1, axis=0)   # one corner late
+    bad[7] = np.roll(floor[7], 1, axis=0)    # one early
+    bad[9] = np.roll(floor[9], 2, axis=0)    # a half turn
+    late = corners_late(bad, image)
+    assert {int(i): int(k) for i, k in zip(ids, late, strict=True) if k} == {3: 1, 7: 3, 9: 2}
+
+
+def test_annotate_refuses_a_grid_whose_corners_start_one_corner_late(tmp_path, capsys):
+    """On main: exit 0, residual 0.04 px, every floor point 0.200 m off."""
+    from clitools import assert_refused, invoke, snapshot
+
+    doc = _sample_doc()
+    for t in doc["tags"]:
+        t["corners_m"] = t["corners_m"][1:] + t["corners_m"][:1]
+    grid = _write(tmp_path, doc)
+    before = snapshot(tmp_path)
+    result = invoke("annotate", ["bounces", SAMPLE_GRID.parent / "overhead.mp4", "--grid", grid,
+                                 "--camera", SAMPLE_GRID.parent / "overhead_camera.yaml",
+                                 "-o", tmp_path / "bounces.csv"], capsys)
+    assert_refused(result, str(grid), "tag(s) 0, 1, 2, 3, 4, 5, 6, 7 and 40 more (48 of 48 seen)",
+                   "start one corner late", before=before, folders=(tmp_path,))
