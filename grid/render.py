@@ -183,14 +183,123 @@ def _clear_of_seams(lo, hi, starts, window: float, overlap: float) -> NDArray[np
     return ~((lo[:, None] < cuts[None, :]) & (hi[:, None] > cuts[None, :])).any(axis=1)
 
 
+def _free_intervals(lo: NDArray, hi: NDArray, start: float, end: float) -> NDArray[np.float64]:
+    """The parts of ``(start, end)`` no interval ``[lo, hi]`` covers, shape (F, 2)."""
+    order = np.argsort(lo)
+    free, x = [], start
+    for a, b in zip(lo[order], hi[order], strict=True):
+        if a > x:
+            free.append((x, min(a, end)))
+        x = max(x, b)
+    if x < end:
+        free.append((x, end))
+    return np.array([f for f in free if f[1] > f[0]], dtype=np.float64).reshape(-1, 2)
+
+
+def _best_cut(free: NDArray, a: float, b: float, span: tuple[float, float]) -> float | None:
+    """The point of ``[a, b]`` in a free interval farthest from the tags beside it (the
+    span's own ends are not tags), or None when ``[a, b]`` holds no free point."""
+    best, best_clear = None, -np.inf
+    for f0, f1 in free:
+        x0, x1 = max(f0, a), min(f1, b)
+        if x0 > x1:
+            continue
+        t0 = -np.inf if f0 <= span[0] else f0  # a tag's edge on the left, if any
+        t1 = np.inf if f1 >= span[1] else f1
+        centre = (t0 + t1) / 2 if np.isfinite(t0 + t1) else (x0 if np.isinf(t0) else x1)
+        x = float(np.clip(centre, x0, x1))
+        clear = min(x - t0, t1 - x)
+        if clear > best_clear:
+            best, best_clear = x, clear
+    return best
+
+
+def _last_free(free: NDArray, a: float, b: float) -> float | None:
+    """The largest free point in ``(a, b]``, None if there is none."""
+    ok = free[(free[:, 1] > a) & (free[:, 0] <= b)]
+    return float(min(ok[-1, 1], b)) if len(ok) else None
+
+
+def _first_free(free: NDArray, a: float, b: float) -> float | None:
+    """The smallest free point in ``[a, b)``, None if there is none."""
+    ok = free[(free[:, 1] >= a) & (free[:, 0] < b)]
+    return float(max(ok[0, 0], a)) if len(ok) else None
+
+
+def _roll_columns(lo: NDArray, hi: NDArray, start: float, end: float, window: float,
+                  overlap: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Strips of a roll, each at most ``window`` wide, with every seam between tag columns.
+
+    A roll's strips need not be equally wide, so the cut lines (the middles of the shared
+    strips ``overlap`` wide) go into the gaps between the tags' x intervals ``[lo, hi]``:
+    the fewest strips (the farthest gap reached from the left bounds each cut above, the
+    same count packed from the right bounds it below), each cut then as far from the tags
+    beside it as those bounds allow.
+
+    Returns
+    -------
+    (starts, widths) of the strips' floor windows, or None when a seam cannot avoid a tag.
+    """
+    free = _free_intervals(lo, hi, start, end)
+    first, step = window - overlap / 2, window - overlap
+    upper: list[float] = []
+    c = start
+    while end - c > (first if upper else window) + 1e-12:
+        nxt = _last_free(free, c + 1e-9, c + (step if upper else first))
+        if nxt is None:
+            return None
+        upper.append(c := nxt)
+    lower: list[float] = []
+    c = end
+    for k in range(len(upper)):
+        nxt = _first_free(free, c - (first if k == 0 else step), c - 1e-9)
+        if nxt is None:
+            return None
+        lower.append(c := nxt)
+    lower.reverse()
+    cuts: list[float] = []
+    for i in range(len(upper)):
+        top = min(upper[i], (cuts[-1] + step) if cuts else start + first)
+        cut = _best_cut(free, lower[i], top, (start, end))
+        cuts.append(upper[i] if cut is None else cut)
+    starts = np.r_[start, np.asarray(cuts) - overlap / 2]
+    ends = np.r_[np.asarray(cuts) + overlap / 2, end]
+    return starts, ends - starts
+
+
+def _uniform_tiling(span: tuple[float, float], window: float, overlap: float, lo: NDArray,
+                    hi: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Equal windows over ``span`` (:func:`_tile_axis`): (starts, widths)."""
+    start, count, _ = _tile_axis(span[1] - span[0], window, overlap, lo - span[0], hi - span[0])
+    starts = span[0] + start + (window - overlap) * np.arange(count)
+    return starts, np.full(count, window)
+
+
+def _axis_tiling(span: tuple[float, float], window: float, overlap: float, lo: NDArray,
+                 hi: NDArray, vary: bool, least: float):
+    """(starts, widths, clear) of one axis: equal windows, or on a roll (``vary``) strips of
+    varying width with the seams between tag columns when that splits fewer tags (and every
+    strip stays at least ``least`` wide)."""
+    starts, widths = _uniform_tiling(span, window, overlap, lo, hi)
+    clear = _clear_of_seams(lo, hi, starts, window, overlap)
+    if vary and not clear.all():
+        roll = _roll_columns(lo, hi, span[0], span[1], window, overlap)
+        if roll is not None and len(roll[0]) <= len(starts) and roll[1].min() >= least:
+            starts, widths = roll
+            clear = _clear_of_seams(lo, hi, starts, window, overlap)
+    return starts, widths, clear
+
+
 def plan_pages(
     spec: GridSpec, paper: Paper, margin_m: float = 0.01, overlap_m: float = 0.01
 ) -> tuple[Page, ...]:
-    """Tile the floor over pages.
+    """Tile the floor (the play area and every tag around it) over pages.
 
-    Portrait or landscape, and where the tiling starts (it may start a little before the grid,
-    on blank paper), are chosen for the fewest pages, then to keep the most tags clear of the
-    seams. Tags that a seam crosses anyway are listed by :func:`split_tags`.
+    Sheets: portrait or landscape, and where the tiling starts (it may start a little before
+    the grid, on blank paper), are chosen for the fewest pages, then to keep the most tags
+    clear of the seams. A roll's strips may differ in width (up to the roll's printable
+    width), so their seams are put between tag columns (:func:`_roll_columns`). Tags that a
+    seam crosses anyway are listed by :func:`split_tags`.
 
     Raises
     ------
@@ -203,22 +312,26 @@ def plan_pages(
     fam = get_family(spec.family)
     tag_m = max((t.size_m for t in spec.tags), default=0.0)
     footprint = tag_m * (1 + 2 * QUIET_BITS / fam.border_bits)
-    size = spec.size_m
+    boxes = _tag_boxes(spec)
+    lo = np.minimum(0.0, boxes[:, 0].min(axis=0)) if len(boxes) else np.zeros(2)
+    hi = np.maximum(spec.size_m, boxes[:, 1].max(axis=0)) if len(boxes) else np.full(2,
+                                                                                   spec.size_m)
     if paper.length_m is None:
-        sheets = [(paper.width_m, size + 2 * margin_m + LABEL_BAND_M)]
+        sheets = [(paper.width_m, hi[1] - lo[1] + 2 * margin_m + LABEL_BAND_M)]
     else:
         sheets = [(paper.width_m, paper.length_m), (paper.length_m, paper.width_m)]
-    boxes = _tag_boxes(spec)
+    least = max(footprint, SCALE_BAR_M)
     options = []
     for pw, ph in sheets:
         w, h = pw - 2 * margin_m, ph - 2 * margin_m - LABEL_BAND_M
-        if min(w, h) < max(footprint, SCALE_BAR_M) - 1e-9 or min(w, h) <= overlap_m:
+        if min(w, h) < least - 1e-9 or min(w, h) <= overlap_m:
             continue
-        x_start, cols, whole_x = _tile_axis(size, w, overlap_m, boxes[:, 0, 0], boxes[:, 1, 0])
-        y_start, rows, whole_y = _tile_axis(size, h, overlap_m, boxes[:, 0, 1], boxes[:, 1, 1])
-        whole = int((whole_x & whole_y).sum())
-        options.append(((rows * cols, -whole, cols), (pw, ph, w, h, x_start, y_start, rows,
-                                                     cols)))
+        xs = _axis_tiling((lo[0], hi[0]), w, overlap_m, boxes[:, 0, 0], boxes[:, 1, 0],
+                          paper.length_m is None, least)
+        ys = _axis_tiling((lo[1], hi[1]), h, overlap_m, boxes[:, 0, 1], boxes[:, 1, 1],
+                          False, least)
+        whole = int((xs[2] & ys[2]).sum())
+        options.append(((len(xs[0]) * len(ys[0]), -whole, len(xs[0])), (pw, ph, xs, ys)))
     if not options:
         raise LayoutError(
             f"{paper.name} pages with {margin_m:g} m margins (floor window "
@@ -226,28 +339,28 @@ def plan_pages(
             f"zone ({footprint:.3g} m) or the {SCALE_BAR_M * 100:g} cm scale bar, or no larger "
             f"than the {overlap_m:g} m overlap"
         )
-    pw, ph, w, h, x_start, y_start, rows, cols = min(options)[1]
-    pages = []
-    for r in range(rows):
-        for c in range(cols):
-            window = (x_start + c * (w - overlap_m), y_start + r * (h - overlap_m), w, h)
-            pages.append(
-                Page(r + 1, c + 1, rows, cols, pw, ph, window,
-                     (margin_m, margin_m + LABEL_BAND_M), overlap_m)
-            )
-    return tuple(pages)
+    pw, ph, (x0s, ws, _), (y0s, hs, _) = min(options, key=lambda o: o[0])[1]
+    rows, cols = len(y0s), len(x0s)
+    return tuple(
+        Page(r + 1, c + 1, rows, cols, pw, ph,
+             (float(x0s[c]), float(y0s[r]), float(ws[c]), float(hs[r])),
+             (margin_m, margin_m + LABEL_BAND_M), overlap_m)
+        for r in range(rows) for c in range(cols)
+    )
 
 
 def split_tags(spec: GridSpec, pages: tuple[Page, ...]) -> list[int]:
     """Ids of the tags that a cut line (the seam between two trimmed sheets) crosses."""
     boxes = _tag_boxes(spec)
-    first = pages[0]
-    w, h = first.window_m[2:]
-    xs = np.array(sorted({p.window_m[0] for p in pages}))
-    ys = np.array(sorted({p.window_m[1] for p in pages}))
-    clear_x = _clear_of_seams(boxes[:, 0, 0], boxes[:, 1, 0], xs, w, first.overlap_m)
-    clear_y = _clear_of_seams(boxes[:, 0, 1], boxes[:, 1, 1], ys, h, first.overlap_m)
-    return [t.id for t, ok in zip(spec.tags, clear_x & clear_y, strict=True) if not ok]
+    cuts_x = np.array(sorted({x for p in pages for x in p.cut_lines_m()[0]}))
+    cuts_y = np.array(sorted({y for p in pages for y in p.cut_lines_m()[1]}))
+
+    def crossed(lo, hi, cuts):
+        return ((lo[:, None] < cuts[None, :]) & (hi[:, None] > cuts[None, :])).any(axis=1)
+
+    split = crossed(boxes[:, 0, 0], boxes[:, 1, 0], cuts_x) | crossed(
+        boxes[:, 0, 1], boxes[:, 1, 1], cuts_y)
+    return [t.id for t, bad in zip(spec.tags, split, strict=True) if bad]
 
 
 def floor_to_page_px(page: Page, points_m: ArrayLike, dpi: float) -> NDArray[np.float64]:

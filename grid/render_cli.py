@@ -50,8 +50,9 @@ def render(size, cells, family, tag_size, tag_every, origin_tag, paper, margin, 
     edge), each with a white quiet zone of 2 bits; the robot's vertex at the origin gets none
     unless --origin-tag.
 
-    Pages are tiled so that as few tags as possible straddle a seam; those that do are
-    reported on stderr (and under "split_tags" with --json).
+    Pages are tiled so that as few tags as possible straddle a seam (on a roll the strips'
+    widths vary so that every seam falls between tag columns); those that do are reported on
+    stderr (and under "split_tags" with --json).
 
     \b
     Examples:
@@ -79,10 +80,11 @@ def render(size, cells, family, tag_size, tag_every, origin_tag, paper, margin, 
         raise click.BadParameter(str(exc), param_hint="--page") from None
     summary = {**result.summary(), "tags": len(spec.tags), "family": family}
     if result.split_tag_ids:
+        larger = (f"a roll wider than {paper.width_m:g} m" if paper.length_m is None
+                  else "roll paper (e.g. --page roll:0.914)")
         warn("grid render",
              f"{len(result.split_tag_ids)} of {len(spec.tags)} tags straddle a page seam: align "
-             f"those pages with care, or use larger paper (e.g. --page roll:0.914) or a "
-             f"larger --overlap")
+             f"those pages with care, or use {larger} or a larger --overlap")
     if as_json:
         echo_json(summary)
         return

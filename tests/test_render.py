@@ -281,3 +281,39 @@ def test_the_pdf_itself_is_at_true_scale(tmp_path, capsys):
             worst = max(worst, float(np.linalg.norm(corners - expected, axis=1).max()))
     assert len(found_ids) >= 2
     assert worst < 0.1  # 0.01 mm
+
+
+def test_a_roll_puts_every_seam_between_tag_columns(tmp_path, capsys):
+    """The paper's 4 m grid on a 0.914 m roll: 9 of 80 tags split before, 0 now."""
+    from grid.render import split_tags
+
+    spec = layout_grid(4.0, 40)
+    roll = plan_pages(spec, parse_paper("roll:0.914"))
+    assert len(roll) == 5 and roll[0].rows == 1
+    assert split_tags(spec, roll) == []
+    ws = np.array([p.window_m[2] for p in roll])
+    x0s = np.array([p.window_m[0] for p in roll])
+    assert ws.max() <= 0.914 - 0.02 + 1e-12 and ws.min() >= SCALE_BAR_M  # within the roll
+    assert x0s[0] <= 0 and x0s[-1] + ws[-1] >= 4.0  # the whole floor
+    np.testing.assert_allclose(x0s[1:], x0s[:-1] + ws[:-1] - 0.01)  # neighbours share 1 cm
+    cuts = sorted({x for p in roll for x in p.cut_lines_m()[0]})
+    centres = spec.tag_corners_m()[1].mean(axis=1)[:, 0]
+    gaps = np.abs(np.asarray(cuts)[:, None] - centres[None, :]).min(axis=1)
+    assert gaps.min() > 0.06 + 0.001  # each cut clear of every tag's half side
+    code, out, err = _cli(["--size", "4", "--cells", "40", "--page", "roll:0.914", "--json",
+                           "-o", str(tmp_path / "floor")], capsys)
+    assert code == 0, err
+    assert json.loads(out)["split_tags"] == [] and "straddle" not in err
+
+
+@pytest.mark.parametrize(("page", "advice"), [
+    ("roll:0.15", "or use a roll wider than 0.15 m or a larger --overlap"),
+    ("letter", "or use roll paper (e.g. --page roll:0.914) or a larger --overlap"),
+])
+def test_the_split_warning_never_suggests_the_paper_already_chosen(tmp_path, capsys, page,
+                                                                    advice):
+    code, _, err = _cli(["--size", "1", "--cells", "10", "--tag-size", "0.08", "--tag-every",
+                         "2", "--page", page, "-o", str(tmp_path / "floor")], capsys)
+    assert code == 0, err
+    warning = [ln for ln in err.splitlines() if "straddle" in ln]
+    assert len(warning) == 1 and warning[0].endswith(advice), err
