@@ -112,10 +112,14 @@ class GridTag:
     corners_m : ndarray, shape (4, 2)
         Floor coordinates (frame G, metres) of the black border's outer corners, in the order
         top-left, top-right, bottom-right, bottom-left of the upright official tag image.
+    extra : dict
+        Any other keys of the tag's object in grid.json (a surveyed grid's displacement of
+        the tag from its nominal place and its sigma, say), kept and written back unchanged.
     """
 
     id: int
     corners_m: NDArray[np.float64]
+    extra: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         corners = np.array(self.corners_m, dtype=np.float64)
@@ -217,7 +221,8 @@ class GridSpec:
             "size_m": self.size_m,
             "cells": self.cells,
             "tags": [
-                {"id": t.id, "corners_m": [[float(x), float(y)] for x, y in t.corners_m]}
+                {"id": t.id, "corners_m": [[float(x), float(y)] for x, y in t.corners_m],
+                 **{k: v for k, v in t.extra.items() if k not in ("id", "corners_m")}}
                 for t in self.tags
             ],
         }
@@ -401,7 +406,8 @@ def parse_grid(doc: Any, source: str | None = None) -> GridSpec:
         ):
             raise InputError(f"tag {tag_id}: corners_m must be four [x, y] pairs", src)
         xy = [[_number(v, f"tag {tag_id} corners_m", src) for v in p] for p in corners]
-        tags.append(GridTag(tag_id, np.array(xy)))
+        tags.append(GridTag(tag_id, np.array(xy),
+                            {k: v for k, v in item.items() if k not in ("id", "corners_m")}))
     extra = {k: v for k, v in doc.items() if k not in ("family", "size_m", "cells", "tags")}
     spec = GridSpec(doc["family"], size_m, cells, tuple(tags), extra)
     check_grid(spec, src)

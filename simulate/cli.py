@@ -27,10 +27,13 @@ def cli() -> None:
               show_default=True, help="Starting configuration.")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="TOML file overriding preset values (see docs/simulate.md).")
+@click.option("--hand-laid", is_flag=True,
+              help="Lay the printed grid by hand: strips 2 mm off, turned 0.03 deg, stretched "
+                   "0.1-0.3 % (the truth in grid_laid.json; grid.json stays nominal).")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def experiment(outdir: Path, seed: int | None, throws: int | None, preset_name: str,
-               config_path: Path | None, force: bool, as_json: bool) -> None:
+               config_path: Path | None, hand_laid: bool, force: bool, as_json: bool) -> None:
     """Film a synthetic experiment and write its videos, cameras and exact truth into OUTDIR.
 
     Writes overhead.mp4, webcam.mp4, grid.json, overhead_camera.yaml, webcam_camera.yaml,
@@ -50,6 +53,10 @@ def experiment(outdir: Path, seed: int | None, throws: int | None, preset_name: 
         cfg = dataclasses.replace(cfg, seed=seed)
     if throws is not None:
         cfg = dataclasses.replace(cfg, throws=dataclasses.replace(cfg.throws, count=throws))
+    if hand_laid:
+        from simulate.presets import HAND_LAID
+
+        cfg = dataclasses.replace(cfg, laying=HAND_LAID)
     result = run_experiment(cfg, outdir, force=force, progress=progress)
     summary = {"outdir": str(result.outdir), "preset": cfg.preset, "seed": cfg.seed,
                "duration_s": round(result.duration_s, 3), "bounces": result.n_bounces,

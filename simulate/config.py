@@ -9,6 +9,9 @@ overrides any value of a preset, section by section::
     diameter_m = 0.067
     drag_coefficient = 0.47
 
+    [laying]                  # the printed grid laid by hand (strips shifted, turned, stretched)
+    shift_sigma_m = 0.002
+
     [overhead]
     fps = 60.0
     position_m = [2.0, 1.2, 4.5]
@@ -128,6 +131,31 @@ class GridConfig:
 
 
 @dataclass(frozen=True)
+class LayingConfig:
+    """How the printed grid was laid on the floor (:mod:`simulate.laying`).
+
+    The floor is printed as ``grid render`` tiles it on ``paper`` (strips of a roll, or
+    sheets), and each strip or sheet is laid by hand: shifted by ``shift_sigma_m`` (each of x
+    and y, Gaussian), turned about its centre by ``turn_sigma_deg`` (Gaussian) and stretched
+    about its centre by a factor ``1 + s``, ``s`` uniform in ``stretch`` (paper in humid air:
+    0.001-0.003). ``tag_sigma_m`` moves every tag on its own as well (tags placed one by one).
+    All zero (the default): the grid lies exactly where grid.json says.
+    """
+
+    paper: str = "roll:0.914"
+    shift_sigma_m: float = 0.0
+    turn_sigma_deg: float = 0.0
+    stretch: tuple[float, float] = (0.0, 0.0)
+    tag_sigma_m: float = 0.0
+
+    @property
+    def perfect(self) -> bool:
+        """True when nothing moves any tag."""
+        return (self.shift_sigma_m == 0 and self.turn_sigma_deg == 0 and self.tag_sigma_m == 0
+                and self.stretch == (0.0, 0.0))
+
+
+@dataclass(frozen=True)
 class CameraConfig:
     """Sensor, lens, timing and encoding shared by both cameras.
 
@@ -226,6 +254,7 @@ class SceneConfig:
     throws: ThrowsConfig = field(default_factory=ThrowsConfig)
     explicit_throws: tuple[ExplicitThrow, ...] = ()
     grid: GridConfig = field(default_factory=GridConfig)
+    laying: LayingConfig = field(default_factory=LayingConfig)
     overhead: OverheadConfig = field(default_factory=OverheadConfig)
     webcam: WebcamConfig = field(default_factory=WebcamConfig)
     audio: AudioConfig = field(default_factory=AudioConfig)
@@ -235,7 +264,7 @@ class SceneConfig:
 
 # --- TOML overrides ------------------------------------------------------------------------
 
-_SECTIONS = {"ball", "throws", "grid", "overhead", "webcam", "audio"}
+_SECTIONS = {"ball", "throws", "grid", "laying", "overhead", "webcam", "audio"}
 
 
 def _coerce(value: Any, annotation: Any, key: str, source: str) -> Any:

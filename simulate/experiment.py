@@ -37,6 +37,7 @@ from simulate.cameras import (
 from simulate.config import CameraConfig, SceneConfig, to_dict
 from simulate.errors import ConfigError, SceneError
 from simulate.frame import ball_look, render_frame_float
+from simulate.laying import LaidGrid, lay_grid
 from simulate.physics import Motion, simulate_motion
 from simulate.render import View, add_noise
 from simulate.shutter import ExposurePlan, Light, exposure_plan, frame_light_gain, light_of
@@ -51,6 +52,8 @@ FILES = (
 )
 TRAJECTORY_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "throw",
                       "camera", "frame", "t_camera_s", "phase")
+LAID_FILE = "grid_laid.json"
+"""Where a grid laid by hand really lies (written only when the laying is imperfect)."""
 FORMAT = "hitme.simulate.scene"
 VERSION = 1
 
@@ -67,6 +70,18 @@ class Scene:
     pose: RobotPose
     light: dict[str, Light]
     exposure: dict[str, ExposurePlan]
+    laid: LaidGrid | None = None
+    """The grid as laid by hand (None: exactly where grid.json says)."""
+
+    @property
+    def floor_grid(self) -> GridSpec:
+        """The grid the footage shows: as laid, or the nominal one."""
+        return self.laid.laid if self.laid is not None else self.grid
+
+    @property
+    def files(self) -> tuple[str, ...]:
+        """The files this experiment writes (``grid_laid.json`` when the grid is laid)."""
+        return FILES + ((LAID_FILE,) if self.laid is not None else ())
 
 
 @dataclass(frozen=True)
@@ -127,7 +142,9 @@ def plan_scene(cfg: SceneConfig) -> Scene:
         light[name] = light_of(ccfg, np.random.default_rng([cfg.seed, 40 + k]))
         exposure[name] = exposure_plan(ccfg, len(frames[name].pts),
                                        np.random.default_rng([cfg.seed, 50 + k]))
-    return Scene(cfg, grid, motion, cams, frames, robot_pose(cfg), light, exposure)
+    laid = None if cfg.laying.perfect else lay_grid(grid, cfg.laying,
+                                                    np.random.default_rng([cfg.seed, 60]))
+    return Scene(cfg, grid, motion, cams, frames, robot_pose(cfg), light, exposure, laid)
 
 
 # --- truth tables --------------------------------------------------------------------------
@@ -192,9 +209,9 @@ def build_view(scene: Scene, name: str) -> View:
 
     cfg = scene.config
     if name == "overhead":
-        return overhead_view(scene.cameras[name], cfg.overhead, scene.grid,
+        return overhead_view(scene.cameras[name], cfg.overhead, scene.floor_grid,
                              cfg.grid.texture_px_per_m)
-    return webcam_view(scene.cameras[name], cfg, scene.grid)
+    return webcam_view(scene.cameras[name], cfg, scene.floor_grid)
 
 
 def render_video(scene: Scene, name: str, path: Path,
@@ -266,8 +283,11 @@ def scene_document(scene: Scene) -> dict[str, Any]:
         "robot_pose": {"x_m": float(pose.position_m[0]), "y_m": float(pose.position_m[1]),
                        "z_m": float(pose.position_m[2]), "yaw_rad": pose.yaw_rad,
                        "pitch_rad": pose.pitch_rad, "roll_rad": pose.roll_rad},
-        "grid_file": "grid.json", "cameras": cameras, "throws": throws,
-        "config": to_dict(cfg), "files": list(FILES),
+        "grid_file": "grid.json",
+        "grid_laid_file": LAID_FILE if scene.laid is not None else None,
+        "grid_laying": None if scene.laid is None else scene.laid.document()["laying"],
+        "cameras": cameras, "throws": throws,
+        "config": to_dict(cfg), "files": list(scene.files),
     }
 
 
@@ -356,6 +376,8 @@ def run_experiment(config: SceneConfig, outdir: str | os.PathLike, *, force: boo
         for name in FILES:
             check_writable(out / name, force)
     scene = plan_scene(config)
+    if out.is_dir() and scene.laid is not None:
+        check_writable(out / LAID_FILE, force)
     out.mkdir(parents=True, exist_ok=True)
     tables = {
         "truth_bounces.csv": truth_bounces(scene),
@@ -364,14 +386,17 @@ def run_experiment(config: SceneConfig, outdir: str | os.PathLike, *, force: boo
         "frames_webcam.csv": frames_table(scene.frames["webcam"], scene.exposure["webcam"]),
     }
     with contextlib.ExitStack() as stack:
-        tmp = {name: stack.enter_context(atomic_path(out / name)) for name in FILES}
+        tmp = {name: stack.enter_context(atomic_path(out / name)) for name in scene.files}
         for name in CAMERAS:
             render_video(scene, name, tmp[f"{name}.mp4"], progress)
             save_camera(tmp[f"{name}_camera.yaml"], scene.cameras[name])
         save_grid(tmp["grid.json"], scene.grid)
+        if scene.laid is not None:
+            tmp[LAID_FILE].write_text(json.dumps(scene.laid.document(), indent=2) + "\n",
+                                      encoding="utf-8")
         for name, table in tables.items():
             table.to_csv(tmp[name], index=False, float_format="%.12g")
         tmp["scene.json"].write_text(
             json.dumps(scene_document(scene), indent=2) + "\n", encoding="utf-8")
-    return ExperimentResult(out, FILES, {k: len(v.pts) for k, v in scene.frames.items()},
+    return ExperimentResult(out, scene.files, {k: len(v.pts) for k, v in scene.frames.items()},
                             len(scene.motion.bounces()), scene.motion.duration_s)

@@ -9,6 +9,7 @@ from simulate.config import (
     AudioConfig,
     BallConfig,
     GridConfig,
+    LayingConfig,
     OverheadConfig,
     SceneConfig,
     ThrowsConfig,
@@ -126,3 +127,10 @@ def _lab_camera_preset(name: str) -> SceneConfig:
                                   ae_steps=2, focal_px=1050.0, jitter_s=0.001,
                                   distortion=(-0.18, 0.05, 0.0008, -0.0006, 0.0))
     return dataclasses.replace(hd, preset=name, overhead=cam)
+
+
+HAND_LAID = LayingConfig(paper="roll:0.914", shift_sigma_m=0.002, turn_sigma_deg=0.03,
+                         stretch=(0.001, 0.003))
+"""A grid laid by hand (``simulate experiment --hand-laid``): printed on a 0.914 m roll, each
+strip off by 2 mm (sigma, x and y), turned by 0.03 degrees (sigma) and stretched by 0.1-0.3 %
+(issue 15's measurements of taped strips)."""

@@ -5,7 +5,14 @@ from __future__ import annotations
 
 import math
 
-from simulate.config import PRESETS, BallConfig, CameraConfig, GridConfig, SceneConfig
+from simulate.config import (
+    PRESETS,
+    BallConfig,
+    CameraConfig,
+    GridConfig,
+    LayingConfig,
+    SceneConfig,
+)
 from simulate.errors import ConfigError
 
 
@@ -89,6 +96,7 @@ def validate(cfg: SceneConfig) -> SceneConfig:
     _check_ball(cfg.ball)
     _check_throws(cfg)
     _check_grid(cfg.grid)
+    _check_laying(cfg.laying)
     _check_cameras(cfg)
     _check_audio_and_light(cfg)
     return cfg
@@ -144,6 +152,26 @@ def _check_grid(g: GridConfig) -> None:
     if g.tag_every < 1:
         raise ConfigError("grid.tag_every must be >= 1")
     _finite("grid.texture_px_per_m", g.texture_px_per_m, nonnegative=True)
+
+
+def _check_laying(lay: LayingConfig) -> None:
+    for key in ("shift_sigma_m", "turn_sigma_deg", "tag_sigma_m"):
+        _finite(f"laying.{key}", getattr(lay, key), nonnegative=True)
+    if lay.shift_sigma_m > 0.05 or lay.tag_sigma_m > 0.05:
+        raise ConfigError("laying.shift_sigma_m and laying.tag_sigma_m are metres: at most "
+                          "0.05 (a grid laid centimetres off is not a grid)")
+    if lay.turn_sigma_deg > 5:
+        raise ConfigError("laying.turn_sigma_deg must be at most 5 degrees")
+    lo, hi = lay.stretch
+    if not (math.isfinite(lo) and math.isfinite(hi) and -0.05 <= lo <= hi <= 0.05):
+        raise ConfigError("laying.stretch must be [low, high] with -0.05 <= low <= high <= 0.05 "
+                          "(a fraction: 0.002 is 0.2 %)")
+    from grid.render import parse_paper
+
+    try:
+        parse_paper(lay.paper)
+    except ValueError as exc:
+        raise ConfigError(f"laying.paper: {exc}") from None
 
 
 def _check_cameras(cfg: SceneConfig) -> None:
