@@ -88,6 +88,10 @@ def trimmed_pose(K, dist, corners: CornerSet, source: str):
 
 
 def leave_one_out_residuals(K, dist, corners: CornerSet, rvec, tvec, width, height) -> list[dict]:
+    """Per tag, predicted by the pose of all the other tags: ``id``, ``rms_px``, ``rms_mm``,
+    ``offset_px`` (mean of detected minus predicted corners, image) and ``offset_mm`` (mean
+    of the back-projected minus the file's corners, floor: where the tag lies against where
+    grid.json puts it)."""
     out = []
     tags = np.unique(corners.tag_ids)
     if len(tags) < 3:
@@ -97,9 +101,30 @@ def leave_one_out_residuals(K, dist, corners: CornerSet, rvec, tvec, width, heig
         rv, tv = solve_pose(K, dist, corners.subset(~held), (rvec, tvec))
         cam = CameraModel(K, dist, width, height, rv, tv)
         part = corners.subset(held)
+        back = cam.pixels_to_plane(part.image_px, 0.0)[:, :2]
         out.append({
             "id": int(tag),
             "rms_px": float(np.sqrt(np.mean(reprojection(cam, part) ** 2))),
             "rms_mm": float(np.sqrt(np.mean(floor_error_mm(cam, part) ** 2))),
+            "offset_px": (part.image_px - cam.project(part.floor_m)).mean(axis=0).tolist(),
+            "offset_mm": (1e3 * (back - part.floor_m[:, :2]).mean(axis=0)).tolist(),
         })
     return out
+
+
+def detection_sigma_px(camera: CameraModel, corners: CornerSet) -> tuple[float, int]:
+    """The corner detection noise (px, per coordinate) and its degrees of freedom.
+
+    Measured inside the tags, where a badly laid grid cannot reach: each tag's reprojection
+    residuals less their own mean (a tag moved on the floor moves its four corners alike),
+    6 of each tag's 8 coordinates left.
+    """
+    res = corners.image_px - camera.project(corners.floor_m)
+    ids = corners.tag_ids
+    uniq, inv = np.unique(ids, return_inverse=True)
+    counts = np.bincount(inv)
+    means = np.stack([np.bincount(inv, res[:, k]) / counts for k in range(2)], axis=1)
+    dof = int(2 * (len(ids) - len(uniq)))
+    if dof <= 0:
+        return float("nan"), 0
+    return float(np.sqrt(np.sum((res - means[inv]) ** 2) / dof)), dof

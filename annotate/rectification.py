@@ -108,6 +108,9 @@ class Rectification:
     focal_shift_camera: CameraModel | None = None
     """The camera recalibrated with its focal length one sigma higher (everything else
     refitted): how the focal length's uncertainty moves points off the floor."""
+    tag_test: dict | None = None
+    """The chi^2 test of the leave-one-tag-out offsets against the detection noise
+    (:func:`tag_residual_test`); None without leave-one-out residuals."""
 
     def summary(self) -> dict:
         loo = [d["rms_px"] for d in self.leave_one_out]
@@ -127,8 +130,70 @@ class Rectification:
             "focal_px": float(c.camera_matrix[0, 0]),
             "sigma_focal_px": self.sigma_f_px,
             "camera_centre_m": c.centre_g().tolist(),
+            "tag_residual_test": self.tag_test,
             "warnings": list(self.warnings),
         }
+
+
+LAYING_P_VALUE = 1e-3
+"""The chi^2 test's false-alarm rate: below it the tags do not lie where grid.json says."""
+
+LAYING_MIN_MM = 1.0
+"""A tag off by less than this is not worth a warning, however significant."""
+
+
+def tag_residual_test(camera: CameraModel, corners: CornerSet, leave_one_out: list[dict],
+                      worst: int = 5) -> dict | None:
+    r"""Do the tags lie where grid.json says? A chi^2 test of the leave-one-tag-out offsets.
+
+    Each tag predicted from the pose of the others is off in the image by the mean of its
+    four corners' residuals, :math:`\bar r_i`. With corner noise :math:`\sigma` per
+    coordinate (:func:`annotate.pose.detection_sigma_px`, measured inside the tags) a
+    correctly placed tag has :math:`\bar r_i \sim N(0, \sigma_t^2 I)`,
+    :math:`\sigma_t^2 = \sigma^2 / 4 \, (1 + 6 / (T - 1))` (its own four corners and the
+    six-parameter pose from the other tags), so :math:`\chi^2 = \sum_i |\bar r_i|^2 /
+    \sigma_t^2` has :math:`2T` degrees of freedom.
+
+    Returns
+    -------
+    dict or None
+        ``chi2``, ``dof``, ``p_value``, ``sigma_px``, ``laid_badly`` (p below
+        :data:`LAYING_P_VALUE` and a tag at least :data:`LAYING_MIN_MM` off) and ``worst``
+        (the tags with the largest floor offsets: ``id``, ``offset_mm`` [dx, dy], ``mm``).
+        None with fewer than 4 tags left out.
+    """
+    from scipy.stats import chi2
+
+    if len(leave_one_out) < 4:
+        return None
+    sigma, _ = pose.detection_sigma_px(camera, corners)
+    t = np.array([d["offset_px"] for d in leave_one_out])
+    off = np.array([d["offset_mm"] for d in leave_one_out])
+    n = len(t)
+    var = max(sigma, 1e-3) ** 2 / 4.0 * (1.0 + 6.0 / (n - 1))
+    stat = float(np.sum(t**2) / var)
+    p = float(chi2.sf(stat, 2 * n))
+    size = np.linalg.norm(off, axis=1)
+    order = np.argsort(-size)[:worst]
+    return {
+        "chi2": stat, "dof": 2 * n, "p_value": p, "sigma_px": sigma,
+        "laid_badly": bool(p < LAYING_P_VALUE and size.max() >= LAYING_MIN_MM),
+        "worst": [{"id": int(leave_one_out[k]["id"]), "offset_mm": off[k].tolist(),
+                   "mm": float(size[k])} for k in order],
+    }
+
+
+def tag_test_warning(test: dict | None) -> list[str]:
+    """The warning of a failed :func:`tag_residual_test` (none when it passed)."""
+    if not test or not test["laid_badly"]:
+        return []
+    tags = ", ".join(f"{w['id']} ({w['mm']:.1f} mm: {w['offset_mm'][0]:+.1f}, "
+                     f"{w['offset_mm'][1]:+.1f})" for w in test["worst"])
+    return [f"the tags do not lie where grid.json says: their leave-one-tag-out offsets exceed "
+            f"the detection noise (chi2 {test['chi2']:.0f} for {test['dof']} degrees of freedom, "
+            f"p {test['p_value']:.1g}, corner noise {test['sigma_px']:.3f} px); worst tags: "
+            f"{tags}; measure the grid as laid with `grid survey` and annotate with its "
+            f"grid_laid.json"]
 
 
 def _check_enough(corners: CornerSet, source: str) -> None:
@@ -150,11 +215,12 @@ def rectify_with_camera(
     cam = CameraModel(K, dist, camera.width, camera.height, rvec, tvec)
     loo = pose.leave_one_out_residuals(K, dist, inl, rvec, tvec, camera.width, camera.height) \
         if leave_one_out else []
+    test = tag_residual_test(cam, inl, loo)
     return Rectification(
         cam, RectificationMethod.PNP, pose.pose_covariance(K, dist, inl, rvec, tvec), inl,
         float(np.sqrt(np.mean(pose.reprojection(cam, inl) ** 2))),
         float(np.sqrt(np.mean(pose.floor_error_mm(cam, inl) ** 2))),
-        loo, int((~keep).sum()),
+        loo, int((~keep).sum()), warnings=tag_test_warning(test), tag_test=test,
     )
 
 
@@ -256,7 +322,8 @@ def rectify_without_camera(
             shifted = None
     return Rectification(
         base.camera, method, base.pose_covariance, base.corners, base.rms_px, base.rms_mm,
-        base.leave_one_out, base.n_outliers, sigma_f, warnings, shifted,
+        base.leave_one_out, base.n_outliers, sigma_f, warnings + base.warnings, shifted,
+        base.tag_test,
     )
 
 

@@ -1,0 +1,131 @@
+"""A grid laid by hand (issue 15): simulate lays it, annotate notices it."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from clitools import assert_refused, invoke, snapshot
+from conftest import simulate_tiny
+
+from hitme import tags
+from hitme.camera import load_camera
+from hitme.gridfile import load_grid
+from simulate.config import LayingConfig
+from simulate.experiment import build_grid
+from simulate.laying import lay_grid
+from simulate.presets import HAND_LAID, preset
+
+TINY_LAID = """
+[throws]
+count = 1
+bounces = 2
+lead_in_s = 0.1
+tail_s = 0.05
+
+[laying]
+shift_sigma_m = 0.002
+
+[overhead]
+width = 320
+height = 240
+focal_px = 300.0
+noise_sigma = 2.0
+
+[webcam]
+width = 160
+height = 120
+focal_px = 140.0
+"""
+
+
+@pytest.fixture(scope="module")
+def laid_experiment(tmp_path_factory):
+    """A tiny experiment whose 0.914 m roll strips were each laid 2 mm (sigma) off."""
+    out, _ = simulate_tiny(tmp_path_factory.mktemp("laid"), TINY_LAID, "--seed", "3")
+    return out
+
+
+def test_lay_grid_moves_each_strip_rigidly_turns_and_stretches_it():
+    nominal = build_grid(preset("small"))
+    laid = lay_grid(nominal, HAND_LAID, np.random.default_rng(7))
+    assert [s.label for s in laid.strips] == ["R1C1", "R1C2", "R1C3", "R1C4"]
+    assert sorted(i for s in laid.strips for i in s.tag_ids) == list(range(48))
+    for strip in laid.strips:
+        assert 0.001 <= strip.stretch <= 0.003 and abs(strip.shift_m[0]) < 0.01
+        for i in strip.tag_ids:
+            np.testing.assert_allclose(laid.laid.tag(i).corners_m,
+                                       strip.apply(nominal.tag(i).corners_m), atol=1e-15)
+            moved = laid.laid.tag(i).centre_m - nominal.tag(i).centre_m
+            np.testing.assert_allclose(laid.laid.tag(i).extra["displacement_m"], moved)
+    d = np.array([t.extra["displacement_m"] for t in laid.laid.tags])
+    assert 0.0005 < np.sqrt((d**2).sum(axis=1).mean()) < 0.01
+    # the same seed, the same laying; a perfect laying moves nothing
+    again = lay_grid(nominal, HAND_LAID, np.random.default_rng(7))
+    np.testing.assert_array_equal(again.laid.tag_corners_m()[1], laid.laid.tag_corners_m()[1])
+    still = lay_grid(nominal, LayingConfig(), np.random.default_rng(7))
+    np.testing.assert_allclose(still.laid.tag_corners_m()[1], nominal.tag_corners_m()[1],
+                               atol=1e-15)
+
+
+def test_the_footage_shows_the_laid_grid_and_grid_json_stays_nominal(laid_experiment):
+    out = laid_experiment
+    scene = json.loads((out / "scene.json").read_text())
+    assert scene["grid_laid_file"] == "grid_laid.json" and "grid_laid.json" in scene["files"]
+    assert scene["config"]["laying"]["shift_sigma_m"] == 0.002
+    assert len(scene["grid_laying"]["strips"]) == 4
+    nominal = load_grid(out / "grid.json")
+    np.testing.assert_array_equal(nominal.tag_corners_m()[1],
+                                  build_grid(preset("small")).tag_corners_m()[1])
+    laid = load_grid(out / "grid_laid.json")
+    assert laid.extra["laying"]["paper"] == "roll:0.914"
+    cam = load_camera(out / "overhead_camera.yaml")
+    ok, frame = cv2.VideoCapture(str(out / "overhead.mp4")).read()
+    assert ok
+    found = tags.detect_tags(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY),
+                             expected_ids=nominal.tag_corners_m()[0])
+    assert len(found) >= 6
+    errs = {}
+    for name, spec in (("nominal", nominal), ("laid", laid)):
+        corners = np.array([spec.tag(int(i)).corners_m for i in found.ids]).reshape(-1, 2)
+        px = cam.project(np.c_[corners, np.zeros(len(corners))])
+        errs[name] = float(np.median(np.linalg.norm(px - found.corners_px.reshape(-1, 2),
+                                                    axis=1)))
+    # measured: 0.03 px against the laid corners, 0.17 px against the nominal ones
+    assert errs["laid"] < 0.06 < 0.12 < errs["nominal"]
+
+
+def test_a_laying_in_centimetres_is_refused_in_one_line(tmp_path, capsys):
+    toml = tmp_path / "scene.toml"
+    toml.write_text("[laying]\nshift_sigma_m = 2.0\n")
+    before = snapshot(tmp_path)
+    result = invoke("simulate", ["experiment", "-o", tmp_path / "exp", "--config", toml], capsys)
+    assert_refused(result, str(toml), "laying.shift_sigma_m", before=before, folders=(tmp_path,))
+
+
+def test_annotate_warns_about_a_badly_laid_grid(laid_experiment, tmp_path, capsys):
+    out = laid_experiment
+    result = invoke("annotate", ["bounces", out / "overhead.mp4", "--grid", out / "grid.json",
+                                 "--camera", out / "overhead_camera.yaml",
+                                 "-o", tmp_path / "b.csv", "--json"], capsys)
+    assert result.code == 0, result.err
+    summary = json.loads(result.out)
+    test = summary["rectification"]["tag_residual_test"]
+    assert test["laid_badly"] and test["p_value"] < 1e-10 and test["dof"] >= 12
+    worst = test["worst"][0]
+    assert worst["mm"] > 2.0
+    laying = [w for w in summary["warnings"] if "grid survey" in w]
+    assert len(laying) == 1
+    assert f"worst tags: {worst['id']} ({worst['mm']:.1f} mm" in laying[0]
+    assert "do not lie where grid.json says" in result.err
+
+
+def test_the_perfect_sample_does_not_warn(annotated_sample, annotated_sample_self):
+    for run in (annotated_sample, annotated_sample_self):
+        test = run.summary["rectification"]["tag_residual_test"]
+        # measured: chi2 49 for 96 degrees of freedom with the camera file, 36 without
+        assert not test["laid_badly"] and test["p_value"] > 0.1
+        assert test["worst"][0]["mm"] < 0.5
+        assert not any("grid survey" in w for w in run.summary["warnings"])
