@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from grid.render import Page, parse_paper, plan_pages
+from grid.tiling import page_of_tags, parse_paper, plan_pages
 from hitme.gridfile import GridSpec, GridTag, check_grid
 from simulate.config import LayingConfig
 from simulate.errors import ConfigError
@@ -68,28 +68,6 @@ class LaidGrid:
         return doc
 
 
-def _strip_regions(pages: tuple[Page, ...]) -> list[tuple[float, float, float, float]]:
-    """Each page's part of the floor between its cut lines (unbounded at the outer edges)."""
-    regions = []
-    for p in pages:
-        x0, y0, w, h = p.window_m
-        o = p.overlap_m / 2
-        regions.append((x0 + o if p.col > 1 else -np.inf, x0 + w - o if p.col < p.cols else np.inf,
-                        y0 + o if p.row > 1 else -np.inf, y0 + h - o if p.row < p.rows else np.inf))
-    return regions
-
-
-def _strip_of_tags(spec: GridSpec, pages: tuple[Page, ...]) -> NDArray[np.int64]:
-    """Index of the page holding each tag's centre."""
-    centres = np.array([t.centre_m for t in spec.tags]).reshape(-1, 2)
-    regions = np.array(_strip_regions(pages))
-    inside = ((centres[:, None, 0] >= regions[None, :, 0])
-              & (centres[:, None, 0] < regions[None, :, 1])
-              & (centres[:, None, 1] >= regions[None, :, 2])
-              & (centres[:, None, 1] < regions[None, :, 3]))
-    return np.argmax(inside, axis=1)
-
-
 def lay_grid(spec: GridSpec, cfg: LayingConfig, rng: np.random.Generator) -> LaidGrid:
     """Lay the printed ``spec`` by hand as ``cfg`` says (draws from ``rng``).
 
@@ -102,7 +80,7 @@ def lay_grid(spec: GridSpec, cfg: LayingConfig, rng: np.random.Generator) -> Lai
         pages = plan_pages(spec, parse_paper(cfg.paper))
     except Exception as exc:  # noqa: BLE001 - LayoutError or ValueError: a config mistake
         raise ConfigError(f"laying.paper: {exc}") from None
-    owner = _strip_of_tags(spec, pages)
+    owner = page_of_tags(spec, pages)
     strips = []
     for k, page in enumerate(pages):
         x0, y0, w, h = page.window_m

@@ -166,7 +166,7 @@ def _check_laying(lay: LayingConfig) -> None:
     if not (math.isfinite(lo) and math.isfinite(hi) and -0.05 <= lo <= hi <= 0.05):
         raise ConfigError("laying.stretch must be [low, high] with -0.05 <= low <= high <= 0.05 "
                           "(a fraction: 0.002 is 0.2 %)")
-    from grid.render import parse_paper
+    from grid.tiling import parse_paper
 
     try:
         parse_paper(lay.paper)

@@ -1,0 +1,440 @@
+r"""Where the tags of a laid grid really lie: a bundle adjustment over overhead views.
+
+A printed grid taped to the floor is off, strip by strip, by millimetres
+(``docs/grid-render.md``). Seen by a camera of known intrinsics, the tags of one view fix its
+pose and, through the printed tags' size and shape, where each tag lies relative to the
+others. :func:`survey_grid` solves, by nonlinear least squares
+(``scipy.optimize.least_squares``, a sparse Jacobian), for the camera pose of every view
+:math:`(r_k, t_k)` and a planar rigid offset of every tag :math:`(d_i, \theta_i)` about its
+nominal centre :math:`c_i`:
+
+.. math::  X_{ij} = s \, (c_i + R(\theta_i) (P_{ij} - c_i) + d_i), \qquad
+           \min \sum_{k,i,j} | \pi_k(X_{ij}) - u_{kij} |^2
+
+(:math:`P_{ij}` the nominal corners, :math:`u_{kij}` the detected ones, :math:`\pi_k` the
+camera of view k). The floor frame itself is not observable — the tags may all move and turn
+together with the cameras following — so the gauge is fixed to the nominal layout by least
+squares: three rows hold the mean offset and the mean turn of the centres about their centroid
+at zero (the laid grid fitted to the nominal one by a rigid motion is the identity). The
+layout's scale is the printed tags' own unless tape-measured distances between tag centres are
+given: they free a common scale :math:`s` (paper that stretched stretched its tags too).
+The covariance :math:`\hat\sigma^2 (J^T J)^{-1}` gives each tag's sigma.
+"""
+
+# The equations' symbols: K camera matrix, J Jacobian, R rotation (STYLE.md 6).
+# ruff: noqa: N803, N806
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+
+from grid.errors import GridError
+from hitme.camera import CameraModel
+from hitme.gridfile import GridSpec, GridTag
+
+_GAUGE_WEIGHT = 1e5
+"""Pixels of residual per metre of gauge violation: the gauge rows hold to a micrometre."""
+
+
+@dataclass(frozen=True)
+class Tape:
+    """A tape-measured distance between two tags' centres on the floor."""
+
+    a: int
+    b: int
+    metres: float
+
+
+def parse_tape(text: str) -> Tape:
+    """``ID_A,ID_B,METRES``.
+
+    Raises
+    ------
+    ValueError
+        Not three comma-separated values, the same tag twice, a distance not > 0, or one
+        that looks like millimetres or centimetres (above 50 m).
+
+    Examples
+    --------
+    >>> parse_tape("3,17,2.5003")
+    Tape(a=3, b=17, metres=2.5003)
+    """
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        a, b, d = int(parts[0]), int(parts[1]), float(parts[2])
+        if len(parts) != 3:
+            raise IndexError
+    except (ValueError, IndexError):
+        raise ValueError(f"{text!r} is not ID_A,ID_B,METRES (e.g. 3,17,2.5003)") from None
+    if a == b:
+        raise ValueError(f"{text!r} measures tag {a} to itself")
+    if not (math.isfinite(d) and d > 0):
+        raise ValueError(f"{text!r}: the distance must be > 0 m")
+    if d > 50:
+        raise ValueError(f"{text!r}: {d:g} m looks like millimetres or centimetres (metres)")
+    return Tape(a, b, d)
+
+
+@dataclass(frozen=True)
+class SurveyViews:
+    """The tags detected in each view: ``ids[k]`` (n_k,), ``corners_px[k]`` (n_k, 4, 2)."""
+
+    ids: list[NDArray[np.int64]]
+    corners_px: list[NDArray[np.float64]]
+    names: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class SurveyResult:
+    """The grid as laid.
+
+    Attributes
+    ----------
+    ids : ndarray (T,)
+        The surveyed tags (seen in at least one view).
+    offsets : ndarray (T, 3)
+        ``dx_m, dy_m, turn_rad`` of each tag against grid.json (its centre's move is
+        ``displacement_m``, which includes the common scale).
+    displacement_m, sigma_m : ndarray (T, 2)
+        Each tag's centre moved from nominal, and its sigma.
+    sigma_turn_rad : ndarray (T,)
+    scale, sigma_scale : float
+        The layout's common scale (1 and 0 without tape measures).
+    rms_px : float
+        Corner residual after the fit.
+    laid : GridSpec
+        grid.json of the laid grid (every nominal key kept; surveyed tags moved and given
+        ``displacement_m``, ``sigma_m``, ``turn_deg``, ``sigma_turn_deg``).
+    """
+
+    ids: NDArray[np.int64]
+    offsets: NDArray[np.float64]
+    displacement_m: NDArray[np.float64]
+    sigma_m: NDArray[np.float64]
+    sigma_turn_rad: NDArray[np.float64]
+    scale: float
+    sigma_scale: float
+    rms_px: float
+    n_views: int
+    n_corners: int
+    laid: GridSpec
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """Observations flattened: per corner its view, tag index, nominal corner; parameters."""
+
+    view: NDArray[np.int64]
+    tag: NDArray[np.int64]
+    rel: NDArray[np.float64]       # (M, 2) nominal corner minus nominal centre
+    image: NDArray[np.float64]     # (M, 2)
+    centres: NDArray[np.float64]   # (T, 2) nominal centres
+    n_views: int
+    tapes: tuple[tuple[int, int, float], ...]
+    free_scale: bool
+    tape_sigma_px: float
+    ref: int
+    """The tag held at its nominal place while fitting (the gauge is fixed afterwards)."""
+
+    def offsets(self, x: NDArray) -> NDArray[np.float64]:
+        """(T, 3) offsets from the parameters (the reference tag's are zero)."""
+        T = len(self.centres)
+        free = x[6 * self.n_views: 6 * self.n_views + 3 * (T - 1)].reshape(T - 1, 3)
+        return np.insert(free, self.ref, 0.0, axis=0)
+
+
+def _floor_points(x: NDArray, pb: _Problem) -> NDArray[np.float64]:
+    """(M, 2) floor corners of the laid tags for parameters ``x``."""
+    offs = pb.offsets(x)
+    s = math.exp(x[-1]) if pb.free_scale else 1.0
+    th = offs[pb.tag, 2]
+    c, sn = np.cos(th), np.sin(th)
+    r = pb.rel
+    turned = np.stack([c * r[:, 0] - sn * r[:, 1], sn * r[:, 0] + c * r[:, 1]], axis=1)
+    return s * (pb.centres[pb.tag] + turned + offs[pb.tag, :2])
+
+
+def _residuals(x: NDArray, pb: _Problem, K, dist) -> NDArray[np.float64]:
+    pts = _floor_points(x, pb)
+    proj = np.empty_like(pb.image)
+    for k in range(pb.n_views):
+        sel = pb.view == k
+        p3 = np.c_[pts[sel], np.zeros(int(sel.sum()))]
+        uv, _ = cv2.projectPoints(p3, x[6 * k: 6 * k + 3], x[6 * k + 3: 6 * k + 6], K, dist)
+        proj[sel] = uv.reshape(-1, 2)
+    rows = [(proj - pb.image).ravel()]
+    if pb.tapes:
+        s = math.exp(x[-1]) if pb.free_scale else 1.0
+        cen = s * (pb.centres + pb.offsets(x)[:, :2])
+        rows.append(np.array([(np.linalg.norm(cen[a] - cen[b]) - d) / pb.tape_sigma_px
+                              for a, b, d in pb.tapes]))
+    return np.concatenate(rows)
+
+
+def _param_of_tag(pb: _Problem, i: int) -> int | None:
+    """First parameter column of tag ``i``'s offsets (None for the reference tag)."""
+    if i == pb.ref:
+        return None
+    return 6 * pb.n_views + 3 * (i - (i > pb.ref))
+
+
+def _sparsity(pb: _Problem, n_params: int) -> lil_matrix:
+    """Which parameters each residual depends on."""
+    M = len(pb.view)
+    A = lil_matrix((2 * M + len(pb.tapes), n_params), dtype=np.int8)
+    for m in range(M):
+        k, col = pb.view[m], _param_of_tag(pb, int(pb.tag[m]))
+        for r in (2 * m, 2 * m + 1):
+            A[r, 6 * k: 6 * k + 6] = 1
+            if col is not None:
+                A[r, col: col + 3] = 1
+            if pb.free_scale:
+                A[r, n_params - 1] = 1
+    for q, (a, b, _) in enumerate(pb.tapes):
+        r = 2 * M + q
+        for i in (a, b):
+            col = _param_of_tag(pb, i)
+            if col is not None:
+                A[r, col: col + 2] = 1
+        if pb.free_scale:
+            A[r, n_params - 1] = 1
+    return A
+
+
+def _gauge(centres: NDArray, positions: NDArray) -> tuple[float, NDArray, NDArray]:
+    """The rigid motion (turn w, rotation R, shift t) that best puts ``positions`` on
+    ``centres`` (least squares, Kabsch in 2-D)."""
+    ca, cb = positions.mean(axis=0), centres.mean(axis=0)
+    a, b = positions - ca, centres - cb
+    w = math.atan2(float((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum()),
+                   float((a * b).sum()))
+    R = np.array([[math.cos(w), -math.sin(w)], [math.sin(w), math.cos(w)]])
+    return w, R, cb - ca @ R.T
+
+
+def _gauge_projector(centres: NDArray) -> NDArray[np.float64]:
+    """(3T, 3T) linear map of offsets (dx, dy, turn per tag) to the nominal gauge: the mean
+    shift and the mean turn of the centres about their centroid removed."""
+    T = len(centres)
+    ct = centres - centres.mean(axis=0)
+    modes = np.zeros((3, 3 * T))
+    modes[0, 0::3] = 1.0
+    modes[1, 1::3] = 1.0
+    modes[2, 0::3], modes[2, 1::3], modes[2, 2::3] = -ct[:, 1], ct[:, 0], 1.0
+    # least-squares coefficients of each mode from the centres' offsets only
+    fit = np.zeros((3, 3 * T))
+    fit[0, 0::3] = 1.0 / T
+    fit[1, 1::3] = 1.0 / T
+    norm = float((ct**2).sum()) or 1.0
+    fit[2, 0::3], fit[2, 1::3] = -ct[:, 1] / norm, ct[:, 0] / norm
+    return np.eye(3 * T) - modes.T @ fit
+
+
+def _problem(spec: GridSpec, views: SurveyViews, tapes, tape_sigma_m: float, mm_per_px: float):
+    """The flattened problem, the surveyed ids and the views kept (those with >= 4 tags)."""
+    grid_ids, grid_corners = spec.tag_corners_m()
+    lookup = {int(i): k for k, i in enumerate(grid_ids)}
+    kept = [k for k, ids in enumerate(views.ids) if len(ids) >= 4]
+    seen = sorted({int(i) for k in kept for i in views.ids[k]})
+    index = {i: n for n, i in enumerate(seen)}
+    centres = np.array([grid_corners[lookup[i]].mean(axis=0) for i in seen]).reshape(-1, 2)
+    view, tag, rel, image = [], [], [], []
+    for n, k in enumerate(kept):
+        for i, c in zip(views.ids[k], views.corners_px[k], strict=True):
+            t = index[int(i)]
+            view += [n] * 4
+            tag += [t] * 4
+            rel.append(grid_corners[lookup[int(i)]] - centres[t])
+            image.append(c)
+    pairs = tuple((index[t.a], index[t.b], t.metres) for t in tapes)
+    ref = int(np.argmin(np.linalg.norm(centres - centres.mean(axis=0), axis=1)))
+    pb = _Problem(np.array(view), np.array(tag), np.concatenate(rel), np.concatenate(image),
+                  centres, len(kept), pairs, bool(pairs), 1e3 * tape_sigma_m / mm_per_px, ref)
+    return pb, np.array(seen, dtype=np.int64), kept
+
+
+def _initial(pb: _Problem, K, dist) -> NDArray[np.float64]:
+    """Each view's pose from the nominal layout (PnP), offsets 0, scale 1."""
+    x = np.zeros(6 * pb.n_views + 3 * (len(pb.centres) - 1) + (1 if pb.free_scale else 0))
+    pts = pb.centres[pb.tag] + pb.rel
+    for k in range(pb.n_views):
+        sel = pb.view == k
+        obj = np.c_[pts[sel], np.zeros(int(sel.sum()))]
+        ok, rv, tv = cv2.solvePnP(obj, pb.image[sel], K, dist, flags=cv2.SOLVEPNP_IPPE)
+        if not ok:
+            raise GridError(f"view {k + 1}: the camera pose cannot be solved from its tags")
+        rv, tv = cv2.solvePnPRefineLM(obj, pb.image[sel], K, dist, rv, tv)
+        x[6 * k: 6 * k + 6] = np.r_[rv.ravel(), tv.ravel()]
+    return x
+
+
+def _check_views(spec: GridSpec, views: SurveyViews, tapes, source: str) -> None:
+    """Refuse views with too few tags and tapes naming tags that were never seen."""
+    from hitme.tag_orientation import check_tag_orientation
+
+    grid_ids, grid_corners = spec.tag_corners_m()
+    lookup = {int(i): k for k, i in enumerate(grid_ids)}
+    good = [k for k, ids in enumerate(views.ids) if len(ids) >= 4]
+    if not good:
+        most = max((len(ids) for ids in views.ids), default=0)
+        raise GridError(f"no view shows 4 or more of the grid's tags (at most {most}): is the "
+                        f"grid in view, and is it this grid.json's?", source)
+    k = max(good, key=lambda k: len(views.ids[k]))
+    floor = np.array([grid_corners[lookup[int(i)]] for i in views.ids[k]])
+    check_tag_orientation(views.ids[k], floor, views.corners_px[k], None)
+    seen = {int(i) for k in good for i in views.ids[k]}
+    for t in tapes:
+        missing = [i for i in (t.a, t.b) if i not in seen]
+        if missing:
+            raise GridError(f"--tape {t.a},{t.b},{t.metres:g}: tag {missing[0]} is not seen in "
+                            f"any view (or not in grid.json)", source)
+
+
+def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
+                tapes: tuple[Tape, ...] = (), tape_sigma_m: float = 0.001,
+                source: str = "views") -> SurveyResult:
+    """Measure where every seen tag lies (see the module docstring for the model).
+
+    Parameters
+    ----------
+    spec : GridSpec
+        The nominal grid (grid.json): ids, printed size and shape, nominal places.
+    camera : CameraModel
+        Calibrated intrinsics and distortion (the pose is solved per view).
+    views : SurveyViews
+        The tags detected in each view.
+    tapes : tuple of Tape
+        Tape-measured centre distances; they free the layout's common scale.
+    tape_sigma_m : float
+        The tape measures' sigma.
+    source : str
+        Names the footage in errors.
+
+    Raises
+    ------
+    GridError
+        No view with 4 tags, a tape naming an unseen tag, a pose that cannot be solved.
+    InputError
+        grid.json's corner order disagrees with the tags' orientation.
+    """
+    _check_views(spec, views, tapes, source)
+    K, dist = camera.camera_matrix, camera.distortion
+    side_px = np.mean([np.linalg.norm(np.diff(c, axis=1), axis=2).mean()
+                       for c in views.corners_px if len(c)])
+    mm_per_px = 1e3 * float(np.mean([t.size_m for t in spec.tags])) / float(side_px)
+    pb, ids, kept = _problem(spec, views, tapes, tape_sigma_m, mm_per_px)
+    x0 = _initial(pb, K, dist)
+    fit = least_squares(_residuals, x0, args=(pb, K, dist), method="trf", x_scale="jac",
+                        jac_sparsity=_sparsity(pb, len(x0)), max_nfev=200)
+    x = fit.x
+    n_obs = 2 * len(pb.view)
+    res = fit.fun[:n_obs]
+    s2 = float(res @ res) / max(n_obs - len(x), 1)
+    J = fit.jac.toarray() if hasattr(fit.jac, "toarray") else np.asarray(fit.jac)
+    cov = s2 * np.linalg.pinv(J.T @ J)
+    T = len(ids)
+    base = 6 * pb.n_views
+    cov_offs = np.zeros((3 * T, 3 * T))
+    keep = np.delete(np.arange(3 * T), np.arange(3 * pb.ref, 3 * pb.ref + 3))
+    cov_offs[np.ix_(keep, keep)] = cov[base: base + 3 * (T - 1), base: base + 3 * (T - 1)]
+    P = _gauge_projector(pb.centres)
+    sd = np.sqrt(np.clip(np.diag(P @ cov_offs @ P.T), 0, None)).reshape(T, 3)
+    scale = math.exp(x[-1]) if pb.free_scale else 1.0
+    sigma_scale = scale * math.sqrt(max(cov[-1, -1], 0.0)) if pb.free_scale else 0.0
+    offs = pb.offsets(x)
+    w, R, t = _gauge(pb.centres, scale * (pb.centres + offs[:, :2]))
+    corners = _floor_points(x, pb) @ R.T + t
+    moved = (scale * (pb.centres + offs[:, :2])) @ R.T + t - pb.centres
+    turns = offs[:, 2] + w
+    laid = _laid_spec(spec, ids, corners, pb, moved, sd, turns)
+    return SurveyResult(ids, np.c_[moved / scale, turns], moved, sd[:, :2], sd[:, 2], scale,
+                        sigma_scale, float(np.sqrt(np.mean(res**2))), pb.n_views,
+                        len(pb.view), laid)
+
+
+def _laid_spec(spec: GridSpec, ids, pts, pb: _Problem, moved, sd, turns) -> GridSpec:
+    """grid.json of the laid grid: surveyed tags moved, with their displacement and sigma."""
+    where = {int(i): n for n, i in enumerate(ids)}
+    corners = {n: pts[np.flatnonzero(pb.tag == n)[:4]] for n in range(len(ids))}
+    tags = []
+    for tag in spec.tags:
+        n = where.get(tag.id)
+        if n is None:
+            tags.append(GridTag(tag.id, tag.corners_m, {**tag.extra, "surveyed": False}))
+            continue
+        tags.append(GridTag(tag.id, corners[n], {
+            **tag.extra, "surveyed": True,
+            "displacement_m": moved[n].tolist(), "sigma_m": sd[n, :2].tolist(),
+            "turn_deg": math.degrees(turns[n]), "sigma_turn_deg": math.degrees(sd[n, 2])}))
+    return GridSpec(spec.family, spec.size_m, spec.cells, tuple(tags), dict(spec.extra))
+
+
+VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".m4v", ".webm")
+
+
+def views_from_video(path: str, spec: GridSpec, every_s: float = 0.5,
+                     max_views: int = 30) -> tuple[SurveyViews, int, int]:
+    """The tags of one frame every ``every_s`` seconds (at most ``max_views``).
+
+    Returns the views and the frames' width and height.
+
+    Raises
+    ------
+    VideoError
+        An unreadable video.
+    """
+    from hitme.tags import detect_tags
+    from hitme.video import PixelFormat, read_frames
+
+    grid_ids = spec.tag_corners_m()[0]
+    views = SurveyViews([], [], [])
+    size = (0, 0)
+    next_t = -math.inf
+    for frame in read_frames(path, PixelFormat.YUV420P):
+        if frame.t_s < next_t:
+            continue
+        next_t = frame.t_s + every_s
+        y = frame.y
+        size = (y.shape[1], y.shape[0])
+        det = detect_tags(y, spec.family, expected_ids=grid_ids)
+        views.ids.append(det.ids)
+        views.corners_px.append(det.corners_px)
+        views.names.append(f"t = {frame.t_s:.2f} s")
+        if len(views.ids) >= max_views:
+            break
+    return views, *size
+
+
+def views_from_images(paths: list[str], spec: GridSpec) -> tuple[SurveyViews, int, int]:
+    """The tags of each image (all of one size).
+
+    Raises
+    ------
+    GridError
+        An image that cannot be read, or images of different sizes.
+    """
+    from hitme.tags import detect_tags
+
+    grid_ids = spec.tag_corners_m()[0]
+    views = SurveyViews([], [], [])
+    size = None
+    for p in paths:
+        gray = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        if gray is None:
+            raise GridError("not a readable image", str(p))
+        if size is not None and gray.shape != size:
+            raise GridError(f"is {gray.shape[1]}x{gray.shape[0]} px, the first image "
+                            f"{size[1]}x{size[0]}: every view must come from one camera", str(p))
+        size = gray.shape
+        det = detect_tags(gray, spec.family, expected_ids=grid_ids)
+        views.ids.append(det.ids)
+        views.corners_px.append(det.corners_px)
+        views.names.append(str(p))
+    return views, size[1], size[0]
