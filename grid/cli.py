@@ -24,6 +24,7 @@ from grid.design import (
     optimal_size,
 )
 from grid.render_cli import render
+from grid.survey_cli import survey
 from grid.validate import Noise, plot_validation, validate_bound
 from hitme.ballistics import G_STANDARD
 from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, dumps_json, echo_json, main_exit, warn
@@ -252,6 +253,7 @@ def validate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
 
 cli.add_command(render)
 cli.add_command(check)
+cli.add_command(survey)
 
 
 def main() -> None:

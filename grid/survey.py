@@ -275,7 +275,8 @@ def _initial(pb: _Problem, K, dist) -> NDArray[np.float64]:
     return x
 
 
-def _check_views(spec: GridSpec, views: SurveyViews, tapes, source: str) -> None:
+def _check_views(spec: GridSpec, views: SurveyViews, tapes, source: str,
+                 grid_source: str | None) -> None:
     """Refuse views with too few tags and tapes naming tags that were never seen."""
     from hitme.tag_orientation import check_tag_orientation
 
@@ -288,7 +289,7 @@ def _check_views(spec: GridSpec, views: SurveyViews, tapes, source: str) -> None
                         f"grid in view, and is it this grid.json's?", source)
     k = max(good, key=lambda k: len(views.ids[k]))
     floor = np.array([grid_corners[lookup[int(i)]] for i in views.ids[k]])
-    check_tag_orientation(views.ids[k], floor, views.corners_px[k], None)
+    check_tag_orientation(views.ids[k], floor, views.corners_px[k], grid_source)
     seen = {int(i) for k in good for i in views.ids[k]}
     for t in tapes:
         missing = [i for i in (t.a, t.b) if i not in seen]
@@ -299,7 +300,7 @@ def _check_views(spec: GridSpec, views: SurveyViews, tapes, source: str) -> None
 
 def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
                 tapes: tuple[Tape, ...] = (), tape_sigma_m: float = 0.001,
-                source: str = "views") -> SurveyResult:
+                source: str = "views", grid_source: str | None = None) -> SurveyResult:
     """Measure where every seen tag lies (see the module docstring for the model).
 
     Parameters
@@ -314,8 +315,8 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
         Tape-measured centre distances; they free the layout's common scale.
     tape_sigma_m : float
         The tape measures' sigma.
-    source : str
-        Names the footage in errors.
+    source, grid_source : str
+        Name the footage and the grid file in errors.
 
     Raises
     ------
@@ -324,7 +325,7 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
     InputError
         grid.json's corner order disagrees with the tags' orientation.
     """
-    _check_views(spec, views, tapes, source)
+    _check_views(spec, views, tapes, source, grid_source)
     K, dist = camera.camera_matrix, camera.distortion
     side_px = np.mean([np.linalg.norm(np.diff(c, axis=1), axis=2).mean()
                        for c in views.corners_px if len(c)])

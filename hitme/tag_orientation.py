@@ -108,6 +108,6 @@ def check_tag_orientation(ids: ArrayLike, grid_corners_m: ArrayLike,
     more = f" and {len(bad) - 8} more" if len(bad) > 8 else ""
     raise InputError(
         f"the corners_m of tag(s) {named}{more} ({len(bad)} of {len(ids)} seen) "
-        f"{_SHIFT_WORDS[worst]} against the tags' own orientation in the video: list each "
+        f"{_SHIFT_WORDS[worst]} against the tags' own orientation in the footage: list each "
         f"tag's corners from the top-left of the upright tag, clockwise seen from above",
         source)

@@ -1,0 +1,190 @@
+"""``grid survey``: where the tags of a laid grid really lie, from overhead footage."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import click
+import numpy as np
+
+from grid.survey import (
+    VIDEO_SUFFIXES,
+    SurveyResult,
+    parse_tape,
+    survey_grid,
+    views_from_images,
+    views_from_video,
+)
+from grid.tiling import page_of_tags, parse_paper, plan_pages
+from hitme.camera import load_camera
+from hitme.cli import POSITIVE, PositiveInt, echo_json
+from hitme.fileio import atomic_path, check_figure_path, check_writable
+from hitme.gridfile import GridSpec, load_grid, save_grid
+
+
+def _strip_rows(spec: GridSpec, result: SurveyResult, paper: str) -> list[dict]:
+    """Per strip (or sheet) of ``paper``: its tags' mean displacement and the largest."""
+    pages = plan_pages(spec, parse_paper(paper))
+    owner = dict(zip((t.id for t in spec.tags), page_of_tags(spec, pages), strict=True))
+    rows = []
+    for k, page in enumerate(pages):
+        sel = np.array([owner[int(i)] == k for i in result.ids], dtype=bool)
+        if not sel.any():
+            continue
+        d = 1e3 * result.displacement_m[sel]
+        rows.append({"strip": page.label, "tags": int(sel.sum()),
+                     "mean_mm": d.mean(axis=0).tolist(),
+                     "max_mm": float(np.linalg.norm(d, axis=1).max()),
+                     "turn_deg": float(np.degrees(result.offsets[sel, 2]).mean())})
+    return rows
+
+
+def _tag_rows(result: SurveyResult) -> list[dict]:
+    return [{"id": int(i), "dx_mm": 1e3 * d[0], "dy_mm": 1e3 * d[1],
+             "mm": 1e3 * float(np.hypot(*d)), "sigma_mm": 1e3 * float(np.hypot(*s)),
+             "turn_deg": math.degrees(t)}
+            for i, d, s, t in zip(result.ids, result.displacement_m, result.sigma_m,
+                                  result.offsets[:, 2], strict=True)]
+
+
+def _table(tags: list[dict], strips: list[dict], threshold: float, result: SurveyResult) -> str:
+    off = [t for t in tags if t["mm"] > threshold]
+    lines = [f"{len(result.ids)} tags surveyed from {result.n_views} views "
+             f"({result.n_corners} corners, residual {result.rms_px:.3f} px, scale "
+             f"{result.scale:.5f} ± {result.sigma_scale:.5f})",
+             f"{len(off)} tag(s) off by more than {threshold:g} mm:"]
+    if off:
+        lines.append("   tag    dx mm    dy mm     |d| mm   sigma mm   turn deg")
+        lines += [f"  {t['id']:4d} {t['dx_mm']:+8.2f} {t['dy_mm']:+8.2f} {t['mm']:10.2f} "
+                  f"{t['sigma_mm']:10.2f} {t['turn_deg']:+10.3f}"
+                  for t in sorted(off, key=lambda t: -t["mm"])]
+    bad = [s for s in strips if math.hypot(*s["mean_mm"]) > threshold]
+    lines.append(f"{len(bad)} strip(s) or page(s) off by more than {threshold:g} mm on average:")
+    lines += [f"  {s['strip']:>6}  {s['tags']:3d} tags  mean {s['mean_mm'][0]:+.2f}, "
+              f"{s['mean_mm'][1]:+.2f} mm, largest {s['max_mm']:.2f} mm, turn "
+              f"{s['turn_deg']:+.3f} deg" for s in bad]
+    return "\n".join(lines)
+
+
+def _plot(path: Path, spec: GridSpec, result: SurveyResult, magnify: float) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 7))
+    ax = fig.add_subplot(1, 1, 1)
+    ids, corners = spec.tag_corners_m()
+    for c in corners:
+        ax.fill(c[:, 0], c[:, 1], facecolor="none", edgecolor=(0.6, 0.6, 0.6), lw=0.6)
+    centres = np.array([spec.tag(int(i)).centre_m for i in result.ids]).reshape(-1, 2)
+    d = result.displacement_m * magnify
+    ax.quiver(centres[:, 0], centres[:, 1], d[:, 0], d[:, 1], angles="xy", scale_units="xy",
+              scale=1.0, color=(0.85, 0.2, 0.1), width=0.004)
+    ax.plot([0, spec.size_m, spec.size_m, 0, 0], [0, 0, spec.size_m, spec.size_m, 0],
+            color=(0.2, 0.2, 0.2), lw=0.8)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"grid as laid: displacement from grid.json, arrows x {magnify:g} "
+                 f"(1 mm = {magnify:g} mm)", fontsize=9)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=120)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    return a.resolve() == b.resolve()
+
+
+def _check_outputs(output: Path, plot: Path | None, inputs: list[Path], force: bool) -> None:
+    """Refuse an output that is an input or the other output, then existing ones."""
+    for out, name in ((output, "-o"), (plot, "--plot")):
+        if out is None:
+            continue
+        for inp in inputs:
+            if _same_file(out, inp):
+                raise click.BadParameter(f"{out} is an input of this command", param_hint=name)
+    if plot is not None and _same_file(output, plot):
+        raise click.BadParameter("-o and --plot name the same file", param_hint="--plot")
+    check_writable(output, force)
+    if plot is not None:
+        check_figure_path(plot, force)
+
+
+@click.command("survey")
+@click.argument("inputs", nargs=-1, required=True, metavar="VIDEO|IMAGES...",
+                type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--grid", "grid_path", required=True,
+              type=click.Path(dir_okay=False, path_type=Path), help="The nominal grid.json.")
+@click.option("--camera", "camera_path", required=True,
+              type=click.Path(dir_okay=False, path_type=Path),
+              help="Calibrated camera file of the footage (intrinsics, distortion).")
+@click.option("--tape", "tapes", multiple=True, metavar="ID_A,ID_B,METRES",
+              help="A tape-measured distance between two tags' centres (repeatable); "
+                   "fixes the layout's scale.")
+@click.option("--tape-sigma", type=POSITIVE, default=0.001, show_default=True,
+              help="Sigma of the tape measures, metres.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="grid.json of the grid as laid (grid_laid.json).")
+@click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Arrows of each tag's displacement, magnified, over the layout (PNG/PDF).")
+@click.option("--threshold-mm", type=POSITIVE, default=1.0, show_default=True,
+              help="List tags and strips off by more than this.")
+@click.option("--paper", default="roll:0.914", show_default=True,
+              help="How the grid was printed (groups tags by strip or page in the table).")
+@click.option("--every", type=POSITIVE, default=0.5, show_default=True,
+              help="One view every so many seconds of the video.")
+@click.option("--max-views", type=PositiveInt(1), default=30, show_default=True)
+@click.option("--magnify", type=POSITIVE, default=100.0, show_default=True,
+              help="Arrow magnification of the plot.")
+@click.option("--force", is_flag=True, help="Replace existing outputs.")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
+def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, threshold_mm, paper,
+           every, max_views, magnify, force, as_json) -> None:
+    """Measure where every tag of a laid grid lies, from overhead footage or images.
+
+    A bundle adjustment over the views (camera poses) and a planar offset and turn of every
+    tag, with the calibrated camera and the tags' printed size, gauge-fixed to grid.json by
+    least squares (no net shift or turn); writes a grid.json of the grid as laid, each tag
+    with its displacement and sigma. Annotate with it instead of the nominal grid.json.
+
+    \b
+    Examples:
+      grid survey overhead.mp4 --grid grid.json --camera cam.yaml -o grid_laid.json
+      grid survey views/*.png --grid grid.json --camera cam.yaml --tape 0,47,3.8184 \\
+          -o grid_laid.json --plot survey.png
+    """
+    try:
+        parsed = tuple(parse_tape(t) for t in tapes)
+        parse_paper(paper)
+    except ValueError as exc:
+        hint = "--paper" if "roll:" in str(exc) and "is not a4" in str(exc) else "--tape"
+        raise click.BadParameter(str(exc), param_hint=hint) from None
+    _check_outputs(output, plot, [*inputs, grid_path, camera_path], force)
+    spec = load_grid(grid_path)
+    camera = load_camera(camera_path)
+    video = len(inputs) == 1 and inputs[0].suffix.lower() in VIDEO_SUFFIXES
+    source = str(inputs[0]) if video else f"{len(inputs)} image(s)"
+    if video:
+        views, w, h = views_from_video(str(inputs[0]), spec, every, max_views)
+    else:
+        views, w, h = views_from_images([str(p) for p in inputs], spec)
+    camera.check_image_size(w, h)
+    result = survey_grid(spec, camera, views, parsed, tape_sigma, source, str(grid_path))
+    laid = result.laid
+    laid.extra["survey"] = {
+        "nominal_grid": str(grid_path), "views": result.n_views, "corners": result.n_corners,
+        "rms_px": result.rms_px, "scale": result.scale, "sigma_scale": result.sigma_scale,
+        "tapes": [[t.a, t.b, t.metres] for t in parsed], "gauge": "rigid, least squares to "
+        "grid.json's tag centres"}
+    tags, strips = _tag_rows(result), _strip_rows(spec, result, paper)
+    if plot is not None:
+        _plot(plot, spec, result, magnify)
+    save_grid(output, laid)
+    if as_json:
+        echo_json({"output": str(output), "views": result.n_views, "tags": len(result.ids),
+                   "rms_px": result.rms_px, "scale": result.scale,
+                   "sigma_scale": result.sigma_scale, "threshold_mm": threshold_mm,
+                   "tags_off": [t for t in tags if t["mm"] > threshold_mm],
+                   "strips": strips, "all_tags": tags})
+        return
+    click.echo(_table(tags, strips, threshold_mm, result) + f"\n  {output}"
+               + (f"\n  {plot}" if plot is not None else ""))

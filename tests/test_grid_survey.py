@@ -1,0 +1,183 @@
+"""``grid survey``: where the tags of a laid grid lie (issue 15)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from clitools import assert_refused, invoke, snapshot
+
+from grid.survey import SurveyViews, parse_tape, survey_grid
+from hitme.camera import CameraModel
+from hitme.gridlayout import layout_grid
+from simulate.cameras import look_at_rotation
+
+SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
+
+
+def _camera(centre, look_at=(1.5, 1.5, 0.0)):
+    K = np.array([[900.0, 0, 639.5], [0, 900, 479.5], [0, 0, 1]])  # noqa: N806
+    R = look_at_rotation(np.asarray(centre, float), np.asarray(look_at, float))  # noqa: N806
+    rvec = cv2.Rodrigues(R)[0].ravel()
+    return CameraModel(K, np.array([-0.1, 0.02, 0, 0, 0]), 1280, 960, rvec,
+                       -R @ np.asarray(centre, float))
+
+
+def _laid(spec, rng):
+    """Every tag moved by about 2 mm and turned by about 0.05 degrees: (corners, d, turn)."""
+    _, corners = spec.tag_corners_m()
+    centres = corners.mean(axis=1)
+    d = rng.normal(0, 0.002, (len(corners), 2))
+    th = np.radians(rng.normal(0, 0.05, len(corners)))
+    c, s = np.cos(th), np.sin(th)
+    rel = corners - centres[:, None]
+    turned = np.stack([c[:, None] * rel[..., 0] - s[:, None] * rel[..., 1],
+                       s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]], axis=-1)
+    return centres[:, None] + turned + d[:, None], d, th
+
+
+def _views(spec, laid, cameras, rng, noise_px=0.03):
+    ids = spec.tag_corners_m()[0]
+    views = SurveyViews([], [], [])
+    for cam in cameras:
+        px = cam.project(np.c_[laid.reshape(-1, 2), np.zeros(laid.size // 2)])
+        px = px.reshape(-1, 4, 2) + rng.normal(0, noise_px, (len(ids), 4, 2))
+        views.ids.append(ids)
+        views.corners_px.append(px)
+    return views
+
+
+def _rigid_removed(d):
+    """Offsets with their mean and mean turn about the centroid removed (the gauge)."""
+    return d - d.mean(axis=0)
+
+
+def test_survey_recovers_known_offsets_and_states_honest_sigmas():
+    rng = np.random.default_rng(4)
+    spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
+    laid, d_true, th_true = _laid(spec, rng)
+    cams = [_camera((1.5 + dx, 1.4 + dy, 3.2)) for dx, dy in ((0, 0), (0.3, -0.2), (-0.3, 0.2))]
+    result = survey_grid(spec, cams[0], _views(spec, laid, cams, rng))
+    assert result.n_views == 3 and len(result.ids) == 48
+    centres = spec.tag_corners_m()[1].mean(axis=1)
+    # the truth in the survey's gauge: the best rigid motion onto the nominal centres removed
+    ct = centres - centres.mean(axis=0)
+    true = _rigid_removed(d_true)
+    w = np.sum(ct[:, 0] * true[:, 1] - ct[:, 1] * true[:, 0]) / np.sum(ct**2)
+    true = true - w * np.c_[-ct[:, 1], ct[:, 0]]
+    err = result.displacement_m - true
+    # measured: 0.05 mm RMS for 2 mm offsets (2.8 mm RMS)
+    assert 1e3 * np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.1
+    turn_err = np.degrees(result.offsets[:, 2] - th_true)
+    assert np.abs(turn_err.mean()) < 0.05  # the common turn is the gauge's
+    z_turn = np.radians(turn_err - turn_err.mean()) / result.sigma_turn_rad
+    assert 0.5 < np.sqrt(np.mean(z_turn**2)) < 1.5  # turns to their sigma (0.01-0.02 deg)
+    z = err / result.sigma_m
+    assert 0.6 < np.sqrt(np.mean(z**2)) < 1.5  # sigmas that cover the errors
+    assert result.rms_px == pytest.approx(0.03, rel=0.2)
+    laid_spec = result.laid
+    moved = laid_spec.tag(7).centre_m - spec.tag(7).centre_m
+    np.testing.assert_allclose(laid_spec.tag(7).extra["displacement_m"], moved, atol=1e-12)
+
+
+def test_a_tape_measure_fixes_the_scale_of_a_stretched_layout():
+    rng = np.random.default_rng(5)
+    spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
+    ids, corners = spec.tag_corners_m()
+    stretched = 1.002 * corners  # the paper stretched by 0.2 %, tags and all
+    cams = [_camera((1.5, 1.4, 3.2)), _camera((1.8, 1.2, 3.2))]
+    views = _views(spec, stretched, cams, rng)
+    plain = survey_grid(spec, cams[0], views)
+    assert plain.scale == 1.0  # without a tape the printed tags set the scale
+    c = stretched.mean(axis=1)
+    a, b = 0, len(ids) - 1
+    tape = parse_tape(f"{ids[a]},{ids[b]},{np.linalg.norm(c[a] - c[b]):.6f}")
+    taped = survey_grid(spec, cams[0], views, (tape,), tape_sigma_m=0.0002)
+    assert taped.scale == pytest.approx(1.002, abs=2e-4)
+    assert 0 < taped.sigma_scale < 1e-3  # measured 4.6e-4: one tape leaves radial offsets free
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("1,2", "is not ID_A,ID_B,METRES"), ("3,3,1.0", "to itself"), ("1,2,-1", "must be > 0"),
+    ("1,2,2500", "looks like millimetres"),
+])
+def test_parse_tape_refuses(text, message):
+    with pytest.raises(ValueError, match=message):
+        parse_tape(text)
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory):
+    """The sample's first overhead frame as a PNG, a blank image and a half-size one."""
+    folder = tmp_path_factory.mktemp("views")
+    ok, frame = cv2.VideoCapture(str(SAMPLE / "overhead.mp4")).read()
+    assert ok
+    cv2.imwrite(str(folder / "view1.png"), frame)
+    cv2.imwrite(str(folder / "blank.png"), np.full_like(frame, 200))
+    cv2.imwrite(str(folder / "small.png"), frame[::2, ::2])
+    return folder
+
+
+def _rolled_grid(folder):
+    doc = json.loads((SAMPLE / "grid.json").read_text())
+    for t in doc["tags"]:
+        t["corners_m"] = t["corners_m"][1:] + t["corners_m"][:1]
+    path = folder / "rolled.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+@pytest.mark.parametrize(("case", "names"), [
+    ("tape format", ("--tape", "is not ID_A,ID_B,METRES")),
+    ("tape unseen", ("--tape 0,999,1", "tag 999 is not seen")),
+    ("output is the grid", ("-o", "is an input")),
+    ("output exists", ("laid.json", "exists")),
+    ("blank", ("1 image(s)", "no view shows 4 or more")),
+    ("wrong size", ("overhead_camera.yaml", "640x480", "320x240")),
+    ("rolled corners", ("rolled.json", "start one corner late")),
+    ("bad paper", ("--paper", "is not a4")),
+])
+def test_grid_survey_refuses_in_one_line_and_writes_nothing(frames, tmp_path, capsys, case,
+                                                            names):
+    grid, out = SAMPLE / "grid.json", tmp_path / "laid.json"
+    views = [frames / "view1.png"]
+    extra: list = []
+    if case == "tape format":
+        extra = ["--tape", "0,1"]
+    elif case == "tape unseen":
+        extra = ["--tape", "0,999,1"]
+    elif case == "output is the grid":
+        out = grid
+    elif case == "output exists":
+        out.write_text("{}")
+    elif case == "blank":
+        views = [frames / "blank.png"]
+    elif case == "wrong size":
+        views = [frames / "small.png"]
+    elif case == "rolled corners":
+        grid = _rolled_grid(tmp_path)
+    elif case == "bad paper":
+        extra = ["--paper", "b5"]
+    before = snapshot(tmp_path, frames, SAMPLE)
+    result = invoke("grid", ["survey", *views, "--grid", grid, "--camera",
+                             SAMPLE / "overhead_camera.yaml", "-o", out, *extra], capsys)
+    assert_refused(result, *names, before=before, folders=(tmp_path, frames, SAMPLE))
+
+
+def test_grid_survey_of_the_perfect_sample_finds_nothing_to_move(frames, tmp_path, capsys):
+    out = tmp_path / "laid.json"
+    result = invoke("grid", ["survey", frames / "view1.png", "--grid", SAMPLE / "grid.json",
+                             "--camera", SAMPLE / "overhead_camera.yaml", "-o", out,
+                             "--plot", tmp_path / "survey.png", "--json"], capsys)
+    assert result.code == 0, result.err
+    s = json.loads(result.out)
+    assert s["tags"] == 48 and s["tags_off"] == [] and s["views"] == 1
+    worst = max(t["mm"] for t in s["all_tags"])
+    assert worst < 1.0  # measured: 0.61 mm, one 640x480 frame at 5 mm per pixel
+    doc = json.loads(out.read_text())
+    assert doc["survey"]["views"] == 1 and doc["tag_size_m"] == 0.2
+    assert all(t["surveyed"] and len(t["sigma_m"]) == 2 for t in doc["tags"])
+    assert (tmp_path / "survey.png").stat().st_size > 10_000
