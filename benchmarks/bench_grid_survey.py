@@ -11,12 +11,12 @@ perfectly (the same throws, noise and frames). Then:
   (``grid_laid.json``), RMS after the gauge (similarity without a tape, rigid with one), and
   against the nominal grid.json for comparison;
 - ``annotate bounces --camera`` of the laid footage with the nominal grid.json (today), with
-  the surveyed grid, with the true ``grid_laid.json`` (the best a survey can do), and of the
+  the surveyed grid (with the tape), with the true ``grid_laid.json`` (the best a survey can do), and of the
   perfectly laid footage with grid.json: floor-point RMS error
   against ``truth_bounces.csv``. The surveyed grid's floor frame is the laid grid's own, tied
-  to grid.json by the least-squares gauge; its bounces are compared after the same gauge
-  (the similarity, or with a tape the rigid motion, that puts the surveyed tag centres on
-  the true ones), the others as they are.
+  to grid.json by the least-squares gauge and scaled by the tape; its bounces are compared
+  after the rigid motion that puts the surveyed tag centres on the true ones (the frame's
+  definition), the others as they are.
 
 Prints one row per seed and the pooled figures side by side.
 
@@ -135,8 +135,9 @@ def one_seed(root: Path, preset: str, seed: int, throws: int, rng) -> dict:
         g0 = _transform(nom, tru, similarity)
         row[f"{name}_nominal_tags_mm"] = 1e3 * float(np.sqrt(np.mean(np.sum((g0(nom) - tru) ** 2,
                                                                           1))))
-        b = _annotate(laid, out, root / f"b_{name}{seed}.csv")
-        row[f"{name}_bounces_mm"] = _floor_rms_mm(b, laid / "truth_bounces.csv", gauge)
+        if name == "survey_tape":  # annotate with the grid a lab would use: surveyed, taped
+            b = _annotate(laid, out, root / f"b_{name}{seed}.csv")
+            row[f"{name}_bounces_mm"] = _floor_rms_mm(b, laid / "truth_bounces.csv", gauge)
     b = _annotate(laid, laid / "grid_laid.json", root / f"b_truegrid{seed}.csv")
     row["true_grid_bounces_mm"] = _floor_rms_mm(b, laid / "truth_bounces.csv")
     b = _annotate(laid, laid / "grid.json", root / f"b_nominal{seed}.csv")
@@ -175,7 +176,6 @@ def main() -> None:
     print(f"  perfectly laid grid, grid.json         {pooled('perfect_bounces_mm'):.3f}")
     print(f"  laid by hand, nominal grid.json        {pooled('nominal_bounces_mm'):.3f}")
     print(f"  laid by hand, the true grid_laid.json  {pooled('true_grid_bounces_mm'):.3f}")
-    print(f"  laid by hand, surveyed (no tape)       {pooled('survey_bounces_mm'):.3f}")
     print(f"  laid by hand, surveyed (one tape)      {pooled('survey_tape_bounces_mm'):.3f}")
     for ref in ("perfect", "true_grid"):
         diff = df["survey_tape_bounces_mm"] - df[f"{ref}_bounces_mm"]

@@ -8,17 +8,19 @@ others. :func:`survey_grid` solves, by nonlinear least squares
 :math:`(r_k, t_k)` and a planar rigid offset of every tag :math:`(d_i, \theta_i)` about its
 nominal centre :math:`c_i`:
 
-.. math::  X_{ij} = s \, (c_i + R(\theta_i) (P_{ij} - c_i) + d_i), \qquad
+.. math::  X_{ij} = c_i + R(\theta_i) (P_{ij} - c_i) + d_i, \qquad
            \min \sum_{k,i,j} | \pi_k(X_{ij}) - u_{kij} |^2
 
 (:math:`P_{ij}` the nominal corners, :math:`u_{kij}` the detected ones, :math:`\pi_k` the
-camera of view k). The floor frame itself is not observable — the tags may all move and turn
-together with the cameras following — so the gauge is fixed to the nominal layout by least
-squares: three rows hold the mean offset and the mean turn of the centres about their centroid
-at zero (the laid grid fitted to the nominal one by a rigid motion is the identity). The
-layout's scale is the printed tags' own unless tape-measured distances between tag centres are
-given: they free a common scale :math:`s` (paper that stretched stretched its tags too).
-The covariance :math:`\hat\sigma^2 (J^T J)^{-1}` gives each tag's sigma.
+camera of view k; one tag is held at its nominal place while fitting). The floor frame itself
+is not observable — the tags may all move and turn together with the cameras following — and
+the layout's scale only weakly and with a bias (through the tags' image sizes, which blur
+and the corner detector's edge bias change by tenths of a percent), so the gauge is fixed
+to the nominal layout by least squares: the similarity that best puts the surveyed centres on
+grid.json's is applied (no net shift, turn or expansion of the centres). Tape-measured
+distances between tag centres then set the scale (least squares over the tapes; paper that
+stretched moved its tags apart). The covariance :math:`\hat\sigma^2 (J^T J)^{-1}`, projected
+into the gauge, gives each tag's sigma.
 """
 
 # The equations' symbols: K camera matrix, J Jacobian, R rotation (STYLE.md 6).
@@ -100,13 +102,12 @@ class SurveyResult:
     ids : ndarray (T,)
         The surveyed tags (seen in at least one view).
     offsets : ndarray (T, 3)
-        ``dx_m, dy_m, turn_rad`` of each tag against grid.json (its centre's move is
-        ``displacement_m``, which includes the common scale).
+        ``dx_m, dy_m, turn_rad`` of each tag against grid.json (dx, dy: ``displacement_m``).
     displacement_m, sigma_m : ndarray (T, 2)
         Each tag's centre moved from nominal, and its sigma.
     sigma_turn_rad : ndarray (T,)
     scale, sigma_scale : float
-        The layout's common scale (1 and 0 without tape measures).
+        The layout's scale from the tape measures, and its sigma (1 and 0 without).
     rms_px : float
         Corner residual after the fit.
     laid : GridSpec
@@ -137,9 +138,6 @@ class _Problem:
     image: NDArray[np.float64]     # (M, 2)
     centres: NDArray[np.float64]   # (T, 2) nominal centres
     n_views: int
-    tapes: tuple[tuple[int, int, float], ...]
-    free_scale: bool
-    tape_sigma_px: float
     ref: int
     """The tag held at its nominal place while fitting (the gauge is fixed afterwards)."""
 
@@ -153,12 +151,11 @@ class _Problem:
 def _floor_points(x: NDArray, pb: _Problem) -> NDArray[np.float64]:
     """(M, 2) floor corners of the laid tags for parameters ``x``."""
     offs = pb.offsets(x)
-    s = math.exp(x[-1]) if pb.free_scale else 1.0
     th = offs[pb.tag, 2]
     c, sn = np.cos(th), np.sin(th)
     r = pb.rel
     turned = np.stack([c * r[:, 0] - sn * r[:, 1], sn * r[:, 0] + c * r[:, 1]], axis=1)
-    return s * (pb.centres[pb.tag] + turned + offs[pb.tag, :2])
+    return pb.centres[pb.tag] + turned + offs[pb.tag, :2]
 
 
 def _residuals(x: NDArray, pb: _Problem, K, dist) -> NDArray[np.float64]:
@@ -169,13 +166,7 @@ def _residuals(x: NDArray, pb: _Problem, K, dist) -> NDArray[np.float64]:
         p3 = np.c_[pts[sel], np.zeros(int(sel.sum()))]
         uv, _ = cv2.projectPoints(p3, x[6 * k: 6 * k + 3], x[6 * k + 3: 6 * k + 6], K, dist)
         proj[sel] = uv.reshape(-1, 2)
-    rows = [(proj - pb.image).ravel()]
-    if pb.tapes:
-        s = math.exp(x[-1]) if pb.free_scale else 1.0
-        cen = s * (pb.centres + pb.offsets(x)[:, :2])
-        rows.append(np.array([(np.linalg.norm(cen[a] - cen[b]) - d) / pb.tape_sigma_px
-                              for a, b, d in pb.tapes]))
-    return np.concatenate(rows)
+    return (proj - pb.image).ravel()
 
 
 def _param_of_tag(pb: _Problem, i: int) -> int | None:
@@ -186,58 +177,56 @@ def _param_of_tag(pb: _Problem, i: int) -> int | None:
 
 
 def _sparsity(pb: _Problem, n_params: int) -> lil_matrix:
-    """Which parameters each residual depends on."""
+    """Which parameters each residual depends on (its view's pose, its tag's offsets)."""
     M = len(pb.view)
-    A = lil_matrix((2 * M + len(pb.tapes), n_params), dtype=np.int8)
+    A = lil_matrix((2 * M, n_params), dtype=np.int8)
     for m in range(M):
         k, col = pb.view[m], _param_of_tag(pb, int(pb.tag[m]))
-        for r in (2 * m, 2 * m + 1):
-            A[r, 6 * k: 6 * k + 6] = 1
-            if col is not None:
-                A[r, col: col + 3] = 1
-            if pb.free_scale:
-                A[r, n_params - 1] = 1
-    for q, (a, b, _) in enumerate(pb.tapes):
-        r = 2 * M + q
-        for i in (a, b):
-            col = _param_of_tag(pb, i)
-            if col is not None:
-                A[r, col: col + 2] = 1
-        if pb.free_scale:
-            A[r, n_params - 1] = 1
+        A[2 * m: 2 * m + 2, 6 * k: 6 * k + 6] = 1
+        if col is not None:
+            A[2 * m: 2 * m + 2, col: col + 3] = 1
     return A
 
 
-def _gauge(centres: NDArray, positions: NDArray) -> tuple[float, NDArray, NDArray]:
-    """The rigid motion (turn w, rotation R, shift t) that best puts ``positions`` on
-    ``centres`` (least squares, Kabsch in 2-D)."""
+def _similarity(positions: NDArray, centres: NDArray) -> tuple[float, float, NDArray, NDArray]:
+    """The similarity (scale k, turn w, rotation R, shift t) that best puts ``positions`` on
+    ``centres`` by least squares (2-D Procrustes): ``k R p + t``."""
     ca, cb = positions.mean(axis=0), centres.mean(axis=0)
     a, b = positions - ca, centres - cb
-    w = math.atan2(float((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum()),
-                   float((a * b).sum()))
+    cross = float((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum())
+    dot = float((a * b).sum())
+    w = math.atan2(cross, dot)
+    k = math.hypot(cross, dot) / float((a**2).sum())
     R = np.array([[math.cos(w), -math.sin(w)], [math.sin(w), math.cos(w)]])
-    return w, R, cb - ca @ R.T
+    return k, w, R, cb - k * ca @ R.T
+
+
+def _tape_scale(centres: NDArray, pairs, tape_sigma_m: float) -> tuple[float, float]:
+    """The layout's scale from tape-measured centre distances (least squares) and its sigma."""
+    d_est = np.array([np.linalg.norm(centres[a] - centres[b]) for a, b, _ in pairs])
+    d_tape = np.array([d for _, _, d in pairs])
+    k = float(d_est @ d_tape / (d_est @ d_est))
+    return k, float(tape_sigma_m / math.sqrt(d_est @ d_est))
 
 
 def _gauge_projector(centres: NDArray) -> NDArray[np.float64]:
     """(3T, 3T) linear map of offsets (dx, dy, turn per tag) to the nominal gauge: the mean
-    shift and the mean turn of the centres about their centroid removed."""
+    shift, the mean turn and the mean expansion of the centres about their centroid removed
+    (the linearised :func:`_similarity`)."""
     T = len(centres)
     ct = centres - centres.mean(axis=0)
-    modes = np.zeros((3, 3 * T))
-    modes[0, 0::3] = 1.0
-    modes[1, 1::3] = 1.0
-    modes[2, 0::3], modes[2, 1::3], modes[2, 2::3] = -ct[:, 1], ct[:, 0], 1.0
-    # least-squares coefficients of each mode from the centres' offsets only
-    fit = np.zeros((3, 3 * T))
-    fit[0, 0::3] = 1.0 / T
-    fit[1, 1::3] = 1.0 / T
     norm = float((ct**2).sum()) or 1.0
+    modes, fit = np.zeros((4, 3 * T)), np.zeros((4, 3 * T))
+    modes[0, 0::3] = modes[1, 1::3] = 1.0
+    fit[0, 0::3] = fit[1, 1::3] = 1.0 / T
+    modes[2, 0::3], modes[2, 1::3], modes[2, 2::3] = -ct[:, 1], ct[:, 0], 1.0
     fit[2, 0::3], fit[2, 1::3] = -ct[:, 1] / norm, ct[:, 0] / norm
+    modes[3, 0::3], modes[3, 1::3] = ct[:, 0], ct[:, 1]
+    fit[3, 0::3], fit[3, 1::3] = ct[:, 0] / norm, ct[:, 1] / norm
     return np.eye(3 * T) - modes.T @ fit
 
 
-def _problem(spec: GridSpec, views: SurveyViews, tapes, tape_sigma_m: float, mm_per_px: float):
+def _problem(spec: GridSpec, views: SurveyViews):
     """The flattened problem, the surveyed ids and the views kept (those with >= 4 tags)."""
     grid_ids, grid_corners = spec.tag_corners_m()
     lookup = {int(i): k for k, i in enumerate(grid_ids)}
@@ -253,16 +242,15 @@ def _problem(spec: GridSpec, views: SurveyViews, tapes, tape_sigma_m: float, mm_
             tag += [t] * 4
             rel.append(grid_corners[lookup[int(i)]] - centres[t])
             image.append(c)
-    pairs = tuple((index[t.a], index[t.b], t.metres) for t in tapes)
     ref = int(np.argmin(np.linalg.norm(centres - centres.mean(axis=0), axis=1)))
     pb = _Problem(np.array(view), np.array(tag), np.concatenate(rel), np.concatenate(image),
-                  centres, len(kept), pairs, bool(pairs), 1e3 * tape_sigma_m / mm_per_px, ref)
-    return pb, np.array(seen, dtype=np.int64), kept
+                  centres, len(kept), ref)
+    return pb, np.array(seen, dtype=np.int64)
 
 
 def _initial(pb: _Problem, K, dist) -> NDArray[np.float64]:
     """Each view's pose from the nominal layout (PnP), offsets 0, scale 1."""
-    x = np.zeros(6 * pb.n_views + 3 * (len(pb.centres) - 1) + (1 if pb.free_scale else 0))
+    x = np.zeros(6 * pb.n_views + 3 * (len(pb.centres) - 1))
     pts = pb.centres[pb.tag] + pb.rel
     for k in range(pb.n_views):
         sel = pb.view == k
@@ -312,7 +300,7 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
     views : SurveyViews
         The tags detected in each view.
     tapes : tuple of Tape
-        Tape-measured centre distances; they free the layout's common scale.
+        Tape-measured centre distances; they set the layout's scale.
     tape_sigma_m : float
         The tape measures' sigma.
     source, grid_source : str
@@ -327,37 +315,38 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
     """
     _check_views(spec, views, tapes, source, grid_source)
     K, dist = camera.camera_matrix, camera.distortion
-    side_px = np.mean([np.linalg.norm(np.diff(c, axis=1), axis=2).mean()
-                       for c in views.corners_px if len(c)])
-    mm_per_px = 1e3 * float(np.mean([t.size_m for t in spec.tags])) / float(side_px)
-    pb, ids, kept = _problem(spec, views, tapes, tape_sigma_m, mm_per_px)
+    pb, ids = _problem(spec, views)
     x0 = _initial(pb, K, dist)
     fit = least_squares(_residuals, x0, args=(pb, K, dist), method="trf", x_scale="jac",
                         jac_sparsity=_sparsity(pb, len(x0)), max_nfev=200)
-    x = fit.x
-    n_obs = 2 * len(pb.view)
-    res = fit.fun[:n_obs]
-    s2 = float(res @ res) / max(n_obs - len(x), 1)
+    x, res = fit.x, fit.fun
     J = fit.jac.toarray() if hasattr(fit.jac, "toarray") else np.asarray(fit.jac)
-    cov = s2 * np.linalg.pinv(J.T @ J)
-    T = len(ids)
-    base = 6 * pb.n_views
+    cov = float(res @ res) / max(len(res) - len(x), 1) * np.linalg.pinv(J.T @ J)
+    T, base = len(ids), 6 * pb.n_views
     cov_offs = np.zeros((3 * T, 3 * T))
     keep = np.delete(np.arange(3 * T), np.arange(3 * pb.ref, 3 * pb.ref + 3))
     cov_offs[np.ix_(keep, keep)] = cov[base: base + 3 * (T - 1), base: base + 3 * (T - 1)]
     P = _gauge_projector(pb.centres)
     sd = np.sqrt(np.clip(np.diag(P @ cov_offs @ P.T), 0, None)).reshape(T, 3)
-    scale = math.exp(x[-1]) if pb.free_scale else 1.0
-    sigma_scale = scale * math.sqrt(max(cov[-1, -1], 0.0)) if pb.free_scale else 0.0
     offs = pb.offsets(x)
-    w, R, t = _gauge(pb.centres, scale * (pb.centres + offs[:, :2]))
-    corners = _floor_points(x, pb) @ R.T + t
-    moved = (scale * (pb.centres + offs[:, :2])) @ R.T + t - pb.centres
+    k, w, R, t = _similarity(pb.centres + offs[:, :2], pb.centres)
+    scale, sigma_scale = 1.0, 0.0
+    if tapes:
+        where = {int(i): n for n, i in enumerate(ids)}
+        gauged = k * (pb.centres + offs[:, :2]) @ R.T + t
+        pairs = [(where[tp.a], where[tp.b], tp.metres) for tp in tapes]
+        scale, sigma_scale = _tape_scale(gauged, pairs, tape_sigma_m)
+    mid = pb.centres.mean(axis=0)
+
+    def laid(p):  # the fit's floor frame to grid.json's, then scaled by the tapes
+        return mid + scale * (k * p @ R.T + t - mid)
+
+    corners = laid(_floor_points(x, pb))
+    moved = laid(pb.centres + offs[:, :2]) - pb.centres
     turns = offs[:, 2] + w
-    laid = _laid_spec(spec, ids, corners, pb, moved, sd, turns)
-    return SurveyResult(ids, np.c_[moved / scale, turns], moved, sd[:, :2], sd[:, 2], scale,
+    return SurveyResult(ids, np.c_[moved, turns], moved, scale * sd[:, :2], sd[:, 2], scale,
                         sigma_scale, float(np.sqrt(np.mean(res**2))), pb.n_views,
-                        len(pb.view), laid)
+                        len(pb.view), _laid_spec(spec, ids, corners, pb, moved, sd, turns))
 
 
 def _laid_spec(spec: GridSpec, ids, pts, pb: _Problem, moved, sd, turns) -> GridSpec:

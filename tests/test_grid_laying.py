@@ -129,3 +129,36 @@ def test_the_perfect_sample_does_not_warn(annotated_sample, annotated_sample_sel
         assert not test["laid_badly"] and test["p_value"] > 0.1
         assert test["worst"][0]["mm"] < 0.5
         assert not any("grid survey" in w for w in run.summary["warnings"])
+
+
+def test_grid_survey_of_the_laid_footage_finds_where_the_tags_lie(laid_experiment, tmp_path,
+                                                                   capsys):
+    out = laid_experiment
+    laid_json = tmp_path / "grid_laid.json"
+    result = invoke("grid", ["survey", out / "overhead.mp4", "--grid", out / "grid.json",
+                             "--camera", out / "overhead_camera.yaml", "-o", laid_json,
+                             "--threshold-mm", "1.5"], capsys)
+    assert result.code == 0, result.err
+    assert "tag(s) off by more than 1.5 mm" in result.out
+    surveyed, truth, nominal = (load_grid(p) for p in (laid_json, out / "grid_laid.json",
+                                                       out / "grid.json"))
+    seen = [t.id for t in surveyed.tags if t.extra["surveyed"]]
+    assert len(seen) >= 6
+
+    def centres(spec):
+        return np.array([spec.tag(i).centre_m for i in seen])
+
+    def after_gauge(est, true):  # the similarity that best puts est on true, applied
+        a, b = est - est.mean(axis=0), true - true.mean(axis=0)
+        z = complex(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]),
+                    np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])) / np.sum(a**2)
+        moved = (a[:, 0] + 1j * a[:, 1]) * z
+        return np.c_[moved.real, moved.imag] + true.mean(axis=0)
+
+    def rms_mm(spec):
+        e = after_gauge(centres(spec), centres(truth)) - centres(truth)
+        return 1e3 * np.sqrt(np.mean(np.sum(e**2, axis=1)))
+
+    # measured: 0.90 mm RMS surveyed, 2.10 mm for the nominal grid.json (320x240 at 10 mm/px,
+    # the far tags 15 px wide; 0.14 against 2.16 mm on the small preset's 640x480)
+    assert rms_mm(surveyed) < 1.2 < 1.8 < rms_mm(nominal)
