@@ -131,6 +131,7 @@ def test_the_perfect_sample_does_not_warn(annotated_sample, annotated_sample_sel
         assert not any("grid survey" in w for w in run.summary["warnings"])
 
 
+@pytest.mark.slow
 def test_grid_survey_of_the_laid_footage_finds_where_the_tags_lie(laid_experiment, tmp_path,
                                                                    capsys):
     out = laid_experiment
