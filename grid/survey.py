@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import coo_matrix
 
 from grid.errors import GridError
 from hitme.camera import CameraModel
@@ -169,23 +169,18 @@ def _residuals(x: NDArray, pb: _Problem, K, dist) -> NDArray[np.float64]:
     return (proj - pb.image).ravel()
 
 
-def _param_of_tag(pb: _Problem, i: int) -> int | None:
-    """First parameter column of tag ``i``'s offsets (None for the reference tag)."""
-    if i == pb.ref:
-        return None
-    return 6 * pb.n_views + 3 * (i - (i > pb.ref))
-
-
-def _sparsity(pb: _Problem, n_params: int) -> lil_matrix:
+def _sparsity(pb: _Problem, n_params: int) -> coo_matrix:
     """Which parameters each residual depends on (its view's pose, its tag's offsets)."""
     M = len(pb.view)
-    A = lil_matrix((2 * M, n_params), dtype=np.int8)
-    for m in range(M):
-        k, col = pb.view[m], _param_of_tag(pb, int(pb.tag[m]))
-        A[2 * m: 2 * m + 2, 6 * k: 6 * k + 6] = 1
-        if col is not None:
-            A[2 * m: 2 * m + 2, col: col + 3] = 1
-    return A
+    res = np.repeat(np.arange(2 * M), 9).reshape(2 * M, 9)
+    view = np.repeat(pb.view, 2)[:, None]
+    tag = np.repeat(pb.tag, 2)
+    tag_col = 6 * pb.n_views + 3 * (tag - (tag > pb.ref))
+    cols = np.concatenate([6 * view + np.arange(6), tag_col[:, None] + np.arange(3)], axis=1)
+    ok = np.ones_like(cols, dtype=bool)
+    ok[:, 6:] = (tag != pb.ref)[:, None]  # the reference tag has no parameters
+    return coo_matrix((np.ones(int(ok.sum()), dtype=np.int8), (res[ok], cols[ok])),
+                      shape=(2 * M, n_params))
 
 
 def _similarity(positions: NDArray, centres: NDArray) -> tuple[float, float, NDArray, NDArray]:
