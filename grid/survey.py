@@ -281,6 +281,20 @@ def _check_views(spec: GridSpec, views: SurveyViews, tapes, source: str,
                             f"any view (or not in grid.json)", source)
 
 
+def _tag_sigmas(fit, pb: _Problem) -> NDArray[np.float64]:
+    """(T, 3) sigmas of each tag's (dx, dy, turn) in the nominal gauge, from
+    ``sigma^2 (J^T J)^-1`` projected by :func:`_gauge_projector`."""
+    x, res = fit.x, fit.fun
+    J = fit.jac.toarray() if hasattr(fit.jac, "toarray") else np.asarray(fit.jac)
+    cov = float(res @ res) / max(len(res) - len(x), 1) * np.linalg.pinv(J.T @ J)
+    T, base = len(pb.centres), 6 * pb.n_views
+    cov_offs = np.zeros((3 * T, 3 * T))
+    keep = np.delete(np.arange(3 * T), np.arange(3 * pb.ref, 3 * pb.ref + 3))
+    cov_offs[np.ix_(keep, keep)] = cov[base: base + 3 * (T - 1), base: base + 3 * (T - 1)]
+    P = _gauge_projector(pb.centres)
+    return np.sqrt(np.clip(np.diag(P @ cov_offs @ P.T), 0, None)).reshape(T, 3)
+
+
 def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
                 tapes: tuple[Tape, ...] = (), tape_sigma_m: float = 0.001,
                 source: str = "views", grid_source: str | None = None) -> SurveyResult:
@@ -315,14 +329,7 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
     fit = least_squares(_residuals, x0, args=(pb, K, dist), method="trf", x_scale="jac",
                         jac_sparsity=_sparsity(pb, len(x0)), max_nfev=200)
     x, res = fit.x, fit.fun
-    J = fit.jac.toarray() if hasattr(fit.jac, "toarray") else np.asarray(fit.jac)
-    cov = float(res @ res) / max(len(res) - len(x), 1) * np.linalg.pinv(J.T @ J)
-    T, base = len(ids), 6 * pb.n_views
-    cov_offs = np.zeros((3 * T, 3 * T))
-    keep = np.delete(np.arange(3 * T), np.arange(3 * pb.ref, 3 * pb.ref + 3))
-    cov_offs[np.ix_(keep, keep)] = cov[base: base + 3 * (T - 1), base: base + 3 * (T - 1)]
-    P = _gauge_projector(pb.centres)
-    sd = np.sqrt(np.clip(np.diag(P @ cov_offs @ P.T), 0, None)).reshape(T, 3)
+    sd = _tag_sigmas(fit, pb)
     offs = pb.offsets(x)
     k, w, R, t = _similarity(pb.centres + offs[:, :2], pb.centres)
     scale, sigma_scale = 1.0, 0.0
