@@ -154,10 +154,12 @@ def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, thre
     """
     try:
         parsed = tuple(parse_tape(t) for t in tapes)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--tape") from None
+    try:
         parse_paper(paper)
     except ValueError as exc:
-        hint = "--paper" if "roll:" in str(exc) and "is not a4" in str(exc) else "--tape"
-        raise click.BadParameter(str(exc), param_hint=hint) from None
+        raise click.BadParameter(str(exc), param_hint="--paper") from None
     _check_outputs(output, plot, [*inputs, grid_path, camera_path], force)
     spec = load_grid(grid_path)
     camera = load_camera(camera_path)
