@@ -12,6 +12,7 @@ from pathlib import Path
 import click
 
 from grid.board_cli import board
+from grid.check_cli import check
 from grid.design import (
     CameraSpec,
     DesignInputs,
@@ -24,6 +25,7 @@ from grid.design import (
     optimal_size,
 )
 from grid.render_cli import render
+from grid.survey_cli import survey
 from grid.validate import Noise, plot_validation, validate_bound
 from hitme.ballistics import G_STANDARD
 from hitme.cli import (
@@ -268,6 +270,8 @@ def validate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
 
 cli.add_command(render)
 cli.add_command(board)
+cli.add_command(check)
+cli.add_command(survey)
 
 
 def main() -> None:

@@ -20,7 +20,6 @@ of the same figure (tests use Agg) have the floor at exactly the scale of :func:
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -32,222 +31,27 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 from numpy.typing import ArrayLike, NDArray
 
-from grid.errors import LayoutError
 from grid.floor import INK_RGB, LINE_GREY, bit_runs, floor_texture
-from hitme.gridfile import QUIET_BITS, GridSpec, get_family, save_grid
+from grid.tiling import (  # noqa: F401 - re-exported: grid.render is where callers look
+    INCH_M,
+    LABEL_BAND_M,
+    PAGE_SIZES_M,
+    SCALE_BAR_M,
+    Page,
+    Paper,
+    page_of_tags,
+    parse_paper,
+    plan_pages,
+    split_tags,
+)
+from hitme.gridfile import QUIET_BITS, GridSpec, save_grid
 from hitme.outputs import Outputs
 from hitme.tags import tag_bits
 
-INCH_M = 0.0254
-PAGE_SIZES_M = {"a4": (0.210, 0.297), "a3": (0.297, 0.420), "letter": (0.2159, 0.2794)}
-LABEL_BAND_M = 0.016
-"""Height of the band under each page's floor window holding its label and scale bar."""
-SCALE_BAR_M = 0.10
 MARK_M = 0.006
 """Half-length of an alignment mark's arms."""
 _INK = tuple(v / 255 for v in INK_RGB)
 _MARK_COLOUR = (0.85, 0.1, 0.1)
-
-
-@dataclass(frozen=True)
-class Paper:
-    """A sheet (``length_m`` None for a roll, cut to the floor's length)."""
-
-    name: str
-    width_m: float
-    length_m: float | None
-
-
-def parse_paper(text: str) -> Paper:
-    """``a4``, ``a3``, ``letter`` or ``roll:WIDTH_M``.
-
-    Raises
-    ------
-    ValueError
-        For anything else.
-
-    Examples
-    --------
-    >>> parse_paper("roll:0.914")
-    Paper(name='roll:0.914', width_m=0.914, length_m=None)
-    """
-    key = text.strip().lower()
-    if key in PAGE_SIZES_M:
-        w, h = PAGE_SIZES_M[key]
-        return Paper(key, w, h)
-    if key.startswith("roll:"):
-        try:
-            width = float(key[5:])
-        except ValueError:
-            width = math.nan
-        if math.isfinite(width) and width > 0:
-            return Paper(key, width, None)
-    raise ValueError(f"{text!r} is not a4, a3, letter or roll:WIDTH_M (e.g. roll:0.914)")
-
-
-@dataclass(frozen=True)
-class Page:
-    """One printed page.
-
-    Attributes
-    ----------
-    row, col : int
-        1-based, row 1 at y = 0, column 1 at x = 0.
-    rows, cols : int
-        The tiling's size.
-    paper_w_m, paper_h_m : float
-        The sheet as printed (already turned to landscape if that needs fewer pages).
-    window_m : tuple of float
-        Floor window ``(x0, y0, width, height)``.
-    origin_on_paper_m : tuple of float
-        Where the window's corner ``(x0, y0)`` is on the sheet, from its bottom-left corner.
-    overlap_m : float
-    """
-
-    row: int
-    col: int
-    rows: int
-    cols: int
-    paper_w_m: float
-    paper_h_m: float
-    window_m: tuple[float, float, float, float]
-    origin_on_paper_m: tuple[float, float]
-    overlap_m: float
-
-    @property
-    def label(self) -> str:
-        return f"R{self.row}C{self.col}"
-
-    def cut_lines_m(self) -> tuple[list[float], list[float]]:
-        """Floor x of the vertical and y of the horizontal cut lines of this page: the middle
-        of each strip shared with a neighbour. Trimmed there, the sheets butt together."""
-        x0, y0, w, h = self.window_m
-        o = self.overlap_m / 2
-        xs = ([x0 + o] if self.col > 1 else []) + ([x0 + w - o] if self.col < self.cols else [])
-        ys = ([y0 + o] if self.row > 1 else []) + ([y0 + h - o] if self.row < self.rows else [])
-        return xs, ys
-
-    def alignment_marks_m(self) -> NDArray[np.float64]:
-        """Floor points of this page's alignment marks, shape (M, 2): both ends of each cut
-        line (the same floor points are marks on the neighbour across that line)."""
-        x0, y0, w, h = self.window_m
-        o = self.overlap_m / 2
-        cut_x, cut_y = self.cut_lines_m()
-        corners = [(x, y) for x in (x0 + o, x0 + w - o) for y in (y0 + o, y0 + h - o)]
-        marks = [(x, y) for x, y in corners if x in cut_x or y in cut_y]
-        return np.array(marks, dtype=np.float64).reshape(-1, 2)
-
-
-def _tag_boxes(spec: GridSpec) -> NDArray[np.float64]:
-    """Each tag's black border's bounding box grown by 1 mm: ``(T, 2, 2)`` as [lo, hi] x [x, y]."""
-    _, corners = spec.tag_corners_m()
-    return np.stack([corners.min(axis=1) - 0.001, corners.max(axis=1) + 0.001], axis=1)
-
-
-def _tile_axis(
-    extent: float, window: float, overlap: float, lo: NDArray, hi: NDArray
-) -> tuple[float, int, NDArray[np.bool_]]:
-    """Windows of length ``window`` overlapping by ``overlap`` that cover ``[0, extent]``.
-
-    The first window starts at ``-delta``; ``delta`` is searched (0.5 mm steps) for the
-    fewest windows, then for the most tag intervals ``[lo, hi]`` clear of every seam.
-
-    Returns
-    -------
-    start : float
-    count : int
-    whole : ndarray of bool, shape (T,)
-    """
-    step = window - overlap
-    deltas = np.array([0.0]) if window >= extent else np.arange(0.0, step, 0.0005)
-    keys, masks = [], []
-    for delta in deltas:
-        count = 1 if window >= extent + delta else int(
-            math.ceil((extent + delta - window) / step - 1e-9)) + 1
-        starts = -delta + step * np.arange(count)
-        whole = _clear_of_seams(lo, hi, starts, window, overlap)
-        keys.append((count, -int(whole.sum())))
-        masks.append(whole)
-    best_key = min(keys)
-    best = np.array([k == best_key for k in keys])
-    # the middle of the longest run of equally good offsets: the most slack around the seams
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], best.astype(np.int8), [0]])))
-    run_start, run_end = max(zip(edges[::2], edges[1::2], strict=True), key=lambda r: r[1] - r[0])
-    k = int((run_start + run_end - 1) // 2)
-    return -float(deltas[k]), best_key[0], masks[k]
-
-
-def _clear_of_seams(lo, hi, starts, window: float, overlap: float) -> NDArray[np.bool_]:
-    """Which intervals ``[lo, hi]`` no cut line crosses (the middles of the overlap strips)."""
-    cuts = np.asarray(starts)[1:] + overlap / 2
-    return ~((lo[:, None] < cuts[None, :]) & (hi[:, None] > cuts[None, :])).any(axis=1)
-
-
-def plan_pages(
-    spec: GridSpec, paper: Paper, margin_m: float = 0.01, overlap_m: float = 0.01
-) -> tuple[Page, ...]:
-    """Tile the floor over pages.
-
-    Portrait or landscape, and where the tiling starts (it may start a little before the grid,
-    on blank paper), are chosen for the fewest pages, then to keep the most tags clear of the
-    seams. Tags that a seam crosses anyway are listed by :func:`split_tags`.
-
-    Raises
-    ------
-    LayoutError
-        When a page's floor window cannot hold one tag with its quiet zone, or is no larger
-        than the overlap.
-    """
-    if margin_m < 0 or overlap_m < 0:
-        raise LayoutError("margin and overlap must be >= 0")
-    fam = get_family(spec.family)
-    tag_m = max((t.size_m for t in spec.tags), default=0.0)
-    footprint = tag_m * (1 + 2 * QUIET_BITS / fam.border_bits)
-    size = spec.size_m
-    if paper.length_m is None:
-        sheets = [(paper.width_m, size + 2 * margin_m + LABEL_BAND_M)]
-    else:
-        sheets = [(paper.width_m, paper.length_m), (paper.length_m, paper.width_m)]
-    boxes = _tag_boxes(spec)
-    options = []
-    for pw, ph in sheets:
-        w, h = pw - 2 * margin_m, ph - 2 * margin_m - LABEL_BAND_M
-        if min(w, h) < max(footprint, SCALE_BAR_M) - 1e-9 or min(w, h) <= overlap_m:
-            continue
-        x_start, cols, whole_x = _tile_axis(size, w, overlap_m, boxes[:, 0, 0], boxes[:, 1, 0])
-        y_start, rows, whole_y = _tile_axis(size, h, overlap_m, boxes[:, 0, 1], boxes[:, 1, 1])
-        whole = int((whole_x & whole_y).sum())
-        options.append(((rows * cols, -whole, cols), (pw, ph, w, h, x_start, y_start, rows,
-                                                     cols)))
-    if not options:
-        raise LayoutError(
-            f"{paper.name} pages with {margin_m:g} m margins (floor window "
-            f"{sheets[0][0] - 2 * margin_m:.3g} m wide) are smaller than one tag with its quiet "
-            f"zone ({footprint:.3g} m) or the {SCALE_BAR_M * 100:g} cm scale bar, or no larger "
-            f"than the {overlap_m:g} m overlap"
-        )
-    pw, ph, w, h, x_start, y_start, rows, cols = min(options)[1]
-    pages = []
-    for r in range(rows):
-        for c in range(cols):
-            window = (x_start + c * (w - overlap_m), y_start + r * (h - overlap_m), w, h)
-            pages.append(
-                Page(r + 1, c + 1, rows, cols, pw, ph, window,
-                     (margin_m, margin_m + LABEL_BAND_M), overlap_m)
-            )
-    return tuple(pages)
-
-
-def split_tags(spec: GridSpec, pages: tuple[Page, ...]) -> list[int]:
-    """Ids of the tags that a cut line (the seam between two trimmed sheets) crosses."""
-    boxes = _tag_boxes(spec)
-    first = pages[0]
-    w, h = first.window_m[2:]
-    xs = np.array(sorted({p.window_m[0] for p in pages}))
-    ys = np.array(sorted({p.window_m[1] for p in pages}))
-    clear_x = _clear_of_seams(boxes[:, 0, 0], boxes[:, 1, 0], xs, w, first.overlap_m)
-    clear_y = _clear_of_seams(boxes[:, 0, 1], boxes[:, 1, 1], ys, h, first.overlap_m)
-    return [t.id for t, ok in zip(spec.tags, clear_x & clear_y, strict=True) if not ok]
 
 
 def floor_to_page_px(page: Page, points_m: ArrayLike, dpi: float) -> NDArray[np.float64]:
