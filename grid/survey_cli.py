@@ -17,7 +17,7 @@ from grid.survey import (
     views_from_video,
 )
 from grid.tiling import page_of_tags, parse_paper, plan_pages
-from hitme.camera import load_camera
+from hitme.camerafile import load_camera
 from hitme.cli import POSITIVE, PositiveInt, echo_json
 from hitme.fileio import check_figure_path
 from hitme.gridfile import GridSpec, load_grid, save_grid

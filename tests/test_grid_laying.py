@@ -11,7 +11,7 @@ from clitools import assert_refused, invoke, snapshot
 from conftest import simulate_tiny
 
 from hitme import tags
-from hitme.camera import load_camera
+from hitme.camerafile import load_camera
 from hitme.gridfile import load_grid
 from simulate.config import LayingConfig
 from simulate.experiment import build_grid
