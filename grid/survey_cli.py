@@ -113,7 +113,8 @@ def _plot(path: Path, fmt: str, spec: GridSpec, result: SurveyResult, magnify: f
               help="How the grid was printed (groups tags by strip or page in the table).")
 @click.option("--every", type=POSITIVE, default=0.5, show_default=True,
               help="One view every so many seconds of the video.")
-@click.option("--max-views", type=PositiveInt(1), default=30, show_default=True)
+@click.option("--max-views", type=PositiveInt(1), default=30, show_default=True,
+              help="At most this many views of a video, spread over it.")
 @click.option("--magnify", type=POSITIVE, default=100.0, show_default=True,
               help="Arrow magnification of the plot.")
 @click.option("--force", is_flag=True, help="Replace existing outputs.")

@@ -133,7 +133,7 @@ def _rolled_grid(folder):
 @pytest.mark.parametrize(("case", "names"), [
     ("tape format", ("--tape", "is not ID_A,ID_B,METRES")),
     ("tape unseen", ("--tape 0,999,1", "tag 999 is not seen")),
-    ("output is the grid", ("-o", "is an input")),
+    ("output is the grid", ("-o", "is also --grid (an input of this command)")),
     ("output exists", ("laid.json", "exists")),
     ("blank", ("1 image(s)", "no view shows 4 or more")),
     ("wrong size", ("overhead_camera.yaml", "640x480", "320x240")),
