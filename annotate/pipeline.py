@@ -49,6 +49,7 @@ from annotate.video import probe, read_frames
 from hitme.camera import CameraModel, load_camera
 from hitme.errors import VideoError
 from hitme.gridfile import GridSpec, load_grid
+from hitme.limits import check_ball_diameter, check_ball_image, check_exposure
 from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCES_COLUMNS
 from hitme.tags import detect_tags
 from hitme.video import timing_report
@@ -184,6 +185,7 @@ class _Inputs:
     @classmethod
     def read(cls, cfg: AnnotateConfig) -> _Inputs:
         video = str(cfg.video)
+        check_ball_diameter(cfg.ball_diameter_m)
         info = probe(video)
         spec = load_grid(cfg.grid)
         camera_in = load_camera(cfg.camera) if cfg.camera is not None else None
@@ -193,6 +195,8 @@ class _Inputs:
         # average over a variable frame rate).
         fps = info.average_fps if info.average_fps > 0 else 30.0
         stated = rs.stated(cfg.readout_s, camera_in, 1.02 / fps)
+        if cfg.exposure_s is not None:
+            check_exposure(cfg.exposure_s, 1.0 / fps)
         return cls(cfg, video, info, spec, camera_in, stated)
 
 
@@ -404,6 +408,9 @@ def annotate_bounces(cfg: AnnotateConfig) -> AnnotateResult:
     matched, rect, drift = _camera(fp, video, warnings)
     if not fp.obs:
         raise BallNotFoundError("no ball found in the video (is it the ball colour?)", video)
+    # The diameter against the ball's image before any fit uses it (docs/annotate.md).
+    check_ball_image(cfg.ball_diameter_m, [o.radius_px for o in fp.obs],
+                     float(rect.camera.camera_matrix[0, 0]), float(rect.camera.centre_g()[2]))
     fps = 1.0 / timing.nominal_dt_s if timing.nominal_dt_s > 0 else 30.0
     timed = fit_at_readout(inp, fp, rect, matched, fps, warnings)
     rect = timed.rect

@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from hitme.errors import VideoError
 from hitme.video import PixelFormat, open_video
 from hitme.video import read_frames as read_video_frames
 
@@ -45,14 +46,18 @@ def probe(path: str | os.PathLike) -> VideoInfo:
     Raises
     ------
     VideoError
-        Missing or unreadable file, no video stream.
+        Missing or unreadable file, no video stream, a still image, an odd frame size.
     """
     container = open_video(path)
     try:
         s = container.streams.video[0]
         fps = float(s.average_rate) if s.average_rate else float("nan")
+        width, height = int(s.codec_context.width), int(s.codec_context.height)
+        if width % 2 or height % 2:
+            raise VideoError(f"frames are {width}x{height}: annotate reads 4:2:0 frames, whose "
+                             "width and height must be even", str(path))
         return VideoInfo(
-            str(path), int(s.codec_context.width), int(s.codec_context.height), fps,
+            str(path), width, height, fps,
             int(s.frames or 0), str(s.codec_context.name), bool(container.streams.audio),
         )
     finally:

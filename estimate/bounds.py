@@ -19,6 +19,7 @@ from hitme.ballistics import (
     velocity_error_bound,
     velocity_error_bound_strict,
 )
+from hitme.limits import CELL_SIDE, check_metres
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,8 @@ class BoundConfig:
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if self.cell_m is not None:
+            check_metres(self.cell_m, "--cell", CELL_SIDE)
 
     def describe(self) -> str:
         dx = f"L/n = {self.cell_m:g} m" if self.cell_m is not None else \

@@ -17,6 +17,7 @@ from hitme.ballistics import G_STANDARD
 from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit, warn
 from hitme.errors import SkippedRowWarning
 from hitme.fileio import check_writable, read_table
+from hitme.limits import check_ball_diameter
 from hitme.tables import TruthFormat, load_bounces, load_run_times, save_truth
 
 PROG = "estimate"
@@ -70,7 +71,7 @@ def cli() -> None:
               help="Also start a flight at a throw's 'release' row (event column; needs z_m).")
 @click.option("--check-mc", type=PositiveInt(10), default=None,
               help="Cross-check the propagated sigmas by a Monte Carlo with this many draws.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of --check-mc.")
+@click.option("--seed", type=PositiveInt(0), default=0, show_default=True, help="Seed of --check-mc.")
 @click.option("--format", "fmt", type=click.Choice([f.value for f in TruthFormat]), default="csv",
               show_default=True,
               help="csv: truth.csv per DESIGN.md; tum: 'timestamp tx ty tz qx qy qz qw' for evo.")
@@ -98,6 +99,8 @@ def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, bal
         raise click.UsageError("give --drag or --fit-drag, not both")
     if drag is None and drag_sigma > 0:
         raise click.UsageError("--drag-sigma needs --drag")
+    if ball_diameter is not None:
+        check_ball_diameter(ball_diameter)
     height = 0.5 * ball_diameter if ball_diameter is not None else (centre_height or 0.0)
     try:
         config = TruthConfig(

@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 
 from estimate.errors import BouncesError, ImplausibleFlightError, SkippedFlightWarning
 from hitme.ballistics import G_STANDARD, flight_velocity, launch_velocity
+from hitme.limits import APEX_HEIGHT, check_metres
 from hitme.tables import BounceTable, as_bounce_table, bounce_covariance, fail_or_warn
 
 
@@ -73,6 +74,7 @@ class PlausibilityLimits:
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
         if not (math.isfinite(self.max_growth) and self.max_growth >= 0):
             raise ValueError(f"max_growth must be a finite number >= 0, got {self.max_growth!r}")
+        check_metres(self.ceiling_m, "--ceiling", APEX_HEIGHT)
 
 
 @dataclass(frozen=True, eq=False)

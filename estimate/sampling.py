@@ -9,10 +9,17 @@ from numpy.typing import ArrayLike, NDArray
 
 from estimate.errors import SamplesError
 from estimate.flights import Flight
+from hitme.limits import check_allocation
+
+SAMPLE_BYTES = 1024
+"""Peak memory per truth sample, bytes (measured: 0.76 KB at 680 000 samples, rounded up)."""
 
 
 def rate_times(flights: tuple[Flight, ...], rate_hz: float) -> NDArray[np.float64]:
     """Times ``k / rate_hz`` (a fixed clock) spanning all flights.
+
+    Raises :class:`hitme.errors.InputError` (naming ``--rate``) before allocating when the
+    samples' arrays would not fit in memory (:func:`hitme.limits.check_allocation`).
 
     Examples
     --------
@@ -27,6 +34,7 @@ def rate_times(flights: tuple[Flight, ...], rate_hz: float) -> NDArray[np.float6
     t0 = min(f.t0_s for f in flights)
     t1 = max(f.t1_s for f in flights)
     k0, k1 = math.ceil(t0 * rate_hz - 1e-9), math.floor(t1 * rate_hz + 1e-9)
+    check_allocation(k1 - k0 + 1, SAMPLE_BYTES, "--rate", "truth samples")
     return np.arange(k0, k1 + 1) / rate_hz
 
 

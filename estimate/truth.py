@@ -50,6 +50,7 @@ from estimate.propagation import (
 )
 from estimate.sampling import assign_flights, flight_arrays, rate_times, sample_times
 from hitme.ballistics import G_STANDARD
+from hitme.limits import BALL_CENTRE, check_metres, check_seed
 from hitme.schemas import TRUTH_COLUMNS
 from hitme.tables import BounceTable, as_bounce_table, bounce_covariance
 
@@ -106,6 +107,7 @@ class TruthConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0) or (name == "g" and v == 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        check_metres(self.centre_height_m, "--centre-height", BALL_CENTRE)
 
     @staticmethod
     def for_ball(ball_diameter_m: float, **kwargs) -> TruthConfig:
@@ -273,6 +275,7 @@ class TruthResult:
         """
         if draws < 10:
             raise ValueError(f"draws must be >= 10, got {draws}")
+        check_seed(seed)
         n = len(self.samples)
         if n == 0:
             raise ValueError("no samples to check")

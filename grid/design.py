@@ -30,6 +30,7 @@ import math
 from dataclasses import asdict, dataclass
 
 from hitme.ballistics import G_STANDARD, velocity_error_bound, velocity_error_bound_strict
+from hitme.limits import CAMERA_HEIGHT, GRID_SIDE, POSITION_ERROR, check_metres
 
 SQRT2 = math.sqrt(2.0)
 
@@ -206,10 +207,12 @@ def grid_terms(size_m: float, cells: float, inputs: DesignInputs,
     """
     if not (size_m > 0 and cells > 0):
         raise ValueError(f"size_m and cells must be > 0, got {size_m!r}, {cells!r}")
+    check_metres(size_m, "--size", GRID_SIDE)  # 4000 (mm) would give a 388 m/s "bound"
     cell_m = size_m / cells
     dx = cell_m if position_error_m is None else position_error_m
     if not (math.isfinite(dx) and dx >= 0):
         raise ValueError(f"position_error_m must be a finite number >= 0, got {dx!r}")
+    check_metres(dx, "--position-error", POSITION_ERROR)
     e_pos, e_vert, e_hor = error_terms(size_m, dx, inputs)
     bound = e_pos + e_vert + e_hor
     return GridTerms(
@@ -291,6 +294,7 @@ class CameraSpec:
             raise ValueError(f"camera resolution must be positive, got {self.width_px}x{self.height_px}")
         if not (self.height_m > 0 and self.localisation_px > 0 and self.margin >= 0):
             raise ValueError("camera height and localisation error must be > 0, margin >= 0")
+        check_metres(self.height_m, "--camera-height", CAMERA_HEIGHT)
         if self.fov_deg is not None and not (0 < self.fov_deg < 180):
             raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg!r}")
 

@@ -26,6 +26,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from grid.design import DesignInputs, grid_terms, worst_case_bound
+from hitme.limits import check_allocation
+
+THROW_BYTES = 32
+"""Peak memory per Monte Carlo throw, bytes (measured: 24.5 from 1e6 to 5e6 throws)."""
 
 
 class Noise(StrEnum):
@@ -103,6 +107,7 @@ def sample_velocity_errors(
         raise ValueError(f"throws must be >= 1, got {throws}")
     if not 0 <= flight_time_spread < 1:
         raise ValueError(f"flight_time_spread must be in [0, 1), got {flight_time_spread}")
+    check_allocation(throws, THROW_BYTES, "--throws", "throws")
     tau0, dtau, g, dx = inputs.flight_time_s, inputs.timing_error_s, inputs.g, position_error_m
     errors = np.empty(throws)
     own_bound = np.empty(throws)

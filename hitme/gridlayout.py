@@ -24,6 +24,7 @@ from hitme.gridfile import (
     check_grid,
     get_family,
 )
+from hitme.limits import GRID_SIDE, TAG_SIDE, check_metres
 
 
 def upright_square(centre_m: ArrayLike, side_m: float) -> NDArray[np.float64]:
@@ -147,6 +148,8 @@ def layout_grid(
     """
     fam = get_family(family)
     _check_layout_numbers(size_m, cells, tag_every, tag_size_m)
+    check_metres(size_m, "--size", GRID_SIDE)
+    check_metres(tag_size_m, "--tag-size", TAG_SIDE)
     quiet_m = QUIET_BITS * tag_size_m / fam.border_bits
     coords = _anchor_coordinates(size_m, cells, tag_size_m, tag_every, quiet_m)
     _check_tag_count(len(coords), origin_tag, fam)

@@ -25,6 +25,9 @@ from numpy.typing import NDArray
 
 from hitme.errors import VideoError
 
+STILL_IMAGE_FORMATS = frozenset({"image2", "apng", "gif", "webp"})
+"""FFmpeg demuxers of pictures (besides every ``*_pipe`` one: png_pipe, jpeg_pipe ...)."""
+
 TIME_BASE = Fraction(1, 90000)
 """The time base every video hitme writes uses (MPEG's 90 kHz clock): exact pts for any rate."""
 
@@ -40,7 +43,7 @@ def open_video(path: str | os.PathLike):
     Raises
     ------
     VideoError
-        Missing or unreadable file, no video stream.
+        Missing or unreadable file, no video stream, a still image (a PNG renamed .mp4).
     """
     p = Path(path)
     if not p.is_file():
@@ -52,7 +55,29 @@ def open_video(path: str | os.PathLike):
     if not container.streams.video:
         container.close()
         raise VideoError("has no video stream", str(p))
+    if container.format.name in STILL_IMAGE_FORMATS or container.format.name.endswith("_pipe"):
+        # FFmpeg opens a picture as a one-frame "video"; no stage can use it, and a picture of
+        # odd size fails deep in the 4:2:0 conversion: say what the file is instead.
+        codec = container.streams.video[0].codec_context.name
+        container.close()
+        raise VideoError(f"is a still image ({codec}), not a video", str(p))
     return container
+
+
+def frame_size(path: str | os.PathLike) -> tuple[int, int]:
+    """``(width, height)`` of the video's frames from its header, nothing decoded.
+
+    Raises
+    ------
+    VideoError
+        As :func:`open_video`.
+    """
+    container = open_video(path)
+    try:
+        cc = container.streams.video[0].codec_context
+        return int(cc.width), int(cc.height)
+    finally:
+        container.close()
 
 
 def decoded_frames(

@@ -20,7 +20,7 @@ def cli() -> None:
 @cli.command()
 @click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Folder to write the experiment into (created if missing).")
-@click.option("--seed", type=int, default=None, help="Random seed (default: the preset's, 1).")
+@click.option("--seed", type=PositiveInt(0), default=None, help="Random seed (default: the preset's, 1).")
 @click.option("--throws", type=PositiveInt(1), default=None,
               help="Number of throws (default: the preset's).")
 @click.option("--preset", "preset_name", type=click.Choice(PRESETS), default="small",
@@ -67,7 +67,7 @@ def experiment(outdir: Path, seed: int | None, throws: int | None, preset_name: 
               help="Folder to write the experiments (expNN/) and campaign.toml into.")
 @click.option("--experiments", "n", required=True, type=PositiveInt(1),
               help="How many experiments.")
-@click.option("--seed", type=int, default=1, show_default=True,
+@click.option("--seed", type=PositiveInt(0), default=1, show_default=True,
               help="Experiment i (from 0) gets seed SEED + i.")
 @click.option("--preset", "presets", default="small", show_default=True,
               help="Preset, or presets separated by commas (cycled over the experiments).")

@@ -5,6 +5,15 @@ from __future__ import annotations
 
 import math
 
+from hitme.errors import InputError
+from hitme.limits import (
+    CAMERA_HEIGHT,
+    GRID_SIDE,
+    TAG_SIDE,
+    check_ball_diameter,
+    check_metres,
+    check_seed,
+)
 from simulate.config import PRESETS, BallConfig, CameraConfig, GridConfig, SceneConfig
 from simulate.errors import ConfigError
 
@@ -85,6 +94,7 @@ def validate(cfg: SceneConfig) -> SceneConfig:
     """
     if cfg.preset not in PRESETS:
         raise ConfigError(f"unknown preset {cfg.preset!r}")
+    _bounded(check_seed, cfg.seed, "seed")
     _finite("gravity_mps2", cfg.gravity_mps2, positive=True)
     _check_ball(cfg.ball)
     _check_throws(cfg)
@@ -94,8 +104,17 @@ def validate(cfg: SceneConfig) -> SceneConfig:
     return cfg
 
 
+def _bounded(check, value, key: str, *args) -> None:
+    """A :mod:`hitme.limits` check of one key, its error as this stage's ConfigError."""
+    try:
+        check(value, key, *args)
+    except InputError as exc:
+        raise ConfigError(str(exc)) from None
+
+
 def _check_ball(b: BallConfig) -> None:
     _finite("ball.diameter_m", b.diameter_m, positive=True)
+    _bounded(check_ball_diameter, b.diameter_m, "ball.diameter_m")
     _finite("ball.mass_kg", b.mass_kg, positive=True)
     _finite("ball.drag_coefficient", b.drag_coefficient, nonnegative=True)
     _finite("ball.air_density_kgpm3", b.air_density_kgpm3, nonnegative=True)
@@ -138,9 +157,11 @@ def _check_throws(cfg: SceneConfig) -> None:
 
 def _check_grid(g: GridConfig) -> None:
     _finite("grid.size_m", g.size_m, positive=True)
+    _bounded(check_metres, g.size_m, "grid.size_m", GRID_SIDE)
     if g.cells < 1:
         raise ConfigError(f"grid.cells must be >= 1, got {g.cells}")
     _finite("grid.tag_size_m", g.tag_size_m, positive=True)
+    _bounded(check_metres, g.tag_size_m, "grid.tag_size_m", TAG_SIDE)
     if g.tag_every < 1:
         raise ConfigError("grid.tag_every must be >= 1")
     _finite("grid.texture_px_per_m", g.texture_px_per_m, nonnegative=True)
@@ -154,8 +175,10 @@ def _check_cameras(cfg: SceneConfig) -> None:
         _finite(f"overhead position/look_at value {i}", v)
     if cfg.overhead.position_m[2] <= b.diameter_m:
         raise ConfigError("overhead.position_m must be above the floor (z > ball diameter)")
+    _bounded(check_metres, cfg.overhead.position_m[2], "overhead.position_m[2]", CAMERA_HEIGHT)
     w = cfg.webcam
     _finite("webcam.height_m", w.height_m, positive=True)
+    _bounded(check_metres, w.height_m, "webcam.height_m", CAMERA_HEIGHT)
     for key in ("yaw_deg", "pitch_deg", "roll_deg"):
         _finite(f"webcam.{key}", getattr(w, key))
     _finite("webcam.room_half_m", w.room_half_m, positive=True)

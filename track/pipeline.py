@@ -25,7 +25,9 @@ from numpy.typing import NDArray
 
 from hitme.ballistics import G_STANDARD
 from hitme.camera import CameraModel
+from hitme.limits import check_ball_diameter, check_focal_px
 from hitme.schemas import RUN_COLUMNS, RUN_VELOCITY_COLUMNS
+from hitme.video import frame_size
 from track.detect import DetectorConfig, detect_balls
 from track.errors import NoBallError
 from track.histogram import BallHistogram
@@ -308,6 +310,29 @@ def _summary_settings(config: TrackerConfig, model: PaperModel | GravityModel,
     }
 
 
+def check_footage(path: str | os.PathLike, config: TrackerConfig,
+                  camera: CameraModel | None) -> tuple[int, int]:
+    """The video's frame size (from its header) against the camera file, and the physical
+    options against the footage, before any frame is decoded: ``(width, height)``.
+
+    Raises
+    ------
+    VideoError
+        Unreadable video.
+    InputError
+        A camera file for another image size; a ball diameter no thrown ball has; a
+        ``focal_px`` whose field of view across the frame no lens gives
+        (:mod:`hitme.limits`).
+    """
+    width, height = frame_size(path)
+    if camera is not None:
+        camera.check_image_size(width, height)
+    check_ball_diameter(config.ball_diameter_m)
+    if config.focal_px is not None:
+        check_focal_px(config.focal_px[0], width)
+    return width, height
+
+
 def track_video(
     path: str | os.PathLike, hist: BallHistogram, config: TrackerConfig = TrackerConfig(),
     camera: CameraModel | None = None, *, allow_empty: bool = False,
@@ -320,7 +345,10 @@ def track_video(
         Unreadable video.
     NoBallError
         No ball in any searched frame, unless ``allow_empty``.
+    InputError
+        From :func:`check_footage`, before any frame is decoded.
     """
+    check_footage(path, config, camera)
     t0 = time.perf_counter()
     detections, searched, size = detect_video(
         path, hist, config.detector, start=config.start, stop=config.stop, step=config.step
