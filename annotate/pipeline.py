@@ -225,6 +225,9 @@ def _corr(cov: float, sa: float, sb: float) -> float:
 def _mm_per_px(tags, spec) -> float:
     """Floor millimetres per pixel at the tags (their printed size over their image size)."""
     c = tags.corners_px
+    if len(c) == 0 or not spec.tags:
+        # No scale (a grid.json without tags): the matching of the tags says what is wrong.
+        return float("nan")
     side_px = float(np.linalg.norm(np.roll(c, -1, axis=1) - c, axis=2).mean())
     tag_m = float(np.mean([t.size_m for t in spec.tags]))
     return 1e3 * tag_m / side_px if side_px > 0 else float("nan")

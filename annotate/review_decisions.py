@@ -172,10 +172,16 @@ def read_decisions(path: str | os.PathLike) -> list[Decision]:
         throw or bounce numbers that are not whole, values an action does not take; the
         message names the file and the data row.
     """
+    import pandas as pd
+
     from hitme.fileio import read_table
 
     p = Path(path)
-    table = read_table(p, DECISION_COLUMNS, numeric=[], allow_empty=True)
+    read_table(p, DECISION_COLUMNS, numeric=[], allow_empty=True)  # the file and its columns
+    # The cells' own text: pandas reads "nan" like an empty cell, but an empty cell means
+    # "unchanged" and "nan" is not the finite number a changed value must be.
+    table = pd.read_csv(p, comment="#", skipinitialspace=True, dtype=str, keep_default_na=False)
+    table.columns = [str(c).strip() for c in table.columns]
     out: list[Decision] = []
     for i, row in enumerate(table.to_dict(orient="records"), start=1):
         where = f"data row {i}"

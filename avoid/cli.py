@@ -18,6 +18,7 @@ from avoid.trigger import TriggerConfig, should_trigger
 from hitme.ballistics import G_STANDARD
 from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit
 from hitme.fileio import check_figure_path
+from hitme.limits import check_ball_state
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -119,6 +120,7 @@ def decide(position: tuple[float, float, float], velocity: tuple[float, float, f
       avoid decide --position 0 2 0.5 --velocity 0 -5 1.5 --theta 0.3
     """
     theta = check_theta(theta)
+    check_ball_state(position, velocity)
     p, v = np.array(position), np.array(velocity)
     trig = should_trigger(p, v, measurements, TriggerConfig(fear_radius, reaction_time, g=g))
     d_opt, cp = decide_optimal(p, v, theta, g)

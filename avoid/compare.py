@@ -31,6 +31,11 @@ from avoid.decisions.optimal import (
 from avoid.decisions.parallelepiped import READINGS, Reading, decide_parallelepiped
 from avoid.errors import ParameterError
 from avoid.trajectories import ThrowDistribution, draw_throws
+from hitme.limits import check_allocation
+
+THROW_BYTES = 1024
+"""Peak memory per compared throw, bytes (measured: 0.66 KB from 2e4 to 2.2e5 throws, 0.75
+KB per gradient-descent throw; rounded up)."""
 
 PAPER_TABLES = {
     "optimal_gradient_descent": {"time_s": 1e-2, "dot_mean": "cos θ"},
@@ -89,6 +94,14 @@ class CompareConfig:
         if self.baseline_trajectories is not None and int(self.baseline_trajectories) < 1:
             raise ParameterError(
                 f"baseline_trajectories must be >= 1, got {self.baseline_trajectories}")
+        if self.baseline_trajectories is not None and \
+                int(self.baseline_trajectories) > int(self.trajectories):
+            # The baseline decides a subset of the throws: more than all of them cannot be.
+            raise ParameterError(
+                f"{self.baseline_trajectories} is more than the {self.trajectories} throws "
+                "(--trajectories): the gradient descent decides a subset of them",
+                "--baseline-trajectories")
+        check_allocation(self.trajectories, THROW_BYTES, "--trajectories", "throws")
         if int(self.repeats) < 1:
             raise ParameterError(f"repeats must be >= 1, got {self.repeats}")
 
@@ -217,8 +230,7 @@ def run_comparison(config: CompareConfig | None = None) -> Comparison:
     d_exact, t_dir = _timed(lambda: optimal_direction(exact.r_m, exact.v_mps, c.theta), c.repeats)
     v_hat = exact.v_mps / np.linalg.norm(exact.v_mps, axis=1)[:, None]
 
-    nb = c.trajectories if c.baseline_trajectories is None else min(
-        int(c.baseline_trajectories), c.trajectories)
+    nb = c.trajectories if c.baseline_trajectories is None else int(c.baseline_trajectories)
     t0 = time.perf_counter()
     gd = closest_point_gradient_descent(p0[:nb], v0[:nb], g)
     d_gd = optimal_direction(gd.r_m, gd.v_mps, c.theta)
