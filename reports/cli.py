@@ -9,6 +9,7 @@ import click
 import hitme
 from hitme.ballistics import G_STANDARD
 from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit, warn
+from hitme.limits import check_ball_diameter
 from reports.compare import OutputRequest, compare, config_from_options, render_outputs, write_outputs
 from reports.metrics import SPEC_BY_KEY, TABLE4_KEYS
 from reports.tables import fmt_cell
@@ -77,6 +78,8 @@ def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, est
     """
     if not 0 < confidence < 1:
         raise click.BadParameter("must be in (0, 1)", param_hint="--confidence")
+    if ball_diameter is not None:
+        check_ball_diameter(ball_diameter)
     stdout_json = json_path is not None and str(json_path) == "-"
     request = OutputRequest(
         pdf=pdf, json=None if stdout_json else json_path, tables=tuple(tables),
