@@ -150,8 +150,6 @@ CASES = [
      ["--position-error"]),
     ("render-size-mm", "grid", ["render", "--size", "4000", "--cells", "40", "--tag-size",
                                 "0.12", "-o", "{O}/floor"], ["--size", "millimetres"]),
-    ("render-tag-mm", "grid", ["render", "--size", "4", "--cells", "4", "--tag-every", "1",
-                               "--tag-size", "120", "-o", "{O}/floor"], ["--tag-size"]),
     ("simulate-grid-mm", "simulate", ["experiment", "-o", "{O}/exp", "--config",
                                       "{B}/grid_mm.toml"], ["grid.size_m", "millimetres"]),
     ("estimate-cell-mm", "estimate", ["truth", "{S}/truth_bounces.csv", "--cell", "100",
@@ -204,6 +202,8 @@ CASES = [
                             "{S}/truth_bounces.csv", "-o", "{O}/r.pdf"], ["run_no_t.csv"]),
     ("run-mm", "report", ["compare", "{B}/run_mm.csv", "--bounces", "{S}/truth_bounces.csv",
                           "-o", "{O}/r.pdf"], ["run_mm.csv"]),
+    ("render-tag-mm", "grid", ["render", "--size", "4", "--cells", "4", "--tag-every", "1",
+                               "--tag-size", "120", "-o", "{O}/floor"], ["--tag-size"]),
     # exists, no --force
     ("exists-estimate", "estimate", ["truth", "{S}/truth_bounces.csv", "-o", "{B}/exists.csv"],
      ["exists.csv"]),
