@@ -246,9 +246,12 @@ def check_ball_state(position_m: ArrayLike, velocity_mps: ArrayLike,
     |v| below the speed of sound (larger values overflow the decision's squares)."""
     p = np.asarray(position_m, dtype=float)
     v = np.asarray(velocity_mps, dtype=float)
-    if not (np.all(np.isfinite(p)) and np.all(np.abs(p) <= MAX_STATE_POSITION_M)):
+    for x, unit, option in ((p, "m", options[0]), (v, "m/s", options[1])):
+        if not np.all(np.isfinite(x)):
+            raise InputError(f"{x.tolist()} {unit} is not finite", option)
+    if np.any(np.abs(p) > MAX_STATE_POSITION_M):
         raise InputError(f"position {p.tolist()} m is beyond a thrown ball's reach (each "
                          f"coordinate at most {MAX_STATE_POSITION_M:g} m)", options[0])
-    if not (np.all(np.isfinite(v)) and np.all(np.abs(v) <= MAX_STATE_SPEED_MPS)):
+    if np.any(np.abs(v) > MAX_STATE_SPEED_MPS):
         raise InputError(f"velocity {v.tolist()} m/s is faster than any thrown ball (each "
                          f"component at most {MAX_STATE_SPEED_MPS:g} m/s)", options[1])
