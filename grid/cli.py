@@ -27,6 +27,7 @@ from grid.validate import Noise, plot_validation, validate_bound
 from hitme.ballistics import G_STANDARD
 from hitme.cli import NONNEGATIVE, POSITIVE, PositiveInt, dumps_json, echo_json, main_exit, warn
 from hitme.fileio import atomic_path, check_figure_path
+from hitme.limits import check_grid_options
 
 
 def _inputs(fps: float | None, timing_error: float | None, flight_time: float, g: float,
@@ -177,6 +178,7 @@ def evaluate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
       grid evaluate --size 4 --cells 40 --fps 30
     """
     inputs = _inputs(fps, timing_error, flight_time, g, throw_speed)
+    check_grid_options(size, position_error)  # --size 4000 (mm) gave a 388 m/s "bound"
     t = grid_terms(size, cells, inputs, position_error)
     if as_json:
         echo_json({**t.as_dict(), "timing_error_s": inputs.timing_error_s,
@@ -211,6 +213,7 @@ def validate(size, cells, fps, flight_time, timing_error, g, throw_speed, positi
       grid validate --size 4 --cells 40 --fps 30 --throws 1000000 --plot bound.png
     """
     inputs = _inputs(fps, timing_error, flight_time, g, throw_speed)
+    check_grid_options(size, position_error)
     if flight_time_spread >= 1:
         raise click.BadParameter("must be < 1", param_hint="--flight-time-spread")
     if inputs.timing_error_s >= inputs.flight_time_s * (1 - flight_time_spread):

@@ -30,7 +30,7 @@ import math
 from dataclasses import asdict, dataclass
 
 from hitme.ballistics import G_STANDARD, velocity_error_bound, velocity_error_bound_strict
-from hitme.limits import CAMERA_HEIGHT, GRID_SIDE, POSITION_ERROR, check_metres
+from hitme.limits import CAMERA_HEIGHT, check_metres
 
 SQRT2 = math.sqrt(2.0)
 
@@ -207,12 +207,10 @@ def grid_terms(size_m: float, cells: float, inputs: DesignInputs,
     """
     if not (size_m > 0 and cells > 0):
         raise ValueError(f"size_m and cells must be > 0, got {size_m!r}, {cells!r}")
-    check_metres(size_m, "--size", GRID_SIDE)  # 4000 (mm) would give a 388 m/s "bound"
     cell_m = size_m / cells
     dx = cell_m if position_error_m is None else position_error_m
     if not (math.isfinite(dx) and dx >= 0):
         raise ValueError(f"position_error_m must be a finite number >= 0, got {dx!r}")
-    check_metres(dx, "--position-error", POSITION_ERROR)
     e_pos, e_vert, e_hor = error_terms(size_m, dx, inputs)
     bound = e_pos + e_vert + e_hor
     return GridTerms(

@@ -62,14 +62,13 @@ class MetreBound:
     min_m: float = 0.0
 
 
-GRID_SIDE = MetreBound(50.0, "a floor grid's side")
-TAG_SIDE = MetreBound(5.0, "a printed tag's side")
-CELL_SIDE = MetreBound(50.0, "a grid cell's side")
-CAMERA_HEIGHT = MetreBound(100.0, "an overhead camera's height")
+GRID_SIDE = MetreBound(50.0, "a floor grid's side", 0.1)
+TAG_SIDE = MetreBound(5.0, "a printed tag's side", 0.005)
+CELL_SIDE = MetreBound(5.0, "a grid cell's side", 0.001)
+CAMERA_HEIGHT = MetreBound(100.0, "an overhead camera's height", 0.5)
 BALL_SIZE = MetreBound(BALL_DIAMETER_M[1], "a thrown ball's diameter", BALL_DIAMETER_M[0])
 BALL_CENTRE = MetreBound(BALL_DIAMETER_M[1] / 2, "a thrown ball's centre height at contact")
 POSITION_ERROR = MetreBound(1.0, "a bounce-point error")
-PAGE_LENGTH = MetreBound(1.0, "a printer's margin or a page overlap")
 APEX_HEIGHT = MetreBound(100.0, "a thrown ball's apex")
 
 
@@ -143,11 +142,20 @@ def check_metres(value: float, option: str, bound: MetreBound) -> float:
     """
     if not (math.isfinite(value) and value > bound.max_m):
         return float(value)
+    # A unit is suggested only for a value far out (10x the bound): 51 m is just too large.
     meant = [(unit, value * scale) for unit, scale in (("millimetres", 1e-3), ("centimetres", 1e-2))
-             if bound.min_m <= value * scale <= bound.max_m]
+             if value > 10 * bound.max_m and bound.min_m <= value * scale <= bound.max_m]
     looks = f"looks like {meant[0][0]} ({meant[0][1]:g} m?)" if meant else "is too large"
     raise InputError(f"{value:g} m {looks}: the option is in metres and {bound.what} is at "
                      f"most {bound.max_m:g} m", option)
+
+
+def check_grid_options(size_m: float, position_error_m: float | None = None) -> None:
+    """``grid evaluate``/``validate``'s ``--size`` and ``--position-error`` as metres (options
+    only: the design's own optimum may be any size)."""
+    check_metres(size_m, "--size", GRID_SIDE)
+    if position_error_m is not None:
+        check_metres(position_error_m, "--position-error", POSITION_ERROR)
 
 
 def check_exposure(exposure_s: float, frame_interval_s: float,
