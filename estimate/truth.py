@@ -50,7 +50,7 @@ from estimate.propagation import (
 )
 from estimate.sampling import assign_flights, flight_arrays, rate_times, sample_times
 from hitme.ballistics import G_STANDARD
-from hitme.limits import BALL_CENTRE, check_metres, check_seed
+from hitme.limits import BALL_CENTRE, check_allocation, check_metres, check_seed
 from hitme.schemas import TRUTH_COLUMNS
 from hitme.tables import BounceTable, as_bounce_table, bounce_covariance
 
@@ -66,6 +66,10 @@ EXTRA_COLUMNS = ("flight", "delta_v_bound_mps", "delta_v_bound_strict_mps", "t_t
 """Columns of ``truth.csv`` after :data:`hitme.schemas.TRUTH_COLUMNS`."""
 
 MC_MAX_SAMPLES = 2000
+
+MC_BYTES_PER_DRAW_SAMPLE = 80
+"""Peak memory of the Monte Carlo per draw and checked sample, bytes (measured: 72 from 1000
+to 11000 draws of 2000 samples)."""
 
 
 @dataclass(frozen=True)
@@ -280,6 +284,8 @@ class TruthResult:
         if n == 0:
             raise ValueError("no samples to check")
         rows = np.unique(np.linspace(0, n - 1, min(n, MC_MAX_SAMPLES)).round().astype(int))
+        check_allocation(draws, MC_BYTES_PER_DRAW_SAMPLE * len(rows), "--check-mc",
+                         "Monte Carlo draws")
         jac = self.jacobian.subset(rows)
         globals_ = np.array([self.time_offset_s, self.config.drag_per_m])
         theta = np.concatenate([_theta(self.bounces), globals_[:len(jac.global_var)]])

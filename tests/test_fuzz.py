@@ -105,6 +105,8 @@ CASES = [
                                  "-o", "{O}/t.csv"], ["--rate", "GiB"]),
     ("throws-memory", "grid", ["validate", *GRID4, "--throws", "1000000000000"],
      ["--throws", "GiB"]),
+    ("mc-draws-memory", "estimate", ["truth", "{S}/truth_bounces.csv", "--check-mc",
+                                     "100000000", "-o", "{O}/t.csv"], ["--check-mc", "GiB"]),
     ("trajectories-memory", "avoid", ["compare", "--trajectories", "100000000000"],
      ["--trajectories", "GiB"]),
     # item 5: negative seeds
