@@ -52,6 +52,7 @@ from hitme.camera import CameraModel
 from hitme.camerafile import load_camera
 from hitme.errors import VideoError
 from hitme.gridfile import GridSpec, load_grid
+from hitme.limits import check_ball_diameter, check_ball_image, check_exposure
 from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCES_COLUMNS
 from hitme.tags import detect_tags
 from hitme.video import timing_report
@@ -189,6 +190,7 @@ class _Inputs:
     @classmethod
     def read(cls, cfg: AnnotateConfig) -> _Inputs:
         video = str(cfg.video)
+        check_ball_diameter(cfg.ball_diameter_m)
         info = probe(video)
         spec = load_grid(cfg.grid)
         notes: list[str] = []
@@ -199,6 +201,8 @@ class _Inputs:
         # average over a variable frame rate).
         fps = info.average_fps if info.average_fps > 0 else 30.0
         stated = rs.stated(cfg.readout_s, camera_in, 1.02 / fps)
+        if cfg.exposure_s is not None:
+            check_exposure(cfg.exposure_s, 1.0 / fps)
         return cls(cfg, video, info, spec, camera_in, stated, tuple(notes))
 
 
@@ -227,6 +231,9 @@ def _corr(cov: float, sa: float, sb: float) -> float:
 def _mm_per_px(tags, spec) -> float:
     """Floor millimetres per pixel at the tags (their printed size over their image size)."""
     c = tags.corners_px
+    if len(c) == 0 or not spec.tags:
+        # No scale (a grid.json without tags): the matching of the tags says what is wrong.
+        return float("nan")
     side_px = float(np.linalg.norm(np.roll(c, -1, axis=1) - c, axis=2).mean())
     tag_m = float(np.mean([t.size_m for t in spec.tags]))
     return 1e3 * tag_m / side_px if side_px > 0 else float("nan")
@@ -413,6 +420,9 @@ def annotate_bounces(cfg: AnnotateConfig, progress: Callable | None = None) -> A
     matched, rect, drift = _camera(fp, video, warnings)
     if not fp.obs:
         raise BallNotFoundError("no ball found in the video (is it the ball colour?)", video)
+    # The diameter against the ball's image before any fit uses it (docs/annotate.md).
+    check_ball_image(cfg.ball_diameter_m, [o.radius_px for o in fp.obs],
+                     float(rect.camera.camera_matrix[0, 0]), float(rect.camera.centre_g()[2]))
     fps = 1.0 / timing.nominal_dt_s if timing.nominal_dt_s > 0 else 30.0
     timed = fit_at_readout(inp, fp, rect, matched, fps, warnings)
     rect = timed.rect

@@ -28,6 +28,7 @@ from hitme.cli import (
 )
 from hitme.errors import SkippedRowWarning
 from hitme.fileio import read_table
+from hitme.limits import check_ball_diameter
 from hitme.outputs import Outputs
 from hitme.tables import TruthFormat, load_bounces, load_run_times, save_truth
 
@@ -84,7 +85,7 @@ def cli() -> None:
               help="Also start a flight at a throw's 'release' row (event column; needs z_m).")
 @click.option("--check-mc", type=PositiveInt(10), default=None,
               help="Cross-check the propagated sigmas by a Monte Carlo with this many draws.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of --check-mc.")
+@click.option("--seed", type=PositiveInt(0), default=0, show_default=True, help="Seed of --check-mc.")
 @click.option("--format", "fmt", type=click.Choice([f.value for f in TruthFormat]), default="csv",
               show_default=True,
               help="csv: truth.csv (docs/formats.md); tum: 'timestamp tx ty tz qx qy qz qw' for evo.")
@@ -114,6 +115,7 @@ def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, bal
         raise click.UsageError("give --drag or --fit-drag, not both")
     if drag is None and drag_sigma > 0:
         raise click.UsageError("--drag-sigma needs --drag")
+    check_ball_diameter(ball_diameter)
     height = 0.5 * ball_diameter if centre_height is None else centre_height
     if height == 0:
         warn(PROG, "--centre-height 0 puts the ball's centre on the floor at every bounce (the "

@@ -51,6 +51,7 @@ from estimate.propagation import (
 )
 from estimate.sampling import assign_flights, flight_arrays, rate_times, sample_times
 from hitme.ballistics import G_STANDARD
+from hitme.limits import BALL_CENTRE, check_allocation, check_metres, check_seed
 from hitme.schemas import TRUTH_COLUMNS
 from hitme.tables import BounceTable, as_bounce_table, bounce_covariance
 
@@ -66,6 +67,10 @@ EXTRA_COLUMNS = ("flight", "delta_v_bound_mps", "delta_v_bound_strict_mps", "t_t
 """Columns of ``truth.csv`` after :data:`hitme.schemas.TRUTH_COLUMNS`."""
 
 MC_MAX_SAMPLES = 2000
+
+MC_BYTES_PER_DRAW_SAMPLE = 80
+"""Peak memory of the Monte Carlo per draw and checked sample, bytes (measured: 72 from 1000
+to 11000 draws of 2000 samples)."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +112,7 @@ class TruthConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0) or (name == "g" and v == 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        check_metres(self.centre_height_m, "--centre-height", BALL_CENTRE)
 
     @staticmethod
     def for_ball(ball_diameter_m: float, **kwargs) -> TruthConfig:
@@ -277,10 +283,13 @@ class TruthResult:
         """
         if draws < 10:
             raise ValueError(f"draws must be >= 10, got {draws}")
+        check_seed(seed)
         n = len(self.samples)
         if n == 0:
             raise ValueError("no samples to check")
         rows = np.unique(np.linspace(0, n - 1, min(n, MC_MAX_SAMPLES)).round().astype(int))
+        check_allocation(draws, MC_BYTES_PER_DRAW_SAMPLE * len(rows), "--check-mc",
+                         "Monte Carlo draws")
         jac = self.jacobian.subset(rows)
         globals_ = np.array([self.time_offset_s, self.config.drag_per_m])
         theta = np.concatenate([_theta(self.bounces), globals_[:len(jac.global_var)]])

@@ -30,6 +30,7 @@ import math
 from dataclasses import asdict, dataclass
 
 from hitme.ballistics import G_STANDARD, velocity_error_bound, velocity_error_bound_strict
+from hitme.limits import CAMERA_HEIGHT, check_metres
 
 SQRT2 = math.sqrt(2.0)
 
@@ -291,6 +292,7 @@ class CameraSpec:
             raise ValueError(f"camera resolution must be positive, got {self.width_px}x{self.height_px}")
         if not (self.height_m > 0 and self.localisation_px > 0 and self.margin >= 0):
             raise ValueError("camera height and localisation error must be > 0, margin >= 0")
+        check_metres(self.height_m, "--camera-height", CAMERA_HEIGHT)
         if self.fov_deg is not None and not (0 < self.fov_deg < 180):
             raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg!r}")
 
