@@ -234,7 +234,7 @@ def test_track_allow_empty_still_writes_an_empty_run_of_the_right_size(bad, tmp_
     """--allow-empty keeps its meaning for footage that fits the camera: a run.csv without rows."""
     import dataclasses
 
-    from hitme.camera import load_camera, save_camera
+    from hitme.camerafile import load_camera, save_camera
 
     cam = load_camera(SAMPLE / "webcam_camera.yaml")
     save_camera(tmp_path / "small.yaml", dataclasses.replace(cam, width=320, height=240))
