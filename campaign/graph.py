@@ -151,7 +151,7 @@ def experiment_stages(e: Experiment, out_dir: Path) -> tuple[StageSpec, ...]:
         stage="report", kind="report", command=("report", "compare"),
         args=(*(InputRef(r) for r, _ in run_inputs), "--bounces", InputRef("bounces"),
               "--ball-diameter", d, "--camera", InputRef("camera"), "-o", "report.pdf",
-              "--json", "metrics.json", "--table", "table.md", *e.report_args),
+              "--json-out", "metrics.json", "--table", "table.md", *e.report_args),
         inputs=(*run_inputs, ("bounces", folder / bounces), ("camera", e.webcam_camera)),
         outputs=("report.pdf", "metrics.json", "table.md", SAMPLES_FILE),
         deps=("estimate", *(s.stage for s in track_stages))))

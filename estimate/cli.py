@@ -14,7 +14,17 @@ from estimate.errors import SamplesError
 from estimate.flights import PlausibilityLimits
 from estimate.truth import BoundConfig, TruthConfig, estimate_truth
 from hitme.ballistics import G_STANDARD
-from hitme.cli import FINITE, NONNEGATIVE, POSITIVE, PositiveInt, echo_json, main_exit, warn
+from hitme.cli import (
+    FINITE,
+    NONNEGATIVE,
+    POSITIVE,
+    PositiveInt,
+    default_sigma_options,
+    default_sigmas,
+    echo_json,
+    main_exit,
+    warn,
+)
 from hitme.errors import SkippedRowWarning
 from hitme.fileio import check_writable, read_table
 from hitme.tables import TruthFormat, load_bounces, load_run_times, save_truth
@@ -66,6 +76,7 @@ def cli() -> None:
 @click.option("--max-growth", type=NONNEGATIVE, default=0.05, show_default=True,
               help="A flight may be this fraction longer than the previous one of its throw.")
 @click.option("--skip-bad", is_flag=True, help="Warn and skip bad rows and flights instead of failing.")
+@default_sigma_options
 @click.option("--use-release", is_flag=True,
               help="Also start a flight at a throw's 'release' row (event column; needs z_m).")
 @click.option("--check-mc", type=PositiveInt(10), default=None,
@@ -78,8 +89,8 @@ def cli() -> None:
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, ball_diameter,
               centre_height, drag, drag_sigma, fit_drag_points, g, cell, dtau, bound_k, ceiling,
-              max_speed, max_flight, max_growth, skip_bad, use_release, check_mc, seed, fmt,
-              as_json, force) -> None:
+              max_speed, max_flight, max_growth, skip_bad, default_sigma_mm, default_sigma_ms,
+              use_release, check_mc, seed, fmt, as_json, force) -> None:
     """Ballistic truth between consecutive bounces, with eq. 12 bounds and propagated sigmas.
 
     \b
@@ -110,7 +121,8 @@ def truth_cmd(bounces, output, at_run, rate, time_offset, time_offset_sigma, bal
     check_writable(output, force)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SkippedRowWarning)
-        table = load_bounces(bounces, skip_bad=skip_bad)
+        table = load_bounces(bounces, skip_bad=skip_bad,
+                             **default_sigmas(default_sigma_mm, default_sigma_ms))
         times = load_run_times(at_run).t_s if at_run else None
         points = read_table(fit_drag_points, ["t_s", "x_m", "y_m", "z_m"]) \
             if fit_drag_points else None

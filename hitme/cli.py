@@ -12,7 +12,7 @@ import json
 import math
 import os
 import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
 import click
@@ -194,3 +194,23 @@ class FiniteFloat(click.ParamType):
 FINITE = FiniteFloat()
 POSITIVE = PositiveFloat()
 NONNEGATIVE = PositiveFloat(allow_zero=True)
+
+
+def default_sigma_options(command: Callable) -> Callable:
+    """``--default-sigma-mm`` and ``--default-sigma-ms``: the error bars of a hand-clicked
+    ``bounces.csv`` without sigma columns (:func:`hitme.tables.with_default_sigmas`), for every
+    command that reads bounces. Pass the values through :func:`default_sigmas`."""
+    command = click.option(
+        "--default-sigma-ms", type=POSITIVE, default=None, metavar="MS",
+        help="For a bounces.csv without sigma_t_s (a hand-clicked list): every bounce time's "
+             "1-sigma, milliseconds (its rows become source=manual).")(command)
+    return click.option(
+        "--default-sigma-mm", type=POSITIVE, default=None, metavar="MM",
+        help="For a bounces.csv without sigma_x_m, sigma_y_m (a hand-clicked list): every "
+             "floor point's 1-sigma, millimetres (its rows become source=manual).")(command)
+
+
+def default_sigmas(sigma_mm: float | None, sigma_ms: float | None) -> dict[str, float | None]:
+    """The keyword arguments of :func:`hitme.tables.load_bounces` for the two options (SI)."""
+    return {"default_sigma_m": None if sigma_mm is None else 1e-3 * sigma_mm,
+            "default_sigma_s": None if sigma_ms is None else 1e-3 * sigma_ms}

@@ -77,6 +77,9 @@ class CompareConfig:
     ball_diameter_m : float, optional
         With ``bounces``: model the ball centre at D/2 above the floor at each bounce (the
         centre a tracker measures); the paper's model (centre on the floor) when omitted.
+    default_sigma_m, default_sigma_s : float, optional
+        With ``bounces`` lacking sigma columns (a hand-clicked list): the floor points' and
+        times' 1-sigma (:func:`hitme.tables.with_default_sigmas`).
     n_bootstrap, seed, confidence :
         The throw bootstrap.
     """
@@ -94,6 +97,8 @@ class CompareConfig:
     strict: bool = False
     ball_diameter_m: float | None = None
     g: float = G_STANDARD
+    default_sigma_m: float | None = None
+    default_sigma_s: float | None = None
     n_bootstrap: int = 1000
     seed: int = 0
     confidence: float = 0.95
@@ -134,6 +139,8 @@ class CompareConfig:
                if self.estimate_offset else {"time_offset_s": self.time_offset_s}),
             "strict": self.strict,
             **({"ball_diameter_m": self.ball_diameter_m} if self.bounces is not None else {}),
+            **({"default_sigma_m": self.default_sigma_m} if self.default_sigma_m else {}),
+            **({"default_sigma_s": self.default_sigma_s} if self.default_sigma_s else {}),
             "g_mps2": self.g,
             "bootstrap_replicates": self.n_bootstrap,
             "bootstrap_resampling_unit": "throw",
@@ -154,6 +161,7 @@ def config_from_options(options: Mapping[str, Any]) -> CompareConfig:
         ``--camera`` and ``--camera-pose`` together, or a camera file without a pose.
     """
     from hitme.camera import load_camera
+    from hitme.cli import default_sigmas
     from reports.geometry import parse_pose
 
     o = options
@@ -172,6 +180,7 @@ def config_from_options(options: Mapping[str, Any]) -> CompareConfig:
         estimate_offset=o["estimate_offset"], offset_window_s=o["offset_window"],
         frame=o["frame"], units=o["units"], align=o["align"], strict=o["strict"],
         ball_diameter_m=o["ball_diameter"], g=o["g"], n_bootstrap=o["bootstrap"],
+        **default_sigmas(o.get("default_sigma_mm"), o.get("default_sigma_ms")),
         seed=o["seed"], confidence=o["confidence"],
     )
 
@@ -206,6 +215,8 @@ class RunResult:
     associated: Associated
     metrics: RunMetrics
     flight: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, np.int64))
+    rows: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, np.int64))
+    """Index in ``run`` of each associated sample."""
 
 
 @dataclass(frozen=True)
@@ -360,7 +371,8 @@ def _score_run(run: RunTable, name: str, cfg: CompareConfig, truth: Truth,
     metrics = compute_metrics(a, n_boot=cfg.n_bootstrap, seed=cfg.seed, level=cfg.confidence)
     if metrics.n_bootstrap == 0 and cfg.n_bootstrap:
         warnings.append(f"{run.path}: only one throw; no bootstrap confidence intervals")
-    return RunResult(name, run, placement, offset, at.mode, vsrc, n_excl, a, metrics, at.flight[m])
+    return RunResult(name, run, placement, offset, at.mode, vsrc, n_excl, a, metrics, at.flight[m],
+                     np.flatnonzero(m))
 
 
 def compare(cfg: CompareConfig) -> CompareResult:
@@ -383,7 +395,9 @@ def compare(cfg: CompareConfig) -> CompareResult:
                 f"but the report uses {cfg.time_offset_s:+.6g} s; pass --time-offset {rec:.6g}?"
             )
     else:
-        truth = truth_from_bounces(load_bounces(cfg.bounces),
+        table = load_bounces(cfg.bounces, default_sigma_m=cfg.default_sigma_m,
+                             default_sigma_s=cfg.default_sigma_s)
+        truth = truth_from_bounces(table,
                                    0.5 * (cfg.ball_diameter_m or 0.0), cfg.g)
         inputs = [("bounces", str(cfg.bounces), sha256_file(cfg.bounces))]
         if cfg.ball_diameter_m is None:
@@ -410,17 +424,21 @@ def compare(cfg: CompareConfig) -> CompareResult:
 
 @dataclass(frozen=True)
 class OutputRequest:
-    """Where to write: the PDF, optionally the JSON, tables (format by suffix), a page-1 PNG."""
+    """Where to write: the PDF, optionally the JSON, tables (format by suffix), a page-1 PNG,
+    the per-sample errors (``samples_csv``) and a folder of TUM trajectories (``tum_dir``)."""
 
     pdf: Path
     json: Path | None = None
     tables: tuple[Path, ...] = ()
     preview_png: Path | None = None
     force: bool = False
+    samples_csv: Path | None = None
+    tum_dir: Path | None = None
 
     def paths(self) -> list[Path]:
+        """The single files (the TUM folder's files are named after the runs)."""
         out = [self.pdf, *self.tables]
-        out += [p for p in (self.json, self.preview_png) if p is not None]
+        out += [p for p in (self.json, self.preview_png, self.samples_csv) if p is not None]
         return out
 
     def check(self, inputs: tuple[Path, ...] = ()) -> None:
@@ -444,11 +462,18 @@ class OutputRequest:
                 )
         for p in paths:
             check_writable(p, self.force)
+        if self.tum_dir is not None:
+            if self.tum_dir.exists() and not self.tum_dir.is_dir():
+                raise ReportError("--export-tum wants a folder; this is a file", str(self.tum_dir))
+            if not self.tum_dir.exists() and not self.tum_dir.resolve().parent.is_dir():
+                raise ReportError("--export-tum: the folder's parent does not exist",
+                                  str(self.tum_dir))
 
 
 def render_outputs(result: CompareResult, request: OutputRequest) -> dict[Path, bytes]:
     """The bytes of every requested output, rendered in memory."""
     from hitme.cli import dumps_json
+    from reports.exports import samples_csv, tum_files
     from reports.pdf import render_pdf, render_title_png
     from reports.tables import render_table
 
@@ -459,13 +484,23 @@ def render_outputs(result: CompareResult, request: OutputRequest) -> dict[Path, 
         out[t] = render_table(result, TABLE_FORMATS[t.suffix.lower()]).encode()
     if request.preview_png is not None:
         out[request.preview_png] = render_title_png(result)
+    if request.samples_csv is not None:
+        out[request.samples_csv] = samples_csv(result)
+    if request.tum_dir is not None:
+        out.update(tum_files(result, request.tum_dir))
     return out
 
 
-def write_outputs(rendered: dict[Path, bytes], force: bool = False) -> None:
-    """Write rendered outputs atomically, after checking all of them are writable."""
+def write_outputs(rendered: dict[Path, bytes], force: bool = False,
+                  new_folders: tuple[Path, ...] = ()) -> None:
+    """Write rendered outputs atomically, after checking all of them are writable; the
+    ``new_folders`` that do not exist yet (``--export-tum DIR``) are created only then."""
+    new = {Path(f) for f in new_folders if not Path(f).exists()}
     for p in rendered:
-        check_writable(p, force)
+        if p.parent not in new:
+            check_writable(p, force)
+    for f in new:
+        f.mkdir()
     for p, data in rendered.items():
         write_bytes_atomic(p, data)
 

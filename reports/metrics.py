@@ -204,6 +204,7 @@ def per_sample(a: Associated) -> dict[str, NDArray[np.float64]]:
         "pe": np.linalg.norm(e, axis=1),
         "ve": np.linalg.norm(ev, axis=1),
         "e": e,
+        "ev": ev,
         "range": rng,
         "along": along,
         "lateral": np.linalg.norm(e - along[:, None] * u, axis=1),

@@ -37,7 +37,7 @@ echo "== 5. report: Table 4 for both trackers against the annotated truth"
 # --estimate-offset the report would fit the offset, and absorb each tracker's latency into it.
 report compare "$out/run_paper.csv" "$out/run_gravity.csv" --bounces "$out/bounces.csv" \
     --ball-diameter 0.17 --camera "$sample/webcam_camera.yaml" --time-offset 0 \
-    -o "$out/report.pdf" --json "$out/metrics.json" --table "$out/table.md" \
+    -o "$out/report.pdf" --json-out "$out/metrics.json" --table "$out/table.md" \
     --preview "$out/report-page1.png"
 cat "$out/table.md"
 

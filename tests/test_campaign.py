@@ -100,7 +100,7 @@ def _by_hand(exp: Path, folder: Path, gravity: bool, review: bool) -> None:
            "-o", "run_gravity.csv", "--json", "--filter", "gravity", stdout="track_gravity.json")
         runs.append("run_gravity.csv")
     sh("report", "compare", *runs, "--bounces", bounces,
-       "--ball-diameter", "0.17", "--camera", cam, "-o", "report.pdf", "--json",
+       "--ball-diameter", "0.17", "--camera", cam, "-o", "report.pdf", "--json-out",
        "metrics.json", "--table", "table.md")
 
 

@@ -49,7 +49,7 @@ def test_end_to_end(experiment, tmp_path, capsys):
     d = experiment
     code, out, err = _report(
         [d / "run_A.csv", d / "run_B.csv", "--truth", d / "truth.csv", "--camera-pose", POSE_ARG,
-         "--estimate-offset", "-o", tmp_path / "report.pdf", "--json", tmp_path / "m.json",
+         "--estimate-offset", "-o", tmp_path / "report.pdf", "--json-out", tmp_path / "m.json",
          "--table", tmp_path / "t.tex", "--table", tmp_path / "t.md", "--table",
          tmp_path / "t.csv", "--preview", tmp_path / "p1.png", "--bootstrap", "300"], capsys)
     assert code == 0, err
@@ -143,7 +143,7 @@ def _bad(tmp_path, experiment, text=None, extra=(), run_name="bad.csv"):
         (tmp_path / run_name).write_text(text)
     run = tmp_path / run_name if text is not None else experiment / "run_A.csv"
     return [run, "--truth", experiment / "truth.csv", "--camera-pose", POSE_ARG,
-            "--time-offset", str(OFFSET), "-o", tmp_path / "out.pdf", "--json",
+            "--time-offset", str(OFFSET), "-o", tmp_path / "out.pdf", "--json-out",
             tmp_path / "out.json", *extra]
 
 
@@ -261,7 +261,7 @@ def test_json_on_stdout_and_many_runs(experiment, tmp_path, capsys):
         runs.append(p)
     code, out, err = _report([*runs, "--truth", experiment / "truth.csv", "--camera-pose",
                               POSE_ARG, "--time-offset", OFFSET, "-o", tmp_path / "r.pdf",
-                              "--json", "-", "--bootstrap", "100"], capsys)
+                              "--json", "--bootstrap", "100"], capsys)
     assert code == 0, err
     m = json.loads(out)
     assert list(m["runs"]) == ["trk0", "trk1", "trk2", "trk3"]

@@ -53,7 +53,7 @@ def test_report_on_the_simulated_sample(tmp_path, capsys):
     code = run_cli(cli, "report", [
         "compare", str(tmp_path / "run.csv"), "--truth", str(tmp_path / "truth.csv"),
         "--camera-pose", pose_arg, "--estimate-offset", "-o", str(tmp_path / "report.pdf"),
-        "--json", str(tmp_path / "m.json"), "--bootstrap", "200"])
+        "--json-out", str(tmp_path / "m.json"), "--bootstrap", "200"])
     err = capsys.readouterr().err
     assert code == 0, err
     m = json.loads((tmp_path / "m.json").read_text())["runs"]["run"]
@@ -106,7 +106,7 @@ def test_the_camera_file_gives_the_scene_pose(tmp_path, capsys):
         "compare", str(tmp_path / "exact.csv"), "--bounces", str(SAMPLE / "truth_bounces.csv"),
         "--ball-diameter", str(scene["ball_diameter_m"]),
         "--camera", str(SAMPLE / "webcam_camera.yaml"), "-o", str(tmp_path / "r.pdf"),
-        "--json", str(tmp_path / "m.json"), "--bootstrap", "0"])
+        "--json-out", str(tmp_path / "m.json"), "--bootstrap", "0"])
     assert code == 0, capsys.readouterr().err
     m = json.loads((tmp_path / "m.json").read_text())["runs"]["exact"]
     assert m["position_error"] < 1e-3

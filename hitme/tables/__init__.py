@@ -26,6 +26,7 @@ from hitme.tables.bounces import (
     load_bounces,
     save_bounces,
     validate_bounces,
+    with_default_sigmas,
 )
 from hitme.tables.run import (
     LengthUnit,
@@ -48,5 +49,5 @@ __all__ = [
     "BOUNCE_REQUIRED", "EVENTS", "BounceTable", "LengthUnit", "RunTable", "RunTimes",
     "TruthFormat", "TruthTable", "as_bounce_table", "bounce_covariance", "fail_or_warn",
     "load_bounces", "load_run", "load_run_times", "load_truth", "save_bounces", "save_run",
-    "save_truth", "truth_to_tum", "validate_bounces", "validate_truth",
+    "save_truth", "truth_to_tum", "validate_bounces", "validate_truth", "with_default_sigmas",
 ]

@@ -7,6 +7,12 @@ a ``source`` of ``auto`` or ``manual``. Then ``(throw, bounce)`` must be unique,
 may not overlap in time (mixed throws). Times within a throw are checked per flight by
 ``estimate`` (a flight's τ must be positive).
 
+A hand-clicked list (Kinovea, Tracker: ``t_s, x_m, y_m`` only) is read with default sigmas
+(:func:`with_default_sigmas`): the missing sigma columns are filled from the given values,
+``throw`` is 1 and ``bounce`` the time order when absent, and every row becomes
+``source=manual`` (a person's error bars); without the values the file is refused in one line
+naming the options.
+
 With ``skip_bad`` a bad row is warned about (:class:`hitme.errors.SkippedRowWarning`) and
 marked unusable instead of raising, so the flights touching it are dropped, never bridged.
 """
@@ -37,6 +43,15 @@ COMPLETE_NUMERIC: tuple[str, ...] = (*BOUNCE_REQUIRED, "frame", "confidence")
 
 EVENTS: tuple[str, ...] = ("bounce", "release")
 """Values of the optional ``event`` column."""
+
+HAND_CLICKED_REQUIRED: tuple[str, ...] = ("t_s", "x_m", "y_m")
+"""What a hand-clicked list must have; the rest can be defaulted (:func:`with_default_sigmas`)."""
+
+SIGMA_OPTIONS: dict[str, str] = {
+    "sigma_t_s": "--default-sigma-ms", "sigma_x_m": "--default-sigma-mm",
+    "sigma_y_m": "--default-sigma-mm",
+}
+"""The option of the commands that read bounces (estimate, report) filling each sigma column."""
 
 BOUNCES_FLOAT_FORMAT = "%.9g"
 """How :func:`save_bounces` writes floats (what ``annotate`` has always written)."""
@@ -84,7 +99,8 @@ def fail_or_warn(message: str, source: str | None, skip_bad: bool,
 
 
 def load_bounces(path: str | os.PathLike, *, skip_bad: bool = False,
-                 complete: bool = False) -> BounceTable:
+                 complete: bool = False, default_sigma_m: float | None = None,
+                 default_sigma_s: float | None = None) -> BounceTable:
     """Read and validate a ``bounces.csv``.
 
     Parameters
@@ -98,6 +114,9 @@ def load_bounces(path: str | os.PathLike, *, skip_bad: bool = False,
         Require every DESIGN.md column (``frame``, ``confidence``, ``source`` too), with
         ``frame`` and ``confidence`` numeric and finite: the contract of a table that will be
         edited and written back.
+    default_sigma_m, default_sigma_s : float, optional
+        For a table without sigma columns (a hand-clicked list): the 1-sigma of every floor
+        point (m) and bounce time (s); see :func:`with_default_sigmas`. Not with ``complete``.
 
     Returns
     -------
@@ -109,13 +128,56 @@ def load_bounces(path: str | os.PathLike, *, skip_bad: bool = False,
         Unreadable file, missing columns, non-numeric values, or (without ``skip_bad``) any
         bad row, with the file and data row named.
     """
-    required = BOUNCES_COLUMNS if complete else BOUNCE_REQUIRED
+    required = BOUNCES_COLUMNS if complete else HAND_CLICKED_REQUIRED
     numeric = COMPLETE_NUMERIC if complete else BOUNCE_REQUIRED
     try:
         table = read_table(path, required, numeric=numeric, allow_nan=True)
     except InputError as exc:
         raise BouncesFileError(exc.message, exc.source) from None
+    if not complete:
+        table = with_default_sigmas(table, str(path), default_sigma_m, default_sigma_s)
     return validate_bounces(table, source=str(path), skip_bad=skip_bad, complete=complete)
+
+
+def with_default_sigmas(table: pd.DataFrame, source: str | None,
+                        sigma_m: float | None, sigma_s: float | None) -> pd.DataFrame:
+    """A hand-clicked list completed: missing sigma columns filled with ``sigma_m`` (x, y) and
+    ``sigma_s`` (t), ``throw`` 1 and ``bounce`` numbered in time order when absent, and (when
+    a sigma was filled) every row ``source=manual``; a complete table is returned as it is.
+
+    Raises
+    ------
+    BouncesFileError
+        A sigma column is missing and its value was not given (naming the options).
+
+    Examples
+    --------
+    >>> t = pd.DataFrame({"t_s": [0.9, 0.2], "x_m": [1.0, 2.0], "y_m": [0.5, 0.5]})
+    >>> out = with_default_sigmas(t, "clicks.csv", 0.01, 0.005)
+    >>> out[["throw", "bounce", "sigma_x_m", "sigma_t_s", "source"]].values.tolist()
+    [[1, 2, 0.01, 0.005, 'manual'], [1, 1, 0.01, 0.005, 'manual']]
+    """
+    missing = [c for c in SIGMA_OPTIONS if c not in table.columns]
+    if not missing and {"throw", "bounce"} <= set(table.columns):
+        return table
+    given = {"sigma_t_s": sigma_s, "sigma_x_m": sigma_m, "sigma_y_m": sigma_m}
+    lacking = [c for c in missing if given[c] is None]
+    if lacking:
+        options = sorted({SIGMA_OPTIONS[c] for c in lacking}, reverse=True)
+        raise BouncesFileError(
+            f"has no {', '.join(lacking)} column (a hand-clicked list?): give the 1-sigma "
+            f"with {' and '.join(options)}", source)
+    out = table.copy()
+    for c in missing:
+        out[c] = float(given[c])
+    if "throw" not in out:
+        out["throw"] = 1
+    if "bounce" not in out:
+        order = pd.to_numeric(out["t_s"], errors="coerce")
+        out["bounce"] = order.groupby(out["throw"]).rank(method="first").fillna(0).astype(int)
+    if missing:
+        out["source"] = "manual"  # the error bars are a person's, not the automatic pass's
+    return out
 
 
 def save_bounces(path: str | os.PathLike,

@@ -11,7 +11,11 @@ scores meaningless is caught here, before any output exists:
 - timestamps that go backwards, or repeat: an error naming the row (a tracker that emits
   two estimates for one frame has a bug the report must not hide);
 - positions that look like millimetres (median distance from the origin above
-  :data:`MM_SUSPECT_M` metres): an error that points at ``--units mm``.
+  :data:`MM_SUSPECT_M` metres): an error that points at ``--units mm``;
+- finite but physically absurd values (a coordinate beyond :data:`MAX_POSITION_M` or a
+  velocity component beyond :data:`MAX_VELOCITY_MPS`, in metres after ``--units``): treated
+  like NaN — the row (or only its velocity) dropped with one warning naming the rows, an
+  error when ``strict`` — so that one corrupt value cannot overflow every statistic.
 
 :func:`load_run_times` reads only the timestamps (what ``estimate truth --at run.csv``
 samples at), with the same time checks.
@@ -41,6 +45,14 @@ above this many 'metres' is a file in millimetres."""
 
 M_SUSPECT_MM = 0.02
 """With ``--units mm``, a median distance below this many metres (20 mm) is a file in metres."""
+
+MAX_POSITION_M = 1000.0
+"""No coordinate of a ball a webcam tracks is a kilometre from the grid: beyond this a value
+is corrupt (dropped like NaN)."""
+
+MAX_VELOCITY_MPS = 1000.0
+"""No thrown ball moves at 1 km/s (three times the speed of sound): beyond this a velocity
+component is corrupt (dropped like NaN)."""
 
 RUN_FLOAT_FORMAT = "%.9g"
 
@@ -197,12 +209,13 @@ def load_run(
     t_s = table["t_s"].to_numpy(dtype=np.float64)
     pos = table[list(RUN_COLUMNS[1:])].to_numpy(dtype=np.float64)
     vel = table[list(RUN_VELOCITY_COLUMNS)].to_numpy(dtype=np.float64) if vel_cols else None
-    rows, n_bad, n_bad_vel, warnings = _usable_rows(p, t_s, pos, vel, strict)
+    scale = unit.metres
+    _check_units(p, pos[np.isfinite(t_s) & np.isfinite(pos).all(axis=1)], unit)
+    rows, n_bad, n_bad_vel, warnings = _usable_rows(p, t_s, pos * scale,
+                                                    None if vel is None else vel * scale, strict)
     t_s, pos = t_s[rows], pos[rows]
     vel = vel[rows] if vel is not None else None
     _check_increasing(t_s, rows, p)
-    _check_units(p, pos, unit)
-    scale = unit.metres
     return RunTable(
         name=name or p.stem, path=p, t_s=t_s, position_m=pos * scale,
         velocity_mps=vel * scale if vel is not None else None,
@@ -210,28 +223,51 @@ def load_run(
     )
 
 
-def _usable_rows(p: Path, t_s: NDArray, pos: NDArray, vel: NDArray | None,
+def _data_rows(mask: NDArray[np.bool_]) -> str:
+    """``data row 5`` / ``data rows 5, 9, 12 (and 3 more)`` for the True entries of ``mask``."""
+    idx = np.flatnonzero(mask) + 1
+    shown = ", ".join(str(i) for i in idx[:5])
+    more = f" (and {len(idx) - 5} more)" if len(idx) > 5 else ""
+    return f"data row{'s' if len(idx) > 1 else ''} {shown}{more}"
+
+
+def _usable_rows(p: Path, t_s: NDArray, pos_m: NDArray, vel_mps: NDArray | None,
                  strict: bool) -> tuple[NDArray[np.int64], int, int, list[str]]:
-    """The rows kept (finite time and position), the counts dropped, and the warnings."""
+    """The rows kept (finite time, finite and physically possible position), the counts
+    dropped, and the warnings (``pos_m``, ``vel_mps`` in metres)."""
     warnings: list[str] = []
-    bad_row = ~(np.isfinite(t_s) & np.isfinite(pos).all(axis=1))
-    bad_vel = ~bad_row & ~np.isfinite(vel).all(axis=1) if vel is not None else np.zeros(0, bool)
-    n_bad, n_bad_vel = int(bad_row.sum()), int(bad_vel.sum())
+    finite = np.isfinite(t_s) & np.isfinite(pos_m).all(axis=1)
+    with np.errstate(invalid="ignore"):
+        absurd = finite & (np.abs(pos_m) > MAX_POSITION_M).any(axis=1)
+        bad_vel = np.zeros(len(t_s), bool)
+        absurd_vel = np.zeros(len(t_s), bool)
+        if vel_mps is not None:
+            bad_vel = finite & ~absurd & ~np.isfinite(vel_mps).all(axis=1)
+            absurd_vel = (finite & ~absurd & ~bad_vel
+                          & (np.abs(vel_mps) > MAX_VELOCITY_MPS).any(axis=1))
+    bad_row = ~finite | absurd
+    n_bad, n_bad_vel = int(bad_row.sum()), int((bad_vel | absurd_vel).sum())
     if strict and (n_bad or n_bad_vel):
-        first = int(np.flatnonzero(bad_row | (bad_vel if vel is not None else bad_row))[0])
+        first = int(np.flatnonzero(bad_row | bad_vel | absurd_vel)[0])
         raise RunFileError(
-            f"{n_bad + n_bad_vel} row(s) with NaN or infinite values, first at data row "
-            f"{first + 1} (--strict)",
+            f"{n_bad + n_bad_vel} row(s) with NaN, infinite or absurd values (beyond "
+            f"{MAX_POSITION_M:g} m or {MAX_VELOCITY_MPS:g} m/s), first at data row {first + 1} "
+            "(--strict)",
             str(p),
         )
-    if n_bad:
-        first = int(np.flatnonzero(bad_row)[0])
+    if (~finite).any():
         warnings.append(
-            f"{p}: dropped {n_bad} of {len(t_s)} row(s) with NaN or infinite time or position "
-            f"(first at data row {first + 1})"
+            f"{p}: dropped {int((~finite).sum())} of {len(t_s)} row(s) with NaN or infinite "
+            f"time or position (first at data row {int(np.flatnonzero(~finite)[0]) + 1})"
         )
-    if n_bad_vel:
-        warnings.append(f"{p}: {n_bad_vel} row(s) have no velocity; v_error skips them")
+    if absurd.any():
+        warnings.append(f"{p}: dropped {_data_rows(absurd)}: a coordinate beyond "
+                        f"{MAX_POSITION_M:g} m (not a ball's position; corrupt)")
+    if bad_vel.any():
+        warnings.append(f"{p}: {int(bad_vel.sum())} row(s) have no velocity; v_error skips them")
+    if absurd_vel.any():
+        warnings.append(f"{p}: ignored the velocity of {_data_rows(absurd_vel)}: a component "
+                        f"beyond {MAX_VELOCITY_MPS:g} m/s (corrupt); v_error skips them")
     rows = np.flatnonzero(~bad_row)
     if len(rows) < 2:
         raise RunFileError(f"only {len(rows)} usable row(s); need at least 2", str(p))
@@ -239,7 +275,11 @@ def _usable_rows(p: Path, t_s: NDArray, pos: NDArray, vel: NDArray | None,
 
 
 def _check_units(p: Path, pos: NDArray[np.float64], unit: LengthUnit) -> None:
-    median_m = float(np.median(np.linalg.norm(pos, axis=1))) * unit.metres
+    if len(pos) == 0:
+        return
+    # the median is robust to a few absurd rows; their squares may overflow to inf (ignored)
+    with np.errstate(over="ignore", invalid="ignore"):
+        median_m = float(np.median(np.sqrt(np.sum(pos**2, axis=1)))) * unit.metres
     if unit is LengthUnit.M and median_m > MM_SUSPECT_M:
         raise RunFileError(
             f"positions look like millimetres (median distance from the origin "
