@@ -14,6 +14,16 @@ linearisation :math:`\hat\delta - \delta \approx \sum_i \vec v_i\cdot\vec r_i / 
 the throw-clustered sandwich (samples within a throw are correlated; with the small-sample
 factor :math:`G/(G-1)` for G throws) or the i.i.d. one, whichever is larger.
 
+When no offset in the window puts samples in a flight — a tracker on another clock, such as
+Unix or ROS epoch seconds (t ≈ 1.7e9) — the window is first re-centred by a **coarse
+alignment of the time spans** (:func:`coarse_offset`): the run and the truth are binned on a
+common 10 ms grid over their whole spans and the mean squared position difference over the
+bins where both have a position (the truth only inside its flights) is computed for every lag
+at once by FFT correlations; the lag with the smallest mean, among those overlapping at least
+half as many bins as the best overlap, centres the search. The fine estimate then runs on the
+tracker's times moved by that lag (small numbers: no precision is lost to the epoch), and the
+lag is added back.
+
 The truth is any :class:`estimate.truth_model.Truth`, always evaluated as a flight
 (``exact=False``), never matched to samples.
 
@@ -31,11 +41,12 @@ References
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
+from scipy.signal import fftconvolve
 
 from estimate.truth_model import Truth
 from reports.errors import AssociationError
@@ -70,7 +81,15 @@ class OffsetEstimate:
     window_s: tuple[float, float]
     n_used: int
     rms_m: float
+    coarse_s: float = 0.0
+    """The coarse alignment of the spans the window was centred on (0 when not needed)."""
 
+
+COARSE_BIN_S = 0.01
+"""Bin width of the coarse alignment of the spans, seconds."""
+
+COARSE_MAX_BINS = 2_000_000
+"""The coarse alignment refuses spans longer than this many bins (5.5 h at 10 ms)."""
 
 REFINE_SAMPLES = 50_000
 """Brent's refinement of the clock offset runs on at most about this many samples."""
@@ -131,6 +150,88 @@ def refine_offset(
 
 
 def estimate_offset(
+    truth: Truth,
+    t_s: NDArray[np.float64],
+    position_g_m: NDArray[np.float64],
+    *,
+    centre_s: float = 0.0,
+    half_window_s: float = 0.5,
+    min_samples: int = 10,
+) -> OffsetEstimate:
+    """Estimate the tracker's clock offset by least squares over a search window, re-centred
+    by :func:`coarse_offset` when no offset in it puts samples in a flight.
+
+    Parameters and errors as :func:`estimate_in_window`.
+    """
+    try:
+        return estimate_in_window(truth, t_s, position_g_m, centre_s=centre_s,
+                                  half_window_s=half_window_s, min_samples=min_samples)
+    except AssociationError as exc:
+        coarse = coarse_offset(truth, t_s, position_g_m, min_samples=min_samples)
+        if coarse is None:
+            raise exc from None
+    # t + coarse is exact in floating point (two numbers of one magnitude, opposite signs)
+    fine = estimate_in_window(truth, np.asarray(t_s, np.float64) + coarse, position_g_m,
+                              centre_s=0.0, half_window_s=half_window_s, min_samples=min_samples)
+    return replace(fine, offset_s=coarse + fine.offset_s, coarse_s=coarse,
+                   window_s=(coarse + fine.window_s[0], coarse + fine.window_s[1]))
+
+
+def _binned(t_s: NDArray[np.float64], pos: NDArray[np.float64], t0: float, n: int):
+    """Mean position per bin of :data:`COARSE_BIN_S` from ``t0`` and which bins have one."""
+    k = np.floor((t_s - t0) / COARSE_BIN_S).astype(np.int64)
+    ok = (k >= 0) & (k < n) & np.isfinite(pos).all(axis=1)
+    count = np.bincount(k[ok], minlength=n).astype(np.float64)
+    sums = np.stack([np.bincount(k[ok], weights=pos[ok, i], minlength=n) for i in range(3)], 1)
+    have = count > 0
+    mean = np.where(have[:, None], sums / np.where(have, count, 1.0)[:, None], 0.0)
+    return mean, have.astype(np.float64)
+
+
+def coarse_offset(truth: Truth, t_s: NDArray[np.float64], position_g_m: NDArray[np.float64],
+                  *, min_samples: int = 10) -> float | None:
+    """The lag between the run's and the truth's spans that best overlays their positions.
+
+    Both are binned at :data:`COARSE_BIN_S` over their spans; for a lag of k bins the mean
+    squared position difference over the bins both have is
+    ``(Σ m_r|p_r|² m_t + Σ m_r m_t|p_t|² − 2 Σ m_r p_r·m_t p_t) / Σ m_r m_t``, each sum a
+    correlation computed for every k at once by FFT. Lags overlapping fewer than half the best
+    overlap's bins (or ``min_samples``) are not considered.
+
+    Returns
+    -------
+    float or None
+        Truth clock − tracker clock (seconds, to within a bin), or None when nothing overlaps
+        or a span is longer than :data:`COARSE_MAX_BINS` bins.
+    """
+    t_s = np.asarray(t_s, dtype=np.float64)
+    pos = np.asarray(position_g_m, dtype=np.float64)
+    s0, s1 = truth.span_s
+    r0 = float(t_s[0])
+    n_r = int(np.ceil((float(t_s[-1]) - r0) / COARSE_BIN_S)) + 1
+    n_t = int(np.ceil((s1 - s0) / COARSE_BIN_S)) + 1
+    if max(n_r, n_t) > COARSE_MAX_BINS:
+        return None
+    a, ma = _binned(t_s, pos, r0, n_r)
+    at = truth.evaluate(s0 + (np.arange(n_t) + 0.5) * COARSE_BIN_S, exact=False)
+    mb = at.in_flight.astype(np.float64)
+    b = np.where(at.in_flight[:, None], at.position_m, 0.0)
+
+    def corr(x, y):  # c[k + n_r - 1] = sum_i x[i] y[i + k]
+        return fftconvolve(y, x[::-1], mode="full")
+
+    count = np.rint(corr(ma, mb))
+    ssd = corr(ma * np.sum(a**2, axis=1), mb) + corr(ma, mb * np.sum(b**2, axis=1))
+    ssd -= 2 * sum(corr(a[:, i], b[:, i]) for i in range(3))
+    need = max(float(min_samples), 0.5 * float(count.max()))
+    if not count.max() >= min_samples:
+        return None
+    cost = np.where(count >= need, ssd / np.maximum(count, 1.0), np.inf)
+    k = int(np.argmin(cost)) - (n_r - 1)
+    return s0 - r0 + k * COARSE_BIN_S
+
+
+def estimate_in_window(
     truth: Truth,
     t_s: NDArray[np.float64],
     position_g_m: NDArray[np.float64],

@@ -244,6 +244,7 @@ class CompareResult:
                 time_offset_s=r.offset.offset_s,
                 time_offset_se_s=r.offset.se_s,
                 time_offset_method=r.offset.method,
+                time_offset_coarse_s=r.offset.coarse_s,
                 truth_mode=r.truth_mode,
                 velocity_source=r.velocity_source,
                 placement=r.placement.describe(),
