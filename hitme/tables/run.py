@@ -211,14 +211,15 @@ def load_run(
     vel = table[list(RUN_VELOCITY_COLUMNS)].to_numpy(dtype=np.float64) if vel_cols else None
     scale = unit.metres
     _check_units(p, pos[np.isfinite(t_s) & np.isfinite(pos).all(axis=1)], unit)
-    rows, n_bad, n_bad_vel, warnings = _usable_rows(p, t_s, pos * scale,
-                                                    None if vel is None else vel * scale, strict)
-    t_s, pos = t_s[rows], pos[rows]
-    vel = vel[rows] if vel is not None else None
+    pos_m, vel_mps = pos * scale, None if vel is None else vel * scale
+    rows, n_bad, n_bad_vel, warnings = _usable_rows(p, t_s, pos_m, vel_mps, strict)
+    t_s, pos_m = t_s[rows], pos_m[rows]
+    if vel_mps is not None:
+        vel_mps = vel_mps[rows]
+        vel_mps[(np.abs(vel_mps) > MAX_VELOCITY_MPS).any(axis=1)] = np.nan
     _check_increasing(t_s, rows, p)
     return RunTable(
-        name=name or p.stem, path=p, t_s=t_s, position_m=pos * scale,
-        velocity_mps=vel * scale if vel is not None else None,
+        name=name or p.stem, path=p, t_s=t_s, position_m=pos_m, velocity_mps=vel_mps,
         dropped_rows=n_bad, dropped_velocity_rows=n_bad_vel, warnings=tuple(warnings),
     )
 
