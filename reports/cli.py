@@ -20,8 +20,8 @@ from hitme.cli import (
 )
 from reports.compare import OutputRequest, compare, config_from_options, render_outputs, write_outputs
 from reports.exports import evo_commands
-from reports.metrics import SPEC_BY_KEY, TABLE4_KEYS
-from reports.tables import fmt_cell
+from reports.metrics import SPEC_BY_KEY, TRACKER_KEYS, TRUTH_KEYS
+from reports.tables import metric_cell
 
 PROG = "report"
 
@@ -144,11 +144,14 @@ def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, est
         echo_json({**result.to_json(), **({"evo_commands": evo} if evo else {})})
         return
     names = [r.name for r in result.runs]
-    click.echo(f"{'metric':28s} " + " ".join(f"{n:>28s}" for n in names))
-    for k in TABLE4_KEYS:
-        spec = SPEC_BY_KEY[k]
-        click.echo(f"{k + ' (' + spec.unit + ')':28s} "
-                   + " ".join(f"{fmt_cell(r.metrics[k], k):>28s}" for r in result.runs))
+    click.echo(f"{'metric (frame G)':28s} " + " ".join(f"{n:>28s}" for n in names))
+    for k in (*TRACKER_KEYS, "n", "n_throws", None, *TRUTH_KEYS):
+        if k is None:
+            click.echo("the truth's own error (not the tracker's, no interval):")
+            continue
+        unit = f" ({SPEC_BY_KEY[k].unit})" if SPEC_BY_KEY[k].unit else ""
+        click.echo(f"{k + unit:28s} "
+                   + " ".join(f"{metric_cell(r.metrics[k], k):>28s}" for r in result.runs))
     for r in result.runs:
         click.echo(f"{r.name}: clock offset {r.offset.offset_s:+.4f} s"
                    + (f" ± {r.offset.se_s:.4f}" if r.offset.method != "given" else "")

@@ -36,6 +36,7 @@ from reports.geometry import (
 from reports.metrics import (
     DDOF,
     METRICS,
+    MIN_THROWS_FOR_CI,
     TABLE4_KEYS,
     Associated,
     PairedDifference,
@@ -229,6 +230,9 @@ class CompareResult:
     paired: tuple[PairedDifference, ...]
     warnings: tuple[str, ...]
     version: str = hitme.__version__
+    ci_warnings: tuple[str, ...] = ()
+    """The warnings about intervals resting on too few throws (also in ``warnings``; the
+    PDF puts them at the top of page 1)."""
 
     def to_json(self) -> dict:
         """The metrics JSON: per-run keys include the five Table 4 rows, SI units."""
@@ -370,8 +374,6 @@ def _score_run(run: RunTable, name: str, cfg: CompareConfig, truth: Truth,
         camera_g_m=np.asarray(placement.camera_g_m, dtype=np.float64),
     )
     metrics = compute_metrics(a, n_boot=cfg.n_bootstrap, seed=cfg.seed, level=cfg.confidence)
-    if metrics.n_bootstrap == 0 and cfg.n_bootstrap:
-        warnings.append(f"{run.path}: only one throw; no bootstrap confidence intervals")
     return RunResult(name, run, placement, offset, at.mode, vsrc, n_excl, a, metrics, at.flight[m],
                      np.flatnonzero(m))
 
@@ -415,12 +417,27 @@ def compare(cfg: CompareConfig) -> CompareResult:
         inputs.append(("run", str(path), sha256_file(path)))
         runs.append(run)
     results = tuple(_score_run(run, run.name, cfg, truth, warnings) for run in runs)
+    ci_warnings = tuple(w for w in (_few_throws(r, cfg) for r in results) if w)
+    warnings.extend(ci_warnings)
     paired = tuple(
         paired_difference(a.associated, b.associated, a.name, b.name, n_boot=cfg.n_bootstrap,
                           seed=cfg.seed, level=cfg.confidence)
         for a, b in combinations(results, 2)
     )
-    return CompareResult(cfg, tuple(inputs), results, paired, tuple(warnings))
+    return CompareResult(cfg, tuple(inputs), results, paired, tuple(warnings),
+                         ci_warnings=ci_warnings)
+
+
+def _few_throws(r: RunResult, cfg: CompareConfig) -> str | None:
+    """A warning when ``r``'s intervals rest on fewer than :data:`MIN_THROWS_FOR_CI` throws."""
+    k = int(r.metrics["n_throws"].value)
+    if not cfg.n_bootstrap or k >= MIN_THROWS_FOR_CI:
+        return None
+    if k <= 1:
+        return f"{r.run.path}: only one throw; no bootstrap confidence intervals"
+    return (f"{r.run.path}: the confidence intervals rest on {k} throws (fewer than "
+            f"{MIN_THROWS_FOR_CI}): a throw bootstrap this small is unstable; read them as "
+            "indicative only")
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,14 @@
 """Plots of a comparison. Every function draws on the ``ax`` it is given and returns it.
 
 - :func:`plot_axis_vs_time`: the paper's Figure 6 — actual versus estimated position along
-  one axis over time — with the truth's ±kσ error band;
+  one axis over time;
+- :func:`plot_residual_vs_time`: the estimate minus the truth along one axis, with the truth's
+  ±kσ band around zero (on a position axis of metres a millimetre band cannot be seen; it is
+  drawn only where it is at least :data:`MIN_BAND_FRACTION` of the residual axis, and
+  otherwise named in the legend with its size);
 - :func:`plot_error_histogram`: the distribution of an error, several runs overlaid;
-- :func:`plot_error_vs_range`: error against distance from the camera, with the range bands.
+- :func:`plot_error_vs_range`: error against distance from the camera, the range bands
+  shaded and labelled.
 
 Plots of more than :data:`MAX_POINTS` samples draw an evenly strided subset (the metrics
 always use every sample).
@@ -15,9 +20,15 @@ import numpy as np
 from matplotlib.axes import Axes
 from numpy.typing import NDArray
 
-from reports.metrics import RANGE_BANDS_M
+from reports.metrics import RANGE_BANDS_M, range_text
 
 MAX_POINTS = 20000
+
+MIN_BAND_FRACTION = 0.01
+"""A ±kσ band narrower than this fraction of its axis is not drawn (it would not be seen)."""
+
+BAND_SHADES = ("0.93", "0.86", "0.79")
+"""Background shades of the range bands near, medium, far."""
 
 
 def _stride(n: int, max_points: int = MAX_POINTS) -> slice:
@@ -35,36 +46,72 @@ def plot_axis_vs_time(
     t_s: NDArray[np.float64],
     estimate: NDArray[np.float64],
     truth: NDArray[np.float64],
-    sigma: NDArray[np.float64],
     flight: NDArray[np.int64],
     *,
     axis_name: str = "x",
-    n_sigma: float = 2.0,
 ) -> Axes:
     """Figure 6-style: true and estimated position along one axis against time.
 
     Parameters
     ----------
     ax : matplotlib Axes
-    t_s, estimate, truth, sigma, flight : ndarray, shape (N,)
-        Time, estimated and true coordinate (m), the truth's 1σ, and the flight of each sample
-        (lines break between flights).
+    t_s, estimate, truth, flight : ndarray, shape (N,)
+        Time, estimated and true coordinate (m), and the flight of each sample (lines break
+        between flights).
     axis_name : str
-    n_sigma : float
-        Half-width of the truth's band in σ.
     """
     s = _stride(len(t_s))
-    t, est, tru, sig, fl = t_s[s], estimate[s], truth[s], sigma[s], flight[s]
-    tt, lo = _break_lines(t, tru - n_sigma * sig, fl)
-    _, hi = _break_lines(t, tru + n_sigma * sig, fl)
-    ax.fill_between(tt, lo, hi, color="tab:blue", alpha=0.25, lw=0,
-                    label=f"truth ±{n_sigma:g}σ")
+    t, est, tru, fl = t_s[s], estimate[s], truth[s], flight[s]
     tt, line = _break_lines(t, tru, fl)
-    ax.plot(tt, line, color="tab:blue", lw=1.2, label="actual")
+    ax.plot(tt, line, color="tab:blue", lw=1.2, label="actual (truth)")
     ax.plot(t, est, ".", color="tab:orange", ms=2.5, label="estimated")
     ax.set_ylabel(f"{axis_name} (m)")
     ax.grid(True, alpha=0.3)
     return ax
+
+
+def plot_residual_vs_time(
+    ax: Axes,
+    t_s: NDArray[np.float64],
+    residual: NDArray[np.float64],
+    sigma: NDArray[np.float64],
+    flight: NDArray[np.int64],
+    *,
+    axis_name: str = "x",
+    n_sigma: float = 2.0,
+) -> bool:
+    """Estimate minus truth along one axis against time, with the truth's ±kσ band at zero.
+
+    The band is drawn only when its median half-width is at least :data:`MIN_BAND_FRACTION`
+    of the residuals' span; otherwise its size is given in the legend instead.
+
+    Returns
+    -------
+    bool
+        Whether the band was drawn.
+    """
+    s = _stride(len(t_s))
+    t, res, sig, fl = t_s[s], residual[s], sigma[s], flight[s]
+    ax.axhline(0.0, color="tab:blue", lw=1.0)
+    ax.plot(t, res, ".", color="tab:orange", ms=2.5, label="estimated − actual")
+    half = n_sigma * sig
+    finite = np.isfinite(res)
+    span = float(np.ptp(res[finite])) if finite.sum() > 1 else 0.0
+    width = float(np.nanmedian(half)) if np.isfinite(half).any() else 0.0
+    drawn = width > 0 and span > 0 and 2 * width >= MIN_BAND_FRACTION * span
+    if drawn:
+        tt, lo = _break_lines(t, -half, fl)
+        _, hi = _break_lines(t, half, fl)
+        ax.fill_between(tt, lo, hi, color="tab:blue", alpha=0.3, lw=0,
+                        label=f"truth ±{n_sigma:g}σ")
+    elif width > 0:
+        ax.plot([], [], " ", label=f"truth ±{n_sigma:g}σ: median {1e3 * width:.2g} mm, too "
+                                   "thin to draw")
+    else:
+        ax.plot([], [], " ", label="truth σ = 0 (an exact truth): no band")
+    ax.set_ylabel(f"{axis_name} error (m)")
+    ax.grid(True, alpha=0.3)
+    return drawn
 
 
 def plot_error_histogram(
@@ -110,10 +157,22 @@ def plot_error_vs_range(
             ax.plot(centres, med, "-", color=pts[0].get_color(), lw=2, label=f"{name} median")
         else:
             pts[0].set_label(name)
-    for _, lo, _ in RANGE_BANDS_M[1:]:
-        ax.axvline(lo, color="0.4", ls="--", lw=0.8)
+    _shade_range_bands(ax)
     ax.set_xlabel("distance from the camera to the true ball centre (m)")
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=7)
     ax.grid(True, alpha=0.3)
     return ax
+
+
+def _shade_range_bands(ax: Axes) -> None:
+    """Shade and label the range bands (near, medium, far) behind the points."""
+    x0, x1 = ax.get_xlim()
+    for (band, lo, hi), shade in zip(RANGE_BANDS_M, BAND_SHADES, strict=True):
+        a, b = max(lo, x0), min(hi, x1)
+        if b <= a:
+            continue
+        ax.axvspan(a, b, color=shade, zorder=0, lw=0, label=f"{band} ({range_text(lo, hi)})")
+        ax.text(0.5 * (a + b), 0.015, band, transform=ax.get_xaxis_transform(), ha="center",
+                va="bottom", fontsize=7.5, color="0.25")
+    ax.set_xlim(x0, x1)

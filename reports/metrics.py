@@ -14,6 +14,9 @@ The paper's Table 4 (one column per experiment, SI units):
 ``v_error_var``
     its variance, (m/s)², ``ddof`` = 1.
 
+The Δv bound describes the truth, not the tracker: it is reported with the truth's own σ
+(:data:`TRUTH_KEYS`) in a table of its own.
+
 Then: N, median, RMSE and 95th percentile of both errors; per axis of frame G the mean
 signed error (bias) and the RMSE; the error split along the camera ray (depth, which
 dominates a monocular tracker) and across it (lateral); per range band — near < 1.5 m,
@@ -50,12 +53,38 @@ RANGE_BANDS_M: tuple[tuple[str, float, float], ...] = (
 )
 """Range bands from the camera (§1.2.2–1.2.3): [lo, hi) in metres."""
 
-TABLE4_KEYS = ("position_error", "position_error_var", "delta_v", "v_error", "v_error_var")
 
+def range_text(lo: float, hi: float) -> str:
+    """A band's range as people read it.
+
+    Examples
+    --------
+    >>> [range_text(lo, hi) for _, lo, hi in RANGE_BANDS_M]
+    ['< 1.5 m', '1.5–2.5 m', '≥ 2.5 m']
+    """
+    if lo == 0:
+        return f"< {hi:g} m"
+    return f"≥ {lo:g} m" if hi == np.inf else f"{lo:g}–{hi:g} m"
+
+TABLE4_KEYS = ("position_error", "position_error_var", "delta_v", "v_error", "v_error_var")
+"""The paper's Table 4 rows, in its order (the JSON's per-run keys)."""
+
+TRACKER_KEYS = ("position_error", "position_error_var", "v_error", "v_error_var")
+"""Table 4's rows that score the tracker (paired differences are of these)."""
+
+TRUTH_KEYS = ("delta_v", "truth_sigma_position", "truth_sigma_velocity")
+"""The truth's own error at the scored samples: a property of the truth, not of the tracker,
+reported in a table of its own without confidence intervals."""
+
+MIN_THROWS_FOR_CI = 5
+"""A throw bootstrap on fewer throws gives intervals too unstable to trust (warned)."""
 
 
 @dataclass(frozen=True)
 class MetricSpec:
+    """One metric: its ``key`` is its one name (stdout, tables, PDF, JSON); ``label`` says
+    what it is (the tables' ``meaning`` column)."""
+
     key: str
     label: str
     unit: str
@@ -64,46 +93,56 @@ class MetricSpec:
 
 def _specs() -> tuple[MetricSpec, ...]:
     s = [
-        MetricSpec("position_error", "position error (mean)", "m", "Table 4"),
-        MetricSpec("position_error_var", "var(position error)", "m^2", "Table 4"),
-        MetricSpec("delta_v", "Δv bound (mean, eq. 12)", "m/s", "Table 4"),
-        MetricSpec("v_error", "velocity error (mean)", "m/s", "Table 4"),
-        MetricSpec("v_error_var", "var(velocity error)", "(m/s)^2", "Table 4"),
-        MetricSpec("n", "N samples", "", "counts"),
-        MetricSpec("n_velocity", "N with velocity", "", "counts"),
-        MetricSpec("n_throws", "throws", "", "counts"),
+        MetricSpec("position_error", "mean |p_est - p_true|", "m", "Table 4"),
+        MetricSpec("position_error_var", "variance of |p_est - p_true| (ddof 1)", "m^2", "Table 4"),
+        MetricSpec("v_error", "mean |v_est - v_true|", "m/s", "Table 4"),
+        MetricSpec("v_error_var", "variance of |v_est - v_true| (ddof 1)", "(m/s)^2", "Table 4"),
+        MetricSpec("n", "samples scored", "", "counts"),
+        MetricSpec("n_velocity", "samples scored with a velocity", "", "counts"),
+        MetricSpec("n_throws", "throws scored (the bootstrap's unit)", "", "counts"),
+        MetricSpec("delta_v", "Δv bound (eq. 12), mean over the scored samples", "m/s",
+                   "truth's own error"),
+        MetricSpec("truth_sigma_position", "truth's 3-D position 1σ, median over the scored "
+                   "samples", "m", "truth's own error"),
+        MetricSpec("truth_sigma_velocity", "truth's 3-D velocity 1σ, median over the scored "
+                   "samples", "m/s", "truth's own error"),
     ]
     for q in ("position", "v"):
         unit = "m" if q == "position" else "m/s"
         name = "position error" if q == "position" else "velocity error"
         s += [
-            MetricSpec(f"{q}_error_median", f"{name} (median)", unit, "distribution"),
-            MetricSpec(f"{q}_error_rmse", f"{name} (RMSE)", unit, "distribution"),
-            MetricSpec(f"{q}_error_p95", f"{name} (95th pct)", unit, "distribution"),
+            MetricSpec(f"{q}_error_median", f"{name}: median", unit, "distribution"),
+            MetricSpec(f"{q}_error_rmse", f"{name}: RMSE", unit, "distribution"),
+            MetricSpec(f"{q}_error_p95", f"{name}: 95th percentile", unit, "distribution"),
         ]
     for ax in "xyz":
         s += [
-            MetricSpec(f"bias_{ax}", f"mean signed error {ax}", "m", "per axis (G)"),
-            MetricSpec(f"rmse_{ax}", f"RMSE {ax}", "m", "per axis (G)"),
+            MetricSpec(f"bias_{ax}", f"mean signed error along {ax}", "m", "per axis"),
+            MetricSpec(f"rmse_{ax}", f"RMSE along {ax}", "m", "per axis"),
         ]
     s += [
-        MetricSpec("along_ray_error", "along-ray error (mean |.|)", "m", "camera ray"),
-        MetricSpec("along_ray_bias", "along-ray error (mean signed, + far)", "m", "camera ray"),
-        MetricSpec("lateral_error", "lateral error (mean)", "m", "camera ray"),
+        MetricSpec("along_ray_error", "mean |error along the camera ray|", "m", "camera ray"),
+        MetricSpec("along_ray_bias", "mean signed error along the ray (+ too far)", "m",
+                   "camera ray"),
+        MetricSpec("lateral_error", "mean error across the ray", "m", "camera ray"),
     ]
     for band, lo, hi in RANGE_BANDS_M:
-        rng = f"< {hi:g} m" if lo == 0 else (f"> {lo:g} m" if hi == np.inf else f"{lo:g}-{hi:g} m")
+        rng = range_text(lo, hi)
         s += [
-            MetricSpec(f"n_{band}", f"N {band} ({rng})", "", "range band"),
-            MetricSpec(f"position_error_{band}", f"position error {band}", "m", "range band"),
-            MetricSpec(f"v_error_{band}", f"velocity error {band}", "m/s", "range band"),
+            MetricSpec(f"n_{band}", f"samples {band} ({rng})", "", "range band"),
+            MetricSpec(f"position_error_{band}", f"position_error {band} ({rng})", "m",
+                       "range band"),
+            MetricSpec(f"v_error_{band}", f"v_error {band} ({rng})", "m/s", "range band"),
         ]
     for q in ("position", "v"):
         name = "position" if q == "position" else "velocity"
         s += [
-            MetricSpec(f"{q}_z_median", f"{name} |error|/σ (median)", "", "σ-normalised"),
-            MetricSpec(f"{q}_within_1sigma", f"{name} share within 1σ", "", "σ-normalised"),
-            MetricSpec(f"{q}_within_2sigma", f"{name} share within 2σ", "", "σ-normalised"),
+            MetricSpec(f"{q}_z_median", f"{name} |error|/σ per component: median", "",
+                       "σ-normalised"),
+            MetricSpec(f"{q}_within_1sigma", f"{name}: share of components within 1σ", "",
+                       "σ-normalised"),
+            MetricSpec(f"{q}_within_2sigma", f"{name}: share of components within 2σ", "",
+                       "σ-normalised"),
         ]
     return tuple(s)
 
@@ -276,6 +315,11 @@ def compute_metrics(
     out["n"] = Metric(float(a.n))
     out["n_velocity"] = Metric(float(vmask.sum()))
     out["n_throws"] = Metric(float(len(np.unique(a.throw))))
+    for key, sig in (("truth_sigma_position", a.sigma_position_m),
+                     ("truth_sigma_velocity", a.sigma_velocity_mps)):
+        norm = np.sqrt(np.sum(sig**2, axis=1))
+        norm = norm[np.isfinite(norm)]
+        out[key] = Metric(float(np.median(norm)) if len(norm) else float("nan"))
     for prefix, x, m in (("position", q["pe"], all_), ("v", ve0, vmask)):
         median, p95 = boot.quantiles(x, m, (0.5, 0.95))
         put(f"{prefix}_error_median", median)
@@ -317,7 +361,8 @@ def _sigma_metrics(put, boot: Bootstrap, q: dict) -> None:
 
 @dataclass(frozen=True)
 class PairedDifference:
-    """Metric(run_a) − metric(run_b) on the throws both runs cover."""
+    """Metric(run_a) − metric(run_b) on the throws both runs cover (:data:`TABLE4_KEYS`; the
+    report shows those of :data:`TRACKER_KEYS`: the truth's Δv is no property of a tracker)."""
 
     run_a: str
     run_b: str
@@ -359,7 +404,7 @@ def paired_difference(
     boot_b = boot_a.for_samples(b.throw)
     ra, rb = table4_replicates(a, boot_a), table4_replicates(b, boot_b)
     values = {}
-    for key in TABLE4_KEYS:
+    for key in TABLE4_KEYS:  # delta_v too, for the JSON's readers; the tables show TRACKER_KEYS
         pa, reps_a = ra[key]
         pb, reps_b = rb[key]
         lo, hi = percentile_ci(reps_a - reps_b, level) if boot_a.n_boot else (float("nan"),) * 2

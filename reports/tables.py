@@ -1,7 +1,9 @@
 """The Table 4-style table as LaTeX (escaped), Markdown and CSV.
 
-One column per run, one row per metric of :data:`reports.metrics.METRICS` (Table 4's five
-rows first), each cell ``value [CI low, CI high]``; then the paired differences between
+One column per run, one row per metric of :data:`reports.metrics.METRICS` (the tracker's
+Table 4 rows first, then the counts and the truth's own error), each named by its key — the
+name it has on stdout, in the JSON and in the PDF — and each tracker cell ``value [CI low,
+CI high]`` (the truth's rows are values: no interval); then the paired differences between
 runs. The CSV is tidy (one row per metric and run) so that other tools need no parsing.
 """
 
@@ -13,7 +15,7 @@ import math
 
 import pandas as pd
 
-from reports.metrics import DDOF, METRICS, SPEC_BY_KEY, TABLE4_KEYS, Metric
+from reports.metrics import DDOF, METRICS, SPEC_BY_KEY, TRACKER_KEYS, TRUTH_KEYS, Metric
 
 _LATEX_SPECIAL = {
     "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
@@ -21,7 +23,7 @@ _LATEX_SPECIAL = {
     "<": r"\textless{}", ">": r"\textgreater{}", "|": r"\textbar{}",
 }
 _LATEX_UNICODE = {"Δ": r"\ensuremath{\Delta}", "σ": r"\ensuremath{\sigma}", "−": "-",
-                  "–": "--", "±": r"\ensuremath{\pm}"}
+                  "–": "--", "±": r"\ensuremath{\pm}", "≥": r"\ensuremath{\geq}"}
 
 
 def latex_escape(text: str) -> str:
@@ -67,27 +69,50 @@ def fmt_cell(m: Metric, key: str = "") -> str:
     return v
 
 
+def metric_cell(m: Metric, key: str) -> str:
+    """A table cell of metric ``key``: the truth's own error without an interval (resampling
+    the tracker's throws says nothing about the truth), every other metric with its CI."""
+    return fmt_value(m.value, key) if key in TRUTH_KEYS else fmt_cell(m, key)
+
+
 def table_cells(result) -> tuple[list[str], list[list[str]], list[list[str]]]:
-    """Header, metric rows and paired-difference rows as plain strings."""
+    """Header, metric rows (``group, metric key, unit, one cell per run``) and
+    paired-difference rows (the tracker's metrics only) as plain strings."""
     names = [r.name for r in result.runs]
     header = ["group", "metric", "unit", *names]
     rows = [
-        [m.group, m.label, m.unit, *[fmt_cell(r.metrics[m.key], m.key) for r in result.runs]]
+        [m.group, m.key, m.unit, *[metric_cell(r.metrics[m.key], m.key) for r in result.runs]]
         for m in METRICS
     ]
     paired = []
     for p in result.paired:
-        for k in TABLE4_KEYS:
-            spec = SPEC_BY_KEY[k]
-            paired.append([f"{p.run_a} − {p.run_b}", spec.label, spec.unit,
+        for k in TRACKER_KEYS:
+            paired.append([f"{p.run_a} − {p.run_b}", k, SPEC_BY_KEY[k].unit,
                            fmt_cell(p.values[k]), p.verdict(k)])
     return header, rows, paired
+
+
+def truth_note(result) -> str:
+    """How the truth's own error (:data:`reports.metrics.TRUTH_KEYS`) was computed."""
+    if result.config.bounces is not None:
+        dv = ("the paper's eq. 12 for each flight from its two bounces, Δx = 2·max(σ_x, σ_y) and "
+              "Δτ = 2·√(σ_t0² + σ_t1²) (estimate's defaults)")
+        sig = "the bounces' (t, x, y) covariances propagated to first order through eq. 10"
+    else:
+        dv = "the truth file's delta_v_bound_mps (eq. 12, as estimate truth computed it)"
+        sig = "the truth file's sigma_* columns (estimate truth's first-order propagation)"
+    offset = any(r.offset.se_s > 0 for r in result.runs)
+    return (f"The truth's own error at the scored samples (no interval: it is not the tracker's). "
+            f"delta_v: {dv}, averaged over the scored samples. truth_sigma_position, "
+            f"truth_sigma_velocity: {sig}; the median of the 3-D 1σ"
+            + ("; an estimated clock offset's SE σ_δ adds v·σ_δ and g·σ_δ in quadrature."
+               if offset else "."))
 
 
 def _caption(result) -> str:
     level = int(round(100 * result.config.confidence))
     return (
-        f"Tracker errors against the truth, frame G, SI units; [{level}% bootstrap CI, "
+        f"Errors in the grid frame G, SI units; tracker cells: value [{level}% bootstrap CI, "
         f"{result.config.n_bootstrap} replicates resampled by throw]; variances with ddof={DDOF}."
     )
 
@@ -102,6 +127,7 @@ def to_markdown(result) -> str:
     out = [f"<!-- {_caption(result)} -->", line(header[1:]),
            line(["---"] + [":---:"] * (len(header) - 2))]
     out += [line(r[1:]) for r in rows]
+    out += ["", truth_note(result)]
     if paired:
         out += ["", "Paired differences (same throws, joint bootstrap):", "",
                 line(["runs", "metric", "unit", "difference [CI]", "verdict"]),
@@ -148,9 +174,10 @@ def to_csv(result) -> str:
     for m in METRICS:
         for r in result.runs:
             v = r.metrics[m.key]
-            records.append((m.group, m.key, m.label, m.unit, r.name, v.value, v.ci_low, v.ci_high))
+            lo, hi = (math.nan, math.nan) if m.key in TRUTH_KEYS else (v.ci_low, v.ci_high)
+            records.append((m.group, m.key, m.label, m.unit, r.name, v.value, lo, hi))
     for p in result.paired:
-        for k in TABLE4_KEYS:
+        for k in TRACKER_KEYS:
             s, v = SPEC_BY_KEY[k], p.values[k]
             records.append(("paired difference", k, s.label, s.unit, f"{p.run_a} - {p.run_b}",
                             v.value, v.ci_low, v.ci_high))
