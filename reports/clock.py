@@ -88,6 +88,11 @@ class OffsetEstimate:
 COARSE_BIN_S = 0.01
 """Bin width of the coarse alignment of the spans, seconds."""
 
+COARSE_MAX_CONTRAST = 0.5
+"""The coarse alignment's best lag must have a mean squared distance at most this fraction of
+the median over all lags; a flatter curve (a run unlike the truth, or one with errors of a
+metre per axis) is no match, and the user is asked for ``--time-offset``."""
+
 COARSE_MAX_BINS = 2_000_000
 """The coarse alignment refuses spans longer than this many bins (5.5 h at 10 ms)."""
 
@@ -201,8 +206,9 @@ def coarse_offset(truth: Truth, t_s: NDArray[np.float64], position_g_m: NDArray[
     Returns
     -------
     float or None
-        Truth clock − tracker clock (seconds, to within a bin), or None when nothing overlaps
-        or a span is longer than :data:`COARSE_MAX_BINS` bins.
+        Truth clock − tracker clock (seconds, to within a bin), or None when nothing overlaps,
+        no lag stands out (:data:`COARSE_MAX_CONTRAST`) or a span is longer than
+        :data:`COARSE_MAX_BINS` bins.
     """
     t_s = np.asarray(t_s, dtype=np.float64)
     pos = np.asarray(position_g_m, dtype=np.float64)
@@ -227,8 +233,10 @@ def coarse_offset(truth: Truth, t_s: NDArray[np.float64], position_g_m: NDArray[
     if not count.max() >= min_samples:
         return None
     cost = np.where(count >= need, ssd / np.maximum(count, 1.0), np.inf)
-    k = int(np.argmin(cost)) - (n_r - 1)
-    return s0 - r0 + k * COARSE_BIN_S
+    best = int(np.argmin(cost))
+    if not cost[best] <= COARSE_MAX_CONTRAST * float(np.median(cost[np.isfinite(cost)])):
+        return None
+    return s0 - r0 + (best - (n_r - 1)) * COARSE_BIN_S
 
 
 def estimate_in_window(
@@ -273,7 +281,9 @@ def estimate_in_window(
     if not np.isfinite(costs).any():
         raise AssociationError(
             f"no clock offset within {centre_s:+.3g} ± {half_window_s:.3g} s puts "
-            f"{min_samples} tracker samples inside a flight (no overlap in time)"
+            f"{min_samples} tracker samples inside a flight (no overlap in time), and no "
+            "alignment of the run's and the truth's time spans matches their positions; give "
+            "the approximate offset with --time-offset"
         )
     i = int(np.nanargmin(costs))
     # Brent's method on an even subset (each cost evaluation is a full pass), then Gauss-Newton

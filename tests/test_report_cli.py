@@ -79,7 +79,7 @@ def test_end_to_end(experiment, tmp_path, capsys):
     tex = (tmp_path / "t.tex").read_text()
     assert r"run\_A" in tex and "run_A" not in tex.replace(r"run\_A", "")
     md = (tmp_path / "t.md").read_text()
-    assert "| position error (mean) | m |" in md
+    assert "| position_error | m |" in md and "| run_A − run_B | delta_v |" not in md
     table = pd.read_csv(tmp_path / "t.csv")
     row = table[(table.metric == "position_error") & (table.run == "run_A")]
     assert row["value"].iloc[0] == pytest.approx(a["position_error"], rel=1e-6)
