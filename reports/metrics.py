@@ -312,14 +312,8 @@ def compute_metrics(
     all_ = np.ones(a.n, bool)
     vmask = np.isfinite(q["ve"])
     ve0 = np.where(vmask, q["ve"], 0.0)
-    out["n"] = Metric(float(a.n))
-    out["n_velocity"] = Metric(float(vmask.sum()))
-    out["n_throws"] = Metric(float(len(np.unique(a.throw))))
-    for key, sig in (("truth_sigma_position", a.sigma_position_m),
-                     ("truth_sigma_velocity", a.sigma_velocity_mps)):
-        norm = np.sqrt(np.sum(sig**2, axis=1))
-        norm = norm[np.isfinite(norm)]
-        out[key] = Metric(float(np.median(norm)) if len(norm) else float("nan"))
+    out.update(n=Metric(float(a.n)), n_velocity=Metric(float(vmask.sum())),
+               n_throws=Metric(float(len(np.unique(a.throw)))), **truth_sigma_metrics(a))
     for prefix, x, m in (("position", q["pe"], all_), ("v", ve0, vmask)):
         median, p95 = boot.quantiles(x, m, (0.5, 0.95))
         put(f"{prefix}_error_median", median)
@@ -334,6 +328,17 @@ def compute_metrics(
     _band_metrics(out, put, boot, q, ve0, vmask)
     _sigma_metrics(put, boot, q)
     return RunMetrics(out, boot.n_boot)
+
+
+def truth_sigma_metrics(a: Associated) -> dict[str, Metric]:
+    """The truth's own σ at the scored samples: the median of its 3-D 1σ (no interval)."""
+    out = {}
+    for key, sig in (("truth_sigma_position", a.sigma_position_m),
+                     ("truth_sigma_velocity", a.sigma_velocity_mps)):
+        norm = np.sqrt(np.sum(sig**2, axis=1))
+        norm = norm[np.isfinite(norm)]
+        out[key] = Metric(float(np.median(norm)) if len(norm) else float("nan"))
+    return out
 
 
 def _band_metrics(out: dict, put, boot: Bootstrap, q: dict, ve0: NDArray[np.float64],
