@@ -142,8 +142,8 @@ def load_bounces(path: str | os.PathLike, *, skip_bad: bool = False,
 def with_default_sigmas(table: pd.DataFrame, source: str | None,
                         sigma_m: float | None, sigma_s: float | None) -> pd.DataFrame:
     """A hand-clicked list completed: missing sigma columns filled with ``sigma_m`` (x, y) and
-    ``sigma_s`` (t), ``throw`` 1 and ``bounce`` numbered in time order when absent, and (when
-    a sigma was filled) every row ``source=manual``; a complete table is returned as it is.
+    ``sigma_s`` (t), ``throw`` 1 and ``bounce`` numbered in time order when absent, and every
+    row ``source=manual``; a table with every sigma column is returned as it is.
 
     Raises
     ------
@@ -158,7 +158,7 @@ def with_default_sigmas(table: pd.DataFrame, source: str | None,
     [[1, 2, 0.01, 0.005, 'manual'], [1, 1, 0.01, 0.005, 'manual']]
     """
     missing = [c for c in SIGMA_OPTIONS if c not in table.columns]
-    if not missing and {"throw", "bounce"} <= set(table.columns):
+    if not missing:  # not a hand-clicked list: its other columns are checked as they are
         return table
     given = {"sigma_t_s": sigma_s, "sigma_x_m": sigma_m, "sigma_y_m": sigma_m}
     lacking = [c for c in missing if given[c] is None]
@@ -175,8 +175,7 @@ def with_default_sigmas(table: pd.DataFrame, source: str | None,
     if "bounce" not in out:
         order = pd.to_numeric(out["t_s"], errors="coerce")
         out["bounce"] = order.groupby(out["throw"]).rank(method="first").fillna(0).astype(int)
-    if missing:
-        out["source"] = "manual"  # the error bars are a person's, not the automatic pass's
+    out["source"] = "manual"  # the error bars are a person's, not the automatic pass's
     return out
 
 
