@@ -1,4 +1,4 @@
-"""``bounces.csv``: read, validate once, write (DESIGN.md, "File contracts").
+"""``bounces.csv``: read, validate once, write (docs/formats.md).
 
 One row per bounce. Each row is checked for finite values, whole ``throw`` and ``bounce``
 numbers, non-negative sigmas, correlations in [-1, 1] with a positive semi-definite 3x3
@@ -35,11 +35,11 @@ from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCE_SOURCES, BOUNCES_CO
 BOUNCE_REQUIRED: tuple[str, ...] = (
     "throw", "bounce", "t_s", "x_m", "y_m", "sigma_t_s", "sigma_x_m", "sigma_y_m",
 )
-"""The columns every reader needs; DESIGN.md lists ``frame``, ``confidence`` and ``source`` as
+"""The columns every reader needs; docs/formats.md lists ``frame``, ``confidence`` and ``source`` as
 well (required with ``complete=True``, carried along otherwise)."""
 
 COMPLETE_NUMERIC: tuple[str, ...] = (*BOUNCE_REQUIRED, "frame", "confidence")
-"""Numeric columns of a complete table (every DESIGN.md column but ``source``)."""
+"""Numeric columns of a complete table (every docs/formats.md column but ``source``)."""
 
 EVENTS: tuple[str, ...] = ("bounce", "release")
 """Values of the optional ``event`` column."""
@@ -111,7 +111,7 @@ def load_bounces(path: str | os.PathLike, *, skip_bad: bool = False,
         Warn and mark unusable the rows with NaN, negative sigmas, duplicate numbers, an
         unknown source or an overlapping throw, instead of raising.
     complete : bool
-        Require every DESIGN.md column (``frame``, ``confidence``, ``source`` too), with
+        Require every docs/formats.md column (``frame``, ``confidence``, ``source`` too), with
         ``frame`` and ``confidence`` numeric and finite: the contract of a table that will be
         edited and written back.
     default_sigma_m, default_sigma_s : float, optional
@@ -208,7 +208,7 @@ def validate_bounces(
     Parameters
     ----------
     table : pandas.DataFrame
-        At least the columns of :data:`BOUNCE_REQUIRED` (all of DESIGN.md's with ``complete``).
+        At least the columns of :data:`BOUNCE_REQUIRED` (all of docs/formats.md's with ``complete``).
     source : str, optional
         The file name for messages.
     skip_bad : bool

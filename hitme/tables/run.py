@@ -1,4 +1,4 @@
-"""A tracker's ``run.csv``: read and validate once, write (DESIGN.md, "File contracts").
+"""A tracker's ``run.csv``: read and validate once, write (docs/formats.md).
 
 A run is ``t_s, x_m, y_m, z_m`` and optionally ``vx_mps, vy_mps, vz_mps``, one row per
 tracker sample, in frame P unless the report is told otherwise. Everything that would make
