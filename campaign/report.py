@@ -261,8 +261,7 @@ def _cell(d: dict, key: str = "") -> str:
 
 
 def _label(key: str) -> tuple[str, str]:
-    s = SPEC_BY_KEY[key]
-    return s.label, s.unit
+    return key, SPEC_BY_KEY[key].unit  # the metric's one name, as in report compare
 
 
 def table4_rows(report: dict, tracker: str) -> tuple[list[str], list[list[str]]]:
