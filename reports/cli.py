@@ -132,7 +132,7 @@ def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, est
         samples_csv=samples_path, tum_dir=tum_dir,
     )
     inputs = (*runs, *(p for p in (truth, bounces, camera_file) if p is not None))
-    request.check(inputs)
+    request.check(inputs, runs=tuple(runs))
     cfg = config_from_options(click.get_current_context().params)
     result = compare(cfg)
     rendered = render_outputs(result, request)

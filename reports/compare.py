@@ -459,9 +459,9 @@ class OutputRequest:
         out += [p for p in (self.json, self.preview_png, self.samples_csv) if p is not None]
         return out
 
-    def check(self, inputs: tuple[Path, ...] = ()) -> None:
-        """Refuse an existing output (without ``force``), an unknown table format, an output
-        that is also an input, or the same output twice."""
+    def check(self, inputs: tuple[Path, ...] = (), runs: tuple[Path, ...] = ()) -> None:
+        """Refuse an existing output (without ``force``; the TUM files of ``runs`` too), an
+        unknown table format, an output that is also an input, or the same output twice."""
         paths = self.paths()
         resolved = [p.resolve() for p in paths]
         if len(set(resolved)) != len(resolved):
@@ -486,6 +486,12 @@ class OutputRequest:
             if not self.tum_dir.exists() and not self.tum_dir.resolve().parent.is_dir():
                 raise ReportError("--export-tum: the folder's parent does not exist",
                                   str(self.tum_dir))
+            if self.tum_dir.is_dir():
+                from reports.exports import tum_paths
+
+                for name in _unique_names(tuple(runs)):
+                    for p in tum_paths(self.tum_dir, name):
+                        check_writable(p, self.force)
 
 
 def render_outputs(result: CompareResult, request: OutputRequest) -> dict[Path, bytes]:

@@ -89,13 +89,19 @@ def tum_stem(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]", "_", name)
 
 
+def tum_paths(folder: Path, name: str) -> tuple[Path, Path]:
+    """The truth's and the run's TUM file of run ``name`` in ``folder``."""
+    stem = tum_stem(name)
+    return folder / f"truth_{stem}.tum", folder / f"{stem}.tum"
+
+
 def tum_files(result, folder: Path) -> dict[Path, bytes]:
     """Per run, ``truth_<run>.tum`` and ``<run>.tum`` in ``folder`` (see the module docstring)."""
     out: dict[Path, bytes] = {}
     for r in result.runs:
-        a, stem = r.associated, tum_stem(r.name)
-        for path, xyz in ((folder / f"truth_{stem}.tum", a.position_true_m),
-                          (folder / f"{stem}.tum", a.position_est_m)):
+        a = r.associated
+        truth_path, run_path = tum_paths(folder, r.name)
+        for path, xyz in ((truth_path, a.position_true_m), (run_path, a.position_est_m)):
             frame = pd.DataFrame({"t_s": a.t_s, "x_m": xyz[:, 0], "y_m": xyz[:, 1],
                                   "z_m": xyz[:, 2]})
             out[path] = truth_to_tum(frame).encode()
@@ -104,8 +110,8 @@ def tum_files(result, folder: Path) -> dict[Path, bytes]:
 
 def evo_commands(result, folder: Path) -> list[str]:
     """The ``evo_ape`` command of each run's TUM pair (no alignment: the report's own)."""
-    return [f"evo_ape tum {folder / f'truth_{tum_stem(r.name)}.tum'} "
-            f"{folder / f'{tum_stem(r.name)}.tum'}" for r in result.runs]
+    return ["evo_ape tum {} {}".format(*tum_paths(folder, r.name)) for r in result.runs]
 
 
-__all__ = ["evo_commands", "range_band", "samples_csv", "samples_table", "tum_files", "tum_stem"]
+__all__ = ["evo_commands", "range_band", "samples_csv", "samples_table", "tum_files", "tum_paths",
+           "tum_stem"]

@@ -16,14 +16,18 @@ import warnings
 import zipfile
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 import pytest
 from clitools import assert_refused, invoke, snapshot
 
+from hitme.cli import run as run_cli
 from hitme.tables import load_bounces, load_run
+from reports.cli import cli as report_cli
 from reports.compare import CompareConfig, compare
+from reports.exports import evo_commands
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample"
 CAMERA = SAMPLE / "webcam_camera.yaml"
@@ -50,13 +54,20 @@ def _args(run: Path, out: Path, *extra) -> list:
             "--camera", CAMERA, "-o", out / "r.pdf", "--bootstrap", "50", *extra]
 
 
-def test_exported_samples_are_what_the_metrics_are_statistics_of(runs, tmp_path, capsys):
-    res = invoke("report", _args(runs / "run.csv", tmp_path, "--export-samples",
-                                 tmp_path / "errors.csv", "--json-out", tmp_path / "m.json"),
-                 capsys)
-    assert res.code == 0, res.err
-    e = pd.read_csv(tmp_path / "errors.csv")
-    m = json.loads((tmp_path / "m.json").read_text())["runs"]["run"]
+@pytest.fixture(scope="module")
+def exported(runs, tmp_path_factory):
+    """One ``report compare`` writing every export (a PDF costs seconds: rendered once)."""
+    out = tmp_path_factory.mktemp("exported")
+    code = run_cli(report_cli, "report", [str(a) for a in _args(
+        runs / "run.csv", out, "--export-samples", out / "errors.csv", "--export-tum",
+        out / "tum", "--json-out", out / "m.json")])
+    assert code == 0
+    return out
+
+
+def test_exported_samples_are_what_the_metrics_are_statistics_of(exported):
+    e = pd.read_csv(exported / "errors.csv")
+    m = json.loads((exported / "m.json").read_text())["runs"]["run"]
     assert len(e) == m["n_associated"] == 101 and set(e["run"]) == {"run"}
     pe = e["position_error_m"].to_numpy()
     np.testing.assert_allclose(pe, np.linalg.norm(e[["ex_m", "ey_m", "ez_m"]], axis=1), rtol=1e-12)
@@ -83,14 +94,9 @@ def _tum(path: Path) -> np.ndarray:
     return np.loadtxt(path, comments="#")
 
 
-def test_tum_files_round_trip_and_give_the_mean_position_error(runs, tmp_path, capsys):
-    res = invoke("report", _args(runs / "run.csv", tmp_path, "--export-tum", tmp_path / "tum",
-                                 "--export-samples", tmp_path / "e.csv"), capsys)
-    assert res.code == 0, res.err
-    cmd = f"evo_ape tum {tmp_path / 'tum' / 'truth_run.tum'} {tmp_path / 'tum' / 'run.tum'}"
-    assert cmd in res.out
-    truth, est = _tum(tmp_path / "tum" / "truth_run.tum"), _tum(tmp_path / "tum" / "run.tum")
-    e = pd.read_csv(tmp_path / "e.csv")
+def test_tum_files_round_trip_and_give_the_mean_position_error(runs, exported, tmp_path, capsys):
+    truth, est = _tum(exported / "tum" / "truth_run.tum"), _tum(exported / "tum" / "run.tum")
+    e = pd.read_csv(exported / "errors.csv")
     np.testing.assert_array_equal(truth[:, 0], est[:, 0])
     np.testing.assert_allclose(truth[:, 0], e["t_s"], atol=1e-9)
     np.testing.assert_allclose(truth[:, 1:4], e[["x_true_m", "y_true_m", "z_true_m"]], atol=1e-11)
@@ -99,11 +105,10 @@ def test_tum_files_round_trip_and_give_the_mean_position_error(runs, tmp_path, c
     ape = np.linalg.norm(truth[:, 1:4] - est[:, 1:4], axis=1).mean()
     assert ape == pytest.approx(e["position_error_m"].mean(), abs=1e-9)
     # an existing TUM file is not replaced without --force, and nothing else is written
-    (tmp_path / "new").mkdir()
-    before = snapshot(tmp_path)
-    res = invoke("report", [*_args(runs / "run.csv", tmp_path / "new"), "--export-tum",
-                            tmp_path / "tum"], capsys)
-    assert_refused(res, "truth_run.tum", "--force", before=before, folders=(tmp_path,))
+    before = snapshot(tmp_path, exported)
+    res = invoke("report", [*_args(runs / "run.csv", tmp_path), "--export-tum",
+                            exported / "tum"], capsys)
+    assert_refused(res, "truth_run.tum", "--force", before=before, folders=(tmp_path, exported))
 
 
 EVO_APE = shutil.which("evo_ape") or (str(Path(sys.executable).with_name("evo_ape"))
@@ -112,13 +117,10 @@ EVO_APE = shutil.which("evo_ape") or (str(Path(sys.executable).with_name("evo_ap
 
 
 @pytest.mark.skipif(EVO_APE is None, reason="evo is not installed (pip install evo)")
-def test_evo_ape_on_the_exported_files_equals_the_mean_position_error(runs, tmp_path, capsys):
-    res = invoke("report", _args(runs / "run.csv", tmp_path, "--export-tum", tmp_path / "tum",
-                                 "--json-out", tmp_path / "m.json"), capsys)
-    assert res.code == 0, res.err
-    ours = json.loads((tmp_path / "m.json").read_text())["runs"]["run"]["position_error"]
-    cmd = next(ln for ln in res.out.splitlines() if "evo_ape tum" in ln).split(": ", 1)[1]
-    argv = cmd.split()
+def test_evo_ape_on_the_exported_files_equals_the_mean_position_error(exported, tmp_path):
+    ours = json.loads((exported / "m.json").read_text())["runs"]["run"]["position_error"]
+    argv = evo_commands(SimpleNamespace(runs=[SimpleNamespace(name="run")]), exported / "tum")[0]
+    argv = argv.split()
     argv[0] = EVO_APE
     proc = subprocess.run([*argv, "--save_results", str(tmp_path / "ape.zip"), "--no_warnings"],
                           capture_output=True, text=True, timeout=120,
@@ -253,23 +255,33 @@ def test_absurd_velocities_and_strict(tmp_path):
         load_run(mm)
 
 
-def test_json_is_a_flag_and_json_out_a_file(runs, tmp_path, capsys):
-    res = invoke("report", _args(runs / "run.csv", tmp_path, "--json"), capsys)
+def test_json_is_a_flag_and_json_out_a_file(runs, exported, tmp_path, capsys):
+    res = invoke("report", [*_args(runs / "run.csv", tmp_path), "--json", "--export-tum",
+                            tmp_path / "tum"], capsys)
     assert res.code == 0, res.err
-    doc = json.loads(res.out)
+    doc = json.loads(res.out)  # nothing but the JSON on stdout
     assert doc["runs"]["run"]["n_associated"] == 101
-    res = invoke("report", _args(runs / "run.csv", tmp_path, "--json-out", tmp_path / "m.json",
-                                 "--force"), capsys)
-    assert res.code == 0 and "position_error" in res.out
-    assert json.loads((tmp_path / "m.json").read_text())["runs"] == doc["runs"]
+    assert json.loads((exported / "m.json").read_text())["runs"] == doc["runs"]
+    assert doc["evo_commands"] == [f"evo_ape tum {tmp_path / 'tum' / 'truth_run.tum'} "
+                                   f"{tmp_path / 'tum' / 'run.tum'}"]
     # the deprecated forms that cannot be mistaken for a run still work, with a warning
-    for old in (["--json", str(tmp_path / "old.json")], [f"--json={tmp_path / 'eq.json'}"]):
-        res = invoke("report", _args(runs / "run.csv", tmp_path, *old, "--force"), capsys)
-        assert res.code == 0, res.err
-        assert "deprecated" in res.err and "--json-out" in res.err
-    assert (tmp_path / "old.json").is_file() and (tmp_path / "eq.json").is_file()
-    res = invoke("report", _args(runs / "run.csv", tmp_path, "--json", "-", "--force"), capsys)
-    assert res.code == 0 and json.loads(res.out)["runs"] == doc["runs"]
+    res = invoke("report", [*_args(runs / "run.csv", tmp_path), "--json",
+                            tmp_path / "old.json", "--force"], capsys)
+    assert res.code == 0 and (tmp_path / "old.json").is_file(), res.err
+    assert "deprecated" in res.err and "--json-out" in res.err
+
+
+def test_the_deprecated_json_forms_are_rewritten_and_nothing_else(capsys):
+    from reports.cli import _legacy_json
+
+    assert _legacy_json(["r.csv", "--json", "m.json", "-o", "r.pdf"]) == [
+        "r.csv", "--json-out", "m.json", "-o", "r.pdf"]
+    assert _legacy_json(["--json=x/m.json", "r.csv"]) == ["--json-out", "x/m.json", "r.csv"]
+    assert _legacy_json(["--json=out", "r.csv"]) == ["--json-out", "out", "r.csv"]
+    assert _legacy_json(["--json", "-", "r.csv"]) == ["--json", "r.csv"]
+    assert capsys.readouterr().err.count("deprecated") == 4
+    for same in (["--json", "r.csv"], ["r.csv", "--json"], ["--json", "--truth", "t.json"]):
+        assert _legacy_json(same) == same
 
 
 def test_the_coarse_alignment_finds_a_large_offset_of_synthetic_runs():
