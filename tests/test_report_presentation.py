@@ -3,15 +3,19 @@ metric, the frame stated once, a visible ±2σ band or none, labelled range band
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from clitools import invoke
+from clitools import CliResult
 from matplotlib.collections import PolyCollection
 
+from hitme.cli import run as run_cli
+from reports.cli import cli as report_cli
 from reports.compare import CompareConfig, compare
 from reports.metrics import METRICS, MIN_THROWS_FOR_CI, TRACKER_KEYS, TRUTH_KEYS
 from reports.pdf import distribution_figures, title_figures, trajectory_figure
@@ -73,13 +77,26 @@ def test_page_one_warns_first_when_an_interval_rests_on_few_throws(files):
     assert not any("fewer than 5" in w for w in _result(files, n_bootstrap=0).warnings)
 
 
-def test_few_throws_warning_reaches_stderr_and_the_json(files, tmp_path, capsys):
-    res = invoke("report", ["compare", files / "a.csv", "--bounces", files / "bounces.csv",
-                            "--ball-diameter", "0.17", "--camera", CAMERA, "-o",
-                            tmp_path / "r.pdf", "--bootstrap", "50", "--json"], capsys)
+@pytest.fixture(scope="module")
+def cli_run(files, tmp_path_factory):
+    """One ``report compare`` on the console (a PDF costs seconds: rendered once); its
+    stdout and stderr are captured by hand (a module fixture has no capsys)."""
+    out = tmp_path_factory.mktemp("cli")
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        code = run_cli(report_cli, "report", [str(a) for a in (
+            "compare", files / "a.csv", "--bounces", files / "bounces.csv", "--ball-diameter",
+            "0.17", "--camera", CAMERA, "-o", out / "r.pdf", "--bootstrap", "50", "--json-out",
+            out / "m.json")])
+    res = CliResult(code, stdout.getvalue(), stderr.getvalue())
     assert res.code == 0, res.err
+    return res, json.loads((out / "m.json").read_text())
+
+
+def test_few_throws_warning_reaches_stderr_and_the_json(cli_run):
+    res, doc = cli_run
     assert any("fewer than 5" in ln and ": warning:" in ln for ln in res.err.splitlines())
-    assert any("fewer than 5" in w for w in json.loads(res.out)["warnings"])
+    assert any("fewer than 5" in w for w in doc["warnings"])
 
 
 def test_page_one_tables_the_tracker_and_the_truth_apart(files):
@@ -114,24 +131,19 @@ def test_paired_differences_are_of_the_tracker_only(files):
     md = render_table(res, "markdown")
     assert "| a − b | position_error | m |" in md and "| a − b | delta_v |" not in md
     csv = render_table(res, "csv")
-    table = pd.read_csv(__import__("io").StringIO(csv))
+    table = pd.read_csv(io.StringIO(csv))
     assert set(table.query("group == 'paired difference'")["metric"]) == set(TRACKER_KEYS)
     truth_rows = table[table["metric"].isin(TRUTH_KEYS)]
     assert truth_rows["ci_low"].isna().all() and len(truth_rows) == 2 * len(TRUTH_KEYS)
     assert "delta_v" in res.to_json()["paired_differences"][0]  # kept for the JSON's readers
 
 
-def test_one_name_per_metric_on_stdout_in_the_pdf_and_the_json(files, tmp_path, capsys):
-    res = invoke("report", ["compare", files / "a.csv", "--bounces", files / "bounces.csv",
-                            "--ball-diameter", "0.17", "--camera", CAMERA, "-o",
-                            tmp_path / "r.pdf", "--bootstrap", "0", "--json-out",
-                            tmp_path / "m.json"], capsys)
-    assert res.code == 0, res.err
+def test_one_name_per_metric_on_stdout_in_the_pdf_and_the_json(files, cli_run):
+    res, doc = cli_run
     keys = {m.key for m in METRICS}
     stdout_names = [ln.split()[0] for ln in res.out.splitlines()[1:]
                     if ln and not ln.startswith(("the truth", "a:", "wrote"))]
     assert stdout_names == [*TRACKER_KEYS, "n", "n_throws", *TRUTH_KEYS]
-    doc = json.loads((tmp_path / "m.json").read_text())
     assert set(doc["runs"]["a"]["metrics"]) == keys
     pdf_names = {r[0] for ax in title_figures(_result(files, runs=("a.csv",)))[0].axes
                  if ax.tables for r in _table_rows(ax)[1:]}
