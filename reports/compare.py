@@ -37,6 +37,7 @@ from reports.geometry import (
 from reports.metrics import (
     DDOF,
     METRICS,
+    MIN_THROWS_FOR_CI,
     TABLE4_KEYS,
     Associated,
     PairedDifference,
@@ -78,6 +79,9 @@ class CompareConfig:
     ball_diameter_m : float, optional
         With ``bounces``: model the ball centre at D/2 above the floor at each bounce (the
         centre a tracker measures); the paper's model (centre on the floor) when omitted.
+    default_sigma_m, default_sigma_s : float, optional
+        With ``bounces`` lacking sigma columns (a hand-clicked list): the floor points' and
+        times' 1-sigma (:func:`hitme.tables.with_default_sigmas`).
     n_bootstrap, seed, confidence :
         The throw bootstrap.
     """
@@ -95,6 +99,8 @@ class CompareConfig:
     strict: bool = False
     ball_diameter_m: float | None = None
     g: float = G_STANDARD
+    default_sigma_m: float | None = None
+    default_sigma_s: float | None = None
     n_bootstrap: int = 1000
     seed: int = 0
     confidence: float = 0.95
@@ -135,6 +141,8 @@ class CompareConfig:
                if self.estimate_offset else {"time_offset_s": self.time_offset_s}),
             "strict": self.strict,
             **({"ball_diameter_m": self.ball_diameter_m} if self.bounces is not None else {}),
+            **({"default_sigma_m": self.default_sigma_m} if self.default_sigma_m else {}),
+            **({"default_sigma_s": self.default_sigma_s} if self.default_sigma_s else {}),
             "g_mps2": self.g,
             "bootstrap_replicates": self.n_bootstrap,
             "bootstrap_resampling_unit": "throw",
@@ -155,6 +163,7 @@ def config_from_options(options: Mapping[str, Any]) -> CompareConfig:
         ``--camera`` and ``--camera-pose`` together, or a camera file without a pose.
     """
     from hitme.camerafile import load_camera
+    from hitme.cli import default_sigmas
     from reports.geometry import parse_pose
 
     o = options
@@ -173,6 +182,7 @@ def config_from_options(options: Mapping[str, Any]) -> CompareConfig:
         estimate_offset=o["estimate_offset"], offset_window_s=o["offset_window"],
         frame=o["frame"], units=o["units"], align=o["align"], strict=o["strict"],
         ball_diameter_m=o["ball_diameter"], g=o["g"], n_bootstrap=o["bootstrap"],
+        **default_sigmas(o.get("default_sigma_mm"), o.get("default_sigma_ms")),
         seed=o["seed"], confidence=o["confidence"],
     )
 
@@ -207,6 +217,8 @@ class RunResult:
     associated: Associated
     metrics: RunMetrics
     flight: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, np.int64))
+    rows: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, np.int64))
+    """Index in ``run`` of each associated sample."""
 
 
 @dataclass(frozen=True)
@@ -219,6 +231,9 @@ class CompareResult:
     paired: tuple[PairedDifference, ...]
     warnings: tuple[str, ...]
     version: str = hitme.__version__
+    ci_warnings: tuple[str, ...] = ()
+    """The warnings about intervals resting on too few throws (also in ``warnings``; the
+    PDF puts them at the top of page 1)."""
 
     def to_json(self) -> dict:
         """The metrics JSON: per-run keys include the five Table 4 rows, SI units."""
@@ -234,6 +249,7 @@ class CompareResult:
                 time_offset_s=r.offset.offset_s,
                 time_offset_se_s=r.offset.se_s,
                 time_offset_method=r.offset.method,
+                time_offset_coarse_s=r.offset.coarse_s,
                 truth_mode=r.truth_mode,
                 velocity_source=r.velocity_source,
                 placement=r.placement.describe(),
@@ -359,9 +375,8 @@ def _score_run(run: RunTable, name: str, cfg: CompareConfig, truth: Truth,
         camera_g_m=np.asarray(placement.camera_g_m, dtype=np.float64),
     )
     metrics = compute_metrics(a, n_boot=cfg.n_bootstrap, seed=cfg.seed, level=cfg.confidence)
-    if metrics.n_bootstrap == 0 and cfg.n_bootstrap:
-        warnings.append(f"{run.path}: only one throw; no bootstrap confidence intervals")
-    return RunResult(name, run, placement, offset, at.mode, vsrc, n_excl, a, metrics, at.flight[m])
+    return RunResult(name, run, placement, offset, at.mode, vsrc, n_excl, a, metrics, at.flight[m],
+                     np.flatnonzero(m))
 
 
 def compare(cfg: CompareConfig) -> CompareResult:
@@ -384,7 +399,9 @@ def compare(cfg: CompareConfig) -> CompareResult:
                 f"but the report uses {cfg.time_offset_s:+.6g} s; pass --time-offset {rec:.6g}?"
             )
     else:
-        truth = truth_from_bounces(load_bounces(cfg.bounces),
+        table = load_bounces(cfg.bounces, default_sigma_m=cfg.default_sigma_m,
+                             default_sigma_s=cfg.default_sigma_s)
+        truth = truth_from_bounces(table,
                                    0.5 * (cfg.ball_diameter_m or 0.0), cfg.g)
         inputs = [("bounces", str(cfg.bounces), sha256_file(cfg.bounces))]
         if cfg.ball_diameter_m is None:
@@ -401,42 +418,72 @@ def compare(cfg: CompareConfig) -> CompareResult:
         inputs.append(("run", str(path), sha256_file(path)))
         runs.append(run)
     results = tuple(_score_run(run, run.name, cfg, truth, warnings) for run in runs)
+    ci_warnings = tuple(w for w in (_few_throws(r, cfg) for r in results) if w)
+    warnings.extend(ci_warnings)
     paired = tuple(
         paired_difference(a.associated, b.associated, a.name, b.name, n_boot=cfg.n_bootstrap,
                           seed=cfg.seed, level=cfg.confidence)
         for a, b in combinations(results, 2)
     )
-    return CompareResult(cfg, tuple(inputs), results, paired, tuple(warnings))
+    return CompareResult(cfg, tuple(inputs), results, paired, tuple(warnings),
+                         ci_warnings=ci_warnings)
+
+
+def _few_throws(r: RunResult, cfg: CompareConfig) -> str | None:
+    """A warning when ``r``'s intervals rest on fewer than :data:`MIN_THROWS_FOR_CI` throws."""
+    k = int(r.metrics["n_throws"].value)
+    if not cfg.n_bootstrap or k >= MIN_THROWS_FOR_CI:
+        return None
+    if k <= 1:
+        return f"{r.run.path}: only one throw; no bootstrap confidence intervals"
+    return (f"{r.run.path}: the confidence intervals rest on {k} throws (fewer than "
+            f"{MIN_THROWS_FOR_CI}): a throw bootstrap this small is unstable; read them as "
+            "indicative only")
 
 
 @dataclass(frozen=True)
 class OutputRequest:
-    """Where to write: the PDF, optionally the JSON, tables (format by suffix), a page-1 PNG."""
+    """Where to write: the PDF, optionally the JSON, tables (format by suffix), a page-1 PNG,
+    the per-sample errors (``samples_csv``) and a folder of TUM trajectories (``tum_dir``)."""
 
     pdf: Path
     json: Path | None = None
     tables: tuple[Path, ...] = ()
     preview_png: Path | None = None
     force: bool = False
+    samples_csv: Path | None = None
+    tum_dir: Path | None = None
 
     def paths(self) -> list[Path]:
+        """The single files (the TUM folder's files are named after the runs)."""
         return [p for _, p in self.named()]
 
     def named(self) -> list[tuple[str, Path]]:
-        """Each output with its option."""
+        """Each single output file with its option."""
         out = [("-o", self.pdf), *(("--table", t) for t in self.tables)]
-        out += [(o, p) for o, p in (("--json", self.json), ("--preview", self.preview_png))
-                if p is not None]
+        out += [(o, p) for o, p in (("--json-out", self.json), ("--preview", self.preview_png),
+                                    ("--export-samples", self.samples_csv)) if p is not None]
         return out
 
-    def check(self, inputs: tuple[Path, ...] = (), outputs: Outputs | None = None) -> None:
-        """Refuse an unknown format, an existing output (without ``force``), an output that
-        is also an input, or the same output twice; declare them in ``outputs``."""
+    def check(self, inputs: tuple[Path, ...] = (), outputs: Outputs | None = None,
+              runs: tuple[Path, ...] = ()) -> None:
+        """Refuse an unknown format, an existing output (without ``force``; the TUM files of
+        ``runs`` too), an output that is also an input, or the same output twice; declare
+        them in ``outputs``."""
         own = outputs if outputs is not None else Outputs(force=self.force,
                                                           inputs={"an input": list(inputs)})
         try:
             for option, p in self.named():
                 own.file(p, option)
+            if self.tum_dir is not None:
+                from reports.exports import tum_paths
+
+                if not self.tum_dir.exists() and not self.tum_dir.resolve().parent.is_dir():
+                    raise ReportError("--export-tum: the folder's parent does not exist",
+                                      str(self.tum_dir))
+                names = tuple(q.name for name in _unique_names(tuple(runs))
+                              for q in tum_paths(self.tum_dir, name))
+                own.folder(self.tum_dir, "--export-tum", names=names)
         finally:
             if outputs is None:
                 own.discard()  # a check only
@@ -456,6 +503,7 @@ class OutputRequest:
 def render_outputs(result: CompareResult, request: OutputRequest) -> dict[Path, bytes]:
     """The bytes of every requested output, rendered in memory."""
     from hitme.cli import dumps_json
+    from reports.exports import samples_csv, tum_files
     from reports.pdf import render_pdf, render_title_png
     from reports.tables import render_table
 
@@ -466,6 +514,10 @@ def render_outputs(result: CompareResult, request: OutputRequest) -> dict[Path, 
         out[t] = render_table(result, TABLE_FORMATS[t.suffix.lower()]).encode()
     if request.preview_png is not None:
         out[request.preview_png] = render_title_png(result)
+    if request.samples_csv is not None:
+        out[request.samples_csv] = samples_csv(result)
+    if request.tum_dir is not None:
+        out.update(tum_files(result, request.tum_dir))
     return out
 
 

@@ -48,7 +48,7 @@ def test_end_to_end(experiment, tmp_path, capsys):
     d = experiment
     code, out, err = _report(
         [d / "run_A.csv", d / "run_B.csv", "--truth", d / "truth.csv", "--camera-pose", POSE_ARG,
-         "--estimate-offset", "-o", tmp_path / "report.pdf", "--json", tmp_path / "m.json",
+         "--estimate-offset", "-o", tmp_path / "report.pdf", "--json-out", tmp_path / "m.json",
          "--table", tmp_path / "t.tex", "--table", tmp_path / "t.md", "--table",
          tmp_path / "t.csv", "--preview", tmp_path / "p1.png", "--bootstrap", "300"], capsys)
     assert code == 0, err
@@ -78,7 +78,7 @@ def test_end_to_end(experiment, tmp_path, capsys):
     tex = (tmp_path / "t.tex").read_text()
     assert r"run\_A" in tex and "run_A" not in tex.replace(r"run\_A", "")
     md = (tmp_path / "t.md").read_text()
-    assert "| position error (mean) | m |" in md
+    assert "| position_error | m |" in md and "| run_A − run_B | delta_v |" not in md
     table = pd.read_csv(tmp_path / "t.csv")
     row = table[(table.metric == "position_error") & (table.run == "run_A")]
     assert row["value"].iloc[0] == pytest.approx(a["position_error"], rel=1e-6)
@@ -142,7 +142,7 @@ def _bad(tmp_path, experiment, text=None, extra=(), run_name="bad.csv"):
         (tmp_path / run_name).write_text(text)
     run = tmp_path / run_name if text is not None else experiment / "run_A.csv"
     return [run, "--truth", experiment / "truth.csv", "--camera-pose", POSE_ARG,
-            "--time-offset", str(OFFSET), "-o", tmp_path / "out.pdf", "--json",
+            "--time-offset", str(OFFSET), "-o", tmp_path / "out.pdf", "--json-out",
             tmp_path / "out.json", *extra]
 
 
@@ -260,7 +260,7 @@ def test_json_on_stdout_and_many_runs(experiment, tmp_path, capsys):
         runs.append(p)
     code, out, err = _report([*runs, "--truth", experiment / "truth.csv", "--camera-pose",
                               POSE_ARG, "--time-offset", OFFSET, "-o", tmp_path / "r.pdf",
-                              "--json", "-", "--bootstrap", "100"], capsys)
+                              "--json", "--bootstrap", "100"], capsys)
     assert code == 0, err
     m = json.loads(out)
     assert list(m["runs"]) == ["trk0", "trk1", "trk2", "trk3"]

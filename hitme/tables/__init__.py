@@ -30,6 +30,7 @@ from hitme.tables.bounces import (
     read_bounces_text,
     save_bounces,
     validate_bounces,
+    with_default_sigmas,
 )
 from hitme.tables.run import (
     LengthUnit,
@@ -53,5 +54,5 @@ __all__ = [
     "RunTable", "RunTimes", "TruthFormat", "TruthTable", "as_bounce_table", "bounce_covariance",
     "bounces_csv_text", "fail_or_warn", "load_bounces", "load_run", "load_run_times",
     "load_truth", "read_bounces_text", "save_bounces", "save_run", "save_truth", "truth_to_tum",
-    "validate_bounces", "validate_truth",
+    "validate_bounces", "validate_truth", "with_default_sigmas",
 ]
