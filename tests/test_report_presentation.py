@@ -28,7 +28,7 @@ CAMERA = SAMPLE / "webcam_camera.yaml"
 @pytest.fixture(scope="module")
 def files(tmp_path_factory) -> Path:
     """Two frame-P runs of the sample (3 cm and 6 cm noise) and its bounces with 1 cm, 4 ms σ."""
-    from hitme.camera import load_camera
+    from hitme.camerafile import load_camera
 
     d = tmp_path_factory.mktemp("presentation")
     pose = load_camera(CAMERA).robot_pose()
@@ -46,7 +46,7 @@ def files(tmp_path_factory) -> Path:
 
 
 def _result(files, bounces="bounces.csv", runs=("a.csv", "b.csv"), **kw):
-    from hitme.camera import load_camera
+    from hitme.camerafile import load_camera
 
     return compare(CompareConfig(runs=tuple(files / r for r in runs), bounces=files / bounces,
                                  ball_diameter_m=0.17, camera_pose=load_camera(CAMERA).robot_pose(),
