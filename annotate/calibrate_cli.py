@@ -7,7 +7,7 @@ import click
 
 from hitme.calibration import MODELS
 from hitme.charuco import BoardParam
-from hitme.cli import PositiveInt, echo_json, warn
+from hitme.cli import PositiveInt, echo_json, to_stdout, warn
 
 
 @click.command("calibrate")
@@ -24,7 +24,7 @@ from hitme.cli import PositiveInt, echo_json, warn
 @click.option("--max-views", type=PositiveInt(3), default=40, show_default=True,
               help="Keep at most this many well-spread views.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
-              help="The camera file to write.")
+              help="The camera file to write ('-': stdout).")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
 def calibrate(inputs, board, grid_path, model, every, max_views, output, force,
@@ -47,12 +47,16 @@ def calibrate(inputs, board, grid_path, model, every, max_views, output, force,
 
     if (board is None) == (grid_path is None):
         raise click.UsageError("give exactly one of --board and --grid")
+    piped = to_stdout(output, as_json)
     with Outputs(force=force, inputs={"INPUTS": inputs, "--grid": grid_path}) as outputs:
-        dest = outputs.file(output, "-o")
+        dest = output if piped else outputs.file(output, "-o")
         find = charuco_finder(board) if board is not None else grid_finder(grid_path)
         res = calibrate_footage(inputs, find, model, every, max_views)
         cal = res.calibration
-        save_camera(outputs.stage(dest), cal.camera, calibration_notes(cal))
+        if not piped:
+            save_camera(outputs.stage(dest), cal.camera, calibration_notes(cal))
+    if piped:  # after every file is published: standard output holds the camera file
+        save_camera("-", cal.camera, calibration_notes(cal))
     for line in cal.warnings:
         warn("annotate calibrate", line)
     if as_json:
@@ -60,6 +64,6 @@ def calibrate(inputs, board, grid_path, model, every, max_views, output, force,
                    "camera_file": str(dest)})
         return
     click.echo(f"board found in {res.found} of {res.searched} frames, {len(res.labels)} "
-               f"well-spread views used")
-    click.echo("\n".join(calibration_lines(cal, res.labels)))
-    click.echo(f"  {dest}")
+               f"well-spread views used", err=piped)
+    click.echo("\n".join(calibration_lines(cal, res.labels)), err=piped)
+    click.echo(f"  {dest}", err=piped)

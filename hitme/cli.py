@@ -328,8 +328,10 @@ class RenamedOption(click.Option):
 def to_stdout(output: Any, as_json: bool = False) -> bool:
     """Whether ``-o`` names standard output (``-o -``); refused beside ``--json`` (one stdout).
 
-    A command that allows it passes ``stdout_ok=True`` to :func:`hitme.fileio.check_writable`
-    and prints no human summary on stdout when this is true (the file is the output).
+    A command that allows it does not declare ``-`` in its :class:`hitme.outputs.Outputs`,
+    writes the file to ``-`` (:func:`hitme.fileio.atomic_path`) once its other outputs are
+    published, and prints no human summary on stdout when this is true (the file is the
+    output).
     """
     if str(output) != "-":
         return False

@@ -36,6 +36,12 @@ def range_band(range_m: np.ndarray) -> np.ndarray:
     return out
 
 
+def _per_axis(cols: dict, name: str, values) -> None:
+    """``cols[name.format(axis)]`` for each axis x, y, z of the (N, 3) ``values``."""
+    for i, ax in enumerate("xyz"):
+        cols[name.format(ax)] = values[:, i]
+
+
 def _run_samples(r) -> pd.DataFrame:
     """One run's associated samples with their errors (frame G)."""
     a = r.associated
@@ -47,24 +53,16 @@ def _run_samples(r) -> pd.DataFrame:
         "t_s": a.t_s,
         "t_run_s": r.run.t_s[r.rows] if len(r.rows) == a.n else a.t_s - r.offset.offset_s,
     }
-    for i, ax in enumerate("xyz"):
-        cols[f"{ax}_true_m"] = a.position_true_m[:, i]
-    for i, ax in enumerate("xyz"):
-        cols[f"{ax}_est_m"] = a.position_est_m[:, i]
-    for i, ax in enumerate("xyz"):
-        cols[f"e{ax}_m"] = q["e"][:, i]
+    _per_axis(cols, "{}_true_m", a.position_true_m)
+    _per_axis(cols, "{}_est_m", a.position_est_m)
+    _per_axis(cols, "e{}_m", q["e"])
     cols["position_error_m"] = q["pe"]
-    for i, ax in enumerate("xyz"):
-        cols[f"v{ax}_true_mps"] = a.velocity_true_mps[:, i]
-    for i, ax in enumerate("xyz"):
-        cols[f"v{ax}_est_mps"] = a.velocity_est_mps[:, i]
-    for i, ax in enumerate("xyz"):
-        cols[f"ev{ax}_mps"] = q["ev"][:, i]
+    _per_axis(cols, "v{}_true_mps", a.velocity_true_mps)
+    _per_axis(cols, "v{}_est_mps", a.velocity_est_mps)
+    _per_axis(cols, "ev{}_mps", q["ev"])
     cols["velocity_error_mps"] = q["ve"]
-    for i, ax in enumerate("xyz"):
-        cols[f"sigma_{ax}_m"] = a.sigma_position_m[:, i]
-    for i, ax in enumerate("xyz"):
-        cols[f"sigma_v{ax}_mps"] = a.sigma_velocity_mps[:, i]
+    _per_axis(cols, "sigma_{}_m", a.sigma_position_m)
+    _per_axis(cols, "sigma_v{}_mps", a.sigma_velocity_mps)
     cols["delta_v_bound_mps"] = a.delta_v_mps
     cols["range_m"] = q["range"]
     cols["range_band"] = range_band(q["range"])

@@ -88,6 +88,27 @@ def annotated_sample_self(tmp_path_factory) -> AnnotatedSample:
     return _annotate_sample(tmp_path_factory.mktemp("annotated_sample_self"), with_camera=False)
 
 
+TINY_SCENE = """
+[throws]
+count = 1
+bounces = 2
+lead_in_s = 0.1
+tail_s = 0.05
+
+[overhead]
+width = 160
+height = 120
+focal_px = 150.0
+
+[webcam]
+width = 160
+height = 120
+focal_px = 140.0
+"""
+"""The smallest scene worth simulating (one throw, two bounces, 160 x 120 cameras): a few
+seconds of ``simulate experiment``."""
+
+
 def simulate_tiny(folder: Path, scene_toml: str, *args: str) -> tuple[Path, Path]:
     """``simulate experiment`` of a scene given as TOML text, into ``folder/exp``.
 

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from clitools import invoke
-from conftest import SAMPLE
+from conftest import SAMPLE, TINY_SCENE
 
 from hitme.schemas import JSON_SCHEMAS, json_schema
 
@@ -24,23 +24,6 @@ jsonschema = pytest.importorskip("jsonschema")
 
 ROOT = Path(__file__).resolve().parents[1]
 
-TINY = """
-[throws]
-count = 1
-bounces = 2
-lead_in_s = 0.1
-tail_s = 0.05
-
-[overhead]
-width = 160
-height = 120
-focal_px = 150.0
-
-[webcam]
-width = 160
-height = 120
-focal_px = 140.0
-"""
 
 
 def check(name: str, doc) -> None:
@@ -192,7 +175,7 @@ def test_avoid_commands(capsys):
 
 def test_simulate_and_campaign(tmp_path, capsys):
     toml = tmp_path / "tiny.toml"
-    toml.write_text(TINY)
+    toml.write_text(TINY_SCENE)
     exp = run_json("simulate", ["experiment", "-o", tmp_path / "exp", "--config", toml], capsys)
     check("simulate-experiment", exp)
     check("grid", json.loads((tmp_path / "exp" / "grid.json").read_text()))
@@ -208,7 +191,7 @@ def test_simulate_and_campaign(tmp_path, capsys):
 @pytest.mark.slow
 def test_a_whole_campaign_run(tmp_path, capsys):
     toml = tmp_path / "tiny.toml"
-    toml.write_text(TINY)
+    toml.write_text(TINY_SCENE)
     sim = run_json("simulate", ["campaign", "-o", tmp_path / "sim", "--experiments", "1",
                                 "--config", toml], capsys)
     r = invoke("campaign", ["run", sim["manifest"], "-o", tmp_path / "out", "--serial",

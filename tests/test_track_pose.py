@@ -46,3 +46,20 @@ def test_no_tags_in_view_and_a_wrong_image_size_are_refused(tmp_path, capsys):
     res = invoke("track", ["pose", tmp_path / "small.png", *common], capsys)
     assert_refused(res, "webcam_camera.yaml", "640x480", "320x240", before=before,
                    folders=(tmp_path,))
+
+
+def test_o_dash_writes_the_posed_camera_file_to_stdout_and_nothing_else(tmp_path, capsys,
+                                                                        monkeypatch):
+    """``-o -``: the same bytes a file gets, on stdout; the summary goes to stderr."""
+    monkeypatch.chdir(tmp_path)
+    args = ["pose", SAMPLE / "webcam.mp4", "--grid", SAMPLE / "grid.json",
+            "--camera", SAMPLE / "webcam_camera.yaml"]
+    piped = invoke("track", [*args, "-o", "-"], capsys)
+    assert piped.code == 0, piped.err
+    assert list(tmp_path.iterdir()) == []
+    assert "camera centre on G" in piped.err
+    filed = invoke("track", [*args, "-o", tmp_path / "posed.yaml"], capsys)
+    assert filed.code == 0 and (tmp_path / "posed.yaml").read_text() == piped.out
+    before = snapshot(tmp_path)
+    refused = invoke("track", [*args, "-o", "-", "--json"], capsys)
+    assert_refused(refused, "-o -", "--json", before=before, folders=(tmp_path,))

@@ -30,28 +30,12 @@ import sysconfig
 from pathlib import Path
 
 import pytest
+from conftest import TINY_SCENE
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("hitme", "grid", "annotate", "estimate", "reports", "track", "avoid", "simulate",
             "campaign")
 SCRIPTS = ("grid", "annotate", "estimate", "report", "track", "avoid", "simulate", "campaign")
-TINY = """
-[throws]
-count = 1
-bounces = 2
-lead_in_s = 0.1
-tail_s = 0.05
-
-[overhead]
-width = 160
-height = 120
-focal_px = 150.0
-
-[webcam]
-width = 160
-height = 120
-focal_px = 140.0
-"""
 
 
 def _backend_available() -> bool:
@@ -139,7 +123,7 @@ def test_the_readme_commands_run_from_a_folder_outside_the_repository(fresh, tmp
     sh("grid", "render", "--size", "0.4", "--cells", "4", "--tag-size", "0.05", "--tag-every",
        "2", "-o", "floor/")
     assert (work / "floor" / "grid.pdf").exists()
-    (work / "tiny.toml").write_text(TINY)
+    (work / "tiny.toml").write_text(TINY_SCENE)
     sh("simulate", "experiment", "-o", "exp", "--config", "tiny.toml", "--seed", "2")
     assert (work / "exp" / "webcam.mp4").exists()
 

@@ -71,10 +71,11 @@ def calibrate() -> None:
     """
 
 
-def _camera_outputs(output: str | None, force: bool, inputs: dict) -> Outputs:
-    """The outputs of a calibration: the camera file ``-o``, when given."""
+def _camera_outputs(output: str | None, force: bool, inputs: dict,
+                    as_json: bool = False) -> Outputs:
+    """The outputs of a calibration: the camera file ``-o``, when given (``-``: stdout)."""
     outputs = Outputs(force=force, inputs=inputs)
-    if output is not None:
+    if output is not None and not to_stdout(output, as_json):
         outputs.file(output, "-o")
     return outputs
 
@@ -83,9 +84,16 @@ def _write_camera(outputs: Outputs, out: str | None, camera,
                   notes: dict | None = None) -> None:
     from hitme.camerafile import save_camera
 
-    if out is not None:
+    if out is not None and out != "-":
         save_camera(outputs.stage(out), camera, notes)
     outputs.commit()
+    if out == "-":  # after every file is published: standard output holds the camera file
+        save_camera("-", camera, notes)
+
+
+_model_option = click.option(
+    "--model", type=click.Choice(["pinhole5", "pinhole8", "pinhole14"]), default="pinhole5",
+    show_default=True, help="Distortion coefficients: 5, 8 or 14 (hitme.calibration.MODELS).")
 
 
 @calibrate.command("ball")
@@ -99,7 +107,7 @@ def _write_camera(outputs: Outputs, out: str | None, camera,
 @click.option("--ball-diameter", "ball_diameter_m", type=POSITIVE, default=DEFAULT_BALL_DIAMETER_M,
               show_default=True, help="Ball diameter D, m.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False),
-              help="Write a distortion-free camera file with this focal length.")
+              help="Write a distortion-free camera file with this focal length ('-': stdout).")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def calibrate_ball(images, depth_m, histogram, ball_diameter_m, output, force, as_json) -> None:
@@ -113,7 +121,8 @@ def calibrate_ball(images, depth_m, histogram, ball_diameter_m, output, force, a
     from track.detect import detect_ball
     from track.histogram import load_histogram
 
-    with _camera_outputs(output, force, {"IMAGES": images, "--histogram": histogram}) as outputs:
+    with _camera_outputs(output, force, {"IMAGES": images, "--histogram": histogram},
+                         as_json) as outputs:
         hist = load_histogram(histogram)
         radii, size = [], None
         for path in images:
@@ -130,7 +139,7 @@ def calibrate_ball(images, depth_m, histogram, ball_diameter_m, output, force, a
     if as_json:
         echo_json(result)
     else:
-        click.echo(f"focal length: {f:.2f} px (from {len(radii)} image(s))")
+        click.echo(f"focal length: {f:.2f} px (from {len(radii)} image(s))", err=output == "-")
 
 
 def _parse_pattern(text: str) -> tuple[int, int]:
@@ -151,7 +160,7 @@ def _report_calibration(cal, output, as_json) -> None:
     if as_json:
         echo_json({**cal.to_dict(), "camera_file": output})
     else:
-        click.echo("\n".join(calibration_lines(cal)))
+        click.echo("\n".join(calibration_lines(cal)), err=output == "-")
 
 
 @calibrate.command("chessboard")
@@ -160,11 +169,10 @@ def _report_calibration(cal, output, as_json) -> None:
 @click.option("--square-m", "square_m", cls=RenamedOption, old="--square", type=POSITIVE,
               required=True, help="Square side, metres.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
-              help="Camera file to write (OpenCV YAML).")
+              help="Camera file to write (OpenCV YAML; '-': stdout).")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-@click.option("--model", type=click.Choice(["pinhole5", "pinhole8", "pinhole14"]),
-              default="pinhole5", show_default=True, help="Distortion coefficients: 5, 8 or 14.")
+@_model_option
 def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json,
                              model) -> None:
     """Full OpenCV model (intrinsics, distortion) from chessboard views.
@@ -176,7 +184,7 @@ def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json,
     from hitme.calibration import calibration_notes
     from track.calibrate import calibrate_chessboard
 
-    with _camera_outputs(output, force, {"IMAGES": images}) as outputs:
+    with _camera_outputs(output, force, {"IMAGES": images}, as_json) as outputs:
         grays = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in images]
         cal = calibrate_chessboard(grays, _parse_pattern(pattern), square_m, model)
         _write_camera(outputs, output, cal.camera, calibration_notes(cal))
@@ -188,11 +196,10 @@ def calibrate_chessboard_cmd(images, pattern, square_m, output, force, as_json,
 @click.option("--grid", "grid_path", type=click.Path(dir_okay=False), required=True,
               help="The floor grid's grid.json.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
-              help="Camera file to write (OpenCV YAML).")
+              help="Camera file to write (OpenCV YAML; '-': stdout).")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-@click.option("--model", type=click.Choice(["pinhole5", "pinhole8", "pinhole14"]),
-              default="pinhole5", show_default=True, help="Distortion coefficients: 5, 8 or 14.")
+@_model_option
 def calibrate_grid_cmd(images, grid_path, output, force, as_json, model) -> None:
     """Full OpenCV model from views of the AprilTag floor grid.
 
@@ -203,7 +210,8 @@ def calibrate_grid_cmd(images, grid_path, output, force, as_json, model) -> None
     from hitme.calibration import calibration_notes
     from track.calibrate import calibrate_tag_grid
 
-    with _camera_outputs(output, force, {"IMAGES": images, "--grid": grid_path}) as outputs:
+    with _camera_outputs(output, force, {"IMAGES": images, "--grid": grid_path},
+                         as_json) as outputs:
         grays = [_read_image(p, cv2.IMREAD_GRAYSCALE) for p in images]
         cal = calibrate_tag_grid(grays, grid_path, model)
         _write_camera(outputs, output, cal.camera, calibration_notes(cal))
@@ -463,7 +471,7 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
 @click.option("--frame", type=PositiveInt(0), default=0, show_default=True,
               help="When IMAGE is a video: the frame to use.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
-              help="The camera file with its pose (rvec, tvec) to write.")
+              help="The camera file with its pose (rvec, tvec) to write ('-': stdout).")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def pose(image, grid_path, camera_path, frame, output, force, as_json) -> None:
@@ -477,9 +485,10 @@ def pose(image, grid_path, camera_path, frame, output, force, as_json) -> None:
     from hitme.camerafile import load_camera, save_camera
     from track.grid_pose import pose_from_grid
 
+    piped = to_stdout(output, as_json)
     with Outputs(force=force, inputs={"IMAGE": image, "--grid": grid_path,
                                       "--camera": camera_path}) as outputs:
-        dest = outputs.file(output, "-o")
+        dest = output if piped else outputs.file(output, "-o")
         camera = load_camera(camera_path)
         if Path(image).suffix.lower() in {".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v"}:
             from hitme.video import PixelFormat, read_frames
@@ -493,7 +502,10 @@ def pose(image, grid_path, camera_path, frame, output, force, as_json) -> None:
             gray = _read_image(image, cv2.IMREAD_GRAYSCALE)
         camera.check_image_size(gray.shape[1], gray.shape[0])
         res = pose_from_grid(gray, grid_path, camera, image)
-        save_camera(outputs.stage(dest), res.camera)
+        if not piped:
+            save_camera(outputs.stage(dest), res.camera)
+    if piped:  # after every file is published: standard output holds the camera file
+        save_camera("-", res.camera)
     c = res.camera.centre_g()
     yaw, pitch, roll = np.degrees(res.camera.robot_pose().angles_rad())
     summary = {"rvec": res.camera.rvec, "tvec": res.camera.tvec, "centre_g_m": c,
@@ -506,7 +518,7 @@ def pose(image, grid_path, camera_path, frame, output, force, as_json) -> None:
     s = res.centre_sigma_m * 1e3
     click.echo(f"camera centre on G: x {c[0]:.4f} y {c[1]:.4f} z {c[2]:.4f} m (σ {s[0]:.1f}, "
                f"{s[1]:.1f}, {s[2]:.1f} mm) from {res.tags} tags ({res.corners} corners, rms "
-               f"{res.rms_px:.2f} px)\n  {dest}")
+               f"{res.rms_px:.2f} px)\n  {dest}", err=piped)
 
 
 def main() -> None:
