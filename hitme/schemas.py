@@ -52,6 +52,8 @@ JSON_SCHEMAS: tuple[str, ...] = (
     "annotate-bounces", "annotate-review", "estimate-truth", "report-compare", "track-run",
     "track-calibrate-ball", "track-calibration", "track-fit-focal", "track-train-histogram",
     "avoid-compare", "avoid-decide", "simulate-experiment", "simulate-campaign", "campaign-run",
+    "grid-check", "grid-board", "grid-survey", "annotate-calibrate", "track-pose",
+    "simulate-calibration",
 )
 """The shipped JSON Schemas: ``grid`` (grid.json) and one per command's ``--json`` output
 (``track-calibration`` serves ``track calibrate chessboard`` and ``track calibrate grid``;

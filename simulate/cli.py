@@ -123,7 +123,7 @@ def campaign(outdir: Path, n: int, seed: int, presets: str, throws: int | None,
 @cli.command("calibration")
 @click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Folder to write the footage into (created if missing).")
-@click.option("--seed", type=int, default=1, show_default=True, help="Random seed.")
+@click.option("--seed", type=PositiveInt(0), default=1, show_default=True, help="Random seed.")
 @click.option("--views", type=PositiveInt(3), default=40, show_default=True,
               help="Board poses (one frame each).")
 @click.option("--size", default="1280x720", show_default=True, help="Image WIDTHxHEIGHT.")

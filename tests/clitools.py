@@ -102,3 +102,17 @@ def assert_refused(result: CliResult, *names: str, before: dict | None = None,
         assert after == before, (f"files changed: created {sorted(set(after) - set(before))}, "
                                  f"removed {sorted(set(before) - set(after))}, changed "
                                  f"{sorted(k for k in before if k in after and before[k] != after[k])}")
+
+
+def assert_schema(name: str, doc) -> None:
+    """Validate a ``--json`` document against the shipped JSON Schema ``name``
+    (:func:`hitme.schemas.json_schema`), failing with the path and reason of the first errors."""
+    import pytest
+
+    jsonschema = pytest.importorskip("jsonschema")
+    from hitme.schemas import json_schema
+
+    validator = jsonschema.Draft202012Validator(json_schema(name))
+    errors = sorted(validator.iter_errors(doc), key=lambda e: list(e.absolute_path))
+    assert not errors, "\n".join(f"{name}: {list(e.absolute_path)}: {e.message[:200]}"
+                                 for e in errors[:5])

@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 import pytest
-from clitools import assert_refused, invoke, snapshot
+from clitools import assert_refused, assert_schema, invoke, snapshot
 
 from hitme.camerafile import load_camera
 from hitme.charuco import CharucoBoard, parse_board
@@ -31,6 +31,7 @@ def test_calibration_from_a_video_recovers_the_exact_camera(footage, capsys):
                               "-o", folder / "cam.yaml", "--json"], capsys)
     assert res.code == 0, res.err
     doc = json.loads(res.out)
+    assert_schema("annotate-calibrate", doc)
     truth, cam = plan.camera.camera_matrix, load_camera(folder / "cam.yaml").camera_matrix
     # two of the ten poses are too oblique or too far out for 480x360 pixels
     assert doc["searched"] == 10 and doc["views"] == doc["found"] == 8
@@ -97,6 +98,7 @@ def test_grid_board_writes_a_true_scale_pdf(tmp_path, capsys):
                           tmp_path / "board.pdf", "--json"], capsys)
     assert res.code == 0, res.err
     assert json.loads(res.out)["corners"] == 24
+    assert_schema("grid-board", json.loads(res.out))
     box = re.search(rb"MediaBox \[ 0 0 ([\d.]+) ([\d.]+) \]", (tmp_path / "board.pdf").read_bytes())
     # 28 x 20 cm board, 15 mm margins, a 2 cm label band: 31 x 25 cm in points
     assert float(box[1]) == pytest.approx(31.0 / 2.54 * 72, abs=0.01)
@@ -149,3 +151,18 @@ def test_calibration_from_the_tag_grid_pages(tmp_path, capsys):
     assert doc["views"] == 4 and set(doc["view_errors_px"]) == {str(p) for p in paths}
     assert k[0, 0] == pytest.approx(520.0, rel=0.01)
     assert np.hypot(k[0, 2] - 318.0, k[1, 2] - 242.0) < 4.0
+
+
+def test_simulate_calibration_writes_the_footage_and_its_exact_camera(tmp_path, capsys):
+    res = invoke("simulate", ["calibration", "-o", tmp_path / "cal", "--seed", 2, "--views", 3,
+                              "--size", "160x120", "--json"], capsys)
+    assert res.code == 0, res.err
+    doc = json.loads(res.out)
+    assert_schema("simulate-calibration", doc)
+    assert sorted(p.name for p in (tmp_path / "cal").iterdir()) == [
+        "board.mp4", "camera_true.yaml", "poses.csv"]
+    np.testing.assert_allclose(load_camera(tmp_path / "cal" / "camera_true.yaml").camera_matrix,
+                               doc["camera_matrix"])
+    before = snapshot(tmp_path)
+    res = invoke("simulate", ["calibration", "-o", tmp_path / "other", "--seed", -1], capsys)
+    assert_refused(res, "--seed", before=before, folders=(tmp_path,))

@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from clitools import assert_refused, invoke, snapshot
+from clitools import assert_refused, assert_schema, invoke, snapshot
 
 from grid.survey import SurveyViews, parse_tape, survey_grid
 from hitme.camera import CameraModel
@@ -174,6 +174,7 @@ def test_grid_survey_of_the_perfect_sample_finds_nothing_to_move(frames, tmp_pat
                              "--plot", tmp_path / "survey.png", "--json"], capsys)
     assert result.code == 0, result.err
     s = json.loads(result.out)
+    assert_schema("grid-survey", s)
     assert s["tags"] == 48 and s["tags_off"] == [] and s["views"] == 1
     worst = max(t["mm"] for t in s["all_tags"])
     assert worst < 1.0  # measured: 0.61 mm, one 640x480 frame at 5 mm per pixel

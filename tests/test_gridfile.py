@@ -250,7 +250,7 @@ def test_grid_check_and_annotate_refuse_a_bad_grid_in_one_line(tmp_path, capsys,
 
 
 def test_grid_check_accepts_a_border_of_tags_outside_the_play_area(tmp_path, capsys):
-    from clitools import invoke
+    from clitools import assert_schema, invoke
 
     doc = _sample_doc()
     # a row of tags below y = 0 and one left of x = 0, as a lab lays a border around the floor
@@ -259,6 +259,7 @@ def test_grid_check_accepts_a_border_of_tags_outside_the_play_area(tmp_path, cap
     result = invoke("grid", ["check", _write(tmp_path, doc), "--json"], capsys)
     assert result.code == 0, result.err
     s = json.loads(result.out)
+    assert_schema("grid-check", s)
     assert s["tags"] == 53 and s["tags_inside_play_area"] == 48
     assert s["tags_outside_play_area"] == [100, 101, 102, 103, 104]
     assert s["tags_extent_m"][0] == pytest.approx([-0.25, -0.25])

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from clitools import invoke
+from clitools import assert_schema, invoke
 from conftest import SAMPLE, TINY_SCENE
 
 from hitme.schemas import JSON_SCHEMAS, json_schema
@@ -28,10 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def check(name: str, doc) -> None:
     """Validate ``doc`` against the schema ``name`` (a readable failure: the path and why)."""
-    validator = jsonschema.Draft202012Validator(json_schema(name))
-    errors = sorted(validator.iter_errors(doc), key=lambda e: list(e.absolute_path))
-    assert not errors, "\n".join(f"{name}: {list(e.absolute_path)}: {e.message[:200]}"
-                                 for e in errors[:5])
+    assert_schema(name, doc)
 
 
 def run_json(prog: str, argv: list, capsys) -> dict:

@@ -8,7 +8,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from clitools import assert_refused, invoke, snapshot
+from clitools import assert_refused, assert_schema, invoke, snapshot
 from conftest import REPO
 
 from hitme.camerafile import load_camera
@@ -23,6 +23,7 @@ def test_pose_of_the_simulated_webcam_matches_the_exact_pose(tmp_path, capsys, f
                            "-o", tmp_path / "posed.yaml", "--json"], capsys)
     assert res.code == 0, res.err
     doc = json.loads(res.out)
+    assert_schema("track-pose", doc)
     truth, posed = load_camera(SAMPLE / "webcam_camera.yaml"), load_camera(tmp_path / "posed.yaml")
     np.testing.assert_allclose(posed.camera_matrix, truth.camera_matrix)
     err_m = posed.centre_g() - truth.centre_g()
