@@ -17,13 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hitme.cli import run
-
-#: console script -> module holding its click command ``cli`` (pyproject's [project.scripts])
-TOOLS: dict[str, str] = {
-    "grid": "grid.cli", "annotate": "annotate.cli", "estimate": "estimate.cli",
-    "report": "reports.cli", "track": "track.cli", "avoid": "avoid.cli",
-    "simulate": "simulate.cli", "campaign": "campaign.cli",
-}
+from hitme.entry import TOOLS
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ import resource
 import shutil
 import signal
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -326,3 +327,33 @@ def test_merge_checks_the_existing_file_before_the_video(sample, capsys):
     r = invoke("annotate", ["bounces", sample / "not-a-video.mp4", "--grid",
                             sample / "grid.json", "-o", sample / "bad.csv", "--merge"], capsys)
     assert_refused(r, "bad.csv", "missing column", before=before, folders=(sample,))
+
+
+def _catches_sigterm(pid: int) -> bool:
+    """Whether the process has its own SIGTERM handler yet (Python installs none by default:
+    hitme.entry's is the first thing a console script does)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    mask = next((ln.split()[1] for ln in status.splitlines() if ln.startswith("SigCgt:")), "0")
+    return bool(int(mask, 16) & (1 << (signal.SIGTERM - 1)))
+
+
+def test_sigint_while_the_tool_is_still_importing_is_one_line(tmp_path):
+    """A Ctrl+C in a console script's first half second (imports, before the command runs)."""
+    script = Path(sys.executable).with_name("annotate")
+    if not script.exists() or not Path("/proc/self/status").exists():
+        pytest.skip("needs the installed console script and /proc")
+    proc = subprocess.Popen([str(script), "bounces", str(SAMPLE / "overhead.mp4"), "--grid",
+                             str(SAMPLE / "grid.json"), "-o", str(tmp_path / "b.csv")],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 30
+    while not _catches_sigterm(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.001)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err == "annotate: aborted\n" and out == ""
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,79 @@
+"""The console scripts' entry points (pyproject.toml's ``[project.scripts]``).
+
+A tool's first half second is spent importing (click, numpy, OpenCV, its own modules); a
+Ctrl+C there would end it with Python's KeyboardInterrupt traceback. Each entry point first
+makes SIGINT and SIGTERM end the process quietly — ``prog: aborted`` on one line, exit
+128 + the signal's number, as :func:`hitme.cli.run` does once the command runs — and only then
+imports the tool. Nothing has been written that early, so there is nothing to clean up.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import signal
+
+TOOLS: dict[str, str] = {
+    "grid": "grid.cli", "annotate": "annotate.cli", "estimate": "estimate.cli",
+    "report": "reports.cli", "track": "track.cli", "avoid": "avoid.cli",
+    "simulate": "simulate.cli", "campaign": "campaign.cli",
+}
+"""Console script -> the module whose ``cli`` (a click command) and ``main()`` it runs."""
+
+
+def _quiet_exit(prog: str):
+    def handler(signum: int, frame) -> None:
+        try:
+            os.write(2, f"{prog}: aborted\n".encode())
+        except OSError:
+            pass
+        os._exit(128 + signum)
+
+    return handler
+
+
+def _start(prog: str) -> None:
+    """Install the quiet handlers, import the tool, run its ``main()`` (which ends the process)."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _quiet_exit(prog))
+    importlib.import_module(TOOLS[prog]).main()
+
+
+def grid() -> None:
+    """``grid``."""
+    _start("grid")
+
+
+def annotate() -> None:
+    """``annotate``."""
+    _start("annotate")
+
+
+def estimate() -> None:
+    """``estimate``."""
+    _start("estimate")
+
+
+def report() -> None:
+    """``report``."""
+    _start("report")
+
+
+def track() -> None:
+    """``track``."""
+    _start("track")
+
+
+def avoid() -> None:
+    """``avoid``."""
+    _start("avoid")
+
+
+def simulate() -> None:
+    """``simulate``."""
+    _start("simulate")
+
+
+def campaign() -> None:
+    """``campaign``."""
+    _start("campaign")
