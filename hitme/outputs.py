@@ -66,6 +66,7 @@ class _Signals:
 
     settled: bool = False  # the outputs are published: a signal no longer undoes them
     raised: bool = False
+    signum: int = 0
 
 
 _signals = _Signals()
@@ -75,13 +76,19 @@ def _on_signal(signum: int, frame: Any) -> None:
     if _signals.settled or _signals.raised:
         return  # published already, or unwinding: let the cleanup finish
     _signals.raised = True
+    _signals.signum = signum
     raise Interrupted(signum)
 
 
 @contextlib.contextmanager
 def interrupts() -> Iterator[None]:
     """Within: SIGINT and SIGTERM raise :class:`Interrupted` (once; later ones are ignored
-    so the cleanup they start can finish). A no-op outside the main thread."""
+    so the cleanup they start can finish). A no-op outside the main thread.
+
+    Any other exception that ends the block after a signal was raised is the signal's doing
+    (an import that the signal broke off fails as ``ImportError: initialization failed``, a
+    library may wrap it in its own error): it leaves as the :class:`Interrupted` it is.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -89,6 +96,10 @@ def interrupts() -> Iterator[None]:
     _signals.settled = _signals.raised = False
     try:
         yield
+    except Exception as exc:
+        if _signals.raised and not isinstance(exc, Interrupted):
+            raise Interrupted(_signals.signum) from exc
+        raise
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)

@@ -66,6 +66,24 @@ def test_sigterm_raises_interrupted_once_inside_interrupts(tmp_path):
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 
 
+def test_an_error_the_signal_caused_leaves_as_the_interrupt(tmp_path):
+    """A signal that breaks off an import surfaces as ``ImportError: initialization failed``
+    (seen in CI: matplotlib's Agg backend loading under SIGINT); it is still the interrupt."""
+    with pytest.raises(Interrupted) as info, interrupts(), Outputs() as out:
+        out.write_text(out.file(tmp_path / "a.csv"), "x")
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(10**6):  # the handler runs between bytecodes
+                pass
+        except Interrupted:
+            raise ImportError("initialization failed") from None
+    assert info.value.exit_code == 130
+    assert isinstance(info.value.__cause__, ImportError)
+    assert _files(tmp_path) == []
+    with pytest.raises(ValueError), interrupts():  # no signal: an error is an error
+        raise ValueError("x")
+
+
 def test_a_failed_publication_undoes_the_others(tmp_path):
     (tmp_path / "old.csv").write_text("old\n")
     out = Outputs(force=True)
