@@ -267,6 +267,19 @@ class _CountingContainer:
         return self._c.__exit__(*exc)
 
 
+def _counting_decodes(av, monkeypatch, tmp_path):
+    """Count every decode (``av.open``) and frame from now on; the sample's table and its
+    bounces.csv in ``tmp_path``. Returns (counts, table, bounces path)."""
+    counts = {"decodes": 0, "frames": 0}
+    real_open = av.open
+    monkeypatch.setattr(av, "open", lambda *a, **k: _CountingContainer(real_open(*a, **k),
+                                                                      counts))
+    table = sample_table()
+    bounces = tmp_path / "bounces.csv"
+    table.to_csv(bounces, index=False)
+    return counts, table, bounces
+
+
 @needs_sample
 def test_one_review_session_decodes_the_video_once(tmp_path, monkeypatch):
     """A whole served review (start-up, the page's session and track, every frame's view of
@@ -276,13 +289,7 @@ def test_one_review_session_decodes_the_video_once(tmp_path, monkeypatch):
 
     import av
 
-    counts = {"decodes": 0, "frames": 0}
-    real_open = av.open
-    monkeypatch.setattr(av, "open", lambda *a, **k: _CountingContainer(real_open(*a, **k),
-                                                                      counts))
-    table = sample_table()
-    bounces = tmp_path / "bounces.csv"
-    table.to_csv(bounces, index=False)
+    counts, table, bounces = _counting_decodes(av, monkeypatch, tmp_path)
     log = log_path(tmp_path / "reviewed.csv")
     config = review.ReviewConfig(bounces, review.ReviewMode.SERVE, SAMPLE / "overhead.mp4",
                                  SAMPLE / "grid.json", SAMPLE / "overhead_camera.yaml",
@@ -332,13 +339,7 @@ def test_the_sheet_decodes_the_video_once_up_to_the_last_bounce(tmp_path, monkey
     decode once too, and no further than the last bounce's frames."""
     import av
 
-    counts = {"decodes": 0, "frames": 0}
-    real_open = av.open
-    monkeypatch.setattr(av, "open", lambda *a, **k: _CountingContainer(real_open(*a, **k),
-                                                                      counts))
-    table = sample_table()
-    bounces = tmp_path / "bounces.csv"
-    table.to_csv(bounces, index=False)
+    counts, table, bounces = _counting_decodes(av, monkeypatch, tmp_path)
     result = review.run_review(review.ReviewConfig(
         bounces, review.ReviewMode.SHEET, SAMPLE / "overhead.mp4", SAMPLE / "grid.json",
         SAMPLE / "overhead_camera.yaml"))
