@@ -194,26 +194,32 @@ def _row_strip(poly: np.ndarray, v: int, lines: int = 64) -> tuple[float, float]
     return area, float(((right**2 - left**2) / 2).mean() / area)
 
 
-@pytest.mark.parametrize("readout_s", [0.0, 0.033])
-def test_rolling_shutter_ball_rows_are_at_their_row_times(readout_s):
+def _render_one_ball(cam_cfg, release_m, velocity_mps, after_s):
+    """One explicit throw seen by ``cam_cfg``, rendered ``after_s`` after its release: the
+    camera, the motion, the frame's PTS and the ball's matte (1 where the ball covers)."""
     from simulate.cameras import overhead_camera
     from simulate.experiment import build_grid
     from simulate.overhead import overhead_view
 
-    cam_cfg = dataclasses.replace(SMALL.overhead, width=480, height=360, focal_px=520.0,
-                                  lighting_gradient=0.0, vignetting=0.0, exposure_s=0.0,
-                                  shadow=False, supersample=8, readout_s=readout_s)
-    # A fast pass across the image: 4 m/s along x.
     cfg = dataclasses.replace(SMALL, overhead=cam_cfg, throws=ONE_BOUNCE, explicit_throws=(
-        ExplicitThrow((0.5, 1.5, 0.8), (4.0, 0.0, 1.5)),))
+        ExplicitThrow(release_m, velocity_mps),))
     camera = overhead_camera(cam_cfg)
     view = overhead_view(camera, cam_cfg, build_grid(cfg))
     motion = simulate_motion(cfg)
     light = np.array(SMALL.light_direction) / np.linalg.norm(SMALL.light_direction)
     look = BallLook(0.085, BLUE_FREE, light, True, 0.0)
-    t = motion.throws[0].release_s + 0.15
+    t = motion.throws[0].release_s + after_s
     img = render_frame_float(view, motion, t, look, cam_cfg, hand=False)
-    alpha = 1.0 - img[..., 0].astype(np.float64) / view.background[..., 0]
+    return camera, motion, t, 1.0 - img[..., 0].astype(np.float64) / view.background[..., 0]
+
+
+@pytest.mark.parametrize("readout_s", [0.0, 0.033])
+def test_rolling_shutter_ball_rows_are_at_their_row_times(readout_s):
+    cam_cfg = dataclasses.replace(SMALL.overhead, width=480, height=360, focal_px=520.0,
+                                  lighting_gradient=0.0, vignetting=0.0, exposure_s=0.0,
+                                  shadow=False, supersample=8, readout_s=readout_s)
+    # A fast pass across the image: 4 m/s along x.
+    camera, motion, t, alpha = _render_one_ball(cam_cfg, (0.5, 1.5, 0.8), (4.0, 0.0, 1.5), 0.15)
     rows = np.flatnonzero(alpha.sum(axis=1) > 0.5)
     errors_len, errors_mid, shifts = [], [], []
     cols = np.arange(cam_cfg.width)
@@ -241,22 +247,9 @@ def test_rolling_shutter_ball_rows_are_at_their_row_times(readout_s):
 def test_a_rolling_ball_centroid_is_the_silhouette_at_its_centre_rows_time():
     """The convention annotate relies on: the centroid is (to first order) the ball at the
     time of the centroid's row."""
-    from simulate.cameras import overhead_camera
-    from simulate.experiment import build_grid
-    from simulate.overhead import overhead_view
-
     cam_cfg = dataclasses.replace(SMALL.overhead, lighting_gradient=0.0, vignetting=0.0,
                                   exposure_s=0.0, shadow=False, readout_s=0.033)
-    cfg = dataclasses.replace(SMALL, overhead=cam_cfg, throws=ONE_BOUNCE, explicit_throws=(
-        ExplicitThrow((0.8, 1.0, 0.9), (2.5, 1.5, 1.0)),))
-    camera = overhead_camera(cam_cfg)
-    view = overhead_view(camera, cam_cfg, build_grid(cfg))
-    motion = simulate_motion(cfg)
-    light = np.array(SMALL.light_direction) / np.linalg.norm(SMALL.light_direction)
-    look = BallLook(0.085, BLUE_FREE, light, True, 0.0)
-    t = motion.throws[0].release_s + 0.1
-    img = render_frame_float(view, motion, t, look, cam_cfg, hand=False)
-    alpha = 1.0 - img[..., 0].astype(np.float64) / view.background[..., 0]
+    camera, motion, t, alpha = _render_one_ball(cam_cfg, (0.8, 1.0, 0.9), (2.5, 1.5, 1.0), 0.1)
     jj, ii = np.mgrid[0:cam_cfg.height, 0:cam_cfg.width]
     measured = np.array([(alpha * ii).sum(), (alpha * jj).sum()]) / alpha.sum()
     t_row = float(row_time_s(t, measured[1], cam_cfg.readout_s, cam_cfg.height))
