@@ -17,7 +17,6 @@ from hitme.cli import (
     main_exit,
     warn,
 )
-from hitme.limits import check_ball_diameter
 from hitme.outputs import Outputs
 from reports.compare import OutputRequest, compare, config_from_options, render_outputs, write_outputs
 from reports.exports import evo_commands
@@ -129,8 +128,6 @@ def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, est
     """
     if not 0 < confidence < 1:
         raise click.BadParameter("must be in (0, 1)", param_hint="--confidence")
-    if ball_diameter is not None:
-        check_ball_diameter(ball_diameter)
     request = OutputRequest(
         pdf=pdf, json=json_path, tables=tuple(tables), preview_png=preview, force=force,
         samples_csv=samples_path, tum_dir=tum_dir,
@@ -138,10 +135,7 @@ def compare_cmd(runs, truth, bounces, camera_pose, camera_file, time_offset, est
     with Outputs(force=force, inputs={"RUNS": runs, "--truth": truth, "--bounces": bounces,
                                       "--camera": camera_file}) as outputs:
         request.check(outputs=outputs, runs=tuple(runs))
-        params = click.get_current_context().params
-        if bounces is not None and params["ball_diameter"] is None:
-            params["ball_diameter"] = DEFAULT_BALL_DIAMETER_M  # the centre D/2 up, not on the floor
-        cfg = config_from_options(params)
+        cfg = config_from_options(click.get_current_context().params)
         result = compare(cfg)
         rendered = render_outputs(result, request)
         write_outputs(rendered, outputs)

@@ -19,9 +19,10 @@ import numpy as np
 
 import hitme
 from estimate.truth_model import Truth, TruthAtTimes, truth_from_bounces, truth_from_table
-from hitme.ballistics import G_STANDARD
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
 from hitme.camera import RobotPose
 from hitme.fileio import sha256_file
+from hitme.limits import check_ball_diameter
 from hitme.outputs import Outputs
 from hitme.tables import LengthUnit, RunTable, load_bounces, load_run, load_truth
 from reports.clock import OffsetEstimate, estimate_offset, given_offset
@@ -78,7 +79,8 @@ class CompareConfig:
         NaN rows are an error rather than a warned drop.
     ball_diameter_m : float, optional
         With ``bounces``: model the ball centre at D/2 above the floor at each bounce (the
-        centre a tracker measures); the paper's model (centre on the floor) when omitted.
+        centre a tracker measures); the project's one ball diameter
+        (:data:`hitme.ballistics.DEFAULT_BALL_DIAMETER_M`) when omitted.
     default_sigma_m, default_sigma_s : float, optional
         With ``bounces`` lacking sigma columns (a hand-clicked list): the floor points' and
         times' 1-sigma (:func:`hitme.tables.with_default_sigmas`).
@@ -113,8 +115,9 @@ class CompareConfig:
         if self.ball_diameter_m is not None and self.bounces is None:
             raise ReportError("--ball-diameter applies to --bounces only (a truth.csv has its "
                               "model already: estimate truth --ball-diameter)")
-        if self.ball_diameter_m is not None and not self.ball_diameter_m > 0:
-            raise ReportError(f"--ball-diameter must be > 0, got {self.ball_diameter_m}")
+        if self.bounces is not None:  # the centre a tracker measures, D/2 above the floor
+            object.__setattr__(self, "ball_diameter_m", check_ball_diameter(
+                DEFAULT_BALL_DIAMETER_M if self.ball_diameter_m is None else self.ball_diameter_m))
         try:
             object.__setattr__(self, "frame", RunFrame(self.frame))
         except ValueError:
@@ -401,16 +404,8 @@ def compare(cfg: CompareConfig) -> CompareResult:
     else:
         table = load_bounces(cfg.bounces, default_sigma_m=cfg.default_sigma_m,
                              default_sigma_s=cfg.default_sigma_s)
-        truth = truth_from_bounces(table,
-                                   0.5 * (cfg.ball_diameter_m or 0.0), cfg.g)
+        truth = truth_from_bounces(table, 0.5 * cfg.ball_diameter_m, cfg.g)
         inputs = [("bounces", str(cfg.bounces), sha256_file(cfg.bounces))]
-        if cfg.ball_diameter_m is None:
-            # The paper's model (§3.1) puts the ball on the floor at each bounce, but trackers
-            # report its centre: without the diameter every z is off by D/2.
-            warnings.append(
-                f"{cfg.bounces}: the truth puts the ball's centre on the floor at each bounce "
-                "(the paper's model); trackers report the centre, D/2 higher: pass --ball-diameter"
-            )
     runs = []
     for path, name in zip(cfg.runs, _unique_names(cfg.runs), strict=True):
         run = load_run(path, units=cfg.units, strict=cfg.strict, name=name)

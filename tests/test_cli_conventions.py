@@ -284,6 +284,15 @@ def test_report_compare_takes_the_default_ball_diameter_with_bounces(capsys):
     apply_conventions(cli)
     help_text = cli.commands["compare"].get_help(_ctx(cli.commands["compare"], "compare"))
     assert f"[default with --bounces: {DEFAULT_BALL_DIAMETER_M}]" in " ".join(help_text.split())
+    # The default lives in the library, so every caller gets it (campaign's pooling builds
+    # its config from the options without running the command).
+    from reports.compare import CompareConfig, config_from_options
+
+    cfg = CompareConfig(runs=(SAMPLE / "run.csv",), bounces=SAMPLE / "truth_bounces.csv")
+    assert cfg.ball_diameter_m == DEFAULT_BALL_DIAMETER_M
+    params = cli.commands["compare"].make_context(
+        "compare", ["x.csv", "--bounces", str(SAMPLE / "truth_bounces.csv"), "-o", "r.pdf"]).params
+    assert config_from_options(params).ball_diameter_m == DEFAULT_BALL_DIAMETER_M
 
 
 def test_users_never_see_design_md():

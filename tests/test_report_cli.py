@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 
 import estimate.truth as est
+from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 from hitme.camera import RobotPose
 from hitme.cli import run as run_cli
 from hitme.errors import OutputError, OverwriteError
@@ -131,7 +132,9 @@ def test_bounces_source(experiment, tmp_path):
     assert res.inputs[0][0] == "bounces"
     oracle = truth_at(FLIGHTS, r.associated.t_s)  # hitme.ballistics at the same instants
     assert len(oracle) == r.associated.n
-    np.testing.assert_allclose(r.associated.position_true_m, oracle[["x_m", "y_m", "z_m"]],
+    # the centre D/2 above the floor points (the default diameter): the flights' z shifted
+    np.testing.assert_allclose(r.associated.position_true_m,
+                               oracle[["x_m", "y_m", "z_m"]] + [0, 0, 0.5 * DEFAULT_BALL_DIAMETER_M],
                                atol=1e-9)
     np.testing.assert_allclose(r.associated.velocity_true_mps,
                                oracle[["vx_mps", "vy_mps", "vz_mps"]], atol=1e-9)

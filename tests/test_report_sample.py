@@ -80,10 +80,11 @@ def test_bounces_with_the_ball_diameter_score_the_centre(tmp_path):
     common = dict(runs=(tmp_path / "exact.csv",), bounces=SAMPLE / "truth_bounces.csv",
                   camera_pose=pose, n_bootstrap=0)
     centre = compare(CompareConfig(ball_diameter_m=scene["ball_diameter_m"], **common)).runs[0]
-    floor = compare(CompareConfig(**common)).runs[0]
+    default = compare(CompareConfig(**common)).runs[0]  # the project's one diameter, 0.17 m
     # the simulator's exact centre against estimate's flights through the exact bounces
     assert centre.metrics["position_error"].value < 1e-3
-    assert floor.metrics["bias_z"].value > 0.5 * scene["ball_diameter_m"] * 0.5
+    assert scene["ball_diameter_m"] == 0.17
+    assert default.metrics["position_error"].value == centre.metrics["position_error"].value
 
 
 @pytest.mark.skipif(not all((SAMPLE / f).is_file() for f in NEEDED),
