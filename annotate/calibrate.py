@@ -18,7 +18,6 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -27,8 +26,8 @@ from numpy.typing import NDArray
 from hitme.calibration import Calibration, calibrate_views, select_spread_views
 from hitme.charuco import CharucoBoard, detect_charuco
 from hitme.errors import CalibrationError, InputError
+from hitme.video import is_video_path
 
-VIDEO_SUFFIXES = {".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg"}
 DEFAULT_MAX_VIEWS = 40
 
 Finder = Callable[[NDArray[np.uint8]], tuple[NDArray[np.float64], NDArray[np.float64]] | None]
@@ -89,14 +88,14 @@ def gray_frames(paths: Sequence[str | os.PathLike], every: int = 1
                 ) -> Iterator[tuple[str, NDArray[np.uint8]]]:
     """``(label, grey image)`` of one video (every ``every``-th frame, decoded once) or of
     image files."""
-    if len(paths) == 1 and Path(paths[0]).suffix.lower() in VIDEO_SUFFIXES:
+    if len(paths) == 1 and is_video_path(paths[0]):
         from hitme.video import PixelFormat, read_frames
 
         for f in read_frames(paths[0], PixelFormat.YUV420P, step=every):
             yield f"frame {f.index}", np.ascontiguousarray(f.y)
         return
     for p in paths:
-        if Path(p).suffix.lower() in VIDEO_SUFFIXES:
+        if is_video_path(p):
             raise InputError("give one video, or images only", str(p))
         img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
         if img is None:

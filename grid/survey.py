@@ -368,7 +368,6 @@ def _laid_spec(spec: GridSpec, ids, pts, pb: _Problem, moved, sd, turns) -> Grid
     return GridSpec(spec.family, spec.size_m, spec.cells, tuple(tags), dict(spec.extra))
 
 
-VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".m4v", ".webm")
 
 
 def views_from_video(path: str, spec: GridSpec, every_s: float = 0.5,
@@ -401,6 +400,8 @@ def views_from_video(path: str, spec: GridSpec, every_s: float = 0.5,
         views.names.append(f"t = {frame.t_s:.2f} s")
         if len(views.ids) >= max_views:
             break
+    if not views.ids:
+        raise GridError("has no frame that could be decoded", path)
     return views, *size
 
 

@@ -9,7 +9,6 @@ import click
 import numpy as np
 
 from grid.survey import (
-    VIDEO_SUFFIXES,
     SurveyResult,
     parse_tape,
     survey_grid,
@@ -22,6 +21,7 @@ from hitme.cli import POSITIVE, PositiveInt, echo_json
 from hitme.fileio import check_figure_path
 from hitme.gridfile import GridSpec, load_grid, save_grid
 from hitme.outputs import Outputs
+from hitme.video import is_video_path
 
 
 def _strip_rows(spec: GridSpec, result: SurveyResult, paper: str) -> list[dict]:
@@ -149,7 +149,7 @@ def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, thre
             outputs.file(check_figure_path(plot, force), "--plot")
         spec = load_grid(grid_path)
         camera = load_camera(camera_path)
-        video = len(inputs) == 1 and inputs[0].suffix.lower() in VIDEO_SUFFIXES
+        video = len(inputs) == 1 and is_video_path(inputs[0])
         source = str(inputs[0]) if video else f"{len(inputs)} image(s)"
         if video:
             views, w, h = views_from_video(str(inputs[0]), spec, every, max_views)

@@ -140,7 +140,8 @@ def check_metres(value: float, option: str, bound: MetreBound) -> float:
     ...
     hitme.errors.InputError: --size: 4000 m looks like millimetres (4 m?): ... at most 50 m
     """
-    if not (math.isfinite(value) and value > bound.max_m):
+    _check_finite(value, option)
+    if value <= bound.max_m:
         return float(value)
     # A unit is suggested only for a value far out (10x the bound): 51 m is just too large.
     meant = [(unit, value * scale) for unit, scale in (("millimetres", 1e-3), ("centimetres", 1e-2))
@@ -148,6 +149,13 @@ def check_metres(value: float, option: str, bound: MetreBound) -> float:
     looks = f"looks like {meant[0][0]} ({meant[0][1]:g} m?)" if meant else "is too large"
     raise InputError(f"{value:g} m {looks}: the option is in metres and {bound.what} is at "
                      f"most {bound.max_m:g} m", option)
+
+
+def _check_finite(value: float, option: str) -> None:
+    """NaN and inf are no size and no time (an option reaches here from click's types, but a
+    value from a file or a library call may not have been through them)."""
+    if not math.isfinite(value):
+        raise InputError(f"{value!r} is not a finite number", option)
 
 
 def check_grid_options(size_m: float, position_error_m: float | None = None) -> None:
@@ -162,6 +170,7 @@ def check_exposure(exposure_s: float, frame_interval_s: float,
                    option: str = "--exposure") -> float:
     """An exposure no longer than a frame period (a sensor cannot expose one frame longer
     than the time between two frames); 2 % slack for an average over a variable rate."""
+    _check_finite(exposure_s, option)
     if exposure_s > 1.02 * frame_interval_s:
         raise InputError(f"{exposure_s:g} s is longer than a frame ({frame_interval_s:.4g} s at "
                          f"{1 / frame_interval_s:.4g} fps): a frame cannot be exposed longer "

@@ -26,6 +26,14 @@ from numpy.typing import NDArray
 from hitme.errors import VideoError
 
 STILL_IMAGE_FORMATS = frozenset({"image2", "apng", "gif", "webp"})
+
+VIDEO_SUFFIXES = frozenset({".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg"})
+"""File names a command that takes "a video or images" reads as a video."""
+
+
+def is_video_path(path: str | os.PathLike) -> bool:
+    """Whether ``path`` names a video by its suffix (:data:`VIDEO_SUFFIXES`), not an image."""
+    return Path(path).suffix.lower() in VIDEO_SUFFIXES
 """FFmpeg demuxers of pictures (besides every ``*_pipe`` one: png_pipe, jpeg_pipe ...)."""
 
 TIME_BASE = Fraction(1, 90000)

@@ -319,3 +319,16 @@ def test_sample_untouched_by_the_suite():
     res = subprocess.run(["git", "status", "--porcelain", "--", str(SAMPLE)], cwd=REPO,
                          capture_output=True, text=True)
     assert res.returncode != 0 or res.stdout == ""
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_the_bounds_refuse_what_is_not_a_number(value):
+    """The library checks hold for values that never went through click's types (files,
+    library calls): NaN and inf are no size and no exposure."""
+    from hitme.errors import InputError
+    from hitme.limits import GRID_SIDE, check_exposure, check_metres
+
+    with pytest.raises(InputError, match="--size: .* is not a finite number"):
+        check_metres(value, "--size", GRID_SIDE)
+    with pytest.raises(InputError, match="--exposure: .* is not a finite number"):
+        check_exposure(value, 1 / 30)

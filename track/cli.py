@@ -490,9 +490,9 @@ def pose(image, grid_path, camera_path, frame, output, force, as_json) -> None:
                                       "--camera": camera_path}) as outputs:
         dest = output if piped else outputs.file(output, "-o")
         camera = load_camera(camera_path)
-        if Path(image).suffix.lower() in {".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v"}:
-            from hitme.video import PixelFormat, read_frames
+        from hitme.video import PixelFormat, is_video_path, read_frames
 
+        if is_video_path(image):
             first = next(iter(read_frames(image, PixelFormat.YUV420P, start=frame,
                                           stop=frame + 1)), None)
             if first is None:
