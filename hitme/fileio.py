@@ -31,8 +31,12 @@ STDOUT = "-"
 """The output name that means standard output (``-o -``), where a command allows it."""
 
 
-def check_writable(path: str | os.PathLike, force: bool = False, stdout_ok: bool = False) -> Path:
+def check_writable(path: str | os.PathLike, force: bool = False, stdout_ok: bool = False,
+                   folder_made: bool = False) -> Path:
     """Refuse to replace an existing file unless ``force``; return the path.
+
+    ``folder_made``: the caller creates the file's folder (an output folder of
+    :class:`hitme.outputs.Outputs`), so a missing one is no error.
 
     ``-`` is standard output where the caller allows it (``stdout_ok``: the writers below send
     it there), and refused elsewhere rather than written as a file named ``-``.
@@ -51,7 +55,7 @@ def check_writable(path: str | os.PathLike, force: bool = False, stdout_ok: bool
         raise InputError("is a folder, not a file", str(p))
     if p.exists() and not force:
         raise OverwriteError("exists; refusing to overwrite it (pass --force to replace it)", str(p))
-    if p.parent and not p.parent.exists():
+    if not folder_made and not p.parent.exists():
         raise InputError("output folder does not exist", str(p.parent))
     return p
 
@@ -77,6 +81,18 @@ def check_figure_path(path: str | os.PathLike, force: bool = False) -> Path:
     return p
 
 
+def temp_beside(dest: Path) -> Path:
+    """A new empty temporary file ``.<name>.<random>.tmp`` in ``dest``'s folder (so a rename
+    onto ``dest`` is atomic), with the mode an ordinary ``open()`` gives (0666 & ~umask)
+    rather than mkstemp's 0600."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    return Path(tmp)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
@@ -89,13 +105,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             yield tmp
         return
     dest = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent or ".")
-    os.close(fd)
-    # mkstemp creates 0600; give the result the mode an ordinary open() would (0666 & ~umask).
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    tmp_path = Path(tmp)
+    tmp_path = temp_beside(dest)
     try:
         yield tmp_path
         os.replace(tmp_path, dest)

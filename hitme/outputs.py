@@ -27,7 +27,6 @@ import errno
 import os
 import secrets
 import signal
-import tempfile
 import threading
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -35,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from hitme.errors import InputError, OutputError, OverwriteError
-from hitme.fileio import check_writable
+from hitme.fileio import check_writable, temp_beside
 
 #: errors of the file system a user can fix, turned into one line naming the path
 USER_ERRNOS = frozenset({errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT,
@@ -182,18 +181,6 @@ class Outputs:
                                   f"{option} {path}")
         self._ids.append((ident, option))
 
-    def input(self, path: str | os.PathLike | None, option: str) -> None:
-        """Declare one more input (known only after parsing) that no output may be."""
-        if path is None:
-            return
-        ident = _identity(Path(path))
-        for out in self._outputs:
-            if _same(ident, _identity(out.target)):
-                raise OutputError(f"is also {option} (an input of this command): the outputs "
-                                  "must differ from the inputs and from each other",
-                                  f"{out.option} {out.target}")
-        self._ids.append((ident, option))
-
     def claim(self, path: str | os.PathLike, option: str) -> Path:
         """Reserve a name the command writes by itself (a live log): checked for collisions
         only, neither staged nor published here."""
@@ -226,21 +213,11 @@ class Outputs:
                                   "command): the outputs must differ from each other",
                                   f"{option} {p}")
         self._claim(p, option)
-        if not any(p.parent == f or f in p.parents for f in self._folders):
-            check_writable(p, self.force or replace)
-        elif p.is_dir():
-            raise InputError("is a folder, not a file", str(p))
-        elif p.exists() and not (self.force or replace):
-            raise OverwriteError("exists; refusing to overwrite it (pass --force to replace "
-                                 "it)", str(p))
+        check_writable(p, self.force or replace, folder_made=self._folder_option(p) is not None)
         with self._naming(p):
             self._make_folder(p.parent)
-            fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-        os.close(fd)
-        self._outputs.append(_Output(p, option, Path(tmp), replace))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # the mode an ordinary open() gives, not mkstemp's 0600
+            tmp = temp_beside(p)
+        self._outputs.append(_Output(p, option, tmp, replace))
         return p
 
     def folder(self, path: str | os.PathLike, option: str, *, names: tuple[str, ...] = (),
@@ -297,13 +274,15 @@ class Outputs:
                 out.staged = True
                 self._current = p
                 return out.temp
-        if not any(p.parent == f or f in p.parents for f in self._folders):
+        option = self._folder_option(p)
+        if option is None:
             raise ValueError(f"{p} is not a declared output")
-        self.file(p, self._folder_option(p))
+        self.file(p, option)
         return self.stage(p)
 
-    def _folder_option(self, p: Path) -> str:
-        return next(o for f, o in self._folders.items() if p.parent == f or f in p.parents)
+    def _folder_option(self, p: Path) -> str | None:
+        """The option of the declared output folder ``p`` lies in, if any."""
+        return next((o for f, o in self._folders.items() if f in p.parents), None)
 
     def write_text(self, path: str | os.PathLike, text: str) -> None:
         """Stage ``text`` (UTF-8) as ``path``'s content."""

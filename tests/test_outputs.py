@@ -138,15 +138,6 @@ def test_an_output_may_not_be_an_input_force_or_not(tmp_path):
                                                           "sym.mp4"]
 
 
-def test_an_input_declared_later_is_checked_against_the_outputs(tmp_path):
-    out = Outputs(force=True)
-    out.file(tmp_path / "x.csv")
-    with pytest.raises(OutputError, match="is also --at"):
-        out.input(tmp_path / "x.csv", "--at")
-    out.discard()
-    assert _files(tmp_path) == []
-
-
 def test_two_outputs_may_not_be_one_file(tmp_path):
     out = Outputs(force=True)
     out.file(tmp_path / "run.csv")
