@@ -2,9 +2,9 @@ r"""The pose of a camera of known intrinsics from tag corners (PnP), its covaria
 the residuals that say how well it fits.
 
 The pose :math:`(R, t)`, :math:`X_{cv} = R X_g + t`, is solved over all corners by
-``cv2.solvePnPRansac`` then ``cv2.solvePnPRefineLM`` (Levenberg-Marquardt), with iterative
-3-sigma trimming of outlier corners (:func:`trimmed_pose`); its covariance is
-:math:`\hat\sigma^2 (J^T J)^{-1}` (:func:`pose_covariance`). Each tag left out of the fit
+``cv2.solvePnPRansac`` then :func:`hitme.pose.plane_pose` (IPPE, Levenberg-Marquardt), with
+iterative 3-sigma trimming of outlier corners (:func:`trimmed_pose`); its covariance is
+:math:`\hat\sigma^2 (J^T J)^{-1}` (:func:`hitme.pose.pose_covariance`). Each tag left out of the fit
 and predicted from the others gives the leave-one-tag-out residuals.
 """
 
@@ -20,6 +20,8 @@ from numpy.typing import NDArray
 from annotate.corners import CornerSet
 from annotate.errors import RectificationError
 from hitme.camera import CameraModel
+from hitme.pose import plane_pose
+from hitme.pose import pose_covariance as covariance_of_pose
 
 
 def floor_error_mm(camera: CameraModel, corners: CornerSet) -> NDArray[np.float64]:
@@ -33,27 +35,16 @@ def reprojection(camera: CameraModel, corners: CornerSet) -> NDArray[np.float64]
 
 
 def solve_pose(K, dist, corners: CornerSet, guess=None):
-    obj = corners.floor_m.reshape(-1, 1, 3)
-    img = corners.image_px.reshape(-1, 1, 2)
-    if guess is None:
-        ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_IPPE)
-        if not ok:
-            ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
-        if not ok:
-            raise RectificationError("cv2.solvePnP failed on the tag corners")
-    else:
-        rvec, tvec = (np.asarray(g, dtype=np.float64).reshape(3, 1).copy() for g in guess)
-    rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec)
-    return rvec.ravel(), tvec.ravel()
+    """The pose from the tag corners (:func:`hitme.pose.plane_pose`); refused when unsolvable."""
+    pose = plane_pose(K, dist, corners.floor_m, corners.image_px, guess)
+    if pose is None:
+        raise RectificationError("cv2.solvePnP failed on the tag corners")
+    return pose
 
 
 def pose_covariance(K, dist, corners: CornerSet, rvec, tvec) -> NDArray[np.float64]:
-    proj, J = cv2.projectPoints(corners.floor_m.reshape(-1, 1, 3), rvec, tvec, K, dist)
-    r = (proj.reshape(-1, 2) - corners.image_px).ravel()
-    Jp = J[:, :6]
-    dof = max(len(r) - 6, 1)
-    s2 = float(r @ r) / dof
-    return s2 * np.linalg.inv(Jp.T @ Jp)
+    """The pose's covariance from the tag corners (:func:`hitme.pose.pose_covariance`)."""
+    return covariance_of_pose(K, dist, corners.floor_m, corners.image_px, rvec, tvec)
 
 
 def trimmed_pose(K, dist, corners: CornerSet, source: str):

@@ -40,6 +40,7 @@ from scipy.sparse import coo_matrix
 from grid.errors import GridError
 from hitme.camera import CameraModel
 from hitme.gridfile import GridSpec, GridTag
+from hitme.pose import plane_pose
 
 _GAUGE_WEIGHT = 1e5
 """Pixels of residual per metre of gauge violation: the gauge rows hold to a micrometre."""
@@ -84,6 +85,10 @@ def parse_tape(text: str) -> Tape:
     return Tape(a, b, d)
 
 
+MIN_VIEW_TAGS = 4
+"""A view poses the camera (and enters the survey) when it shows this many tags."""
+
+
 @dataclass(frozen=True)
 class SurveyViews:
     """The tags detected in each view: ``ids[k]`` (n_k,), ``corners_px[k]`` (n_k, 4, 2)."""
@@ -91,6 +96,10 @@ class SurveyViews:
     ids: list[NDArray[np.int64]]
     corners_px: list[NDArray[np.float64]]
     names: list[str] = field(default_factory=list)
+
+    def usable(self) -> list[int]:
+        """The views that pose the camera: those showing at least :data:`MIN_VIEW_TAGS` tags."""
+        return [k for k, ids in enumerate(self.ids) if len(ids) >= MIN_VIEW_TAGS]
 
 
 @dataclass(frozen=True)
@@ -222,10 +231,10 @@ def _gauge_projector(centres: NDArray) -> NDArray[np.float64]:
 
 
 def _problem(spec: GridSpec, views: SurveyViews):
-    """The flattened problem, the surveyed ids and the views kept (those with >= 4 tags)."""
+    """The flattened problem, the surveyed ids and the views kept (:meth:`SurveyViews.usable`)."""
     grid_ids, grid_corners = spec.tag_corners_m()
     lookup = {int(i): k for k, i in enumerate(grid_ids)}
-    kept = [k for k, ids in enumerate(views.ids) if len(ids) >= 4]
+    kept = views.usable()
     seen = sorted({int(i) for k in kept for i in views.ids[k]})
     index = {i: n for n, i in enumerate(seen)}
     centres = np.array([grid_corners[lookup[i]].mean(axis=0) for i in seen]).reshape(-1, 2)
@@ -250,11 +259,10 @@ def _initial(pb: _Problem, K, dist) -> NDArray[np.float64]:
     for k in range(pb.n_views):
         sel = pb.view == k
         obj = np.c_[pts[sel], np.zeros(int(sel.sum()))]
-        ok, rv, tv = cv2.solvePnP(obj, pb.image[sel], K, dist, flags=cv2.SOLVEPNP_IPPE)
-        if not ok:
+        pose = plane_pose(K, dist, obj, pb.image[sel])
+        if pose is None:
             raise GridError(f"view {k + 1}: the camera pose cannot be solved from its tags")
-        rv, tv = cv2.solvePnPRefineLM(obj, pb.image[sel], K, dist, rv, tv)
-        x[6 * k: 6 * k + 6] = np.r_[rv.ravel(), tv.ravel()]
+        x[6 * k: 6 * k + 6] = np.r_[pose]
     return x
 
 
@@ -265,10 +273,10 @@ def _check_views(spec: GridSpec, views: SurveyViews, tapes, source: str,
 
     grid_ids, grid_corners = spec.tag_corners_m()
     lookup = {int(i): k for k, i in enumerate(grid_ids)}
-    good = [k for k, ids in enumerate(views.ids) if len(ids) >= 4]
+    good = views.usable()
     if not good:
         most = max((len(ids) for ids in views.ids), default=0)
-        raise GridError(f"no view shows 4 or more of the grid's tags (at most {most}): is the "
+        raise GridError(f"no view shows {MIN_VIEW_TAGS} or more of the grid's tags (at most {most}): is the "
                         f"grid in view, and is it this grid.json's?", source)
     k = max(good, key=lambda k: len(views.ids[k]))
     floor = np.array([grid_corners[lookup[int(i)]] for i in views.ids[k]])
