@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from hitme.tables import truth_to_tum
-from reports.metrics import RANGE_BANDS_M, per_sample
+from reports.metrics import band_masks, per_sample
 
 SAMPLES_FLOAT_FORMAT = "%.15g"
 """Enough digits that a statistic of the exported columns equals the report's to ~1e-14."""
@@ -31,8 +31,8 @@ SAMPLES_FLOAT_FORMAT = "%.15g"
 def range_band(range_m: np.ndarray) -> np.ndarray:
     """The band name (``near``, ``medium``, ``far``) of each distance from the camera."""
     out = np.full(len(range_m), "", dtype=object)
-    for band, lo, hi in RANGE_BANDS_M:
-        out[(range_m >= lo) & (range_m < hi)] = band
+    for band, mask in band_masks(range_m).items():
+        out[mask] = band
     return out
 
 

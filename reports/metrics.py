@@ -54,6 +54,13 @@ RANGE_BANDS_M: tuple[tuple[str, float, float], ...] = (
 """Range bands from the camera (§1.2.2–1.2.3): [lo, hi) in metres."""
 
 
+def band_masks(range_m: NDArray[np.float64]) -> dict[str, NDArray[np.bool_]]:
+    """Each range band's samples: ``{band: range_m in [lo, hi)}`` in the order of
+    :data:`RANGE_BANDS_M` (a NaN range is in no band)."""
+    r = np.asarray(range_m, dtype=np.float64)
+    return {band: (r >= lo) & (r < hi) for band, lo, hi in RANGE_BANDS_M}
+
+
 def range_text(lo: float, hi: float) -> str:
     """A band's range as people read it.
 
@@ -344,8 +351,7 @@ def truth_sigma_metrics(a: Associated) -> dict[str, Metric]:
 def _band_metrics(out: dict, put, boot: Bootstrap, q: dict, ve0: NDArray[np.float64],
                   vmask: NDArray[np.bool_]) -> None:
     """N and the mean errors per range band (near, medium, far)."""
-    for band, lo, hi in RANGE_BANDS_M:
-        bm = (q["range"] >= lo) & (q["range"] < hi)
+    for band, bm in band_masks(q["range"]).items():
         out[f"n_{band}"] = Metric(float(bm.sum()))
         put(f"position_error_{band}", boot.stat(q["pe"], bm, "mean"))
         put(f"v_error_{band}", boot.stat(ve0, bm & vmask, "mean"))
