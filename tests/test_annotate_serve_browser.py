@@ -269,7 +269,7 @@ def test_a_second_tab_sees_the_first_ones_decisions(run, page):
     other.close()
 
 
-def test_killing_the_server_loses_nothing(run, page):
+def test_killing_the_server_loses_nothing(run, page, tmp_path):
     before = run.log.read_text()
     assert len(run.decisions()) == 3
     run.proc.kill()  # SIGKILL: no chance to save anything on the way out
@@ -281,7 +281,11 @@ def test_killing_the_server_loses_nothing(run, page):
     queue = page.inner_text("#queue")
     assert "move" in queue and "reject" in queue and "added" in queue
     page.wait_for_selector("body[data-track='1']", timeout=30000)  # the timeline's track
-    page.screenshot(path=str(DOCS / "review-serve.png"))
+    # The page as the docs show it; the checkout's copy is rewritten only when asked, so
+    # a test run leaves the working tree as it found it.
+    shot = DOCS / "review-serve.png" if os.environ.get("HITME_UPDATE_DOCS") else tmp_path / "p.png"
+    page.screenshot(path=str(shot))
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_zoom_and_pan(run, page):
