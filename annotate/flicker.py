@@ -38,15 +38,61 @@ MIN_DEPTH = 0.01
 STEP_MIN = 0.03
 PERIOD_REL_FLOOR = 0.003
 BAND_SAMPLE = 20
+"""Frames whose strongest row cosine is looked for (the period is then refined on all)."""
 STILL_BANDS = 0.1
 """Bands whose phase advances by less than this fraction of a cycle per frame stand still."""
-"""Frames whose strongest row cosine is looked for (the period is then refined on all)."""
+STILL_MIN_CYCLES = 0.5
+"""Fewest band cycles down the image a still-band period is looked for at."""
+UNCLIPPED_LUMA = (16, 160)
+"""Luma range of the first frame's pixels that stay clear of clipping in later frames (an
+auto-exposure step of +1/3 stop and a 10 % band bring 160 to 220)."""
+UNCLIPPED_MIN_PIXELS = 4
+"""Fewest unclipped pixels a row needs in the second profile."""
+STILL_BLOCKS = 8
+"""Contiguous blocks of frames whose separate periods give a still-band period's sigma."""
 
 
 def row_profile(luma: NDArray[np.uint8]) -> NDArray[np.float32]:
     """Mean luma ``(H / ROW_STEP,)`` of every ROW_STEP-th row of a frame ``(H, W)`` (over every
     COLUMN_STEP-th column: a tenth of a millisecond per 1080p frame)."""
     return luma[::ROW_STEP, ::COLUMN_STEP].mean(axis=1, dtype=np.float32)
+
+
+class RowProfiles:
+    """Every frame's row profile (:func:`row_profile`), and a second one over the pixels
+    that stay clear of clipping.
+
+    A pixel that clips in a bright band (white paper under a gain step) flattens the band
+    where it clips, by an amount that varies down the image with the lighting, and so
+    biases a band period that must come from a small variation (:func:`still_bands`: 3 %
+    on the simulated action camera). The second profile is the mean over the pixels between
+    UNCLIPPED_LUMA in the first frame (the same pixels in every frame, so the scene stays the
+    same); NaN on rows with fewer than UNCLIPPED_MIN_PIXELS of them.
+    """
+
+    def __init__(self) -> None:
+        self._all: list[NDArray[np.float32]] = []
+        self._clear: list[NDArray[np.float32]] = []
+        self._mask: NDArray[np.float32] | None = None
+        self._count: NDArray[np.float32] | None = None
+
+    def add(self, luma: NDArray[np.uint8]) -> None:
+        sub = luma[::ROW_STEP, ::COLUMN_STEP]
+        self._all.append(sub.mean(axis=1, dtype=np.float32))
+        if self._mask is None:
+            lo, hi = UNCLIPPED_LUMA
+            self._mask = ((sub >= lo) & (sub <= hi)).astype(np.float32)
+            n = self._mask.sum(axis=1)
+            self._count = np.where(n >= UNCLIPPED_MIN_PIXELS, n, np.nan).astype(np.float32)
+        self._clear.append(np.einsum("ij,ij->i", sub, self._mask) / self._count)
+
+    def all(self) -> NDArray[np.float64]:
+        """``(N, H / ROW_STEP)``: every frame's :func:`row_profile`."""
+        return np.asarray(self._all, dtype=np.float64)
+
+    def unclipped(self) -> NDArray[np.float64]:
+        """``(N, H / ROW_STEP)``: every frame's mean over the unclipped pixels (NaN rows)."""
+        return np.asarray(self._clear, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -67,6 +113,13 @@ class Flicker:
         still).
     steps : tuple of (frame, ratio)
         Exposure steps: the frame at which the brightness changed and by what factor.
+    still : bool
+        The bands stand still between frames (their period then comes from how they vary
+        over the whole video, :func:`still_bands`).
+    aliases : tuple of (frequency_hz, readout_s)
+        Bands that stand still do not say which mains frequency drew them: the readouts the
+        other still frequencies would give (within one frame interval), for the caller to
+        choose among with another estimate.
     """
 
     frequency_hz: float | None
@@ -77,11 +130,23 @@ class Flicker:
     readout_s: float
     sigma_readout_s: float
     steps: tuple[tuple[int, float], ...]
+    aliases: tuple[tuple[float, float], ...] = ()
+    still: bool = False
+
+    def candidates(self) -> list[tuple[float, float]]:
+        """Every readout ``(R, sigma)`` the bands allow: the one found first, then its aliases
+        (the same relative sigma); empty without a readout."""
+        if not np.isfinite(self.readout_s):
+            return []
+        rel = self.sigma_readout_s / self.readout_s
+        return [(self.readout_s, self.sigma_readout_s)] + [(r, rel * r) for _, r in self.aliases]
 
     def summary(self) -> dict:
         return {"frequency_hz": self.frequency_hz, "depth": round(self.depth, 4),
                 "bands": self.bands,
                 "band_period_rows": None if not self.bands else round(self.period_rows, 2),
+                "bands_still": self.still,
+                "aliases": [{"frequency_hz": f, "readout_s": r} for f, r in self.aliases],
                 "exposure_steps": [{"frame": k, "ratio": round(r, 4)} for k, r in self.steps]}
 
 
@@ -156,49 +221,98 @@ def _best_frequency(phase_series: NDArray[np.complex128], t_s: NDArray[np.float6
     return MAINS_HZ[k], float(scores[k])
 
 
-def measure_flicker(profiles: NDArray, t_s: NDArray, height: int) -> Flicker:
-    """Flicker (bands or beat) and exposure steps from the row profiles ``(N, H)``.
+def _basis(v: NDArray[np.float64], nu: float) -> NDArray[np.float64]:
+    """Orthonormal columns spanning an offset and a cosine of ``nu`` cycles per row at rows v."""
+    q, _ = np.linalg.qr(np.column_stack([np.ones_like(v), np.cos(2 * np.pi * nu * v),
+                                         np.sin(2 * np.pi * nu * v)]))
+    return q
 
-    ``t_s`` ``(N,)`` are the frames' timestamps; ``height`` the image height H (the profiles
-    may be of a subsampled image: their rows are scaled to H).
+
+def _rss(x: NDArray[np.float64], v: NDArray[np.float64], nu: float) -> float:
+    """Residual sum of squares of every row of ``x`` ``(N, len(v))`` fitted by its own offset
+    and cosine of ``nu`` cycles per row (least squares, shared frequency)."""
+    return float(np.sum(x * x) - np.sum((x @ _basis(v, nu)) ** 2))
+
+
+def _ls_period(x: NDArray[np.float64], v: NDArray[np.float64], lo: float, hi: float,
+               step: float) -> float:
+    """The row frequency (cycles per row) in ``[lo, hi]`` minimising :func:`_rss`: a scan
+    at ``step``, refined by bounded minimisation."""
+    from scipy.optimize import minimize_scalar
+
+    grid = np.arange(lo, hi, step)
+    k = int(np.argmin([_rss(x, v, nu) for nu in grid]))
+    a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    res = minimize_scalar(lambda nu: _rss(x, v, nu), bounds=(a, b), method="bounded",
+                          options={"xatol": step * 1e-4})
+    return float(res.x)
+
+
+def still_frequencies(dt_s: float) -> list[float]:
+    """The mains frequencies whose bands advance by at most STILL_BANDS cycles per frame."""
+    out = []
+    for f in MAINS_HZ:
+        adv = (f * dt_s) % 1.0
+        if min(adv, 1.0 - adv) <= STILL_BANDS:
+            out.append(f)
+    return out
+
+
+def still_bands(prof: NDArray[np.float64], t: NDArray[np.float64], height: int,
+                steps: tuple) -> Flicker | None:
+    r"""Bands that (nearly) stand still: their period from how they vary over the video.
+
+    A running mean removes still bands with the scene. But the bands' phase at row 0,
+    :math:`\psi_k`, still varies between frames — frame-time jitter, a mains frequency a
+    little off the frame rate's multiple (120 Hz at 59.94 fps drifts by 0.12 Hz) — while the
+    scene does not. So each log profile minus the video's mean log profile is
+    :math:`a\,\mathrm{Re}[e^{i\nu v}(e^{i\psi_k} - \overline{e^{i\psi}})]`: a cosine of exactly
+    the bands' period whatever the phases, the scene gone. Its period is the least-squares
+    one shared by all frames; its sigma the scatter of the periods of STILL_BLOCKS contiguous
+    blocks of frames over :math:`\sqrt{n}`, floored at PERIOD_REL_FLOOR. Which mains
+    frequency drew still bands the footage cannot say (every still frequency is
+    ``aliases``); only readouts within one frame interval are kept. None when what varies is
+    not a band (bands truly frozen, or none), or is bands whose phase advances as a moving
+    frequency's would (those are :func:`_moving_bands`').
     """
-    prof = np.asarray(profiles, dtype=np.float64)
-    t = np.asarray(t_s, dtype=np.float64)
-    level = prof.mean(axis=1)
-    steps = exposure_steps(level)
-    none = Flicker(None, 0.0, False, np.nan, np.nan, np.nan, np.nan, steps)
-    if len(prof) < 2 * WINDOW:
-        return none
-    ratios = normalised_ratios(prof)
-    scale = height / prof.shape[1]
-    # Bands: one row cosine in every frame, with a common period.
-    sample = ratios[:: max(1, len(ratios) // BAND_SAMPLE)]
-    fits = np.array([_band_fit(r)[:2] for r in sample])
-    period0 = float(np.median(fits[:, 0]))
-    rel_spread = float(np.median(np.abs(fits[:, 0] / period0 - 1)))
-    if np.median(fits[:, 1]) > MIN_DEPTH and rel_spread < 0.02:
-        period = _refine_period(ratios, period0)
-        ph = _phasors(ratios, period)
-        f, coherence = _best_frequency(ph, t)
-        # Bands that (nearly) stand still between frames are removed with the scene by the
-        # running mean; what is left is biased: no readout from them.
-        advance = (f * float(np.median(np.diff(t)))) % 1.0
-        if coherence > 0.7 and min(advance, 1.0 - advance) <= STILL_BANDS:
-            return Flicker(f, float(np.median(np.abs(ph))), True, period * scale, np.nan,
-                           np.nan, np.nan, steps)
-        if coherence > 0.7:
-            # Its sigma from the scatter of four independent quarters of the video.
-            quarters = np.array([_refine_period(q, period)
-                                 for q in np.array_split(ratios, 4) if len(q)])
-            s_p = float(np.std(quarters, ddof=1)) / np.sqrt(len(quarters))
-            p_rows = period * scale
-            readout = height / (f * p_rows)
-            # The scene's own row structure leaks into the fit: a floor on the relative sigma
-            # (0.15-0.17 % errors measured on simulated phone and 320x240 footage).
-            rel = float(np.hypot(s_p / period, PERIOD_REL_FLOOR))
-            return Flicker(f, float(np.median(np.abs(ph))), True, p_rows, rel * p_rows,
-                           readout, readout * rel, steps)
-    # Global shutter: each frame's level beats at f aliased by the frame rate.
+    dt_s = float(np.median(np.diff(t)))
+    freqs = still_frequencies(dt_s)
+    rows = np.all(np.isfinite(prof), axis=0) & np.all(prof > 0, axis=0)
+    if not freqs or len(prof) < STILL_BLOCKS * 4 or rows.sum() < 16:
+        return None
+    v = np.flatnonzero(rows).astype(np.float64)
+    lp = np.log(prof[:, rows])
+    lp -= lp.mean(axis=1, keepdims=True)
+    x = lp - lp.mean(axis=0)
+    h = prof.shape[1]
+    hi = max(freqs) * dt_s * 1.05 / h
+    if hi <= STILL_MIN_CYCLES / h:
+        return None
+    nu = _ls_period(x, v, STILL_MIN_CYCLES / h, hi, 0.02 / h)
+    ph = 2.0 * (x @ np.exp(-2j * np.pi * nu * v)) / len(v)
+    centred = x - x.mean(axis=1, keepdims=True)
+    explained = 1.0 - _rss(x, v, nu) / max(float(np.sum(centred**2)), 1e-30)
+    depth = float(np.sqrt(np.mean(np.abs(ph) ** 2)))
+    unit = ph / np.maximum(np.abs(ph), 1e-12)
+    if depth < MIN_DEPTH or explained < 0.5 or any(
+            abs(np.mean(unit * np.exp(-2j * np.pi * f * t))) > 0.7
+            for f in MAINS_HZ if f not in freqs):
+        return None
+    blocks = np.array([_ls_period(b, v, nu * 0.9, nu * 1.1, 0.02 * nu)
+                       for b in np.array_split(x, STILL_BLOCKS)])
+    rel = float(np.hypot(np.std(blocks, ddof=1) / np.sqrt(len(blocks)) / nu,
+                         PERIOD_REL_FLOOR))
+    p_rows = height / h / nu
+    found = [(f, height / (f * p_rows)) for f in freqs if height / (f * p_rows) <= 1.02 * dt_s]
+    if not found or rel > 0.1:
+        return None
+    (f, readout), aliases = found[0], tuple(found[1:])
+    return Flicker(f, depth, True, p_rows, rel * p_rows, readout, rel * readout, steps,
+                   aliases, still=True)
+
+
+def _beat(level: NDArray[np.float64], t: NDArray[np.float64], steps: tuple) -> Flicker | None:
+    """Global shutter: each frame's level beats at f aliased by the frame rate."""
     trend = np.array([np.median(level[max(0, k - WINDOW // 2):k + WINDOW // 2 + 1])
                       for k in range(len(level))])
     x = level / trend - 1.0
@@ -207,4 +321,58 @@ def measure_flicker(profiles: NDArray, t_s: NDArray, height: int) -> Flicker:
     noise = 2 * float(np.std(x)) / np.sqrt(len(x))
     if amps[k] > max(MIN_DEPTH, 4 * noise):
         return Flicker(MAINS_HZ[k], float(amps[k]), False, np.nan, np.nan, np.nan, np.nan, steps)
-    return none
+    return None
+
+
+def _moving_bands(ratios: NDArray[np.float64], t: NDArray[np.float64], height: int,
+                  steps: tuple) -> Flicker | None:
+    """Bands that move between frames: their period, and f from their phase's advance."""
+    scale = height / ratios.shape[1]
+    sample = ratios[:: max(1, len(ratios) // BAND_SAMPLE)]
+    fits = np.array([_band_fit(r)[:2] for r in sample])
+    period0 = float(np.median(fits[:, 0]))
+    rel_spread = float(np.median(np.abs(fits[:, 0] / period0 - 1)))
+    if not (np.median(fits[:, 1]) > MIN_DEPTH and rel_spread < 0.02):
+        return None
+    period = _refine_period(ratios, period0)
+    ph = _phasors(ratios, period)
+    f, coherence = _best_frequency(ph, t)
+    advance = (f * float(np.median(np.diff(t)))) % 1.0
+    # Bands that (nearly) stand still are removed with the scene by the running mean; what
+    # is left is biased: :func:`still_bands` measures those.
+    if coherence <= 0.7 or min(advance, 1.0 - advance) <= STILL_BANDS:
+        return None
+    # Its sigma from the scatter of four independent quarters of the video.
+    quarters = np.array([_refine_period(q, period)
+                         for q in np.array_split(ratios, 4) if len(q)])
+    s_p = float(np.std(quarters, ddof=1)) / np.sqrt(len(quarters))
+    p_rows = period * scale
+    readout = height / (f * p_rows)
+    # The scene's own row structure leaks into the fit: a floor on the relative sigma
+    # (0.15-0.17 % errors measured on simulated phone and 320x240 footage).
+    rel = float(np.hypot(s_p / period, PERIOD_REL_FLOOR))
+    return Flicker(f, float(np.median(np.abs(ph))), True, p_rows, rel * p_rows,
+                   readout, readout * rel, steps)
+
+
+def measure_flicker(profiles: NDArray, t_s: NDArray, height: int,
+                    unclipped: NDArray | None = None) -> Flicker:
+    """Flicker (bands that move, bands that stand still, or a beat) and exposure steps from
+    the row profiles ``(N, H)``.
+
+    ``t_s`` ``(N,)`` are the frames' timestamps; ``height`` the image height H (the profiles
+    may be of a subsampled image: their rows are scaled to H); ``unclipped`` ``(N, H)`` the
+    profiles over the pixels clear of clipping (:class:`RowProfiles`), which still bands are
+    measured from (default ``profiles``).
+    """
+    prof = np.asarray(profiles, dtype=np.float64)
+    t = np.asarray(t_s, dtype=np.float64)
+    level = prof.mean(axis=1)
+    steps = exposure_steps(level)
+    if len(prof) < 2 * WINDOW:
+        return Flicker(None, 0.0, False, np.nan, np.nan, np.nan, np.nan, steps)
+    found = (_moving_bands(normalised_ratios(prof), t, height, steps)
+             or still_bands(prof if unclipped is None else np.asarray(unclipped, np.float64),
+                            t, height, steps)
+             or _beat(level, t, steps))
+    return found or Flicker(None, 0.0, False, np.nan, np.nan, np.nan, np.nan, steps)

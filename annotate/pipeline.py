@@ -38,7 +38,7 @@ from annotate.audio import refine_table
 from annotate.drift import DriftMonitor
 from annotate.errors import BallNotFoundError, RectificationError
 from annotate.fit import BounceFit
-from annotate.flicker import row_profile
+from annotate.flicker import RowProfiles
 from annotate.rectification import (
     Rectification,
     floor_covariance,
@@ -220,7 +220,7 @@ class _FramePass:
     monitor_job: Future | None = None
     audio_job: Future | None = None
     drift_jobs: list[Future] = field(default_factory=list)
-    profiles: list[NDArray[np.float32]] = field(default_factory=list)
+    rows: RowProfiles = field(default_factory=RowProfiles)
     """Per frame: its rows' mean luma (flicker and exposure steps, :mod:`annotate.flicker`)."""
 
 
@@ -309,7 +309,7 @@ def _decode_pass(inp: _Inputs, progress: Callable | None = None) -> _FramePass:
                 else:
                     fp.drift_jobs.append(pool.submit(_measure_drift, fp.monitor_job, frame.t_s,
                                                      frame.y.copy()))
-            fp.profiles.append(row_profile(frame.y))
+            fp.rows.add(frame.y)
             o = detector.detect(frame)
             if o is not None:
                 fp.obs.append(o)

@@ -276,14 +276,38 @@ def shift_fit(fit: BounceFit, tr: ThrowReadout, readout: Readout) -> BounceFit:
     return replace(fit, t_s=ev[:, 0].copy(), xy_m=ev[:, 1:].copy(), covariance=cov)
 
 
-def footage_readout(per_throw: Sequence[ThrowReadout], flicker_r: tuple[float, float] | None,
+def pick_alias(aliases: Sequence[tuple[float, float]], other: tuple[float, float]
+               ) -> tuple[tuple[float, float], str]:
+    """Among still bands' readouts (one per mains frequency that could have drawn them), the
+    one nearest ``other`` (the ballistic fit and audio combined) in sigmas; with ``other``
+    NaN, their mixture (mean, and sigma covering them all). The second value says which."""
+    a = np.array(aliases, dtype=np.float64)
+    if len(a) == 1:
+        return (float(a[0, 0]), float(a[0, 1])), ""
+    if not np.isfinite(other[0]):
+        spread = float(np.std(a[:, 0]))
+        return (float(a[:, 0].mean()), float(np.hypot(spread, a[:, 1].max()))), \
+            " (aliases unresolved)"
+    z = np.abs(a[:, 0] - other[0]) / np.hypot(a[:, 1], other[1])
+    k = int(np.argmin(z))
+    return (float(a[k, 0]), float(a[k, 1])), " (alias chosen by the ballistic fit)"
+
+
+def footage_readout(per_throw: Sequence[ThrowReadout],
+                    flicker_r: Sequence[tuple[float, float]] | None,
                     audio_r: tuple[float, float] | None, frame_interval_s: float) -> Readout:
-    """The footage's own estimate: the best of the ballistic fit, flicker bands and audio."""
+    """The footage's own estimate: the best of the ballistic fit, flicker bands and audio.
+
+    ``flicker_r`` are the readouts the bands allow (:meth:`annotate.flicker.Flicker.candidates`:
+    more than one when bands stand still and several mains frequencies could draw them).
+    """
     candidates = {"ballistic fit": combine([(t.readout_s, t.sigma_s) for t in per_throw])}
-    if flicker_r is not None:
-        candidates["flicker bands"] = flicker_r
     if audio_r is not None:
         candidates["audio"] = audio_r
+    if flicker_r:
+        others = [v for v in candidates.values() if v[1] < prior(frame_interval_s)[1]]
+        value, how = pick_alias(flicker_r, combine(others))
+        candidates["flicker bands" + how] = value
     return choose(candidates, frame_interval_s)
 
 

@@ -105,13 +105,11 @@ def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
     if not fits:
         raise BallNotFoundError(f"the ball was seen in {len(fp.obs)} frame(s) but no bounce "
                                 "could be fitted", inp.video)
-    flicker = measure_flicker(np.asarray(fp.profiles), np.asarray(fp.times), height)
+    flicker = measure_flicker(fp.rows.all(), np.asarray(fp.times), height, fp.rows.unclipped())
     audio_track = fp.audio_job.result() if fp.audio_job is not None else None
     choice = rs.choose_readout(
         fits, inp.stated, assumed, camera=rect.camera, cfg=fitcfg, height=height,
-        frame_interval_s=1.0 / fps, audio_track=audio_track,
-        flicker_r=(flicker.readout_s, flicker.sigma_readout_s)
-        if np.isfinite(flicker.readout_s) else None)
+        frame_interval_s=1.0 / fps, audio_track=audio_track, flicker_r=flicker.candidates())
     warnings.extend(choice.notes)
     fits = rs.move_tracks(fits, choice.readout.readout_s - assumed, height,
                           not fitcfg.fit_drag, rect.camera, fitcfg)

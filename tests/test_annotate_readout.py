@@ -15,7 +15,7 @@ from annotate_synth import drag_throw, limb_image, tilted_camera
 
 from annotate import readout as rs
 from annotate.fitconfig import FitConfig
-from annotate.flicker import measure_flicker
+from annotate.flicker import COLUMN_STEP, RowProfiles, measure_flicker
 from annotate.selection import fit_throw
 from annotate.throws import Track
 
@@ -121,10 +121,10 @@ def test_undetermined_readout_is_the_physical_range():
 
 
 def _profiles(readout_s, f_hz, fps, n=150, h=540, depth=0.08, steps=((40, 1.2), (90, 0.85)),
-              seed=0):
+              seed=0, jitter_s=5e-4):
     rng = np.random.default_rng(seed)
     scene = 120 + 60 * np.sin(np.arange(h) / 7.0) ** 2 + rng.normal(0, 5, h)
-    t = np.arange(n) / fps + rng.normal(0, 5e-4, n)
+    t = np.arange(n) / fps + rng.normal(0, jitter_s, n)
     gain = np.ones(n)
     for k, ratio in steps:
         gain[k:] *= ratio
@@ -145,14 +145,72 @@ def test_bands_give_the_readout_and_the_mains_frequency():
     assert [k for k, _ in fl.steps] == [40, 90]
 
 
-def test_global_shutter_flicker_is_a_beat_and_static_bands_are_not_a_readout():
+def test_global_shutter_flicker_is_a_beat():
     prof, t = _profiles(0.0, 100.0, 30.0, steps=())
     fl = measure_flicker(prof, t, 540)
     assert not fl.bands and fl.frequency_hz == 100.0 and np.isnan(fl.readout_s)
     assert fl.steps == ()
-    # 120 Hz at 60 fps: the bands stand still, indistinguishable from the scene: no readout.
-    prof, t = _profiles(0.015, 120.0, 60.0, steps=())
-    assert not measure_flicker(prof, t, 540).bands
+
+
+@pytest.mark.parametrize(("fps", "jitter_s"), [(60.0, 5e-4), (59.94, 0.0), (30.0, 1e-3)])
+def test_bands_that_stand_still_give_the_readout(fps, jitter_s):
+    # 120 Hz at 60 or 30 fps: the bands stand still, and a running mean removes them with
+    # the scene (main: no readout). Their phase still varies over the video — frame-time
+    # jitter, or 120 Hz drifting by 0.12 Hz against 59.94 fps — and that is their period.
+    prof, t = _profiles(0.015, 120.0, fps, n=240, steps=((60, 1.2), (150, 0.85)),
+                        jitter_s=jitter_s, seed=3)
+    fl = measure_flicker(prof, t, 1080)
+    assert fl.bands and fl.still and fl.frequency_hz == 120.0 and fl.aliases == ()
+    assert abs(fl.readout_s / 0.015 - 1) < 0.01
+    assert abs(fl.readout_s - 0.015) < 2 * fl.sigma_readout_s
+    assert fl.sigma_readout_s < 0.05 * 0.015
+    assert [k for k, _ in fl.steps] == [60, 150]
+
+
+def test_frozen_bands_are_not_a_readout():
+    # Exactly 60 fps under exactly 120 Hz, no jitter: the bands are part of the scene.
+    prof, t = _profiles(0.015, 120.0, 60.0, steps=(), jitter_s=0.0)
+    fl = measure_flicker(prof, t, 540)
+    assert np.isnan(fl.readout_s) and fl.candidates() == []
+
+
+def test_bands_are_measured_clear_of_clipped_pixels():
+    # White paper that clips in the bright bands after a gain step: its rows' mean flattens
+    # where it clips, by an amount that follows the lighting down the image: a biased period.
+    rng = np.random.default_rng(5)
+    h, w, n, fps, readout = 216, 64, 200, 60.0, 0.015
+    rows = np.arange(h)[:, None]
+    light = 1 + 0.3 * (rows / h) ** 2
+    scene = np.where(np.arange(w)[None, :] < w // 2, 230.0, 110.0) * light / light.max()
+    t = np.arange(n) / fps + rng.normal(0, 1e-3, n)
+    gain = np.where(np.arange(n) >= 50, 1.26, 1.0)
+    frames = [np.clip(g * scene * (1 + 0.09 * np.cos(2 * np.pi * 120 * (tk + readout * rows / h)))
+                      + rng.normal(0, 1, (h, w)), 0, 255).astype(np.uint8)
+              for tk, g in zip(t, gain, strict=True)]
+    profiles = RowProfiles()
+    for f in frames:
+        profiles.add(np.repeat(f, COLUMN_STEP, axis=1))
+    clear = measure_flicker(profiles.all(), t, h, profiles.unclipped())
+    assert abs(clear.readout_s / readout - 1) < 0.005
+    assert abs(clear.readout_s - readout) < 2 * clear.sigma_readout_s
+    biased = measure_flicker(profiles.all(), t, h)
+    assert abs(biased.readout_s / readout - 1) > 0.01
+
+
+def test_aliases_of_still_bands_are_chosen_by_the_ballistic_fit():
+    # At 20 fps both 100 and 120 Hz stand still: bands of P rows are 100 Hz at R or 120 Hz at
+    # R * 100 / 120; the ballistic fit picks, and without it the mixture covers both.
+    prof, t = _profiles(0.03, 120.0, 20.0, n=200, steps=(), jitter_s=1e-3, seed=2)
+    fl = measure_flicker(prof, t, 1080)
+    values = sorted(r for r, _ in fl.candidates())
+    assert values == pytest.approx([0.03, 0.036], rel=0.01)
+    per = [rs.ThrowReadout(0.025, 0.031, 0.004, np.zeros((3, 3)))]
+    out = rs.footage_readout(per, fl.candidates(), None, 1 / 20)
+    assert out.readout_s == pytest.approx(0.03, rel=0.01) and "ballistic" in out.source
+    vague = [rs.ThrowReadout(0.025, 0.031, 0.5, np.zeros((3, 3)))]
+    mix = rs.footage_readout(vague, fl.candidates(), None, 1 / 20)
+    assert mix.readout_s == pytest.approx(0.033, rel=0.01)
+    assert mix.sigma_s >= 0.003 and "unresolved" in mix.source
 
 
 def test_a_stated_readout_the_footage_contradicts_is_warned_with_both_values():
