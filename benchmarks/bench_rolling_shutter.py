@@ -17,8 +17,11 @@ RMS; the fraction of errors within 2 sigma for t, x, y; the readout annotate rep
 its sigma and source) against the truth; the speed of the command against a pure decode of
 the same file on the first seed (``bench_annotate.speed``).
 
-Presets: ``phone`` and ``actioncam`` (docs/simulate.md), and ``hdflicker``: the hd preset
-(global shutter) under 100 Hz light of 10 % depth with three auto-exposure steps.
+Presets: ``phone`` and ``actioncam`` (docs/simulate.md), and two cases beside them:
+``hdflicker``, the hd preset (global shutter) under 100 Hz light of 10 % depth with three
+auto-exposure steps; ``actioncam5994``, the action camera at 59.94 fps (NTSC-rate video, as
+most cameras sold for 60 Hz grids record) with exact frame times (no jitter), whose 120 Hz bands
+drift by 0.12 Hz instead of standing still.
 
 Usage::
 
@@ -60,9 +63,16 @@ flicker_hz = 100.0
 flicker_depth = 0.1
 ae_steps = 3
 """
+NTSC = """
+[overhead]
+fps = 59.94
+jitter_s = 0.0
+"""
+EXTRA = {"hdflicker": ("hd", HD_FLICKER), "actioncam5994": ("actioncam", NTSC)}
+"""Cases beside the presets: the preset they change and the change."""
 
 
-THROWS = {"phone": 3, "actioncam": 2, "hdflicker": 3}
+THROWS = {"phone": 3, "actioncam": 2, "hdflicker": 3, "actioncam5994": 2}
 """Throws per seed (3 bounces each): the 60 fps actioncam renders twice the frames."""
 
 
@@ -75,8 +85,8 @@ def ensure_footage(root: Path, name: str, seed: int) -> Path:
     print(f"generating {name} seed {seed} into {d} ...", file=sys.stderr, flush=True)
     root.mkdir(parents=True, exist_ok=True)
     toml = root / f"{name}.toml"
-    toml.write_text(CHEAP_WEBCAM + (HD_FLICKER if name == "hdflicker" else ""))
-    preset = "hd" if name == "hdflicker" else name
+    preset, change = EXTRA.get(name, (name, ""))
+    toml.write_text(CHEAP_WEBCAM + change)
     subprocess.run([str(BIN / "simulate"), "experiment", "--preset", preset, "--seed", str(seed),
                     "--throws", str(throws), "--config", str(toml), "-o", str(d), "--force"],
                    check=True, stdout=subprocess.DEVNULL)
