@@ -35,6 +35,11 @@ MIN_FLIGHT_S = 0.1
 SURE_BOUNCE_DV_MPS = 1.5
 """Velocity change at a contact, m/s, above which it is not tested for being spurious."""
 
+UNTIMED_BOUNCE_S = 0.01
+"""A contact the fit cannot time better than this (sigma, white noise) is tested as well,
+whatever its velocity change: a run of biased detections can draw a kink the fit turns into
+two short hops (a real-looking velocity change at a time it cannot pin down)."""
+
 _FLOOR_TOL_M = 0.02
 """How far below the contact height a free arc must dip to have missed a bounce."""
 
@@ -167,11 +172,21 @@ def _floor_crossing(problem: FitProblem, p: NDArray[np.float64]) -> NDArray[np.f
     return None
 
 
-def _suspects(problem: FitProblem, p: NDArray[np.float64]) -> tuple[NDArray, set[int]]:
+def _time_sigmas(problem: FitProblem, sol) -> NDArray[np.float64]:
+    """Each contact time's sigma (K,) from the last solve's whitened Jacobian, white noise."""
+    J = np.asarray(sol.result.jac, dtype=np.float64)
+    cov = np.linalg.pinv(J.T @ J)
+    idx = [problem.free.event_indices(k)[0] for k in range(problem.n_bounces)]
+    return np.sqrt(np.maximum(np.diag(cov)[idx], 0.0))
+
+
+def _suspects(problem: FitProblem, sol) -> tuple[NDArray, set[int]]:
     """Pairs of contacts too close for a flight (their first indices) and every contact to
-    test: those of close pairs and those whose velocity barely changes."""
-    lay, cfg = problem.full, problem.cfg
+    test: those of close pairs, those whose velocity barely changes and those the fit cannot
+    time (UNTIMED_BOUNCE_S)."""
+    lay, cfg, p = problem.full, problem.cfg, sol.params
     ev = lay.unpack(p).events
+    untimed = _time_sigmas(problem, sol) > UNTIMED_BOUNCE_S
     close = np.flatnonzero(np.diff(ev[:, 0]) < MIN_FLIGHT_S)
     suspects = set(close.tolist()) | set((close + 1).tolist())
     for k in range(lay.n_bounces):
@@ -179,7 +194,7 @@ def _suspects(problem: FitProblem, p: NDArray[np.float64]) -> tuple[NDArray, set
         # contact whose fitted velocity barely changes needs the (costly) merge test.
         jump = np.linalg.norm(velocity_at(p, lay, ev[k, 0] + 1e-4, cfg)
                               - velocity_at(p, lay, ev[k, 0] - 1e-4, cfg))
-        if jump < SURE_BOUNCE_DV_MPS:
+        if jump < SURE_BOUNCE_DV_MPS or untimed[k]:
             suspects.add(k)
     return close, suspects
 
@@ -205,7 +220,7 @@ def prune_spurious_bounce(problem: FitProblem, sol: Solution):
     chi^2 rise of removing each contact (inf where not tested).
     """
     K, cfg = problem.n_bounces, problem.cfg
-    close, suspects = _suspects(problem, sol.params)
+    close, suspects = _suspects(problem, sol)
     on_inliers = problem.on(problem.track.subset(sol.inliers), sol.s_uv, sol.s_r)
     smaller = on_inliers.with_bounces(K - 1)
     trials: list[tuple[float, NDArray | None]] = []
