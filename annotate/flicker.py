@@ -228,10 +228,14 @@ def _basis(v: NDArray[np.float64], nu: float) -> NDArray[np.float64]:
     return q
 
 
-def _rss(x: NDArray[np.float64], v: NDArray[np.float64], nu: float) -> float:
+def _rss(x: NDArray[np.float64], v: NDArray[np.float64], nu: float,
+         total: float | None = None) -> float:
     """Residual sum of squares of every row of ``x`` ``(N, len(v))`` fitted by its own offset
-    and cosine of ``nu`` cycles per row (least squares, shared frequency)."""
-    return float(np.sum(x * x) - np.sum((x @ _basis(v, nu)) ** 2))
+    and cosine of ``nu`` cycles per row (least squares, shared frequency); ``total`` is
+    ``sum(x**2)`` when the caller has it."""
+    if total is None:
+        total = float(np.sum(x * x))
+    return float(total - np.sum((x @ _basis(v, nu)) ** 2))
 
 
 def _ls_period(x: NDArray[np.float64], v: NDArray[np.float64], lo: float, hi: float,
@@ -240,10 +244,11 @@ def _ls_period(x: NDArray[np.float64], v: NDArray[np.float64], lo: float, hi: fl
     at ``step``, refined by bounded minimisation."""
     from scipy.optimize import minimize_scalar
 
+    total = float(np.sum(x * x))
     grid = np.arange(lo, hi, step)
-    k = int(np.argmin([_rss(x, v, nu) for nu in grid]))
+    k = int(np.argmin([_rss(x, v, nu, total) for nu in grid]))
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
-    res = minimize_scalar(lambda nu: _rss(x, v, nu), bounds=(a, b), method="bounded",
+    res = minimize_scalar(lambda nu: _rss(x, v, nu, total), bounds=(a, b), method="bounded",
                           options={"xatol": step * 1e-4})
     return float(res.x)
 
