@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from annotate.corners import CornerSet
 from annotate.errors import RectificationError
 from hitme.camera import CameraModel
+from hitme.lens import FISHEYE, PINHOLE, undistort_points
 from hitme.pose import plane_pose
 from hitme.pose import pose_covariance as covariance_of_pose
 
@@ -34,25 +35,32 @@ def reprojection(camera: CameraModel, corners: CornerSet) -> NDArray[np.float64]
     return np.linalg.norm(camera.project(corners.floor_m) - corners.image_px, axis=1)
 
 
-def solve_pose(K, dist, corners: CornerSet, guess=None):
+def solve_pose(K, dist, corners: CornerSet, guess=None, model: str = PINHOLE):
     """The pose from the tag corners (:func:`hitme.pose.plane_pose`); refused when unsolvable."""
-    pose = plane_pose(K, dist, corners.floor_m, corners.image_px, guess)
+    pose = plane_pose(K, dist, corners.floor_m, corners.image_px, guess, model)
     if pose is None:
         raise RectificationError("cv2.solvePnP failed on the tag corners")
     return pose
 
 
-def pose_covariance(K, dist, corners: CornerSet, rvec, tvec) -> NDArray[np.float64]:
+def pose_covariance(K, dist, corners: CornerSet, rvec, tvec,
+                    model: str = PINHOLE) -> NDArray[np.float64]:
     """The pose's covariance from the tag corners (:func:`hitme.pose.pose_covariance`)."""
-    return covariance_of_pose(K, dist, corners.floor_m, corners.image_px, rvec, tvec)
+    return covariance_of_pose(K, dist, corners.floor_m, corners.image_px, rvec, tvec, model)
 
 
-def trimmed_pose(K, dist, corners: CornerSet, source: str):
-    """RANSAC, LM refinement and iterative 3-sigma trimming; returns (rvec, tvec, inlier mask)."""
+def trimmed_pose(K, dist, corners: CornerSet, source: str, model: str = PINHOLE):
+    """RANSAC, LM refinement and iterative 3-sigma trimming; returns (rvec, tvec, inlier mask).
+
+    Through a fisheye lens RANSAC runs on the undistorted normalised corners (K = I)."""
     obj = corners.floor_m.reshape(-1, 1, 3)
     img = corners.image_px.reshape(-1, 1, 2)
+    Kr, dr, limit = K, dist, 4.0
+    if model == FISHEYE:
+        img = undistort_points(img, K, dist, FISHEYE).reshape(-1, 1, 2)
+        Kr, dr, limit = np.eye(3), None, 4.0 / K[0, 0]
     ok, rvec, tvec, inl = cv2.solvePnPRansac(
-        obj, img, K, dist, reprojectionError=4.0, iterationsCount=200, confidence=0.999,
+        obj, img, Kr, dr, reprojectionError=limit, iterationsCount=200, confidence=0.999,
         flags=cv2.SOLVEPNP_IPPE if len(corners) >= 4 else cv2.SOLVEPNP_ITERATIVE,
     )
     keep = np.zeros(len(corners), dtype=bool)
@@ -65,9 +73,9 @@ def trimmed_pose(K, dist, corners: CornerSet, source: str):
     for _ in range(5):
         if keep.sum() < 4:
             raise RectificationError("fewer than 4 tag corners agree on one camera pose", source)
-        rvec, tvec = solve_pose(K, dist, corners.subset(keep), guess)
+        rvec, tvec = solve_pose(K, dist, corners.subset(keep), guess, model)
         guess = (rvec, tvec)
-        cam = CameraModel(K, dist, 1, 1, rvec, tvec)
+        cam = CameraModel(K, dist, 1, 1, rvec, tvec, model=model)
         err = reprojection(cam, corners)
         med = np.median(err[keep])
         thresh = max(3.0 * 1.4826 * med * 1.2, 0.5)
@@ -78,7 +86,8 @@ def trimmed_pose(K, dist, corners: CornerSet, source: str):
     return rvec, tvec, keep
 
 
-def leave_one_out_residuals(K, dist, corners: CornerSet, rvec, tvec, width, height) -> list[dict]:
+def leave_one_out_residuals(K, dist, corners: CornerSet, rvec, tvec, width, height,
+                            model: str = PINHOLE) -> list[dict]:
     """Per tag, predicted by the pose of all the other tags: ``id``, ``rms_px``, ``rms_mm``,
     ``offset_px`` (mean of detected minus predicted corners, image) and ``offset_mm`` (mean
     of the back-projected minus the file's corners, floor: where the tag lies against where
@@ -89,8 +98,8 @@ def leave_one_out_residuals(K, dist, corners: CornerSet, rvec, tvec, width, heig
         return out
     for tag in tags:
         held = corners.tag_ids == tag
-        rv, tv = solve_pose(K, dist, corners.subset(~held), (rvec, tvec))
-        cam = CameraModel(K, dist, width, height, rv, tv)
+        rv, tv = solve_pose(K, dist, corners.subset(~held), (rvec, tvec), model)
+        cam = CameraModel(K, dist, width, height, rv, tv, model=model)
         part = corners.subset(held)
         back = cam.pixels_to_plane(part.image_px, 0.0)[:, :2]
         out.append({

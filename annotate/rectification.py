@@ -209,15 +209,15 @@ def rectify_with_camera(
 ) -> Rectification:
     """Solve the pose of a camera of known intrinsics from the tag corners (cv2.solvePnP)."""
     _check_enough(corners, source)
-    K, dist = camera.camera_matrix, camera.distortion
-    rvec, tvec, keep = pose.trimmed_pose(K, dist, corners, source)
+    K, dist, model = camera.camera_matrix, camera.distortion, camera.model
+    rvec, tvec, keep = pose.trimmed_pose(K, dist, corners, source, model)
     inl = corners.subset(keep)
-    cam = CameraModel(K, dist, camera.width, camera.height, rvec, tvec)
-    loo = pose.leave_one_out_residuals(K, dist, inl, rvec, tvec, camera.width, camera.height) \
-        if leave_one_out else []
+    cam = CameraModel(K, dist, camera.width, camera.height, rvec, tvec, model=model)
+    loo = pose.leave_one_out_residuals(K, dist, inl, rvec, tvec, camera.width, camera.height,
+                                       model) if leave_one_out else []
     test = tag_residual_test(cam, inl, loo)
     return Rectification(
-        cam, RectificationMethod.PNP, pose.pose_covariance(K, dist, inl, rvec, tvec), inl,
+        cam, RectificationMethod.PNP, pose.pose_covariance(K, dist, inl, rvec, tvec, model), inl,
         float(np.sqrt(np.mean(pose.reprojection(cam, inl) ** 2))),
         float(np.sqrt(np.mean(pose.floor_error_mm(cam, inl) ** 2))),
         loo, int((~keep).sum()), warnings=tag_test_warning(test), tag_test=test,
@@ -387,8 +387,7 @@ def floor_covariance(rect: Rectification, xy_m: NDArray[np.float64],
         d = np.zeros(6)
         step = 1e-6 if j < 3 else 1e-5
         d[j] = step
-        c2 = CameraModel(cam.camera_matrix, cam.distortion, cam.width, cam.height,
-                         (pose_vec + d)[:3], (pose_vec + d)[3:])
+        c2 = cam.with_pose((pose_vec + d)[:3], (pose_vec + d)[3:])
         jac[:, :, j] = (c2.pixels_to_plane(px, z_m)[:, :2] - base) / step
     cov = np.einsum("kij,jl,kml->kim", jac, rect.pose_covariance, jac)
     if rect.focal_shift_camera is not None:

@@ -40,6 +40,7 @@ from scipy.sparse import coo_matrix
 from grid.errors import GridError
 from hitme.camera import CameraModel
 from hitme.gridfile import GridSpec, GridTag
+from hitme.lens import PINHOLE, project_points
 from hitme.pose import plane_pose
 
 _GAUGE_WEIGHT = 1e5
@@ -167,13 +168,13 @@ def _floor_points(x: NDArray, pb: _Problem) -> NDArray[np.float64]:
     return pb.centres[pb.tag] + turned + offs[pb.tag, :2]
 
 
-def _residuals(x: NDArray, pb: _Problem, K, dist) -> NDArray[np.float64]:
+def _residuals(x: NDArray, pb: _Problem, K, dist, model: str = PINHOLE) -> NDArray[np.float64]:
     pts = _floor_points(x, pb)
     proj = np.empty_like(pb.image)
     for k in range(pb.n_views):
         sel = pb.view == k
         p3 = np.c_[pts[sel], np.zeros(int(sel.sum()))]
-        uv, _ = cv2.projectPoints(p3, x[6 * k: 6 * k + 3], x[6 * k + 3: 6 * k + 6], K, dist)
+        uv, _ = project_points(p3, x[6 * k: 6 * k + 3], x[6 * k + 3: 6 * k + 6], K, dist, model)
         proj[sel] = uv.reshape(-1, 2)
     return (proj - pb.image).ravel()
 
@@ -252,14 +253,14 @@ def _problem(spec: GridSpec, views: SurveyViews):
     return pb, np.array(seen, dtype=np.int64)
 
 
-def _initial(pb: _Problem, K, dist) -> NDArray[np.float64]:
+def _initial(pb: _Problem, K, dist, model: str = PINHOLE) -> NDArray[np.float64]:
     """Each view's pose from the nominal layout (PnP), offsets 0, scale 1."""
     x = np.zeros(6 * pb.n_views + 3 * (len(pb.centres) - 1))
     pts = pb.centres[pb.tag] + pb.rel
     for k in range(pb.n_views):
         sel = pb.view == k
         obj = np.c_[pts[sel], np.zeros(int(sel.sum()))]
-        pose = plane_pose(K, dist, obj, pb.image[sel])
+        pose = plane_pose(K, dist, obj, pb.image[sel], model=model)
         if pose is None:
             raise GridError(f"view {k + 1}: the camera pose cannot be solved from its tags")
         x[6 * k: 6 * k + 6] = np.r_[pose]
@@ -331,10 +332,10 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
         grid.json's corner order disagrees with the tags' orientation.
     """
     _check_views(spec, views, tapes, source, grid_source)
-    K, dist = camera.camera_matrix, camera.distortion
+    K, dist, model = camera.camera_matrix, camera.distortion, camera.model
     pb, ids = _problem(spec, views)
-    x0 = _initial(pb, K, dist)
-    fit = least_squares(_residuals, x0, args=(pb, K, dist), method="trf", x_scale="jac",
+    x0 = _initial(pb, K, dist, model)
+    fit = least_squares(_residuals, x0, args=(pb, K, dist, model), method="trf", x_scale="jac",
                         jac_sparsity=_sparsity(pb, len(x0)), max_nfev=200)
     x, res = fit.x, fit.fun
     sd = _tag_sigmas(fit, pb)

@@ -18,13 +18,14 @@ rolling shutter's readout they may state is checked by :func:`check_readout_s` a
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hitme.errors import InputError
+from hitme.lens import FISHEYE, PINHOLE, check_lens, project_points, undistort_points
 
 # Rows map CV coordinates to P coordinates: P = M @ CV.
 _CV_TO_P = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -167,15 +168,14 @@ class RobotPose:
 
 @dataclass(frozen=True)
 class CameraModel:
-    """An OpenCV camera: intrinsics, distortion, image size, and optionally its pose on G.
+    """An OpenCV camera: intrinsics, lens, image size, and optionally its pose on G.
 
     Attributes
     ----------
     camera_matrix : ndarray, shape (3, 3)
     distortion : ndarray, shape (4,), (5,), (8,), (12,) or (14,)
-        OpenCV's pinhole model ``k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]]``
-        (paper eqs. 5-6). The model is the pinhole one only: :func:`hitme.camerafile.load_camera`
-        refuses a fisheye file.
+        The lens's coefficients: OpenCV's pinhole model ``k1, k2, p1, p2[, k3[, k4, k5,
+        k6[, s1..s4[, tx, ty]]]]`` (paper eqs. 5-6), or the fisheye model's ``k1..k4``.
     width, height : int
         Image size, pixels.
     rvec, tvec : ndarray, shape (3,), optional
@@ -192,14 +192,15 @@ class CameraModel:
     """The file it was loaded from, named in errors about it."""
     rolling_shutter_readout_s: float | None = None
     """Row 0 to row H of a frame, seconds (0: global shutter; None: not stated, unknown)."""
+    model: str = PINHOLE
+    """The lens model, :data:`LENS_MODELS`: every projection, undistortion and Jacobian
+    follows it."""
 
     def __post_init__(self) -> None:
         K = np.asarray(self.camera_matrix, dtype=np.float64)
         if K.shape != (3, 3):
             raise ValueError(f"camera_matrix must have shape (3, 3), got {K.shape}")
-        d = np.asarray(self.distortion, dtype=np.float64).ravel()
-        if d.shape not in {(4,), (5,), (8,), (12,), (14,)}:
-            raise ValueError(f"distortion must have 4, 5, 8, 12 or 14 coefficients, got {d.shape}")
+        d = check_lens(self.model, self.distortion)
         if not (np.isfinite(K).all() and np.isfinite(d).all()):
             raise ValueError("camera_matrix and distortion must be finite (no NaN or inf)")
         if not (K[0, 0] > 0 and K[1, 1] > 0):
@@ -232,6 +233,10 @@ class CameraModel:
         if (int(width), int(height)) != (self.width, self.height):
             raise InputError(f"camera file is for {self.width}x{self.height} images but the video "
                              f"is {int(width)}x{int(height)}", self.source)
+
+    def with_pose(self, rvec: ArrayLike | None, tvec: ArrayLike | None) -> CameraModel:
+        """The same camera and lens at another pose."""
+        return replace(self, rvec=rvec, tvec=tvec)
 
     @property
     def has_pose(self) -> bool:
@@ -268,9 +273,19 @@ class CameraModel:
 
     def project(self, points_g: ArrayLike) -> NDArray[np.float64]:
         """Project points ``(N, 3)`` in G to distorted pixels ``(N, 2)`` (eqs. 4-8)."""
-        p = np.asarray(points_g, dtype=np.float64).reshape(-1, 3)
-        px, _ = cv2.projectPoints(p, self.rvec, self.tvec, self.camera_matrix, self.distortion)
-        return px.reshape(-1, 2)
+        return self.project_with_jacobian(points_g)[0]
+
+    def project_with_jacobian(self, points_g: ArrayLike,
+                              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`project` and the pixels' derivative by the pose ``(N, 2, 6)`` (rvec, tvec)."""
+        return project_points(points_g, self.rvec, self.tvec, self.camera_matrix,
+                              self.distortion, self.model)
+
+    def _lens(self, normalised: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Pixels ``(N, 2)`` of camera-frame points ``(N, 3)`` and d pixel / d point."""
+        px, jac = project_points(normalised, np.zeros(3), np.zeros(3), self.camera_matrix,
+                                 self.distortion, self.model)
+        return px, jac[:, :, 3:6]
 
     def sphere_outline_px(self, centre_cv_m: ArrayLike, radius_m: float, points: int = 64,
                           r_clamp: float | None = None) -> NDArray[np.float64]:
@@ -307,9 +322,7 @@ class CameraModel:
         if r_clamp is not None:
             rad = np.linalg.norm(xy, axis=1, keepdims=True)
             xy = np.where(rad > r_clamp, xy * (r_clamp / np.maximum(rad, 1e-300)), xy)
-        px, _ = cv2.projectPoints(np.column_stack([xy, np.ones(points)]), np.zeros(3),
-                                  np.zeros(3), self.camera_matrix, self.distortion)
-        return px.reshape(-1, 2)
+        return self._lens(np.column_stack([xy, np.ones(points)]))[0]
 
     def sphere_image(self, centres_g: ArrayLike, radius_m: float,
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -332,11 +345,38 @@ class CameraModel:
         >>> uv.round(6).tolist(), round(float(r[0]), 4)
         ([[320.0, 240.0]], 20.004)
         """
-        n, r = _sphere_normalised(self.grid_to_camera(centres_g), radius_m,
-                                  self.camera_matrix[0, 0])
+        Xc = self.grid_to_camera(centres_g)
+        if self.model == FISHEYE:
+            return self._fisheye_sphere(Xc, radius_m)
+        n, r = _sphere_normalised(Xc, radius_m, self.camera_matrix[0, 0])
         px, _ = cv2.projectPoints(n.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
                                   self.camera_matrix, self.distortion)
         return px.reshape(-1, 2), r
+
+    def _fisheye_sphere(self, Xc: NDArray[np.float64], radius_m: float,
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`sphere_image` through a fisheye lens, from the rim's images.
+
+        The ellipse's centre is the mean of the images of the two rim rays in the radial
+        plane (angles theta +- alpha from the optical axis) and its minor semi-axis half the
+        distance between the images of the two rim rays across it: through a pinhole lens
+        without distortion these are exactly the formulas of :meth:`sphere_image`.
+        """
+        d = np.linalg.norm(Xc, axis=1, keepdims=True)
+        axis = Xc / d
+        radial = np.column_stack([axis[:, 0], axis[:, 1], np.zeros(len(Xc))])
+        rn = np.linalg.norm(radial, axis=1, keepdims=True)
+        radial = np.where(rn > 1e-12, radial / np.maximum(rn, 1e-12), [[1.0, 0.0, 0.0]])
+        radial = radial - np.sum(radial * axis, axis=1, keepdims=True) * axis
+        radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+        across = np.cross(axis, radial)
+        sin_a = np.clip(radius_m / d, 0.0, 0.999)
+        cos_a = np.sqrt(1.0 - sin_a**2)
+        rims = np.concatenate([cos_a * axis + s * sin_a * e for e in (radial, across)
+                               for s in (1.0, -1.0)])
+        px = self._lens(rims)[0].reshape(4, -1, 2)
+        centre = 0.5 * (px[0] + px[1])
+        return centre, 0.5 * np.linalg.norm(px[2] - px[3], axis=1)
 
     def sphere_image_jacobian(self, centres_g: ArrayLike, radius_m: float,
                               ) -> tuple[NDArray[np.float64], ...]:
@@ -351,6 +391,8 @@ class CameraModel:
         f = self.camera_matrix[0, 0]
         rot = self.rotation()
         Xc = self.grid_to_camera(centres_g)
+        if self.model == FISHEYE:
+            return self._fisheye_sphere_jacobian(Xc, radius_m, rot)
         n, r = _sphere_normalised(Xc, radius_m, f)
         step = 1e-4
         dn = np.empty((len(Xc), 3, 3))
@@ -369,18 +411,26 @@ class CameraModel:
         duv = np.einsum("mij,mjk,kl->mil", dp_dn, dn, rot)
         return px.reshape(-1, 2), r, duv, drc @ rot
 
+    def _fisheye_sphere_jacobian(self, Xc, radius_m: float, rot):
+        """:meth:`sphere_image_jacobian` through a fisheye lens: central differences of
+        0.1 mm of :meth:`_fisheye_sphere` (the rims' images are a few numpy operations and
+        one projection)."""
+        uv, r = self._fisheye_sphere(Xc, radius_m)
+        step = 1e-4
+        duv = np.empty((len(Xc), 2, 3))
+        dr = np.empty((len(Xc), 3))
+        for a in range(3):
+            Xp, Xm = Xc.copy(), Xc.copy()
+            Xp[:, a] += step
+            Xm[:, a] -= step
+            (up, rp), (um, rm) = self._fisheye_sphere(Xp, radius_m), self._fisheye_sphere(Xm, radius_m)
+            duv[:, :, a] = (up - um) / (2 * step)
+            dr[:, a] = (rp - rm) / (2 * step)
+        return uv, r, duv @ rot, dr @ rot
+
     def undistort_to_normalised(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """Distorted pixels ``(N, 2)`` to normalised image coordinates ``(N, 2)``."""
-        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)
-        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
-        eye = np.eye(3)
-        # OpenCV 4 exposes the iterative solver as undistortPointsIter; OpenCV 5 folded the
-        # criteria into undistortPoints. The default 5 iterations are too few for wide lenses.
-        if hasattr(cv2, "undistortPointsIter"):
-            und = cv2.undistortPointsIter(px, self.camera_matrix, self.distortion, eye, eye, criteria)
-        else:
-            und = cv2.undistortPoints(px, self.camera_matrix, self.distortion, None, eye, eye, criteria)
-        return und.reshape(-1, 2)
+        return undistort_points(pixels, self.camera_matrix, self.distortion, self.model)
 
     def rays_g(self, pixels: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Back-project pixels ``(N, 2)`` to rays in G: origin ``(3,)`` and unit directions ``(N, 3)``."""

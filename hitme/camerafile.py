@@ -36,11 +36,11 @@ from numpy.typing import NDArray
 
 from hitme.camera import READOUT_KEY, CameraModel, check_readout_s
 from hitme.errors import InputError
+from hitme.lens import FISHEYE, PINHOLE
 
 MODEL_KEY = "distortion_model"
 """The lens model's key (hitme's and ROS's name): ``pinhole`` or ``fisheye`` when written."""
 
-PINHOLE, FISHEYE = "pinhole", "fisheye"
 # The names other tools give the two models, and the coefficient counts each name allows.
 _MODEL_NAMES: dict[str, tuple[str, tuple[int, ...]]] = {
     "pinhole": (PINHOLE, (4, 5, 8, 12, 14)),
@@ -252,7 +252,9 @@ def _read_opencv(fs, src: str) -> CameraFile:
                       "ros" if ros else "opencv", src)
 
 
-_KALIBR_MODELS = {"radtan": "radtan", "equidistant": "equidistant", "none": None}
+_KALIBR_MODELS = ("radtan", "equidistant", "none")
+"""Kalibr's distortion models: ``radtan`` is OpenCV's pinhole k1, k2, p1, p2, ``equidistant``
+OpenCV's fisheye k1..k4; ``none`` states no distortion."""
 
 
 def _read_kalibr(fs, cams: list[str], src: str) -> CameraFile:
@@ -273,11 +275,11 @@ def _read_kalibr(fs, cams: list[str], src: str) -> CameraFile:
     if name not in _KALIBR_MODELS:
         raise _fail(f"{cams[0]}.distortion_model {name!r}: known are "
                     f"{', '.join(_KALIBR_MODELS)}", src)
-    if _KALIBR_MODELS[name] is None:
+    if name == "none":
         dist, model = np.zeros(5), PINHOLE
     else:
         dist = _numbers(cam.getNode("distortion_coeffs"), f"{cams[0]}.distortion_coeffs", src, 4)
-        model = _MODEL_NAMES[_KALIBR_MODELS[name]][0]
+        model = _MODEL_NAMES[name][0]
     res = cam.getNode("resolution")
     if res.empty():
         raise _fail(f"missing key {cams[0]}.resolution", src)
@@ -333,7 +335,8 @@ def _frame_size(video: str | os.PathLike) -> tuple[int, int]:
 
 def load_camera(path: str | os.PathLike, video: str | os.PathLike | None = None,
                 on_warning: Callable[[str], None] | None = None) -> CameraModel:
-    """A camera file as the tools use it: a pinhole :class:`~hitme.camera.CameraModel`.
+    """A camera file as the tools use it: a :class:`~hitme.camera.CameraModel` of its lens
+    model (pinhole or fisheye).
 
     Parameters
     ----------
@@ -348,15 +351,11 @@ def load_camera(path: str | os.PathLike, video: str | os.PathLike | None = None,
     Raises
     ------
     InputError
-        Everything :func:`read_camera_file` refuses; a fisheye lens (no tool models it yet);
-        no image size in the file and no footage to take it from.
+        Everything :func:`read_camera_file` refuses; no image size in the file and no
+        footage to take it from.
     """
     cam = read_camera_file(path)
     src = cam.source
-    if cam.model != PINHOLE:
-        raise _fail(f"the {cam.model} lens model is not supported by hitme's tools yet "
-                    "(they project through OpenCV's pinhole model): calibrate with the pinhole "
-                    "model (k1, k2, p1, p2, k3[, k4, k5, k6])", src)
     width, height = cam.width, cam.height
     if width is None:
         if video is None:
@@ -372,7 +371,8 @@ def load_camera(path: str | os.PathLike, video: str | os.PathLike | None = None,
                        f"video's {width}x{height}")
     try:
         return CameraModel(cam.camera_matrix, cam.distortion, width, height, cam.rvec,
-                           cam.tvec, source=src, rolling_shutter_readout_s=cam.readout_s)
+                           cam.tvec, source=src, rolling_shutter_readout_s=cam.readout_s,
+                           model=cam.model)
     except ValueError as exc:
         raise _fail(str(exc), src) from None
 
@@ -391,7 +391,7 @@ def save_camera(path: str | os.PathLike, camera: CameraModel,
     fs = cv2.FileStorage("camera.yaml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
     fs.write("camera_matrix", camera.camera_matrix)
     fs.write("distortion_coefficients", camera.distortion.reshape(1, -1))
-    fs.write(MODEL_KEY, PINHOLE)
+    fs.write(MODEL_KEY, camera.model)
     fs.write("image_width", int(camera.width))
     fs.write("image_height", int(camera.height))
     if camera.has_pose:

@@ -93,8 +93,8 @@ def _exact(cam, dist, model="pinhole", size=(640, 480), readout=None, fmt=None):
     np.testing.assert_array_equal(cam.camera_matrix, K)
     np.testing.assert_array_equal(cam.distortion, dist)
     assert (cam.width, cam.height) == size
-    if hasattr(cam, "model"):
-        assert cam.model == model
+    assert cam.model == model
+    if hasattr(cam, "format"):
         assert cam.readout_s == readout
         assert fmt is None or cam.format == fmt
     else:
@@ -114,9 +114,7 @@ def test_opencv_calibration_sample_files_load_exactly(tmp_path, dist, suffix):
 def test_opencv_tutorial_fisheye_flag_is_read_not_ignored(tmp_path):
     fish = _calibration_sample(tmp_path / "fish.yml", D4, fisheye_model=1)
     _exact(read_camera_file(fish), D4, model="fisheye")
-    with pytest.raises(InputError, match="fisheye lens model is not supported") as info:
-        load_camera(fish)
-    assert str(fish) in str(info.value)
+    _exact(load_camera(fish), D4, model="fisheye")
     plain = _calibration_sample(tmp_path / "pin.yml", D5, fisheye_model=0)
     _exact(load_camera(plain), D5)
 
@@ -175,8 +173,23 @@ def test_ros_camera_info_loads_exactly(tmp_path, model, dist):
 def test_ros_equidistant_is_fisheye(tmp_path):
     path = _ros(tmp_path / "info.yaml", "equidistant", D4)
     _exact(read_camera_file(path), D4, model="fisheye", fmt="ros")
-    with pytest.raises(InputError, match="fisheye"):
-        load_camera(path)
+    _exact(load_camera(path), D4, model="fisheye")
+
+
+def test_hitme_fisheye_file_round_trips_and_projects_as_fisheye(tmp_path):
+    rvec, tvec = np.array([3.0466, 0.01, -0.02]), np.array([-1.5, 1.4932, 4.0768])
+    path = tmp_path / "fish.yaml"
+    fish = CameraModel(K, D4, 640, 480, rvec, tvec, model="fisheye")
+    save_camera(path, fish)
+    assert "distortion_model: fisheye" in path.read_text()
+    back = load_camera(path)
+    _exact(back, D4, model="fisheye")
+    assert read_camera_file(path).format == "opencv"
+    floor = np.array([[1.2, 1.9, 0.0], [0.4, 0.3, 0.0]])
+    expect, _ = cv2.fisheye.projectPoints(floor.reshape(-1, 1, 3), rvec, tvec, K, D4)
+    np.testing.assert_allclose(back.project(floor), expect.reshape(-1, 2), rtol=0, atol=1e-9)
+    pinhole = CameraModel(K, D4, 640, 480, rvec, tvec)
+    assert np.abs(pinhole.project(floor) - back.project(floor)).max() > 1.0
 
 
 def test_kalibr_camchain_loads_cam0(tmp_path):
@@ -187,6 +200,7 @@ def test_kalibr_camchain_loads_cam0(tmp_path):
     _exact(load_camera(none), np.zeros(5))
     fish = _kalibr(tmp_path / "fish.yaml", model="equidistant")
     assert read_camera_file(fish).model == "fisheye"
+    _exact(load_camera(fish), D4, model="fisheye")
 
 
 @pytest.mark.parametrize("make, needle", [
@@ -238,10 +252,9 @@ BAD_FILES = {
              "camera_matrix is stored as dt: i"),
     # issue 16 item 10: the pose in millimetres
     "tvec_mm": (_tvec_in_mm, "from the grid's origin (more than 100 m): is tvec in millimetres"),
-    # issue 15: a fisheye lens is refused, never read as pinhole
-    "fisheye": (lambda d: _edited(d, "fish.yaml", "image_width:", "fisheye_model: 1\nimage_width:"),
-                "fisheye lens model"),
-    "equidistant": (lambda d: _ros(d / "info.yaml", "equidistant", D4), "fisheye lens model"),
+    # issue 15: a fisheye file's coefficients must be the model's 4, never read as pinhole
+    "fisheye5": (lambda d: _edited(d, "fish.yaml", "image_width:", "fisheye_model: 1\nimage_width:"),
+                 "the fisheye lens model takes 4 distortion coefficients, got 5"),
     # issue 17: a multi-camera Kalibr chain
     "kalibr2": (lambda d: _kalibr(d / "chain.yaml", cams=2), "ambiguous"),
     # issue 14: a readout that is negative or NaN
@@ -384,14 +397,15 @@ def cameras(draw):
     f = st.floats(20.0, 20000.0)
     k = np.array([[draw(f), draw(st.floats(-1.0, 1.0)), draw(st.floats(0, w))],
                   [0.0, draw(f), draw(st.floats(0, h))], [0.0, 0.0, 1.0]])
-    n = draw(st.sampled_from([4, 5, 8, 12, 14]))
+    model = draw(st.sampled_from(["pinhole", "fisheye"]))
+    n = 4 if model == "fisheye" else draw(st.sampled_from([4, 5, 8, 12, 14]))
     dist = np.array(draw(st.lists(st.floats(-2.0, 2.0), min_size=n, max_size=n)))
     pose = draw(st.booleans())
     rvec = np.array(draw(st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3)))
     tvec = np.array(draw(st.lists(st.floats(-50.0, 50.0), min_size=3, max_size=3)))
     readout = draw(st.one_of(st.none(), st.floats(0.0, 0.05)))
     return CameraModel(k, dist, w, h, rvec if pose else None, tvec if pose else None,
-                       rolling_shutter_readout_s=readout)
+                       rolling_shutter_readout_s=readout, model=model)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -404,6 +418,7 @@ def test_save_load_round_trip_is_exact(tmp_path, cam):
     np.testing.assert_array_equal(back.distortion, cam.distortion)
     assert (back.width, back.height) == (cam.width, cam.height)
     assert back.rolling_shutter_readout_s == cam.rolling_shutter_readout_s
+    assert back.model == cam.model
     for a, b in ((back.rvec, cam.rvec), (back.tvec, cam.tvec)):
         assert (a is None and b is None) or np.array_equal(a, b)
     path.unlink()

@@ -87,12 +87,12 @@ def pose_from_grid(gray: NDArray[np.uint8], grid_path: str | os.PathLike, camera
     K, dist = camera.camera_matrix, camera.distortion  # noqa: N806 (OpenCV's symbols)
     try:
         corners = match_corners(found.ids, found.corners_px, ids, corners_m, source)
-        rvec, tvec, keep = trimmed_pose(K, dist, corners, source)
+        rvec, tvec, keep = trimmed_pose(K, dist, corners, source, camera.model)
     except AnnotateError as exc:
         raise CalibrationError(exc.message, exc.source) from None
     posed = replace(camera, rvec=rvec, tvec=tvec)
     kept = corners.subset(keep)
     err = reprojection(posed, kept)
-    cov = pose_covariance(K, dist, kept, rvec, tvec)
+    cov = pose_covariance(K, dist, kept, rvec, tvec, camera.model)
     return GridPose(posed, len(found), int(keep.sum()), float(np.sqrt(np.mean(err ** 2))),
                     _centre_sigma(posed, cov))
