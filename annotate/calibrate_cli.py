@@ -18,7 +18,8 @@ from hitme.cli import PositiveInt, echo_json, to_stdout, warn
 @click.option("--grid", "grid_path", type=click.Path(dir_okay=False), default=None,
               help="The tag grid's grid.json (its pages held at many angles).")
 @click.option("--model", type=click.Choice(list(MODELS)), default="pinhole5", show_default=True,
-              help="Pinhole lens with 5, 8 or 14 distortion coefficients.")
+              help="Pinhole lens with 5, 8 or 14 distortion coefficients, or OpenCV's fisheye "
+                   "lens (k1..k4, for lenses wider than ~120 deg).")
 @click.option("--every", type=PositiveInt(1), default=1, show_default=True,
               help="Search every N-th frame of a video.")
 @click.option("--max-views", type=PositiveInt(3), default=40, show_default=True,
@@ -39,6 +40,7 @@ def calibrate(inputs, board, grid_path, model, every, max_views, output, force,
     Examples:
       annotate calibrate board.mp4 --board charuco:7x5:0.04:0.03 --every 3 -o overhead.yaml
       annotate calibrate page*.png --grid grid.json --model pinhole8 -o overhead.yaml
+      annotate calibrate board.mp4 --board charuco:9x6:0.04:0.03 --model fisheye -o fish.yaml
     """
     from annotate.calibrate import calibrate_footage, charuco_finder, grid_finder
     from hitme.calibration import calibration_lines, calibration_notes

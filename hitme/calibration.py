@@ -37,18 +37,37 @@ from numpy.typing import ArrayLike, NDArray
 
 from hitme.camera import CameraModel
 from hitme.errors import CalibrationError
+from hitme.lens import FISHEYE, PINHOLE
 
 MODELS: dict[str, tuple[int, int]] = {
     "pinhole5": (5, 0),
     "pinhole8": (8, cv2.CALIB_RATIONAL_MODEL),
     "pinhole14": (14, cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL
                   | cv2.CALIB_TILTED_MODEL),
+    "fisheye": (4, cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+                | cv2.fisheye.CALIB_CHECK_COND),
 }
-"""Lens model name -> (distortion coefficients, OpenCV calibration flags)."""
+"""Lens model name -> (distortion coefficients, OpenCV calibration flags); ``fisheye`` is
+``cv2.fisheye.calibrate``'s model (:mod:`hitme.lens`), the others ``cv2.calibrateCamera``'s."""
 
 PARAMETERS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6",
               "s1", "s2", "s3", "s4", "tau_x", "tau_y")
 """The intrinsics in ``stdDeviationsIntrinsics`` order."""
+FISHEYE_PARAMETERS = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4")
+"""The fisheye model's intrinsics, in ``cv2.fisheye.projectPoints``' Jacobian order."""
+
+
+def parameter_names(model: str) -> tuple[str, ...]:
+    """The names of a model's intrinsics (:data:`MODELS`), in the order of its coefficients.
+
+    Examples
+    --------
+    >>> parameter_names("fisheye")[4:], parameter_names("pinhole5")[4:]
+    (('k1', 'k2', 'k3', 'k4'), ('k1', 'k2', 'p1', 'p2', 'k3'))
+    """
+    if model == FISHEYE:
+        return FISHEYE_PARAMETERS
+    return PARAMETERS[:4 + MODELS[model][0]]
 
 MIN_VIEWS = 3
 MIN_NORMAL_SPREAD_DEG = 10.0
@@ -153,6 +172,8 @@ def outlier_views(errors_px: ArrayLike) -> NDArray[np.int64]:
 
 
 def _fit(obj, img, size_wh, model: str):
+    if model == FISHEYE:
+        return _fit_fisheye(obj, img, size_wh)
     n_coeffs, flags = MODELS[model]
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
     rms, K, dist, rvecs, tvecs, std, _, per_view = cv2.calibrateCameraExtended(
@@ -163,6 +184,60 @@ def _fit(obj, img, size_wh, model: str):
     d[:min(n_coeffs, dist.size)] = dist.ravel()[:n_coeffs]
     return (float(rms), K, d, np.array(rvecs).reshape(-1, 3), np.array(tvecs).reshape(-1, 3),
             sigma, np.asarray(per_view, np.float64).ravel())
+
+
+def _fit_fisheye(obj, img, size_wh):
+    """:func:`_fit` of the fisheye model: ``cv2.fisheye.calibrate`` (extrinsics recomputed,
+    no skew, ill-conditioned views refused), σ from :func:`fisheye_sigma`."""
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    o = [np.asarray(v, np.float64).reshape(-1, 1, 3) for v in obj]
+    i = [np.asarray(v, np.float64).reshape(-1, 1, 2) for v in img]
+    try:
+        rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(o, i, size_wh, None, None,
+                                                        flags=MODELS[FISHEYE][1], criteria=crit)
+    except cv2.error as exc:
+        # CALIB_CHECK_COND: a view whose target fills too little of the image or is seen
+        # edge-on makes the extrinsics' solve ill-conditioned.
+        raise CalibrationError("the fisheye calibration is ill-conditioned (OpenCV: "
+                               f"{_cv_message(exc)}): drop views where the target is small, "
+                               "blurred or seen edge-on") from None
+    rv, tv = np.array(rvecs).reshape(-1, 3), np.array(tvecs).reshape(-1, 3)
+    d = np.asarray(D, np.float64).ravel()
+    sigma, per_view = fisheye_sigma(o, i, K, d, rv, tv)
+    return float(rms), K, d, rv, tv, sigma, per_view
+
+
+def _cv_message(exc: Exception) -> str:
+    """OpenCV's error without its file and line: the text after the last ``error: (...)``."""
+    text = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+    return text.split(") ", 1)[-1].strip()
+
+
+def fisheye_sigma(obj, img, K, d, rvecs, tvecs) -> tuple[dict[str, float], NDArray[np.float64]]:
+    r"""Each fisheye intrinsic's σ and each view's RMS reprojection error.
+
+    ``cv2.fisheye.calibrate`` states no standard deviations: the covariance is
+    :math:`\hat\sigma^2 (J^T J)^{-1}` with :math:`J` the reprojection's Jacobian by the 8
+    intrinsics (skew fixed) and every view's 6 pose parameters (``cv2.fisheye.projectPoints``'
+    analytic Jacobian) and :math:`\hat\sigma^2` the residuals' variance.
+    """
+    n_views = len(obj)
+    blocks, res, per_view = [], [], []
+    for k in range(n_views):
+        px, jac = cv2.fisheye.projectPoints(obj[k], rvecs[k].reshape(3, 1),
+                                            tvecs[k].reshape(3, 1), K, d)
+        r = (px - img[k]).reshape(-1)
+        res.append(r)
+        per_view.append(float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2)))
+        J = np.zeros((len(r), 8 + 6 * n_views))
+        J[:, :8] = jac[:, :8]
+        J[:, 8 + 6 * k: 14 + 6 * k] = jac[:, 8:14]
+        blocks.append(J)
+    J, r = np.concatenate(blocks), np.concatenate(res)
+    dof = max(len(r) - J.shape[1], 1)
+    cov = float(r @ r) / dof * np.linalg.pinv(J.T @ J)
+    sd = np.sqrt(np.clip(np.diag(cov)[:8], 0.0, None))
+    return dict(zip(FISHEYE_PARAMETERS, map(float, sd), strict=True)), np.array(per_view)
 
 
 def _check_inputs(object_points, image_points, model: str, source: str | None):
@@ -188,7 +263,7 @@ def _check_inputs(object_points, image_points, model: str, source: str | None):
 def calibrate_views(object_points: Sequence[ArrayLike], image_points: Sequence[ArrayLike],
                     size_wh: tuple[int, int], model: str = "pinhole5",
                     source: str | None = None) -> Calibration:
-    """Calibrate a pinhole camera from views of a planar target (Zhang's method [1]_).
+    """Calibrate a camera from views of a planar target (Zhang's method [1]_).
 
     Parameters
     ----------
@@ -199,14 +274,16 @@ def calibrate_views(object_points: Sequence[ArrayLike], image_points: Sequence[A
     size_wh : (int, int)
         Image width and height.
     model : str
-        A key of :data:`MODELS`.
+        A key of :data:`MODELS`: a pinhole lens with 5, 8 or 14 coefficients, or the
+        fisheye lens (:func:`fisheye_fit`).
     source : str, optional
         Named in errors (the images, the video).
 
     Raises
     ------
     CalibrationError
-        Fewer than :data:`MIN_VIEWS` views (before or after dropping outliers).
+        Fewer than :data:`MIN_VIEWS` views (before or after dropping outliers); a fisheye
+        fit OpenCV finds ill-conditioned.
     DegenerateViewsError
         The views' target normals spread by less than :data:`MIN_NORMAL_SPREAD_DEG`.
     """
@@ -225,7 +302,7 @@ def calibrate_views(object_points: Sequence[ArrayLike], image_points: Sequence[A
     spread = normal_spread_deg(rvecs)
     _check_degenerate(spread, K, sigma, len(keep), source)
     warnings = _warnings(K, sigma, dropped)
-    camera = CameraModel(K, d, *size)
+    camera = CameraModel(K, d, *size, model=FISHEYE if model == FISHEYE else PINHOLE)
     return Calibration(camera, model, rms, sigma, tuple(int(i) for i in keep), per_view,
                        tuple(dropped), rvecs, tvecs, spread,
                        int(sum(len(obj[i]) for i in keep)), warnings)
@@ -280,7 +357,7 @@ def select_spread_views(features: ArrayLike, n: int) -> NDArray[np.int64]:
 def calibration_notes(cal: Calibration) -> dict[str, object]:
     """The extra keys a calibrated camera file records (docs/formats.md, "Camera file"):
     the model's name, the RMS error, the views used and every intrinsic's σ."""
-    names = PARAMETERS[:4 + MODELS[cal.model][0]]
+    names = parameter_names(cal.model)
     return {"calibration_model": cal.model, "avg_reprojection_error": float(cal.rms_px),
             "calibration_views": int(cal.views),
             "calibration_normal_spread_deg": float(cal.normal_spread_deg),
@@ -294,7 +371,7 @@ def calibration_lines(cal: Calibration, labels: Sequence[str] | None = None) -> 
     name = (lambda i: str(i)) if labels is None else (lambda i: labels[i])
     k, d = cal.camera.camera_matrix, cal.camera.distortion
     values = [k[0, 0], k[1, 1], k[0, 2], k[1, 2], *d]
-    names = PARAMETERS[:4 + MODELS[cal.model][0]]
+    names = parameter_names(cal.model)
     lines = [f"{cal.model}: rms {cal.rms_px:.3f} px over {cal.views} views ({cal.points} "
              f"points), target normals spread {cal.normal_spread_deg:.1f} deg"]
     lines += [f"  {n:6s} {v:12.6g} +- {cal.sigma[n]:.3g}{' px' if i < 4 else ''}"

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitme.camera import CameraModel, RobotPose
+from hitme.lens import FISHEYE, project_points
 from simulate.config import CameraConfig, OverheadConfig, SceneConfig
 from simulate.errors import SceneError
 
@@ -59,12 +60,19 @@ def look_at_rotation(centre_m, target_m, roll_deg: float = 0.0) -> NDArray[np.fl
     return roll @ R
 
 
+def lens_coefficients(cam: CameraConfig) -> NDArray[np.float64]:
+    """The distortion coefficients of the camera's lens model (``distortion`` or
+    ``fisheye_k``)."""
+    return np.asarray(cam.fisheye_k if cam.lens == FISHEYE else cam.distortion, dtype=np.float64)
+
+
 def overhead_camera(cfg: OverheadConfig) -> CameraModel:
     """The overhead camera's model with its pose."""
     R = look_at_rotation(cfg.position_m, cfg.look_at_m, cfg.roll_deg)
     tvec = -R @ np.asarray(cfg.position_m, dtype=np.float64)
-    return CameraModel(intrinsics(cfg), np.asarray(cfg.distortion), cfg.width, cfg.height,
-                       cv2.Rodrigues(R)[0].ravel(), tvec, rolling_shutter_readout_s=cfg.readout_s)
+    return CameraModel(intrinsics(cfg), lens_coefficients(cfg), cfg.width, cfg.height,
+                       cv2.Rodrigues(R)[0].ravel(), tvec, rolling_shutter_readout_s=cfg.readout_s,
+                       model=cfg.lens)
 
 
 def robot_pose(cfg: SceneConfig) -> RobotPose:
@@ -79,8 +87,8 @@ def webcam_camera(cfg: SceneConfig) -> CameraModel:
     """The webcam's model, its pose G -> CV derived from :func:`robot_pose`."""
     rvec, tvec = robot_pose(cfg).to_camera_pose()
     w = cfg.webcam
-    return CameraModel(intrinsics(w), np.asarray(w.distortion), w.width, w.height, rvec, tvec,
-                       rolling_shutter_readout_s=w.readout_s)
+    return CameraModel(intrinsics(w), lens_coefficients(w), w.width, w.height, rvec, tvec,
+                       rolling_shutter_readout_s=w.readout_s, model=w.lens)
 
 
 def pixel_grid(width: int, height: int, samples: int = 1) -> NDArray[np.float64]:
@@ -103,16 +111,16 @@ def pixel_grid(width: int, height: int, samples: int = 1) -> NDArray[np.float64]
 def normalised_rays(camera: CameraModel, pixels: NDArray[np.float64]) -> NDArray[np.float64]:
     """Undistorted normalised coordinates ``(..., 2)`` of distorted pixels ``(..., 2)``.
 
-    ``cv2.undistortPointsIter`` to 1e-12; for pixels outside the distortion model's valid
-    region the iteration may not converge and the result is NaN.
+    Undistorted to 1e-14 through the camera's lens model; for pixels outside the distortion
+    model's valid region the iteration may not converge and the result is NaN.
     """
     shape = pixels.shape
     flat = pixels.reshape(-1, 2)
     n = camera.undistort_to_normalised(flat)
     # Reject points where the iteration did not converge: re-project and compare.
     pts = np.column_stack([n, np.ones(len(n))])
-    back, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), camera.camera_matrix,
-                                camera.distortion)
+    back, _ = project_points(pts, np.zeros(3), np.zeros(3), camera.camera_matrix,
+                             camera.distortion, camera.model)
     bad = np.linalg.norm(back.reshape(-1, 2) - flat, axis=1) > 1e-3
     n[bad] = np.nan
     return n.reshape(shape)

@@ -38,7 +38,7 @@ from typing import Any
 from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
 from simulate.errors import ConfigError
 
-PRESETS: tuple[str, ...] = ("small", "paper", "hd", "phone", "actioncam")
+PRESETS: tuple[str, ...] = ("small", "paper", "hd", "phone", "actioncam", "fisheye")
 RANGE_NAMES: tuple[str, ...] = ("near", "medium", "far")
 
 
@@ -160,7 +160,8 @@ class CameraConfig:
     """Sensor, lens, timing and encoding shared by both cameras.
 
     ``focal_px`` is f in pixels (fx = fy); ``principal_offset_px`` moves the principal
-    point from the image centre; ``distortion`` is OpenCV's ``k1, k2, p1, p2, k3``.
+    point from the image centre; ``lens`` is ``pinhole`` (``distortion``, OpenCV's ``k1, k2,
+    p1, p2, k3``) or ``fisheye`` (``fisheye_k``, OpenCV's fisheye ``k1..k4``, :mod:`hitme.lens`).
     A frame's timestamp is the middle of its exposure; ``exposure_s`` > 0 gives motion blur
     integrated over ``blur_samples`` sub-frame renders. ``jitter_s`` (standard deviation of the
     frame-time jitter) and ``drop_probability`` make the frame rate variable; the exact times
@@ -174,6 +175,8 @@ class CameraConfig:
     focal_px: float = 560.0
     principal_offset_px: tuple[float, float] = (0.0, 0.0)
     distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    lens: str = "pinhole"
+    fisheye_k: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     exposure_s: float = 0.0
     blur_samples: int = 5
     supersample: int = 4

@@ -1,4 +1,5 @@
-"""The scene presets: ``small``, ``paper``, ``hd``, ``phone`` and ``actioncam`` (docs/simulate.md)."""
+"""The scene presets: ``small``, ``paper``, ``hd``, ``phone``, ``actioncam`` and ``fisheye``
+(docs/simulate.md)."""
 
 from __future__ import annotations
 
@@ -35,6 +36,9 @@ def preset(name: str) -> SceneConfig:
     phone, actioncam
         The hd scene through a rolling-shutter phone or action camera under flickering light
         with auto-exposure steps (:func:`_lab_camera_preset`).
+    fisheye
+        The hd scene through a ~150 deg action-camera fisheye lens hung 3 m up
+        (:data:`ACTIONCAM_FISHEYE`).
 
     Examples
     --------
@@ -45,6 +49,8 @@ def preset(name: str) -> SceneConfig:
         raise ConfigError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
     if name in ("phone", "actioncam"):
         return _lab_camera_preset(name)
+    if name == "fisheye":
+        return _fisheye()
     return {"small": _small, "paper": _paper, "hd": _hd}[name]()
 
 
@@ -127,6 +133,23 @@ def _lab_camera_preset(name: str) -> SceneConfig:
                                   ae_steps=2, focal_px=1050.0, jitter_s=0.001,
                                   distortion=(-0.18, 0.05, 0.0008, -0.0006, 0.0))
     return dataclasses.replace(hd, preset=name, overhead=cam)
+
+
+ACTIONCAM_FISHEYE = (752.0, (0.101, -0.0049, -0.0226, 0.0093))
+"""A ~150 deg action camera's lens at 1920x1080: ``(f px, (k1, k2, k3, k4))`` of OpenCV's
+fisheye model, fitted (to 0.1 px) to GoPro's own published lens curve, the off-axis angle
+``83.90432 r - 18.26919 r^3 + 15.51541 r^5 - 6.51824 r^7`` degrees at the normalised sensor
+radius r (D. Newman, "GoPro Virtual Lens", CineForm blog, July 2019), with r = 1 at the
+image's corner: 149 deg diagonally, 133 x 79 deg across (docs/simulate.md)."""
+
+
+def _fisheye() -> SceneConfig:
+    """The hd scene through :data:`ACTIONCAM_FISHEYE`, lower (3 m) so the grid fills the view."""
+    hd = _hd()
+    f, k = ACTIONCAM_FISHEYE
+    cam = dataclasses.replace(hd.overhead, lens="fisheye", fisheye_k=k, focal_px=f,
+                              position_m=(2.0, 1.0, 3.0), look_at_m=(2.0, 2.0, 0.0))
+    return dataclasses.replace(hd, preset="fisheye", overhead=cam)
 
 
 HAND_LAID = LayingConfig(paper="roll:0.914", shift_sigma_m=0.002, turn_sigma_deg=0.03,

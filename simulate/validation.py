@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 from hitme.errors import InputError
+from hitme.lens import LENS_MODELS
 from hitme.limits import (
     CAMERA_HEIGHT,
     GRID_SIDE,
@@ -50,8 +51,11 @@ def _check_camera(name: str, cam: CameraConfig) -> None:
                           f"got {cam.width}x{cam.height}")
     _finite(f"{name}.fps", cam.fps, positive=True)
     _finite(f"{name}.focal_px", cam.focal_px, positive=True)
-    for i, d in enumerate(cam.distortion):
-        _finite(f"{name}.distortion[{i}]", d)
+    if cam.lens not in LENS_MODELS:
+        raise ConfigError(f"{name}.lens must be one of {', '.join(LENS_MODELS)}, got {cam.lens!r}")
+    for key in ("distortion", "fisheye_k"):
+        for i, d in enumerate(getattr(cam, key)):
+            _finite(f"{name}.{key}[{i}]", d)
     _finite(f"{name}.exposure_s", cam.exposure_s, nonnegative=True)
     if cam.exposure_s > 1.0 / cam.fps:
         raise ConfigError(f"{name}.exposure_s must not exceed the frame interval 1/fps")

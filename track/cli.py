@@ -92,8 +92,10 @@ def _write_camera(outputs: Outputs, out: str | None, camera,
 
 
 _model_option = click.option(
-    "--model", type=click.Choice(["pinhole5", "pinhole8", "pinhole14"]), default="pinhole5",
-    show_default=True, help="Distortion coefficients: 5, 8 or 14 (hitme.calibration.MODELS).")
+    "--model", type=click.Choice(["pinhole5", "pinhole8", "pinhole14", "fisheye"]),
+    default="pinhole5", show_default=True,
+    help="Pinhole with 5, 8 or 14 distortion coefficients, or the fisheye lens "
+         "(hitme.calibration.MODELS).")
 
 
 @calibrate.command("ball")
