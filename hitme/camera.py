@@ -358,9 +358,10 @@ class CameraModel:
         """:meth:`sphere_image` through a fisheye lens, from the rim's images.
 
         The ellipse's centre is the mean of the images of the two rim rays in the radial
-        plane (angles theta +- alpha from the optical axis) and its minor semi-axis half the
-        distance between the images of the two rim rays across it: through a pinhole lens
-        without distortion these are exactly the formulas of :meth:`sphere_image`.
+        plane (angles theta +- alpha from the optical axis); its minor semi-axis is the
+        shorter half of that distance and of the one between the images of the two rim rays
+        across the radial plane (through a pinhole lens without distortion, the latter: the
+        formulas of :meth:`sphere_image`).
         """
         d = np.linalg.norm(Xc, axis=1, keepdims=True)
         axis = Xc / d
@@ -376,7 +377,9 @@ class CameraModel:
                                for s in (1.0, -1.0)])
         px = self._lens(rims)[0].reshape(4, -1, 2)
         centre = 0.5 * (px[0] + px[1])
-        return centre, 0.5 * np.linalg.norm(px[2] - px[3], axis=1)
+        # The lens squeezes the radial direction: there the blob may be its narrowest.
+        return centre, 0.5 * np.minimum(np.linalg.norm(px[0] - px[1], axis=1),
+                                        np.linalg.norm(px[2] - px[3], axis=1))
 
     def sphere_image_jacobian(self, centres_g: ArrayLike, radius_m: float,
                               ) -> tuple[NDArray[np.float64], ...]:

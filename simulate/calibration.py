@@ -1,8 +1,9 @@
 """Calibration footage: a ChArUco board waved in front of a camera with a distorting lens.
 
 The camera is drawn at random (focal length, principal point off the centre, radial
-distortion k1 down to -0.3); the board is held at ``views`` poses spread over the image and
-tilted by up to :data:`MAX_TILT_DEG` about random axes, at 0.45 to 0.9 m. Each view is the
+distortion k1 down to -0.3, or an action camera's fisheye lens); the board is held at
+``views`` poses spread over the image and tilted by up to :data:`MAX_TILT_DEG` about random
+axes, at 0.45 to 0.9 m. Each view is the
 board texture-mapped through the lens exactly as the overhead camera sees the floor grid
 (:func:`simulate.overhead.render_floor`: every pixel's undistorted ray meets the board's
 plane, ``samples x samples`` rays a pixel), plus Gaussian sensor noise. The camera file of
@@ -26,6 +27,7 @@ from numpy.typing import NDArray
 
 from hitme.camera import CameraModel
 from hitme.charuco import CharucoBoard
+from hitme.lens import FISHEYE, PINHOLE
 from hitme.outputs import Outputs
 from simulate.overhead import FloorTexture, render_floor
 from simulate.render import pixel_rays
@@ -56,15 +58,32 @@ class CalibrationFootage:
     tvecs: NDArray[np.float64]
 
 
-def random_camera(rng: np.random.Generator, width: int, height: int) -> CameraModel:
+def random_camera(rng: np.random.Generator, width: int, height: int,
+                  lens: str = PINHOLE) -> CameraModel:
     """A camera like a lab's: 60-75 deg horizontal field, principal point within 2 % of the
-    image of its centre, barrel distortion k1 in [-0.3, -0.05]."""
+    image of its centre, barrel distortion k1 in [-0.3, -0.05]; or (``lens="fisheye"``) the
+    action camera's fisheye (:data:`simulate.presets.ACTIONCAM_FISHEYE`, scaled to the image
+    width) with f and k1..k4 each within 5 % and 20 % of it."""
+    if lens == FISHEYE:
+        return _random_fisheye(rng, width, height)
     f = width / (2 * np.tan(np.radians(rng.uniform(30.0, 37.5))))
     cx = (width - 1) / 2 + rng.uniform(-0.02, 0.02) * width
     cy = (height - 1) / 2 + rng.uniform(-0.02, 0.02) * height
     k1 = rng.uniform(-0.3, -0.05)
     d = np.array([k1, 0.3 * k1 ** 2, 0.0, 0.0, 0.0])
     return CameraModel(np.array([[f, 0, cx], [0, f, cy], [0, 0, 1.0]]), d, width, height)
+
+
+def _random_fisheye(rng: np.random.Generator, width: int, height: int) -> CameraModel:
+    from simulate.presets import ACTIONCAM_FISHEYE
+
+    f0, k0 = ACTIONCAM_FISHEYE
+    f = f0 * width / 1920 * rng.uniform(0.95, 1.05)
+    cx = (width - 1) / 2 + rng.uniform(-0.02, 0.02) * width
+    cy = (height - 1) / 2 + rng.uniform(-0.02, 0.02) * height
+    k = np.asarray(k0) * rng.uniform(0.8, 1.2, 4)
+    return CameraModel(np.array([[f, 0, cx], [0, f, cy], [0, 0, 1.0]]), k, width, height,
+                       model=FISHEYE)
 
 
 def _rotation(rng: np.random.Generator) -> NDArray[np.float64]:
@@ -85,7 +104,8 @@ def random_poses(rng: np.random.Generator, camera: CameraModel, board: CharucoBo
     for _ in range(views):
         u = rng.uniform(0.15, 0.85) * camera.width
         v = rng.uniform(0.15, 0.85) * camera.height
-        ray = np.linalg.solve(K, [u, v, 1.0])
+        ray = (np.append(camera.undistort_to_normalised([[u, v]])[0], 1.0)
+               if camera.model == FISHEYE else np.linalg.solve(K, [u, v, 1.0]))
         depth = rng.uniform(0.45, 0.9) * max(w, h) / 0.36
         R = _rotation(rng)
         tvecs.append(depth * ray - R @ centre)
@@ -94,10 +114,11 @@ def random_poses(rng: np.random.Generator, camera: CameraModel, board: CharucoBo
 
 
 def plan_footage(seed: int, width: int = 1280, height: int = 720, views: int = 40,
-                 board: CharucoBoard = DEFAULT_BOARD) -> CalibrationFootage:
-    """A random camera and ``views`` board poses, reproducible from ``seed``."""
+                 board: CharucoBoard = DEFAULT_BOARD, lens: str = PINHOLE) -> CalibrationFootage:
+    """A random camera (its ``lens`` model) and ``views`` board poses, reproducible from
+    ``seed``."""
     rng = np.random.default_rng(seed)
-    camera = random_camera(rng, width, height)
+    camera = random_camera(rng, width, height, lens)
     rvecs, tvecs = random_poses(rng, camera, board, views)
     return CalibrationFootage(camera, board, rvecs, tvecs)
 
@@ -121,7 +142,7 @@ def render_views(footage: CalibrationFootage, samples: int = 2, noise_sigma: flo
     rays = pixel_rays(cam)
     texture = board_texture(footage.board)
     for rvec, tvec in zip(footage.rvecs, footage.tvecs, strict=True):
-        posed = CameraModel(cam.camera_matrix, cam.distortion, cam.width, cam.height, rvec, tvec)
+        posed = cam.with_pose(rvec, tvec)
         img = render_floor(posed, rays, texture, samples)
         img = 0.85 * img + 0.15 * np.array(BACKGROUND_BGR, np.float32)
         img += rng.normal(0.0, noise_sigma, img.shape[:2])[..., None].astype(np.float32)

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from hitme.cli import PositiveInt, echo_json, main_exit, progress
+from hitme.lens import LENS_MODELS
 from simulate.config import PRESETS, load_config
 from simulate.presets import preset
 
@@ -127,9 +128,11 @@ def campaign(outdir: Path, n: int, seed: int, presets: str, throws: int | None,
 @click.option("--views", type=PositiveInt(3), default=40, show_default=True,
               help="Board poses (one frame each).")
 @click.option("--size", default="1280x720", show_default=True, help="Image WIDTHxHEIGHT.")
+@click.option("--lens", type=click.Choice(LENS_MODELS), default="pinhole", show_default=True,
+              help="pinhole: a 60-75 deg lab lens; fisheye: a ~150 deg action camera's.")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-def calibration(outdir: Path, seed: int, views: int, size: str, force: bool,
+def calibration(outdir: Path, seed: int, views: int, size: str, lens: str, force: bool,
                 as_json: bool) -> None:
     """Film a ChArUco board held at many angles through a random distorting lens.
 
@@ -148,11 +151,12 @@ def calibration(outdir: Path, seed: int, views: int, size: str, force: bool,
         raise click.BadParameter(f"{size!r} is not WIDTHxHEIGHT", param_hint="--size") from None
     if width < 64 or height < 64:
         raise click.BadParameter("at least 64x64", param_hint="--size")
-    footage = plan_footage(seed, width, height, views)
+    footage = plan_footage(seed, width, height, views, lens=lens)
     paths = write_footage(outdir, footage, force=force)
     k = footage.camera.camera_matrix
     summary = {"outdir": str(outdir), "board": footage.board.text, "views": views,
-               "camera_matrix": k.tolist(), "distortion": footage.camera.distortion.tolist(),
+               "lens": lens, "camera_matrix": k.tolist(),
+               "distortion": footage.camera.distortion.tolist(),
                "files": [str(p) for p in paths.values()]}
     if as_json:
         echo_json(summary)
