@@ -23,10 +23,12 @@ from annotate.calibrate import calibrate_footage, charuco_finder
 from simulate.calibration import plan_footage, write_footage
 
 
-def one_seed(seed: int, views: int, width: int, height: int, folder: Path) -> dict:
-    plan = plan_footage(seed, width, height, views)
+def one_seed(seed: int, views: int, width: int, height: int, folder: Path,
+             lens: str = "pinhole") -> dict:
+    plan = plan_footage(seed, width, height, views, lens=lens)
     paths = write_footage(folder / f"seed{seed}", plan)
-    res = calibrate_footage([paths["board.mp4"]], charuco_finder(plan.board))
+    res = calibrate_footage([paths["board.mp4"]], charuco_finder(plan.board),
+                            "fisheye" if lens == "fisheye" else "pinhole5")
     cal = res.calibration
     k, t = cal.camera.camera_matrix, plan.camera.camera_matrix
     f_err = k[0, 0] - t[0, 0]
