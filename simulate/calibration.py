@@ -96,8 +96,11 @@ def _rotation(rng: np.random.Generator) -> NDArray[np.float64]:
 
 def random_poses(rng: np.random.Generator, camera: CameraModel, board: CharucoBoard,
                  views: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Board poses whose centre falls anywhere in the central 70 % of the image."""
+    """Board poses whose centre falls anywhere in the central 70 % of the image (through a
+    fisheye lens, nearer by its focal length's ratio to a 67 deg lens's, so the board fills
+    as much of the image)."""
     K = camera.camera_matrix
+    nearer = K[0, 0] / (0.75 * camera.width) if camera.model == FISHEYE else 1.0
     w, h = board.size_m
     centre = np.array([w / 2, h / 2, 0.0])
     rvecs, tvecs = [], []
@@ -106,7 +109,7 @@ def random_poses(rng: np.random.Generator, camera: CameraModel, board: CharucoBo
         v = rng.uniform(0.15, 0.85) * camera.height
         ray = (np.append(camera.undistort_to_normalised([[u, v]])[0], 1.0)
                if camera.model == FISHEYE else np.linalg.solve(K, [u, v, 1.0]))
-        depth = rng.uniform(0.45, 0.9) * max(w, h) / 0.36
+        depth = rng.uniform(0.45, 0.9) * max(w, h) / 0.36 * nearer
         R = _rotation(rng)
         tvecs.append(depth * ray - R @ centre)
         rvecs.append(cv2.Rodrigues(R)[0].ravel())

@@ -157,3 +157,26 @@ def test_the_fisheye_preset_renders_through_the_action_camera_lens():
     assert cfg.overhead.width == 1920 and cam.camera_matrix[0, 0] == F
     # the farthest corner (the principal point is off the centre) sees 75 degrees off the axis
     assert 2 * np.degrees(np.arctan(max_normalised_radius(cam))) == pytest.approx(150.1, abs=0.2)
+
+
+def test_annotate_calibrate_model_fisheye_writes_a_fisheye_camera_file(tmp_path, capsys):
+    from clitools import assert_schema, invoke
+
+    from hitme.camerafile import load_camera
+    from simulate.calibration import plan_footage, write_footage
+
+    plan = plan_footage(3, 480, 360, 10, lens="fisheye")
+    assert plan.camera.model == "fisheye"
+    write_footage(tmp_path, plan, samples=2)
+    res = invoke("annotate", ["calibrate", tmp_path / "board.mp4", "--board",
+                              "charuco:9x6:0.04:0.03", "--model", "fisheye", "-o",
+                              tmp_path / "cam.yaml", "--json"], capsys)
+    assert res.code == 0, res.err
+    doc = __import__("json").loads(res.out)
+    assert_schema("annotate-calibrate", doc)
+    cam, truth = load_camera(tmp_path / "cam.yaml"), plan.camera.camera_matrix
+    assert cam.model == "fisheye" and doc["model"] == "fisheye" and len(doc["distortion"]) == 4
+    assert "distortion_model: fisheye" in (tmp_path / "cam.yaml").read_text()
+    assert cam.camera_matrix[0, 0] == pytest.approx(truth[0, 0], rel=0.01)
+    assert np.hypot(*(cam.camera_matrix[:2, 2] - truth[:2, 2])) < 3.0
+    assert set(doc["sigma"]) == {"fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"}
