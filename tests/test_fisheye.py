@@ -180,3 +180,27 @@ def test_annotate_calibrate_model_fisheye_writes_a_fisheye_camera_file(tmp_path,
     assert cam.camera_matrix[0, 0] == pytest.approx(truth[0, 0], rel=0.01)
     assert np.hypot(*(cam.camera_matrix[:2, 2] - truth[:2, 2])) < 3.0
     assert set(doc["sigma"]) == {"fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"}
+
+
+def test_track_run_honours_a_fisheye_file_only_through_the_undistorted_model(tmp_path, capsys):
+    from clitools import assert_refused, invoke, snapshot
+
+    from hitme.camerafile import save_camera
+    from track.pinhole import PositionModel, ball_positions
+
+    cam = CameraModel(np.array([[300.0, 0, 319.5], [0, 300.0, 239.5], [0, 0, 1]]), D, 640, 480,
+                      model="fisheye")
+    path = tmp_path / "fish.yaml"
+    save_camera(path, cam)
+    sample = __import__("pathlib").Path(__file__).resolve().parents[1] / "data" / "sample"
+    before = snapshot(tmp_path)
+    assert_refused(invoke("track", ["run", sample / "webcam.mp4", "--camera", path, "-o",
+                                    tmp_path / "run.csv"], capsys),
+                   str(path), "a fisheye lens needs --position-model undistorted",
+                   before=before, folders=(tmp_path,))
+    # through the undistorted model the range is the lens's: a ball 2 m away 20 deg off axis
+    ray = np.array([np.sin(np.radians(20)), 0.0, np.cos(np.radians(20))])
+    uv, r = cam.with_pose(np.zeros(3), np.zeros(3)).sphere_image((2.0 * ray)[None], 0.0335)
+    p = ball_positions(uv[:, 0], uv[:, 1], r, model=PositionModel.UNDISTORTED, camera=cam,
+                       ball_diameter_m=0.067)
+    assert np.linalg.norm(p) == pytest.approx(2.0, rel=0.01)

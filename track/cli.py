@@ -399,7 +399,7 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
     from track.detect import DetectorConfig, HoughMethod
     from track.histogram import load_histogram
     from track.models import PaperModel
-    from track.pinhole import FocalCurves
+    from track.pinhole import FocalCurves, check_lens
     from track.pipeline import FilterKind, TrackerConfig, track_video
     from track.tracker import VelocitySource
 
@@ -416,6 +416,7 @@ def run_cmd(video, output, camera_file, histogram, ball_diameter_m, position_mod
         hist = load_histogram(histogram)
         camera = load_camera(camera_file, video, lambda m: warn("track", m)) if camera_file else None
         model = PositionModel(position_model)
+        check_lens(camera, model)
         if model is PositionModel.UNDISTORTED and camera is None:
             raise click.UsageError("--position-model undistorted needs --camera")
         if model is PositionModel.PINHOLE and camera is None and focal_px is None:

@@ -46,6 +46,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 from hitme.camera import CameraModel, cv_to_paper, pixel_offsets_paper
+from hitme.errors import InputError
+from hitme.lens import FISHEYE
 
 # The experiment's ball (§1.3, §4.1); §1.1 says 6.7 cm (docs/paper-errata.md, erratum 4): a
 # parameter, whose one default lives in hitme.ballistics.
@@ -57,6 +59,22 @@ class PositionModel(enum.Enum):
     PINHOLE = "pinhole"
     PAPER_CURVES = "paper-curves"
     UNDISTORTED = "undistorted"
+
+
+def check_lens(camera: CameraModel | None, model: PositionModel) -> None:
+    """Refuse a fisheye camera for the paper's models, which read only f and the principal
+    point: a fisheye's f is not a pinhole's (its image radius grows with the angle, not its
+    tangent), so eqs. 2-3 would be wrong by tens of per cent off the axis.
+
+    Raises
+    ------
+    InputError
+        Naming the camera file and the model that honours the lens.
+    """
+    if camera is not None and camera.model == FISHEYE and model is not PositionModel.UNDISTORTED:
+        raise InputError(f"a fisheye lens needs --position-model undistorted (the {model.value} "
+                         "model reads only f and the principal point of a pinhole camera)",
+                         camera.source)
 
 
 @dataclass(frozen=True)
@@ -242,6 +260,7 @@ def ball_positions(
     """
     if not ball_diameter_m > 0:
         raise ValueError(f"ball_diameter_m must be > 0, got {ball_diameter_m}")
+    check_lens(camera, model)
     if camera is not None:
         k = camera.camera_matrix
         focal_px = focal_px or (float(k[0, 0]), float(k[1, 1]))
