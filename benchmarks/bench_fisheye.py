@@ -6,7 +6,9 @@ preset's pinhole lens, ``--preset hd``, both with ``--throws 2`` (6 bounces) and
 rendered cheaply (annotate does not read it), generated once into ``--dir`` (default under
 /tmp, never the repository) and reused. Each is annotated with the simulator's camera file and
 compared with ``truth_bounces.csv`` (``bench_annotate.match``): floor-point RMS (mm), time RMS
-(ms), missed and spurious bounces, the fraction of errors within 2 sigma (t, x, y pooled).
+(ms), missed and spurious bounces, the fraction of errors within 2 sigma (t, x, y pooled);
+``--self-calibration`` also annotates each without ``--camera`` (the intrinsics calibrated
+from the tags through OpenCV's pinhole model).
 
 Calibration (``--calibration N``): ``simulate calibration --lens fisheye`` sessions of
 ``--views`` ChArUco poses at 1280x720, calibrated with ``--model fisheye`` against the
@@ -16,7 +18,7 @@ point (px) errors, and |error| / stated sigma.
 Usage::
 
     nice -n 10 .venv/bin/python benchmarks/bench_fisheye.py --seeds 1-10 --calibration 10 \\
-        [--dir /tmp/hitme-bench-fisheye]
+        [--self-calibration] [--dir /tmp/hitme-bench-fisheye]
 """
 
 from __future__ import annotations
@@ -55,13 +57,15 @@ def ensure_footage(root: Path, preset: str, seed: int) -> Path:
     return d
 
 
-def session(d: Path) -> dict:
-    """``annotate bounces --camera`` on one experiment, matched to the truth."""
+def session(d: Path, camera: bool = True) -> dict:
+    """``annotate bounces`` on one experiment (with the simulator's camera file, or without
+    one: self-calibrated from the tags), matched to the truth."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "b.csv"
         cmd = [str(BIN / "annotate"), "bounces", str(d / "overhead.mp4"), "--grid",
-               str(d / "grid.json"), "--camera", str(d / "overhead_camera.yaml"), "-o",
-               str(out), "--force", "--json"]
+               str(d / "grid.json"), "-o", str(out), "--force", "--json"]
+        if camera:
+            cmd += ["--camera", str(d / "overhead_camera.yaml")]
         wall, done = best_of(lambda: subprocess.run(cmd, check=True, capture_output=True,
                                                    text=True), repeats=1)
         bounces = pd.read_csv(out)
@@ -113,14 +117,18 @@ def main() -> None:
     ap.add_argument("--dir", type=Path, default=Path(tempfile.gettempdir()) / "hitme-bench-fisheye")
     ap.add_argument("--presets", default=",".join(PRESETS))
     ap.add_argument("--calibration", type=int, default=0, help="Calibration sessions (0: none).")
+    ap.add_argument("--self-calibration", action="store_true",
+                    help="Also annotate each session without --camera.")
     ap.add_argument("--views", type=int, default=40)
     args = ap.parse_args()
     seeds = parse_seeds(args.seeds)
     for preset in args.presets.split(","):
         if not preset:
             continue
-        sessions = [session(ensure_footage(args.dir, preset, s)) for s in seeds]
-        report(preset, sessions)
+        folders = [ensure_footage(args.dir, preset, s) for s in seeds]
+        report(f"{preset} --camera", [session(d) for d in folders])
+        if args.self_calibration:
+            report(f"{preset} without --camera", [session(d, camera=False) for d in folders])
     if args.calibration:
         calibration(args.calibration, args.views)
 
