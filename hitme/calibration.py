@@ -1,12 +1,14 @@
-r"""Camera calibration: OpenCV's pinhole model from views of a planar target, checked.
+r"""Camera calibration: OpenCV's pinhole or fisheye model from views of a planar target, checked.
 
 The one home of the intrinsics' estimation (paper eqs. 4-8): :func:`calibrate_views` takes,
 for each view, the target's points on its own plane (z = 0, metres) and where they were seen
 (pixels), and returns a :class:`Calibration` with
 
-* the camera (pinhole with 5, 8 or 14 distortion coefficients: :data:`MODELS`);
+* the camera (pinhole with 5, 8 or 14 distortion coefficients, or fisheye with 4:
+  :data:`MODELS`);
 * every parameter's standard deviation, from the covariance of the fit
-  (``cv2.calibrateCameraExtended``'s ``stdDeviationsIntrinsics``);
+  (``cv2.calibrateCameraExtended``'s ``stdDeviationsIntrinsics``; for the fisheye model, which
+  ``cv2.fisheye.calibrate`` gives none, :func:`fisheye_sigma`);
 * every view's RMS reprojection error, and the views dropped as outliers by the rule of
   :func:`outlier_views` (the camera is then recalibrated without them);
 * the spread of the target's normals in the camera frame, and warnings.
@@ -275,7 +277,7 @@ def calibrate_views(object_points: Sequence[ArrayLike], image_points: Sequence[A
         Image width and height.
     model : str
         A key of :data:`MODELS`: a pinhole lens with 5, 8 or 14 coefficients, or the
-        fisheye lens (:func:`fisheye_fit`).
+        fisheye lens (``cv2.fisheye.calibrate``, σ from :func:`fisheye_sigma`).
     source : str, optional
         Named in errors (the images, the video).
 
