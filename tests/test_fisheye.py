@@ -159,22 +159,25 @@ def test_the_fisheye_preset_renders_through_the_action_camera_lens():
     assert 2 * np.degrees(np.arctan(max_normalised_radius(cam))) == pytest.approx(150.1, abs=0.2)
 
 
-def test_annotate_calibrate_model_fisheye_writes_a_fisheye_camera_file(tmp_path, capsys):
+def test_simulate_and_annotate_calibrate_through_a_fisheye_lens(tmp_path, capsys):
     from clitools import assert_schema, invoke
 
     from hitme.camerafile import load_camera
-    from simulate.calibration import plan_footage, write_footage
 
-    plan = plan_footage(3, 480, 360, 10, lens="fisheye")
-    assert plan.camera.model == "fisheye"
-    write_footage(tmp_path, plan, samples=2)
+    res = invoke("simulate", ["calibration", "-o", tmp_path, "--seed", 3, "--views", 10,
+                              "--size", "480x360", "--lens", "fisheye", "--json"], capsys)
+    assert res.code == 0, res.err
+    sim = __import__("json").loads(res.out)
+    assert_schema("simulate-calibration", sim)
+    true_cam = load_camera(tmp_path / "camera_true.yaml")
+    assert sim["lens"] == true_cam.model == "fisheye" and len(sim["distortion"]) == 4
     res = invoke("annotate", ["calibrate", tmp_path / "board.mp4", "--board",
                               "charuco:9x6:0.04:0.03", "--model", "fisheye", "-o",
                               tmp_path / "cam.yaml", "--json"], capsys)
     assert res.code == 0, res.err
     doc = __import__("json").loads(res.out)
     assert_schema("annotate-calibrate", doc)
-    cam, truth = load_camera(tmp_path / "cam.yaml"), plan.camera.camera_matrix
+    cam, truth = load_camera(tmp_path / "cam.yaml"), true_cam.camera_matrix
     assert cam.model == "fisheye" and doc["model"] == "fisheye" and len(doc["distortion"]) == 4
     assert "distortion_model: fisheye" in (tmp_path / "cam.yaml").read_text()
     assert cam.camera_matrix[0, 0] == pytest.approx(truth[0, 0], rel=0.01)
