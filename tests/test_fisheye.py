@@ -207,3 +207,31 @@ def test_track_run_honours_a_fisheye_file_only_through_the_undistorted_model(tmp
     p = ball_positions(uv[:, 0], uv[:, 1], r, model=PositionModel.UNDISTORTED, camera=cam,
                        ball_diameter_m=0.067)
     assert np.linalg.norm(p) == pytest.approx(2.0, rel=0.01)
+
+
+def test_grid_survey_through_a_fisheye_lens_finds_where_the_tags_lie():
+    from test_grid_survey import _laid, _rigid_removed, _views
+
+    from grid.survey import survey_grid
+    from hitme.gridlayout import layout_grid
+    from simulate.cameras import look_at_rotation
+
+    rng = np.random.default_rng(4)
+    spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
+    laid, d_true, _ = _laid(spec, rng)
+    Kf = np.array([[450.0, 0, 639.5], [0, 450.0, 479.5], [0, 0, 1]])
+    cams = []
+    for dx, dy in ((0, 0), (0.3, -0.2), (-0.3, 0.2)):
+        centre = np.array([1.5 + dx, 1.4 + dy, 2.2])
+        R = look_at_rotation(centre, np.array([1.5, 1.5, 0.0]))
+        cams.append(CameraModel(Kf, D, 1280, 960, cv2.Rodrigues(R)[0].ravel(), -R @ centre,
+                                model="fisheye"))
+    result = survey_grid(spec, cams[0], _views(spec, laid, cams, rng))
+    assert result.n_views == 3 and len(result.ids) == len(spec.tag_corners_m()[0])
+    centres = spec.tag_corners_m()[1].mean(axis=1)
+    ct = centres - centres.mean(axis=0)
+    true = _rigid_removed(d_true)
+    w = np.sum(ct[:, 0] * true[:, 1] - ct[:, 1] * true[:, 0]) / np.sum(ct**2)
+    err = result.displacement_m - (true - w * np.c_[-ct[:, 1], ct[:, 0]])
+    assert 1e3 * np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.15
+    assert result.rms_px == pytest.approx(0.03, rel=0.2)
