@@ -6,7 +6,8 @@ preset's pinhole lens, ``--preset hd``, both with ``--throws 2`` (6 bounces) and
 rendered cheaply (annotate does not read it), generated once into ``--dir`` (default under
 /tmp, never the repository) and reused. Each is annotated with the simulator's camera file and
 compared with ``truth_bounces.csv`` (``bench_annotate.match``): floor-point RMS (mm), time RMS
-(ms), missed and spurious bounces, the fraction of errors within 2 sigma (t, x, y pooled);
+(ms; also the video-only time before the audio refinement), missed and spurious bounces, the
+fraction of errors within 2 sigma (t, x, y pooled);
 ``--self-calibration`` also annotates each without ``--camera`` (the intrinsics calibrated
 from the tags through OpenCV's pinhole model).
 
@@ -70,9 +71,10 @@ def session(d: Path, camera: bool = True) -> dict:
                                                    text=True), repeats=1)
         bounces = pd.read_csv(out)
     truth = pd.read_csv(d / "truth_bounces.csv")
-    e, z, _, missed, spurious = match(bounces, truth)
+    e, z, tv, missed, spurious = match(bounces, truth)
     rect = json.loads(done.stdout)["rectification"]
-    return {"e": e, "z": z, "missed": missed, "spurious": spurious, "n_truth": len(truth),
+    return {"e": e, "z": z, "tv": tv, "missed": missed, "spurious": spurious,
+            "n_truth": len(truth),
             "rms_px": rect["rms_px"], "wall_s": wall}
 
 
@@ -83,12 +85,14 @@ def _rms(a: np.ndarray) -> float:
 def report(preset: str, sessions: list[dict]) -> None:
     e = np.concatenate([s["e"] for s in sessions])
     z = np.abs(np.concatenate([s["z"] for s in sessions]))
+    tv = np.concatenate([s["tv"] for s in sessions])
     print(f"{preset}: {len(sessions)} seeds, {sum(s['n_truth'] for s in sessions)} true "
           f"bounces, missed {sum(s['missed'] for s in sessions)}, spurious "
           f"{sum(s['spurious'] for s in sessions)}; tag corners "
           f"{np.median([s['rms_px'] for s in sessions]):.3f} px RMS (median)")
     print(f"  floor RMS {1e3 * _rms(np.hypot(e[:, 1], e[:, 2])):.2f} mm, time RMS "
-          f"{1e3 * _rms(e[:, 0]):.2f} ms, within 2 sigma {np.mean(z < 2):.1%} (t "
+          f"{1e3 * _rms(e[:, 0]):.2f} ms (video only {1e3 * _rms(tv[:, 0]):.2f} ms), within 2 "
+          f"sigma {np.mean(z < 2):.1%} (t "
           f"{np.mean(z[:, 0] < 2):.0%}, x {np.mean(z[:, 1] < 2):.0%}, y {np.mean(z[:, 2] < 2):.0%})"
           f"; annotate {np.median([s['wall_s'] for s in sessions]):.1f} s a session (median)")
 
