@@ -32,6 +32,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import subprocess
 import sys
@@ -98,8 +99,7 @@ def camera_without_readout(d: Path) -> Path:
     out = d / "overhead_camera_noreadout.yaml"
     if not out.exists():
         cam = load_camera(d / "overhead_camera.yaml")
-        save_camera(out, cam.__class__(cam.camera_matrix, cam.distortion, cam.width, cam.height,
-                                       cam.rvec, cam.tvec))
+        save_camera(out, dataclasses.replace(cam, rolling_shutter_readout_s=None))
     return out
 
 
