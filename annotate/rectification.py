@@ -47,6 +47,7 @@ from annotate import pose, selection
 from annotate.corners import CornerSet, match_corners
 from annotate.errors import BallNotFoundError, RectificationError
 from annotate.fitconfig import FitConfig
+from annotate.lenscheck import check_lens_model
 from annotate.throws import Track
 from annotate.trajectory import predict
 from hitme.camera import CameraModel
@@ -313,6 +314,7 @@ def rectify_without_camera(
                 "(the view is nearly fronto-parallel); pass --camera for better bounce points")
     base = rectify_with_camera(
         corners, CameraModel(K, dist, width, height), source, leave_one_out)
+    check_lens_model(base.camera, base.corners, source)
     shifted = None
     if np.isfinite(sigma_f) and sigma_f > 0:
         try:

@@ -1,0 +1,151 @@
+"""Self-calibration without a camera file on near-overhead 1080p footage (issue 15).
+
+For each seed, the ``hd`` preset (1920x1080, 30 fps, every nuisance of real footage) with its
+tilted camera replaced by a near-overhead one is generated once into ``--dir`` (default under
+/tmp, never the repository; the webcam, which annotate does not read, rendered cheaply):
+
+- the tilt from the vertical spreads over 0-5 degrees across the seeds (``scene_for``), the
+  focal length over 1000-1300 px, the radial distortion k1 from 0 down to -0.3 (k2 = -k1/3,
+  the hd preset's ratio);
+- ``THROWS`` throws per seed (1080p renders slowly on a shared machine).
+
+Each video is annotated by the library call of ``annotate bounces`` with ``--readout 0`` (a
+global shutter: this is not the rolling-shutter benchmark), with the simulator's exact camera
+file and without any (self-calibrated from the tags, the ball's diameter and gravity), and
+compared with ``truth_bounces.csv`` (``bench_annotate.match``). Printed per seed and pooled:
+bounces found, missed and spurious, floor-point RMS (mm), time RMS (ms), the fraction of
+errors within 2 sigma for t, x, y, and the recovered focal length +- its sigma against the
+true one.
+
+Usage::
+
+    nice -n 10 .venv/bin/python benchmarks/bench_selfcal.py --seeds 1-10 \\
+        [--dir /tmp/hitme-bench-selfcal]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from bench_annotate import match, parse_seeds
+from bench_rolling_shutter import CHEAP_WEBCAM
+
+from annotate.pipeline import AnnotateConfig, annotate_bounces
+
+BIN = Path(sys.executable).parent
+THROWS = 3
+"""Throws per seed (3 bounces each)."""
+SEEDS_SPREAD = 10
+"""The tilt, focal length and k1 spread over this many seeds (then repeat)."""
+
+
+def scene_for(seed: int) -> dict:
+    """The near-overhead camera of one seed: tilt (deg), focal (px), k1, k2, and its TOML."""
+    u = ((seed - 1) % SEEDS_SPREAD) / (SEEDS_SPREAD - 1)
+    tilt = 5.0 * ((seed * 7) % SEEDS_SPREAD) / (SEEDS_SPREAD - 1)
+    focal = float(round(1000.0 + 300.0 * ((seed * 3) % SEEDS_SPREAD) / (SEEDS_SPREAD - 1)))
+    k1 = -0.3 * u
+    k2 = -k1 / 3.0
+    height = 4.8
+    y = 2.0 - height * np.tan(np.radians(tilt))
+    toml = CHEAP_WEBCAM + (
+        "\n[overhead]\n"
+        f"focal_px = {focal:.1f}\n"
+        f"position_m = [2.0, {y:.4f}, {height}]\n"
+        "look_at_m = [2.0, 2.0, 0.0]\n"
+        f"distortion = [{k1:.4f}, {k2:.4f}, 0.0008, -0.0006, 0.0]\n"
+    )
+    return {"tilt_deg": tilt, "focal_px": focal, "k1": k1, "k2": k2, "toml": toml}
+
+
+def ensure_footage(root: Path, seed: int) -> Path:
+    """The experiment folder of one seed, generated on first use."""
+    d = root / f"overhead{seed}"
+    if (d / "truth_bounces.csv").exists():
+        return d
+    print(f"generating seed {seed} into {d} ...", file=sys.stderr, flush=True)
+    root.mkdir(parents=True, exist_ok=True)
+    toml = root / f"overhead{seed}.toml"
+    toml.write_text(scene_for(seed)["toml"])
+    subprocess.run([str(BIN / "simulate"), "experiment", "--preset", "hd", "--seed", str(seed),
+                    "--throws", str(THROWS), "--config", str(toml), "-o", str(d), "--force"],
+                   check=True, stdout=subprocess.DEVNULL)
+    return d
+
+
+def session(d: Path, with_camera: bool) -> tuple[dict, np.ndarray, np.ndarray]:
+    """One annotation against the truth: its row, errors (M, 3) and z-scores (M, 3)."""
+    res = annotate_bounces(AnnotateConfig(
+        video=d / "overhead.mp4", grid=d / "grid.json",
+        camera=(d / "overhead_camera.yaml") if with_camera else None, readout_s=0.0))
+    truth = pd.read_csv(d / "truth_bounces.csv")
+    e, z, _, missed, spurious = match(res.bounces, truth)
+    rect = res.summary["rectification"]
+    row = {
+        "camera": with_camera, "bounces": len(res.bounces), "truth": len(truth),
+        "missed": missed, "spurious": spurious,
+        "floor_rms_mm": 1e3 * float(np.sqrt(np.mean(e[:, 1] ** 2 + e[:, 2] ** 2))),
+        "time_rms_ms": 1e3 * float(np.sqrt(np.mean(e[:, 0] ** 2))),
+        **{f"in2s_{c}": float(np.mean(np.abs(z[:, i]) < 2)) for i, c in enumerate("txy")},
+        "f_px": rect["focal_px"], "sigma_f_px": rect["sigma_focal_px"] or 0.0,
+        "method": rect["method"], "warnings": len(res.summary["warnings"]),
+    }
+    return row, e, z
+
+
+def pooled(label: str, rows: pd.DataFrame, errs: list, zs: list) -> None:
+    e, z = np.concatenate(errs), np.abs(np.concatenate(zs))
+    print(f"{label}: {len(rows)} seeds, {int(rows.truth.sum())} true bounces, found "
+          f"{int(rows.bounces.sum())}, missed {int(rows.missed.sum())}, spurious "
+          f"{int(rows.spurious.sum())}")
+    print(f"  floor-point RMS {1e3 * np.sqrt(np.mean(e[:, 1]**2 + e[:, 2]**2)):.2f} mm "
+          f"(max {1e3 * np.max(np.hypot(e[:, 1], e[:, 2])):.2f} mm), time RMS "
+          f"{1e3 * np.sqrt(np.mean(e[:, 0]**2)):.2f} ms; within 2 sigma: t "
+          f"{np.mean(z[:, 0] < 2):.1%}, x {np.mean(z[:, 1] < 2):.1%}, y "
+          f"{np.mean(z[:, 2] < 2):.1%}, all {np.mean(z < 2):.1%}")
+    if not rows.camera.iloc[0]:
+        zf = (rows.f_px - rows.f_true) / rows.sigma_f_px.replace(0, np.nan)
+        print(f"  focal length: rms error {np.sqrt(np.mean((rows.f_px - rows.f_true)**2)):.1f}"
+              f" px, |error| < 2 sigma in {np.mean(np.abs(zf) < 2):.0%} of the seeds")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1-10")
+    ap.add_argument("--dir", default=str(Path(tempfile.gettempdir()) / "hitme-bench-selfcal"))
+    ap.add_argument("--render-only", action="store_true", help="generate the footage, stop")
+    args = ap.parse_args()
+    root = Path(args.dir)
+    seeds = parse_seeds(args.seeds)
+    rows, errs, zs = [], {True: [], False: []}, {True: [], False: []}
+    for seed in seeds:
+        d = ensure_footage(root, seed)
+        if args.render_only:
+            continue
+        sc = scene_for(seed)
+        for with_camera in (True, False):
+            row, e, z = session(d, with_camera)
+            row = {"seed": seed, "tilt_deg": sc["tilt_deg"], "k1": sc["k1"],
+                   "f_true": sc["focal_px"], **row}
+            rows.append(row)
+            errs[with_camera].append(e)
+            zs[with_camera].append(z)
+            print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
+                           for k, v in row.items()), flush=True)
+    if args.render_only:
+        return
+    table = pd.DataFrame(rows)
+    print()
+    for with_camera in (True, False):
+        label = "with --camera (the exact file)" if with_camera else "without --camera"
+        pooled(label, table[table.camera == with_camera], errs[with_camera], zs[with_camera])
+
+
+if __name__ == "__main__":
+    main()
