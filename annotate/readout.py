@@ -288,12 +288,13 @@ def footage_readout(per_throw: Sequence[ThrowReadout], flicker_r: tuple[float, f
 
 
 def budget_row(detection: NDArray, camera_xy: NDArray, lens_xy: NDArray, slope: NDArray,
-               readout_sigma_s: float, audio_sigma_s: float | None) -> dict:
+               readout_sigma_s: float, audio_sigma_s: float | None,
+               lens_var_t: float = 0.0) -> dict:
     """One bounce's uncertainty budget: sigma of t, x, y by source (GUM-style components).
 
     ``detection`` (3, 3): the fit's covariance (ball detection noise, its correlation and bias);
-    ``camera_xy`` (2, 2): the pose's; ``lens_xy`` (2, 2): the intrinsics'; ``slope`` (3,):
-    the events per second of readout.
+    ``camera_xy`` (2, 2): the pose's; ``lens_xy`` (2, 2) and ``lens_var_t`` (s^2): the
+    intrinsics'; ``slope`` (3,): the events per second of readout.
     """
     def sd(v):
         return float(np.sqrt(max(v, 0.0)))
@@ -301,7 +302,7 @@ def budget_row(detection: NDArray, camera_xy: NDArray, lens_xy: NDArray, slope: 
     rows = {
         "detection": (sd(detection[0, 0]), sd(detection[1, 1]), sd(detection[2, 2])),
         "camera pose": (0.0, sd(camera_xy[0, 0]), sd(camera_xy[1, 1])),
-        "lens model": (0.0, sd(lens_xy[0, 0]), sd(lens_xy[1, 1])),
+        "lens model": (sd(lens_var_t), sd(lens_xy[0, 0]), sd(lens_xy[1, 1])),
         "readout": tuple(float(abs(s) * readout_sigma_s) for s in slope),
     }
     if audio_sigma_s is not None:
@@ -384,7 +385,13 @@ def budget(fits: list, per_throw: Sequence[ThrowReadout], rect, readout: Readout
     for n, ((_, fit), per) in enumerate(zip(fits, per_throw, strict=True), start=1):
         total_xy = floor_covariance(rect, fit.xy_m, contact_height_m)
         lens = np.zeros_like(total_xy)
-        if rect.focal_shift_camera is not None:
+        lens_t = np.zeros(len(fit.t_s))
+        if rect.lens_covariance is not None:  # carried through the fit: in its covariance
+            c = rect.lens_covariance[n - 1]
+            lens_t = c[:, 0, 0]
+            total_xy = total_xy + c[:, 1:, 1:]
+            lens = c[:, 1:, 1:]
+        elif rect.focal_shift_camera is not None:
             pts = np.column_stack([fit.xy_m, np.full(len(fit.xy_m), contact_height_m)])
             px = rect.camera.project(pts)
             d = (rect.focal_shift_camera.pixels_to_plane(px, contact_height_m)[:, :2]
@@ -393,7 +400,9 @@ def budget(fits: list, per_throw: Sequence[ThrowReadout], rect, readout: Readout
         for k in range(len(fit.t_s)):
             slope = per.slope[k]
             detection = fit.covariance[k] - np.outer(slope, slope) * readout.sigma_s**2
+            if rect.lens_covariance is not None:
+                detection = detection - rect.lens_covariance[n - 1][k]
             row = budget_row(detection, total_xy[k] - lens[k], lens[k], slope, readout.sigma_s,
-                             audio_sigma)
+                             audio_sigma, lens_t[k])
             out.append({"throw": n, "bounce": k + 1, "sources": row})
     return out

@@ -18,7 +18,8 @@ The tag corners matched to grid.json (:mod:`annotate.corners`) give point pairs,
 ``homography`` (the tags cannot fix f)
     The tags still fix the floor-to-image mapping for any focal length: f is guessed, with
     a warning, and then self-calibrated by gravity from the ball's flights
-    (:func:`focal_from_flights`, method ``gravity``).
+    (:func:`annotate.selfcal.focal_from_flights`, method ``gravity``); so is a focal
+    length the tags fix only loosely (``sigma_f_px`` above :data:`SELF_CALIBRATE_ABOVE`).
 
 Residuals are reported in pixels and in millimetres on the floor, for all corners and for
 each tag left out of the fit and predicted from the others (leave-one-tag-out). The pose's
@@ -36,20 +37,16 @@ References
 from __future__ import annotations
 
 import enum
-from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from annotate import pose, selection
+from annotate import pose
 from annotate.corners import CornerSet, match_corners
-from annotate.errors import BallNotFoundError, RectificationError
-from annotate.fitconfig import FitConfig
+from annotate.errors import RectificationError
 from annotate.lenscheck import check_lens_model
-from annotate.throws import Track
-from annotate.trajectory import predict
 from hitme.camera import CameraModel
 from hitme.gridfile import GridSpec
 from hitme.tag_orientation import check_tag_orientation
@@ -68,6 +65,11 @@ class RectificationMethod(enum.StrEnum):
     GRAVITY = "gravity"
     """As ``homography``, the focal length then self-calibrated from the flights."""
 
+
+SELF_CALIBRATE_ABOVE = 0.015
+"""A focal length the tags fix more loosely than this (relative sigma) is self-calibrated
+from the tags and the flights together (:func:`annotate.selfcal.focal_from_flights`); the
+hd preset's 14 degree tilt gives the tags alone 1.2 %, 3-5 degrees 1.7-4 %."""
 
 CALIB_FLAGS = cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_FIX_ASPECT_RATIO | cv2.CALIB_FIX_K3
 """calibrateCamera flags: one focal length, principal point, k1 k2 p1 p2."""
@@ -109,6 +111,10 @@ class Rectification:
     focal_shift_camera: CameraModel | None = None
     """The camera recalibrated with its focal length one sigma higher (everything else
     refitted): how the focal length's uncertainty moves points off the floor."""
+    lens_covariance: tuple | None = None
+    """Per throw, (K, 3, 3) of its bounces' (t, x, y): the focal length's uncertainty carried
+    through the throw's fit (:func:`annotate.selfcal.lens_in_fits`, already in the fits'
+    covariances); None while only :attr:`focal_shift_camera` says it."""
     tag_test: dict | None = None
     """The chi^2 test of the leave-one-tag-out offsets against the detection noise
     (:func:`tag_residual_test`); None without leave-one-out residuals."""
@@ -274,7 +280,7 @@ def _guessed_focal(corners: CornerSet, width: int, height: int):
     K = np.array([[f, 0, cx], [0, f, cy], [0, 0, 1]])
     dist = np.zeros(5)
     try:
-        fixed = _refit_with_focal(corners, None, CALIB_FLAGS, width, height, f, K)
+        fixed, _ = refit_with_focal(corners, K, width, height, f)
         K, dist = fixed.camera_matrix, fixed.distortion
     except cv2.error:
         pass
@@ -318,8 +324,8 @@ def rectify_without_camera(
     shifted = None
     if np.isfinite(sigma_f) and sigma_f > 0:
         try:
-            shifted = _refit_with_focal(corners, base, CALIB_FLAGS, width, height,
-                                        float(base.camera.camera_matrix[0, 0]) + sigma_f)
+            shifted, _ = refit_with_focal(corners, base.camera.camera_matrix, width, height,
+                                          float(base.camera.camera_matrix[0, 0]) + sigma_f)
         except cv2.error:
             shifted = None
     return Rectification(
@@ -329,16 +335,19 @@ def rectify_without_camera(
     )
 
 
-def _refit_with_focal(corners: CornerSet, base: Rectification | None, flags, width, height,
-                      f: float, K0: NDArray | None = None) -> CameraModel:
-    """Recalibrate with the focal length fixed at ``f`` (principal point, distortion, pose free)."""
-    K = (base.camera.camera_matrix if base is not None else K0).copy()
+def refit_with_focal(corners: CornerSet, K0: NDArray, width: int, height: int,
+                     f: float) -> tuple[CameraModel, float]:
+    """Recalibrate with the focal length fixed at ``f`` (principal point, distortion, pose
+    free, starting from ``K0``'s principal point): the camera and the sum of squared
+    corner residuals, px^2."""
+    K = np.asarray(K0, dtype=np.float64).copy()
     K[0, 0] = K[1, 1] = f
     o = [corners.floor_m.astype(np.float32).reshape(-1, 1, 3)]
     i = [corners.image_px.astype(np.float32).reshape(-1, 1, 2)]
-    _, Kf, df, rv, tv = cv2.calibrateCamera(o, i, (width, height), K, np.zeros(5),
-                                            flags=flags | cv2.CALIB_FIX_FOCAL_LENGTH)
-    return CameraModel(Kf, df.ravel(), width, height, rv[0].ravel(), tv[0].ravel())
+    rms, Kf, df, rv, tv = cv2.calibrateCamera(o, i, (width, height), K, np.zeros(5),
+                                              flags=CALIB_FLAGS | cv2.CALIB_FIX_FOCAL_LENGTH)
+    cam = CameraModel(Kf, df.ravel(), width, height, rv[0].ravel(), tv[0].ravel())
+    return cam, float(2 * len(corners) * rms**2)
 
 
 def _focal_profile_sigma(obj, img, size, K, flags) -> float:
@@ -393,89 +402,10 @@ def floor_covariance(rect: Rectification, xy_m: NDArray[np.float64],
                          (pose_vec + d)[:3], (pose_vec + d)[3:])
         jac[:, :, j] = (c2.pixels_to_plane(px, z_m)[:, :2] - base) / step
     cov = np.einsum("kij,jl,kml->kim", jac, rect.pose_covariance, jac)
-    if rect.focal_shift_camera is not None:
+    if rect.focal_shift_camera is not None and rect.lens_covariance is None:
         d = rect.focal_shift_camera.pixels_to_plane(px, z_m)[:, :2] - base
         cov = cov + np.einsum("ki,kj->kij", d, d)
     return cov
-
-
-_FOCAL_GRID = np.exp(np.linspace(np.log(0.35), np.log(2.8), 11))
-"""Focal lengths tried by the gravity self-calibration, relative to the tags' guess."""
-
-
-def _flight_residuals(camera: CameraModel, tracks: Sequence[Track],
-                      fitcfg: FitConfig) -> NDArray[np.float64] | None:
-    """Centre residual distances (px) of every frame of every throw fitted through
-    ``camera`` (every frame: the same set for each focal length), or None if none fits."""
-    res = []
-    for tr in tracks:
-        try:
-            fit = selection.fit_throw(tr, camera, fitcfg)
-        except BallNotFoundError:
-            continue
-        uv, _ = predict(fit.params, fit.layout, tr.t_s, camera, fitcfg)
-        res.append(np.linalg.norm(uv - tr.uv_px, axis=1))
-    return np.concatenate(res) if res else None
-
-
-def _focal_profile(rect: Rectification, matched: CornerSet, tracks: Sequence[Track],
-                   fitcfg: FitConfig, width: int, height: int):
-    """The focal lengths tried and the truncated chi^2 of the flights at each (inf: failed).
-
-    Each camera is recalibrated from the tags with f fixed; the residuals are scaled by
-    one common noise level (from the first focal length that fits: the Rayleigh median)
-    and capped at 4 sigma, so a few bad frames cannot decide.
-    """
-    grid = float(rect.camera.camera_matrix[0, 0]) * _FOCAL_GRID
-    costs, ref = [], None
-    for f in grid:
-        try:
-            cam = _refit_with_focal(matched, rect, CALIB_FLAGS, width, height, f)
-        except Exception:  # noqa: BLE001 - a failed recalibration just drops this f
-            costs.append(np.inf)
-            continue
-        e = _flight_residuals(cam, tracks, fitcfg)
-        if e is None:
-            costs.append(np.inf)
-            continue
-        if ref is None:
-            ref = max(float(np.median(e)) / 1.1774, 0.05)
-        costs.append(float(np.sum(np.minimum((e / ref) ** 2, 16.0))))
-    return grid, np.asarray(costs)
-
-
-def focal_from_flights(rect: Rectification, matched: CornerSet, tracks: Sequence[Track],
-                       fitcfg: FitConfig, width: int, height: int) -> tuple[Rectification, str]:
-    """Self-calibrate the focal length by gravity when the tags cannot.
-
-    The tags fix the floor-to-image mapping for any focal length; the camera height then
-    scales with f. A ball's flight under known g has known heights (an apex g tau^2 / 8 above
-    the contacts, eq. 10), and its image - the radial parallax of a raised ball, its growing
-    radius - depends on the camera height. So f is profiled (:func:`_focal_profile`) and
-    the minimum refined by a parabola in log f, whose curvature gives sigma_f.
-
-    Returns the rectification (method ``gravity``, or ``rect`` unchanged when no focal
-    length lets a throw be fitted) and a note for the warnings.
-    """
-    grid, costs = _focal_profile(rect, matched, tracks, fitcfg, width, height)
-    if not np.isfinite(costs).any():
-        return rect, "could not self-calibrate the focal length from the flights either"
-    k = int(np.argmin(costs))
-    lo, hi = max(k - 1, 0), min(k + 2, len(grid))
-    x, y = np.log(grid[lo:hi]), costs[lo:hi]
-    f_best, sigma_f = grid[k], 0.3 * grid[k]
-    if hi - lo == 3 and np.all(np.isfinite(y)):
-        a, b, _ = np.polyfit(x, y, 2)
-        if a > 0:
-            f_best = float(np.exp(np.clip(-b / (2 * a), x[0], x[-1])))
-            # chi^2 = a (log f - log f*)^2: one unit of chi^2 per sigma, residual correlation x3.
-            sigma_f = float(f_best * np.sqrt(3.0 / a))
-    cam = _refit_with_focal(matched, rect, CALIB_FLAGS, width, height, f_best)
-    shifted = _refit_with_focal(matched, rect, CALIB_FLAGS, width, height, f_best + sigma_f)
-    out = replace(rect, camera=cam, method=RectificationMethod.GRAVITY, sigma_f_px=sigma_f,
-                  focal_shift_camera=shifted)
-    return out, (f"focal length self-calibrated from the flights (gravity): {f_best:.0f} "
-                 f"+- {sigma_f:.0f} px")
 
 
 def rectify_tags(tags: TagDetections, spec: GridSpec, camera_in: CameraModel | None,

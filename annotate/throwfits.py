@@ -19,7 +19,8 @@ from annotate.errors import BallNotFoundError
 from annotate.fit import BounceFit
 from annotate.fitconfig import FitConfig
 from annotate.flicker import Flicker, measure_flicker
-from annotate.rectification import Rectification, RectificationMethod, focal_from_flights
+from annotate.rectification import SELF_CALIBRATE_ABOVE, Rectification, RectificationMethod
+from annotate.selfcal import focal_from_flights, lens_in_fits
 from annotate.throws import Track, exposure_from_blur, split_throws
 from hitme.camera import CameraModel
 
@@ -27,9 +28,12 @@ from hitme.camera import CameraModel
 def fit_throws(tracks: list[Track], rect: Rectification, matched, fitcfg: FitConfig,
                width: int, height: int, warnings: list[str]):
     """Every throw's bounces: ``(rectification, [(track, fit)])``; a throw that cannot be
-    fitted is skipped with a warning. When the tags could not fix the focal length it is
-    first self-calibrated by gravity from the throws (the rectification that returns)."""
-    if rect.method is RectificationMethod.HOMOGRAPHY:
+    fitted is skipped with a warning. When the tags could not fix the focal length, or only
+    loosely, it is first self-calibrated from the tags and the throws together (the
+    rectification that returns)."""
+    if rect.method is RectificationMethod.HOMOGRAPHY or (
+            rect.method is RectificationMethod.CALIBRATED
+            and rect.sigma_f_px > SELF_CALIBRATE_ABOVE * rect.camera.camera_matrix[0, 0]):
         rect, note = focal_from_flights(rect, matched, tracks, fitcfg, width, height)
         warnings.append(note)
     fits = []
@@ -120,6 +124,9 @@ def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
         fitcfg = replace(fitcfg, fit_drag=False, drag_per_m=drag["drag_per_m"])
     fits, per_throw = rs.with_uncertainty(fits, choice.readout, camera=rect.camera,
                                           cfg=fitcfg, height=height)
+    if rect.focal_shift_camera is not None:  # the focal length's sigma, through the fits
+        fits, lens = lens_in_fits(fits, rect, fitcfg)
+        rect = replace(rect, lens_covariance=lens)
     # The camera the bounces were measured with (--save-camera) has the readout used.
     rect = replace(rect, camera=replace(rect.camera,
                                         rolling_shutter_readout_s=choice.readout.readout_s))

@@ -6,7 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from annotate_synth import tilted_camera
+from annotate_synth import drag_throw, observe, tilted_camera
 
 from annotate.corners import match_corners
 from annotate.errors import RectificationError
@@ -63,3 +63,65 @@ def test_a_wide_pinhole_lens_and_a_badly_laid_grid_are_not_mistaken_for_a_fishey
     test = lens_model_test(rect.camera, rect.corners)
     assert not test["beyond_model"]
     assert test["p_value"] > 1e-3  # strip-by-strip offsets are no radial pattern
+
+
+def test_lag_one_autocorrelation_of_throws():
+    from annotate.selfcal import _lag_one
+
+    rng = np.random.default_rng(2)
+    e = np.zeros((4000, 3))
+    for k in range(1, len(e)):
+        e[k] = 0.6 * e[k - 1] + rng.normal(0, 0.8, 3)
+    assert _lag_one(e, [2000, 2000]) == pytest.approx(0.6, abs=0.03)
+    assert _lag_one(rng.normal(0, 1, (4000, 3)), [4000]) < 0.03
+
+
+def test_focal_estimate_weights_the_throws_and_widens_sigma_by_their_spread():
+    from annotate.selfcal import _estimate
+
+    f = np.array([900.0, 950.0, 1000.0, 1050.0, 1100.0])
+    tags = np.zeros(5)  # a straight-down view: the tags say nothing about f
+    # Three throws, each chi^2 = (f - v)^2 / 10^2: they disagree by far more than 10 px.
+    v = np.array([980.0, 1000.0, 1020.0])
+    flights = (f[None, :] - v[:, None]) ** 2 / 100.0
+    f_best, sigma, vif = _estimate(f, tags, flights, 0.0)
+    assert vif == 1.0 and f_best == pytest.approx(1000.0)
+    # Curvature alone: 10 / sqrt(3) = 5.8 px; the throws' spread (sandwich) 11.5 px, times
+    # t(0.975, 2) / 1.96 = 2.19 for three throws: 25.3 px.
+    assert sigma == pytest.approx(np.sqrt(1.5 * 800) / 3 * 4.3027 / 1.96, rel=1e-3)
+    # Correlated residuals (rho 0.5) carry a third of the information.
+    agree = (f[None, :] - 1000.0) ** 2 / 100.0 * np.ones((3, 1))
+    assert _estimate(f, tags, agree, 0.5)[1] == pytest.approx(10.0, rel=1e-6)
+
+
+def test_the_flights_fix_the_focal_length_of_a_straight_down_camera():
+    from annotate.fitconfig import FitConfig
+    from annotate.rectification import RectificationMethod
+    from annotate.selection import fit_throw
+    from annotate.selfcal import focal_from_flights, lens_in_fits
+
+    ids, floor, pts = _grid()
+    cam = tilted_camera(f=1000.0, centre=(2.0, 2.0, 4.8), target=(2.0, 2.0001, 0.0),
+                        dist=(-0.2, 0.067, 0.0, 0.0, 0.0))
+    rng = np.random.default_rng(4)
+    px = cam.project(pts) + rng.normal(0, 0.05, (len(pts), 2))
+    matched = match_corners(ids, px.reshape(-1, 4, 2), ids, floor)
+    rect = rectify_without_camera(matched, 1920, 1080)
+    assert rect.method is RectificationMethod.HOMOGRAPHY  # the tags cannot fix f
+    tracks = []
+    for _ in range(2):
+        _, pos, t_end = drag_throw(rng, n_bounces=2, tail_s=0.05)
+        tracks.append(observe(cam, pos, t_end, rng))
+    out, note = focal_from_flights(rect, matched, tracks, FitConfig(exposure_s=1 / 60),
+                                   1920, 1080)
+    f, sigma = out.camera.camera_matrix[0, 0], out.sigma_f_px
+    assert out.method is RectificationMethod.GRAVITY and "self-calibrated" in note
+    assert abs(f - 1000.0) < 2 * sigma and sigma < 20.0
+    assert abs(out.camera.centre_g()[2] - 4.8) < 0.1
+    # Its sigma reaches every bounce through a refit at f + sigma: time and floor point.
+    cfg = FitConfig(exposure_s=1 / 60)
+    fits = [(tr, fit_throw(tr, out.camera, cfg)) for tr in tracks]
+    moved, lens = lens_in_fits(fits, out, cfg)
+    for (_, before), (_, after), c in zip(fits, moved, lens, strict=True):
+        np.testing.assert_allclose(after.covariance - before.covariance, c)
+        assert np.all(c[:, 0, 0] > 0) and np.all(c[:, 1, 1] + c[:, 2, 2] > 0)

@@ -1,0 +1,228 @@
+r"""The overhead camera's focal length from the tags and the flights together (no camera file).
+
+A near-overhead view of a flat grid fixes the floor-to-image mapping but hardly the focal
+length f: the camera height scales with f, and the distortion and principal point trade
+against the little perspective a few degrees of tilt give (a straight-down view: none). The
+ball's flights under known gravity do fix it: the fit places each flight's apex
+:math:`g \tau^2 / 8` above its contacts (eq. 10), and the image of a ball that high - its
+radial parallax from the nadir and its growing radius - depends on the camera height in
+metres. :func:`focal_from_flights` therefore profiles, over f, with everything else refitted:
+
+- the tags: the calibration's :math:`\chi^2(f)` (principal point, distortion and pose
+  refitted, :func:`annotate.rectification.refit_with_focal`), in units of its corner noise;
+- the flights: every throw refitted through that camera, the signed centre and radius
+  residuals of all their frames in units of the noise at the best f, capped at 4 sigma (a
+  few bad frames cannot decide), a throw that cannot be fitted counting as all capped.
+
+A coarse log grid finds the basin, a finer one the minimum; the two profiles' curvatures
+there give :math:`\sigma_f`. The flights' residuals are correlated from frame to frame (the
+detector's slowly varying bias), so their curvature is divided by the variance inflation
+:math:`(1 + \rho) / (1 - \rho)` of their measured lag-one autocorrelation :math:`\rho`;
+and a bias common to a whole throw (its radius, its blur) is seen only in how the throws'
+own estimates scatter, which bounds sigma_f from below (:func:`_estimate`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from annotate import selection
+from annotate.corners import CornerSet
+from annotate.errors import BallNotFoundError
+from annotate.fitconfig import FitConfig
+from annotate.rectification import Rectification, RectificationMethod, refit_with_focal
+from annotate.throws import Track
+from annotate.trajectory import predict
+from hitme.camera import CameraModel
+
+COARSE = np.exp(np.linspace(np.log(0.35), np.log(2.8), 11))
+"""The coarse focal lengths, relative to the tags' estimate (or guess)."""
+
+FINE = np.exp(np.linspace(-0.12, 0.12, 7))
+"""The fine ones, relative to the coarse minimum (4 % apart)."""
+
+
+CAP = 16.0
+"""A residual's largest contribution to the flights' chi^2 (4 sigma squared)."""
+
+
+def _flight_residuals(camera: CameraModel, tracks: Sequence[Track], cfg: FitConfig,
+                      starts: Sequence | None = None):
+    """``(residuals (N, 3) of u, v, r in px, fits)`` of every frame of every throw fitted
+    through ``camera``; a throw that cannot be fitted has inf residuals (the same frames for
+    every focal length)."""
+    res, fits = [], []
+    for j, tr in enumerate(tracks):
+        start = starts[j] if starts is not None else None
+        try:
+            fit = selection.fit_throw(tr, camera, cfg, start=start)
+        except BallNotFoundError:
+            res.append(np.full((len(tr.t_s), 3), np.inf))
+            fits.append(start)
+            continue
+        uv, r = predict(fit.params, fit.layout, tr.t_s, camera, cfg)
+        res.append(np.column_stack([uv - tr.uv_px, r - tr.r_px]))
+        fits.append(fit)
+    return np.concatenate(res), fits
+
+
+def _lag_one(res: NDArray[np.float64], lengths: Sequence[int]) -> float:
+    """Lag-one autocorrelation of the (finite, scaled) residuals within the throws."""
+    num = den = 0.0
+    start = 0
+    for n in lengths:
+        e = res[start:start + n]
+        start += n
+        ok = np.all(np.isfinite(e), axis=1) & np.all(np.abs(e) < 4, axis=1)
+        pair = ok[1:] & ok[:-1]
+        num += float(np.sum(e[1:][pair] * e[:-1][pair]))
+        den += float(np.sum(e[ok] ** 2))
+    return float(np.clip(num / den, 0.0, 0.95)) if den > 0 else 0.0
+
+
+class _Profile:
+    """The tags' and the flights' costs at every focal length tried."""
+
+    def __init__(self, rect: Rectification, matched: CornerSet, tracks: Sequence[Track],
+                 cfg: FitConfig, width: int, height: int):
+        self.args = (rect, matched, tracks, cfg, width, height)
+        self.f, self.sse, self.res, self.fits = [], [], [], []
+
+    def add(self, f: float, starts=None) -> None:
+        rect, matched, tracks, cfg, width, height = self.args
+        try:
+            cam, sse = refit_with_focal(matched, rect.camera.camera_matrix, width, height, f)
+            res, fits = _flight_residuals(cam, tracks, cfg, starts)
+        except Exception:  # noqa: BLE001 - a failed recalibration just drops this f
+            return
+        self.f.append(f)
+        self.sse.append(sse)
+        self.res.append(res)
+        self.fits.append(fits)
+
+    def costs(self) -> tuple[NDArray, NDArray, NDArray, float]:
+        """``(f (F,), tags chi^2 (F,), each throw's flights chi^2 (T, F), lag-one rho)``,
+        sorted by f; the flights' noise scales (u, v, r) from the focal length whose fit
+        leaves the smallest residuals."""
+        order = np.argsort(self.f)
+        f = np.asarray(self.f)[order]
+        res = [self.res[k] for k in order]
+        sse = np.asarray(self.sse)[order]
+        med = [np.median(np.where(np.isfinite(e), np.abs(e), np.inf), axis=0) for e in res]
+        best = int(np.argmin([m[0] + m[1] for m in med]))
+        scale = np.maximum(1.4826 * med[best], 0.03)
+        lengths = [len(t.t_s) for t in self.args[2]]
+        cut = np.cumsum(lengths)[:-1]
+        flights = np.array([[np.sum(part) for part in np.split(
+            np.minimum((e / scale) ** 2, CAP).sum(axis=1), cut)] for e in res]).T
+        n_tags = 2 * len(self.args[1])
+        s2 = sse.min() / max(n_tags - 12, 1)
+        rho = _lag_one(res[best] / scale, lengths)
+        return f, sse / s2, flights, rho
+
+
+def _curvature(x: NDArray, y: NDArray) -> tuple[float, float]:
+    """``(a, vertex)`` of the parabola ``a (x - vertex)^2 + c`` through three points
+    (a = 0 when they do not curve upward)."""
+    a, b, _ = np.polyfit(x, y, 2)
+    if not np.isfinite(a) or a <= 0:
+        return 0.0, float(x[1])
+    return float(a), float(-b / (2 * a))
+
+
+def _estimate(f, tags, flights, rho) -> tuple[float, float, float]:
+    """``(f, sigma_f, inflation)`` from the profiles around their joint minimum.
+
+    Each throw's flights give their own parabola (curvature ``a_j``, vertex ``v_j``); the
+    estimate is their information-weighted mean with the tags'. Its sigma is the larger of
+    the curvatures' (flights divided by the correlation's inflation) and the spread of the
+    throws about it (the sandwich estimator, throws as independent clusters: what a bias
+    common to a throw's frames leaves), widened by Student's t for their number so that
+    two sigma still covers 95 %.
+    """
+    from scipy.stats import t as student
+
+    vif = (1.0 + rho) / (1.0 - rho)
+    total = tags + flights.sum(axis=0) / vif
+    k = int(np.clip(np.argmin(total), 1, len(f) - 2))
+    x = f[k - 1:k + 2]
+    a_t, v_t = _curvature(x, tags[k - 1:k + 2])
+    per = np.array([_curvature(x, c[k - 1:k + 2]) for c in flights])
+    a, v = per[:, 0] / vif, np.clip(per[:, 1], f[0], f[-1])
+    info = a_t + a.sum()
+    if info <= 0:
+        return float(f[k]), 0.3 * float(f[k]), vif
+    f_best = float(np.clip((a_t * v_t + np.sum(a * v)) / info, f[0], f[-1]))
+    sigma = 1.0 / np.sqrt(info)
+    n = int(np.sum(a > 0))
+    if n >= 2:
+        spread = np.sqrt(n / (n - 1) * np.sum(a**2 * (v - f_best) ** 2)) / info
+        sigma = max(sigma, spread * student.ppf(0.975, n - 1) / student.ppf(0.975, np.inf))
+    return f_best, float(sigma), vif
+
+
+def focal_from_flights(rect: Rectification, matched: CornerSet, tracks: Sequence[Track],
+                       fitcfg: FitConfig, width: int, height: int) -> tuple[Rectification, str]:
+    """Self-calibrate the focal length from the tags and the flights (module docstring).
+
+    Returns the rectification (method ``gravity``, its ``sigma_f_px`` and the camera one
+    sigma longer for the error bars; or ``rect`` unchanged when no focal length lets a
+    throw be fitted) and a note for the warnings.
+    """
+    prof = _Profile(rect, matched, tracks, fitcfg, width, height)
+    f0 = float(rect.camera.camera_matrix[0, 0])
+    for f in f0 * COARSE:
+        prof.add(f)
+    finite = [np.isfinite(e).all(axis=1).any() for e in prof.res]
+    if not any(finite):
+        return rect, "could not self-calibrate the focal length from the flights either"
+    f, tags, flights, rho = prof.costs()
+    k = int(np.argmin(tags + flights.sum(axis=0)))
+    starts = prof.fits[int(np.argsort(prof.f)[k])]
+    for g in f[k] * FINE:
+        if not np.any(np.isclose(g, f, rtol=1e-3)):
+            prof.add(float(g), starts)
+    f, tags, flights, rho = prof.costs()
+    f_best, sigma_f, vif = _estimate(f, tags, flights, rho)
+    cam, _ = refit_with_focal(matched, rect.camera.camera_matrix, width, height, f_best)
+    shifted, _ = refit_with_focal(matched, rect.camera.camera_matrix, width, height,
+                                  f_best + sigma_f)
+    out = replace(rect, camera=cam, method=RectificationMethod.GRAVITY, sigma_f_px=sigma_f,
+                  focal_shift_camera=shifted)
+    return out, (f"focal length self-calibrated from the tags and the flights (gravity): "
+                 f"{f_best:.0f} +- {sigma_f:.0f} px (the flights' residuals correlated "
+                 f"frame to frame: their information divided by {vif:.1f})")
+
+
+def lens_in_fits(fits: Sequence, rect: Rectification, cfg: FitConfig):
+    r"""The focal length's uncertainty carried through every throw's fit.
+
+    Each throw is refitted (its bounces kept) through :attr:`Rectification.
+    focal_shift_camera`, the tags' camera with f one sigma longer and everything else
+    refitted; the change of each bounce's (t, x, y), :math:`\delta`, adds
+    :math:`\delta \delta^T` to its covariance. That is more than the floor point's shift at
+    a fixed pixel: a taller camera changes the flights' heights, so the fit moves the
+    contacts in time and along the flight.
+
+    Returns
+    -------
+    fits : list of (Track, BounceFit)
+        With the lens term in their covariances.
+    lens : tuple of ndarray (K, 3, 3)
+        The term, per throw (:attr:`Rectification.lens_covariance`).
+    """
+    out, lens = [], []
+    for tr, fit in fits:
+        try:
+            moved = selection.fit_throw(tr, rect.focal_shift_camera, cfg, start=fit)
+            d = np.column_stack([moved.t_s - fit.t_s, moved.xy_m - fit.xy_m])
+        except BallNotFoundError:
+            d = np.zeros((len(fit.t_s), 3))
+        c = np.einsum("ki,kj->kij", d, d)
+        lens.append(c)
+        out.append((tr, replace(fit, covariance=fit.covariance + c)))
+    return out, tuple(lens)
