@@ -306,9 +306,9 @@ def rectify_without_camera(
         # that costs.
         warnings.append(
             "the tags do not determine the focal length (view nearly straight down, or too "
-            "few tags): the camera height is guessed, so the ball's heights and its parallax "
-            "(the centre is D/2 above the floor) are uncertain; bounce points can be off by "
-            "centimetres; pass --camera")
+            "few tags): it is self-calibrated from the ball's flights, and the camera height, "
+            "the ball's heights and its parallax depend on it; a camera file "
+            "(docs/calibration.md, then --camera) measures it")
         K, dist, sigma_f = _guessed_focal(corners, width, height)
         method = RectificationMethod.HOMOGRAPHY
     else:
@@ -317,7 +317,9 @@ def rectify_without_camera(
         if sigma_f > 0.05 * K[0, 0]:
             warnings.append(
                 f"the tags fix the focal length only to {100 * sigma_f / K[0, 0]:.0f}% "
-                "(the view is nearly fronto-parallel); pass --camera for better bounce points")
+                "(the view is nearly fronto-parallel): it is self-calibrated from the tags and "
+                "the ball's flights together; a camera file (docs/calibration.md, then "
+                "--camera) measures it")
     base = rectify_with_camera(
         corners, CameraModel(K, dist, width, height), source, leave_one_out)
     check_lens_model(base.camera, base.corners, source)

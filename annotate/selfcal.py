@@ -226,3 +226,23 @@ def lens_in_fits(fits: Sequence, rect: Rectification, cfg: FitConfig):
         lens.append(c)
         out.append((tr, replace(fit, covariance=fit.covariance + c)))
     return out, tuple(lens)
+
+
+def lens_warning(before: Sequence, after: Sequence, rect: Rectification) -> str | None:
+    """What the focal length's uncertainty costs the bounces, when it is noticeable: the
+    median widening of sigma_t and of the floor point's sigma (None below 10 %)."""
+    def widen(k0, k1):
+        v0 = np.concatenate([np.sum(np.diagonal(f.covariance, axis1=1, axis2=2)[:, k0:k1],
+                                    axis=1) for _, f in before])
+        v1 = np.concatenate([np.sum(np.diagonal(f.covariance, axis1=1, axis2=2)[:, k0:k1],
+                                    axis=1) for _, f in after])
+        return float(np.median(np.sqrt(v1 / np.maximum(v0, 1e-30)))) - 1.0
+
+    t, xy = widen(0, 1), widen(1, 3)
+    if max(t, xy) < 0.1:
+        return None
+    f = float(rect.camera.camera_matrix[0, 0])
+    return (f"the footage fixes the focal length only to {100 * rect.sigma_f_px / f:.1f} % "
+            f"({f:.0f} +- {rect.sigma_f_px:.0f} px): that widens the bounces' sigma_t by "
+            f"{100 * t:.0f} % and their floor sigma by {100 * xy:.0f} % (median); a camera "
+            "file removes it (docs/calibration.md, then --camera)")

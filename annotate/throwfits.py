@@ -20,7 +20,7 @@ from annotate.fit import BounceFit
 from annotate.fitconfig import FitConfig
 from annotate.flicker import Flicker, measure_flicker
 from annotate.rectification import SELF_CALIBRATE_ABOVE, Rectification, RectificationMethod
-from annotate.selfcal import focal_from_flights, lens_in_fits
+from annotate.selfcal import focal_from_flights, lens_in_fits, lens_warning
 from annotate.throws import Track, exposure_from_blur, split_throws
 from hitme.camera import CameraModel
 
@@ -125,8 +125,11 @@ def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
     fits, per_throw = rs.with_uncertainty(fits, choice.readout, camera=rect.camera,
                                           cfg=fitcfg, height=height)
     if rect.focal_shift_camera is not None:  # the focal length's sigma, through the fits
-        fits, lens = lens_in_fits(fits, rect, fitcfg)
-        rect = replace(rect, lens_covariance=lens)
+        with_lens, lens = lens_in_fits(fits, rect, fitcfg)
+        note = lens_warning(fits, with_lens, rect)
+        if note:
+            warnings.append(note)
+        fits, rect = with_lens, replace(rect, lens_covariance=lens)
     # The camera the bounces were measured with (--save-camera) has the readout used.
     rect = replace(rect, camera=replace(rect.camera,
                                         rolling_shutter_readout_s=choice.readout.readout_s))
