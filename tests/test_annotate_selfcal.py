@@ -3,6 +3,8 @@ refused with one line, a pinhole lens (wide, or on a badly laid grid) is measure
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -125,3 +127,24 @@ def test_the_flights_fix_the_focal_length_of_a_straight_down_camera():
     for (_, before), (_, after), c in zip(fits, moved, lens, strict=True):
         np.testing.assert_allclose(after.covariance - before.covariance, c)
         assert np.all(c[:, 0, 0] > 0) and np.all(c[:, 1, 1] + c[:, 2, 2] > 0)
+
+
+def test_annotate_bounces_refuses_a_lens_beyond_the_model_in_one_line(tmp_path, capsys,
+                                                                      monkeypatch):
+    from clitools import assert_refused, invoke, snapshot
+
+    from annotate import lenscheck
+
+    sample = Path(__file__).resolve().parents[1] / "data" / "sample"
+    if not (sample / "overhead.mp4").exists():
+        pytest.skip("no data/sample")
+    # The sample's lens passes; with every threshold at zero its residuals fail the test,
+    # which is what the command does with a fisheye (no such footage is bundled).
+    monkeypatch.setattr(lenscheck, "LENS_P_VALUE", 1.0)
+    monkeypatch.setattr(lenscheck, "LENS_NOISE_RATIO", 0.0)
+    monkeypatch.setattr(lenscheck, "LENS_MIN_MM", 0.0)
+    before = snapshot(tmp_path)
+    res = invoke("annotate", ["bounces", sample / "overhead.mp4", "--grid",
+                              sample / "grid.json", "-o", tmp_path / "b.csv"], capsys)
+    assert_refused(res, "overhead.mp4", "beyond the pinhole model", "annotate calibrate",
+                   before=before, folders=(tmp_path,))
