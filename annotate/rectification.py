@@ -111,13 +111,13 @@ class Rectification:
     focal_shift_camera: CameraModel | None = None
     """The camera recalibrated with its focal length one sigma higher (everything else
     refitted): how the focal length's uncertainty moves points off the floor."""
+    tag_test: dict | None = None
+    """The chi^2 test of the leave-one-tag-out offsets against the detection noise
+    (:func:`tag_residual_test`); None without leave-one-out residuals."""
     lens_covariance: tuple | None = None
     """Per throw, (K, 3, 3) of its bounces' (t, x, y): the focal length's uncertainty carried
     through the throw's fit (:func:`annotate.selfcal.lens_in_fits`, already in the fits'
     covariances); None while only :attr:`focal_shift_camera` says it."""
-    tag_test: dict | None = None
-    """The chi^2 test of the leave-one-tag-out offsets against the detection noise
-    (:func:`tag_residual_test`); None without leave-one-out residuals."""
 
     def summary(self) -> dict:
         loo = [d["rms_px"] for d in self.leave_one_out]
@@ -333,7 +333,7 @@ def rectify_without_camera(
     return Rectification(
         base.camera, method, base.pose_covariance, base.corners, base.rms_px, base.rms_mm,
         base.leave_one_out, base.n_outliers, sigma_f, warnings + base.warnings, shifted,
-        base.tag_test,
+        tag_test=base.tag_test,
     )
 
 

@@ -65,6 +65,9 @@ def test_a_wide_pinhole_lens_and_a_badly_laid_grid_are_not_mistaken_for_a_fishey
     test = lens_model_test(rect.camera, rect.corners)
     assert not test["beyond_model"]
     assert test["p_value"] > 1e-3  # strip-by-strip offsets are no radial pattern
+    # ... and the laying test still sees them (its result kept beside the self-calibration's)
+    assert rect.tag_test is not None and rect.tag_test["laid_badly"]
+    assert rect.lens_covariance is None
 
 
 def test_lag_one_autocorrelation_of_throws():
