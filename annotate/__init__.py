@@ -8,11 +8,12 @@ Modules, in the order of the automatic pass (``annotate bounces``, docs/annotate
 ``video``
     The container header, and the frames as YUV 4:2:0 :class:`hitme.video.Frame` (PyAV),
     each decoded once, with its real timestamp.
-``corners``, ``pose``, ``rectification``, ``drift``
+``corners``, ``pose``, ``rectification``, ``lenscheck``, ``selfcal``, ``drift``
     Tag corners matched to grid.json and the floor-to-image homography; the PnP pose and
-    its covariance; the camera from the tags (PnP, calibration, the focal length
-    self-calibrated by gravity) and the floor covariance it implies; the camera must not
-    move.
+    its covariance; the camera from the tags (PnP, calibration) and the floor covariance it
+    implies; without a camera file, a lens beyond the pinhole model refused and the focal
+    length self-calibrated from the tags and the flights, its sigma carried into the
+    bounces; the camera must not move.
 ``ball``
     The ball detector: running background, chroma alpha matte, sub-pixel centre and radius.
 ``throws``
