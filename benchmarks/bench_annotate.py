@@ -17,6 +17,9 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
 - ``--long``: the same on one longer session (20 throws, about 45 s), where the fixed costs
   (Python's imports of scipy.optimize and the rest) weigh less;
 - ``--breakdown``: where the command's time goes (imports, frame pass, fits), in-process;
+- ``--residuals``: where the errors come from (``detection_truth.py``): every detection
+  against the exact image of the true ball, and each throw refitted on exact observations,
+  on exact ones plus white noise of the detections' own scatter, and on the real detections;
 - ``--flights``: are consecutive bounces' errors as correlated as the fit's joint covariance
   says? The errors of (t, x, y) differences of consecutive bounces (what a flight's velocity
   depends on) against their sigma with the fit's cross-covariance and without it (the bounces
@@ -28,6 +31,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_annotate.py --seeds 1-10 [--dir /tmp/hitme-bench-annotate]
     .venv/bin/python benchmarks/bench_annotate.py --seeds 1-3 --long --breakdown
+    .venv/bin/python benchmarks/bench_annotate.py --seeds 1-10 --no-timing --residuals
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import detection_truth
 import numpy as np
 import pandas as pd
 
@@ -76,9 +81,24 @@ def match(bounces: pd.DataFrame, truth: pd.DataFrame, tol_s: float = 0.05):
             len(tt) - len(used), spurious)
 
 
+def footage_is_current(d: Path) -> bool:
+    """Whether ``d`` holds a whole experiment whose camera file states the readout.
+
+    Footage simulated before the camera files carried ``rolling_shutter_readout_s`` (0 for
+    this global shutter) makes ``--camera`` runs estimate the readout from the audio instead of
+    using the stated one: their bounce times move by up to 3 ms and their sigmas widen.
+    """
+    from hitme.camerafile import read_camera_file
+
+    cam = d / "overhead_camera.yaml"
+    if not ((d / "truth_bounces.csv").exists() and cam.exists()):
+        return False
+    return read_camera_file(cam).readout_s is not None
+
+
 def ensure_seed(root: Path, seed: int, throws: int | None = None) -> Path:
     d = root / (f"hd{seed}" if throws is None else f"hd{seed}-{throws}throws")
-    if not (d / "truth_bounces.csv").exists():
+    if not footage_is_current(d):
         print(f"generating seed {seed} into {d} ...", file=sys.stderr, flush=True)
         extra = [] if throws is None else ["--throws", str(throws)]
         subprocess.run([str(BIN / "simulate"), "experiment", "--preset", "hd", "--seed",
@@ -198,6 +218,21 @@ def truth_z_scores(res, d: Path) -> np.ndarray:
     return e / s
 
 
+def _white_px(frames: pd.DataFrame) -> float:
+    """The per-axis scatter (px) of the detections about the exact observations."""
+    return float(np.sqrt(0.5 * (frames.du.var() + frames.dv.var())))
+
+
+def residuals(res, d: Path, seed: int, truth: pd.DataFrame, rng: np.random.Generator):
+    """``detection_truth``'s per-frame table and refit errors for one seed."""
+    throws = detection_truth.exact_observations(d, seed, res)
+    frames = detection_truth.frame_residuals(throws, res)
+    r0 = float(np.median(np.concatenate([ex.r_px for _, ex, _ in throws])))
+    bounces = detection_truth.bounce_errors(throws, res, truth, _white_px(frames),
+                                            float(frames.ratio.std()) * r0, rng)
+    return frames, bounces
+
+
 def parse_seeds(text: str) -> list[int]:
     out: list[int] = []
     for part in text.split(","):
@@ -222,6 +257,9 @@ def main() -> None:
                     help="print where the command's time goes on the first seed")
     ap.add_argument("--flights", action="store_true",
                     help="check the bounce-to-bounce correlation of the fit's covariance")
+    ap.add_argument("--residuals", action="store_true",
+                    help="detections against the exact truth, and the refits that split the "
+                    "bounce errors into model, noise floor and correlated detection errors")
     args = ap.parse_args()
     here = Path(__file__).resolve().parents[1]
     for pkg in ("hitme", "annotate"):
@@ -235,6 +273,9 @@ def main() -> None:
     all_tv = {True: [], False: []}
     flight_z: dict[str, list] = {"with the fit's cross-covariance": [], "bounces independent": []}
     truth_z: list[np.ndarray] = []
+    resid_frames: list[pd.DataFrame] = []
+    resid_bounces: dict[str, list] = {}
+    rng = np.random.default_rng(0)
     for seed in seeds:
         d = ensure_seed(root, seed)
         for with_cam in (True, False):
@@ -248,6 +289,11 @@ def main() -> None:
                 for key, zz in flight_differences(res, truth).items():
                     flight_z[key].extend(zz)
                 truth_z.append(truth_z_scores(res, d))
+            if with_cam and args.residuals:
+                frames, bounces = residuals(res, d, seed, truth, rng)
+                resid_frames.append(frames)
+                for key, errs in bounces.items():
+                    resid_bounces.setdefault(key, []).extend(errs)
             all_tv[with_cam].append(tv)
             all_err[with_cam].append(e)
             all_z[with_cam].append(z)
@@ -300,6 +346,10 @@ def main() -> None:
               f"samples, within 2 sigma (x, y, z, vx, vy, vz) "
               f"{np.mean(a < 2, axis=0).round(3).tolist()}, rms z "
               f"{np.sqrt(np.mean(a**2, axis=0)).round(2).tolist()}")
+    if args.residuals:
+        frames = pd.concat(resid_frames, ignore_index=True)
+        print("detections against the exact truth (with --camera):")
+        print(detection_truth.report(frames, resid_bounces, _white_px(frames)))
     if args.long and not args.no_timing:
         d = ensure_seed(root, 21, throws=20)
         res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
