@@ -34,6 +34,10 @@ from hitme.camera import CameraModel
 MAX_SPEED_MPS = 15.0
 """Bound on each component of the incoming / outgoing velocity, m/s."""
 
+LOCAL_BIAS_HEIGHT_M = 0.25
+"""Frames whose centre is less than this above its contact height carry a bounce's own
+centroid bias (:func:`_bias_covariance`)."""
+
 
 @dataclass(frozen=True)
 class FitProblem:
@@ -234,26 +238,46 @@ def correlation_inflation(e: NDArray[np.float64], m: int = 6) -> float:
     return float(np.clip(np.mean(out), 1.0, 10.0)) if out else 1.0
 
 
-def _bias_covariance(problem: FitProblem, params: NDArray[np.float64], J: NDArray[np.float64],
-                     s_uv: float) -> NDArray[np.float64]:
-    """Covariance (P, P) of the parameters from a centroid bias the fit cannot see.
-
-    The ball's shading and blur pull the soft mask by a fraction of a pixel, in a way that
-    changes slowly with the ball's height: a bias pattern b moves the parameters by
-    ``(J^T J)^-1 J^T b``. Four patterns - constant in u and in v, and growing with height in
-    u and in v - each of rms size ``detector_bias_px``.
-    """
+def _bias_patterns(problem: FitProblem, params: NDArray[np.float64],
+                   s_uv: float) -> NDArray[np.float64]:
+    """Whitened centroid-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`)."""
     track, cfg = problem.track, problem.cfg
     n = len(track.t_s)
     z = trajectory(params, problem.full, track.t_s, cfg)[:, 2]
     hgt = (z - z.min()) / max(np.ptp(z), 1e-6)
+    shapes = [(cfg.detector_bias_px, np.ones(n)),
+              (cfg.detector_bias_px, hgt / max(np.sqrt(np.mean(hgt**2)), 1e-6))]
+    if cfg.local_bias_px > 0:
+        # Each contact's own: the frames low over the floor nearest to it.
+        tb = params[problem.full.times]
+        nearest = np.argmin(np.abs(track.t_s[:, None] - tb[None, :]), axis=1)
+        low = z - cfg.contact_height_m < LOCAL_BIAS_HEIGHT_M
+        shapes += [(cfg.local_bias_px, (low & (nearest == k)).astype(float))
+                   for k in range(len(tb))]
     patterns = []
-    for comp in range(2):
-        for shape in (np.ones(n), hgt / max(np.sqrt(np.mean(hgt**2)), 1e-6)):
+    for size, shape in shapes:
+        for comp in range(2):
             b = np.zeros(3 * n)
-            b[comp:2 * n:2] = cfg.detector_bias_px * shape / s_uv
+            b[comp:2 * n:2] = size * shape / s_uv
             patterns.append(b)
-    B = np.linalg.lstsq(J, np.array(patterns).T, rcond=None)[0]  # (P, 4)
+    return np.array(patterns).T
+
+
+def _bias_covariance(problem: FitProblem, params: NDArray[np.float64], J: NDArray[np.float64],
+                     s_uv: float) -> NDArray[np.float64]:
+    """Covariance (P, P) of the parameters from a centroid bias the fit cannot see.
+
+    The ball's shading, its shadow, the motion blur and the video's chroma compression pull
+    the soft mask by a fraction of a pixel, in a way that changes slowly along the track: a
+    bias pattern b moves the parameters by ``(J^T J)^-1 J^T b``. The patterns, in u and in
+    v: constant and growing with height over the throw, each of rms size
+    ``detector_bias_px``; and, for each bounce, a constant of size ``local_bias_px`` over the
+    frames below ``LOCAL_BIAS_HEIGHT_M`` nearest to it (measured on the simulated 1080p
+    footage: the mean error of those frames about the exact image of the ball differs from
+    bounce to bounce by about 0.25 px once their own noise is removed; it is what makes the
+    errors of consecutive bounces less alike than the throw-wide patterns alone say).
+    """
+    B = np.linalg.lstsq(J, _bias_patterns(problem, params, s_uv), rcond=None)[0]  # (P, M)
     return B @ B.T
 
 
@@ -287,7 +311,7 @@ def covariance(problem: FitProblem, params: NDArray[np.float64], res):
     except np.linalg.LinAlgError:
         cov = np.linalg.pinv(JTJ)
     cov = cov * inflation
-    if problem.cfg.detector_bias_px > 0:
+    if problem.cfg.detector_bias_px > 0 or problem.cfg.local_bias_px > 0:
         cov = cov + _bias_covariance(problem, params, J, s_uv_new)
     if not problem.cfg.fit_drag:
         i = problem.full.kappa

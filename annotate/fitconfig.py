@@ -36,6 +36,10 @@ class FitConfig:
         shaded, blurred ball shows: per frame the centroid is 0.42 px rms from the truth on
         1080p footage, of which 0.25 px is left in the fit's residuals and the rest is
         absorbed by it.
+    local_bias_px : float
+        Rms size of each bounce's own centroid bias, px, over the frames low over the floor
+        nearest to it, independent from bounce to bounce (:func:`annotate.fit.covariance`);
+        0.25 px on the simulated 1080p footage (``bench_annotate.py --residuals``).
     """
 
     ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
@@ -47,6 +51,7 @@ class FitConfig:
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
     detector_bias_px: float = 0.3
+    local_bias_px: float = 0.25
 
     @property
     def contact_height_m(self) -> float:

@@ -90,7 +90,7 @@ def test_covariance_matches_monte_carlo():
     for s in range(24):
         rng = np.random.default_rng(100 + s)
         fit = fit_throw(observe(cam, pos, t_end, rng, exposure=0.0),
-                        cam, FitConfig(exposure_s=0.0, detector_bias_px=0.0))
+                        cam, FitConfig(exposure_s=0.0, detector_bias_px=0.0, local_bias_px=0.0))
         assert len(fit.t_s) == 2
         errs.append(np.c_[fit.t_s - events[:, 0], fit.xy_m - events[:, 1:]])
         sig.append(np.sqrt(np.array([np.diag(c) for c in fit.covariance])))
@@ -179,3 +179,41 @@ def test_param_layout_names_every_parameter():
         lay.unpack(p[:-1])
     with pytest.raises(ValueError, match="at least one bounce"):
         ParamLayout(0)
+
+
+def _locally_biased(track: Track, pos, events, rng, size_px: float) -> Track:
+    """``track`` with each bounce's own constant centroid bias on the frames low over the
+    floor nearest to it (what the simulated footage's detections show, 0.25 px)."""
+    z = pos(track.t_s)[:, 2]
+    nearest = np.argmin(np.abs(track.t_s[:, None] - events[None, :, 0]), axis=1)
+    uv = track.uv_px.copy()
+    for k in range(len(events)):
+        low = (nearest == k) & (z < 0.085 + 0.25)
+        uv[low] += rng.normal(0.0, size_px, 2)
+    return Track(track.t_s, uv, track.r_px, track.frame)
+
+
+def test_consecutive_bounces_sigma_covers_each_bounces_own_bias():
+    """With a bias of its own at each bounce, the differences of consecutive bounces (a
+    flight's velocity) stay within their sigma from the joint covariance; without the local
+    bias term in the covariance they do not (the throw-wide bias patterns make the bounces'
+    errors look alike)."""
+    cam = tilted_camera()
+    events, pos, t_end = drag_throw(np.random.default_rng(11), n_bounces=3)
+    z = {0.25: [], 0.0: []}
+    for s in range(12):
+        rng = np.random.default_rng(200 + s)
+        track = _locally_biased(observe(cam, pos, t_end, rng, exposure=0.0), pos, events, rng,
+                                0.25)
+        for local in z:
+            fit = fit_throw(track, cam, FitConfig(exposure_s=0.0, local_bias_px=local))
+            lay = fit.layout
+            err = np.c_[fit.t_s - events[:, 0], fit.xy_m - events[:, 1:]]
+            for k in range(lay.n_bounces - 1):
+                a, b = lay.event(k), lay.event(k + 1)
+                C = fit.param_cov
+                var = np.diag(C[a, a] + C[b, b] - C[a, b] - C[b, a])
+                z[local].append((err[k + 1] - err[k])[1:] / np.sqrt(var[1:]))
+    within = {k: float(np.mean(np.abs(np.array(v)) < 2)) for k, v in z.items()}
+    assert within[0.25] >= 0.9, within
+    assert within[0.0] < 0.8, within
