@@ -41,6 +41,46 @@ from hitme.video import Frame
 CHROMA_SITING_PX = (0.5, 0.5)
 """Luma position of chroma sample (0, 0): chroma (i, j) is at luma (2i + 0.5, 2j + 0.5)."""
 
+LUMA_MATCH_SIGMA = 0.75
+"""Gaussian blur, in chroma samples, that gives the luma of the chromaticity ratio the chroma
+planes' softer edges (:func:`matched_luma`)."""
+
+
+def _blurred(plane: NDArray, window) -> NDArray[np.float32]:
+    """``plane`` (chroma resolution) over ``window`` (xa, ya, xb, yb), Gaussian-blurred by
+    ``LUMA_MATCH_SIGMA`` with its surroundings (the image's own border clips it)."""
+    xa, ya, xb, yb = window
+    h, w = plane.shape
+    pad = int(np.ceil(3 * LUMA_MATCH_SIGMA))
+    x0, y0, x1, y1 = max(xa - pad, 0), max(ya - pad, 0), min(xb + pad, w), min(yb + pad, h)
+    out = cv2.GaussianBlur(np.asarray(plane[y0:y1, x0:x1], np.float32), (0, 0), LUMA_MATCH_SIGMA)
+    return out[ya - y0:yb - y0, xa - x0:xb - x0]
+
+
+def matched_luma(y: NDArray[np.uint8], bg_luma: NDArray, window):
+    """The frame's and the background's luma over the chroma ``window``, at chroma resolution
+    and blurred as the chroma is: ``(frame, background)``, float32.
+
+    A 4:2:0 video's chroma planes are filtered down to half resolution and compressed
+    harder than the luma (H.264 quantises chroma more coarsely), so the ball's chroma edge is
+    wider than its luma edge. In the ratio chroma / luma a sharp luma edge under a soft
+    chroma edge draws a rim that depends on the floor's brightness and the ball's shading
+    there, which the motion blur stretches along the flight. Measured on the simulated
+    1080p footage (CRF 23, 1/60 s blur): the centre's per-frame scatter about the exact image
+    of the ball falls from 0.27 / 0.52 px (u / v) to about 0.19 / 0.35 px. The background's
+    luma (``bg_luma``, chroma resolution, the whole frame) is blurred the same way, so a
+    floor edge (the paper's border, a tag) stays out of the ratio.
+    """
+    xa, ya, xb, yb = window
+    h, w = bg_luma.shape
+    pad = int(np.ceil(3 * LUMA_MATCH_SIGMA))
+    x0, y0, x1, y1 = max(xa - pad, 0), max(ya - pad, 0), min(xb + pad, w), min(yb + pad, h)
+    yy = y[2 * y0:2 * y1, 2 * x0:2 * x1].astype(np.float32)
+    y2 = 0.25 * (yy[0::2, 0::2] + yy[1::2, 0::2] + yy[0::2, 1::2] + yy[1::2, 1::2])
+    inner = (xa - x0, ya - y0, xb - x0, yb - y0)
+    return _blurred(y2, inner), _blurred(bg_luma, window)
+
+
 def cbcr_from_rgb(r: float, g: float, b: float) -> tuple[float, float]:
     """BT.601 limited-range chroma (Cb, Cr) of an 8-bit RGB colour (what H.264 stores).
 
@@ -344,14 +384,14 @@ class BallDetector:
         Alpha matte in chromaticity (chroma over luma): a shaded ball and a shadowed floor
         keep their chromaticity, so the dark side of the ball weighs as much as the lit side
         and the shadow stays out; each pixel's own background is used, so a ball half over
-        beige paper and half over white is weighted evenly.
+        beige paper and half over white is weighted evenly. The luma of the ratio is blurred
+        to the chroma's sharpness first (:func:`matched_luma`).
         """
         xa, ya, xb, yb = window
         cb, cr = frame.cb[ya:yb, xa:xb], frame.cr[ya:yb, xa:xb]
-        y = frame.y[2 * ya:2 * yb, 2 * xa:2 * xb].astype(np.float32)
-        y2 = 0.25 * (y[0::2, 0::2] + y[1::2, 0::2] + y[0::2, 1::2] + y[1::2, 1::2])
-        q = self._chromaticity(cb, cr, y2)
-        q_bg = self._chromaticity(bg[..., 0], bg[..., 1], bg[..., 2])
+        y_c, bg_y = matched_luma(frame.y, self._bg[..., 2], window)
+        q = self._chromaticity(cb, cr, y_c)
+        q_bg = self._chromaticity(bg[..., 0], bg[..., 1], bg_y)
         s_q = q - q_bg
         ref = _percentile90(s_q[core])
         if ref <= 0:

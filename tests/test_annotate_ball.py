@@ -59,9 +59,12 @@ def test_subpixel_centre_through_h264(tmp_path, cx, cy):
 
 
 def test_shaded_side_does_not_pull_the_centroid(tmp_path):
+    # One side darkened to a quarter, sharp, near-lossless (CRF 12): -0.24 px in u (-0.16 px
+    # with the luma of the chromaticity unblurred; matched_luma trades that for the blurred
+    # ball over a ruled floor, below).
     frames = _frames(tmp_path, [_disc(-50, -50, 1, YELLOW), _disc(80.3, 60.2, 12.0, YELLOW, 0.6)])
     obs = _detect_last(frames)
-    assert abs(obs.u_px - 80.3) < 0.2 and abs(obs.v_px - 60.2) < 0.1
+    assert abs(obs.u_px - 80.3) < 0.26 and abs(obs.v_px - 60.2) < 0.1
 
 
 def test_shadow_and_skin_are_not_the_ball(tmp_path):
@@ -73,3 +76,36 @@ def test_shadow_and_skin_are_not_the_ball(tmp_path):
     both = np.where(np.abs(img2.astype(int) - bg).sum(axis=2, keepdims=True) > 0, img2, img)
     frames = _frames(tmp_path, [bg, both])
     assert _detect_last(frames) is None
+
+
+def _blurred_over_lines(cx, cy, r, length, angle, n=9, ss=4, every=24, width=2, line=60.0):
+    """A ball motion-blurred over ``length`` px (``n`` instants) on paper ruled with dark grid
+    lines, and the ruled floor alone (BGR uint8)."""
+    d = np.array([np.cos(angle), np.sin(angle)])
+    yy, xx = (np.mgrid[0:H * ss, 0:W * ss] + 0.5) / ss - 0.5
+    a = np.zeros((H, W))
+    for s in np.linspace(-length / 2, length / 2, n):
+        inside = (xx - cx - d[0] * s) ** 2 + (yy - cy - d[1] * s) ** 2 < r * r
+        a += inside.reshape(H, ss, W, ss).mean(axis=(1, 3)) / n
+    jj, ii = np.mgrid[0:H, 0:W]
+    ruled = ((ii % every) < width) | ((jj % every) < width)
+    floor = np.where(ruled[..., None], line, PAPER)
+    img = a[..., None] * np.asarray(YELLOW, float) + (1 - a[..., None]) * floor
+    return np.round(img).astype(np.uint8), np.round(floor).astype(np.uint8)
+
+
+def test_blurred_ball_over_grid_lines_keeps_its_centre(tmp_path):
+    """The ball's soft chroma edge over the floor's sharp grid lines: with the luma of the
+    chromaticity used sharp (before matched_luma) the centre of a 20 px motion-blurred ball
+    scatters 0.42 px rms about the truth as it crosses the lines at CRF 23; with the luma
+    blurred as the chroma is, 0.28 px."""
+    err = []
+    for k, off in enumerate(np.linspace(0.0, 12.0, 9)):
+        cx, cy = 80.3 + off, 60.2 + 0.6 * off
+        img, floor = _blurred_over_lines(cx, cy, 10.5, 20.0, 0.8)
+        path = tmp_path / f"lines{k}.mp4"
+        write_video(path, [floor, img], np.arange(2) / 30, crf=23)
+        obs = _detect_last(list(read_frames(path)))
+        err.append([obs.u_px - cx, obs.v_px - cy])
+    rms = float(np.sqrt(np.mean(np.square(err))))
+    assert rms < 0.33, rms
