@@ -45,16 +45,8 @@ LUMA_MATCH_SIGMA = 0.75
 """Gaussian blur, in chroma samples, that gives the luma of the chromaticity ratio the chroma
 planes' softer edges (:func:`matched_luma`)."""
 
-
-def _blurred(plane: NDArray, window) -> NDArray[np.float32]:
-    """``plane`` (chroma resolution) over ``window`` (xa, ya, xb, yb), Gaussian-blurred by
-    ``LUMA_MATCH_SIGMA`` with its surroundings (the image's own border clips it)."""
-    xa, ya, xb, yb = window
-    h, w = plane.shape
-    pad = int(np.ceil(3 * LUMA_MATCH_SIGMA))
-    x0, y0, x1, y1 = max(xa - pad, 0), max(ya - pad, 0), min(xb + pad, w), min(yb + pad, h)
-    out = cv2.GaussianBlur(np.asarray(plane[y0:y1, x0:x1], np.float32), (0, 0), LUMA_MATCH_SIGMA)
-    return out[ya - y0:yb - y0, xa - x0:xb - x0]
+LUMA_MATCH_PAD = 2
+"""Half-width of that blur's kernel, chroma samples (about 3 sigma)."""
 
 
 def matched_luma(y: NDArray[np.uint8], bg_luma: NDArray, window):
@@ -69,16 +61,22 @@ def matched_luma(y: NDArray[np.uint8], bg_luma: NDArray, window):
     1080p footage (CRF 23, 1/60 s blur): the centre's per-frame scatter about the exact image
     of the ball falls from 0.27 / 0.52 px (u / v) to about 0.19 / 0.35 px. The background's
     luma (``bg_luma``, chroma resolution, the whole frame) is blurred the same way, so a
-    floor edge (the paper's border, a tag) stays out of the ratio.
+    floor edge (the paper's border, a tag) stays out of the ratio. Both are blurred with
+    their surroundings (``LUMA_MATCH_PAD`` samples, clipped by the image's border).
     """
     xa, ya, xb, yb = window
     h, w = bg_luma.shape
-    pad = int(np.ceil(3 * LUMA_MATCH_SIGMA))
+    pad = LUMA_MATCH_PAD
     x0, y0, x1, y1 = max(xa - pad, 0), max(ya - pad, 0), min(xb + pad, w), min(yb + pad, h)
-    yy = y[2 * y0:2 * y1, 2 * x0:2 * x1].astype(np.float32)
-    y2 = 0.25 * (yy[0::2, 0::2] + yy[1::2, 0::2] + yy[0::2, 1::2] + yy[1::2, 1::2])
-    inner = (xa - x0, ya - y0, xb - x0, yb - y0)
-    return _blurred(y2, inner), _blurred(bg_luma, window)
+    inner = np.s_[ya - y0:yb - y0, xa - x0:xb - x0]
+    # INTER_AREA halving of the luma is the mean of each chroma sample's 2 x 2 block.
+    y2 = cv2.resize(y[2 * y0:2 * y1, 2 * x0:2 * x1].astype(np.float32), (x1 - x0, y1 - y0),
+                    interpolation=cv2.INTER_AREA)
+    ksize = (2 * pad + 1, 2 * pad + 1)
+    frame = cv2.GaussianBlur(y2, ksize, LUMA_MATCH_SIGMA)[inner]
+    bg = cv2.GaussianBlur(np.ascontiguousarray(bg_luma[y0:y1, x0:x1], np.float32), ksize,
+                          LUMA_MATCH_SIGMA)[inner]
+    return frame, bg
 
 
 def cbcr_from_rgb(r: float, g: float, b: float) -> tuple[float, float]:
