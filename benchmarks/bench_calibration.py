@@ -8,19 +8,41 @@ and each error over the σ the calibration stated (|error| / σ; a σ that cover
 gives about 68 % below 1 and 95 % below 2).
 
     python benchmarks/bench_calibration.py [--seeds 10] [--views 40] [--size 1280x720]
+
+With ``--video S`` it is the lab's workflow instead, end to end. For each seed a lens is drawn
+around the ``hd`` preset's overhead camera (f 1150 px +- 4 %, principal point up to 1 % off
+the preset's, k1 in [-0.2, -0.06], k2 = 0.3 k1^2, p1 p2 up to 1e-3: a TOML file of
+``[overhead]`` values); ``simulate calibration --video-s S --preset hd --config`` films the
+board by hand through that camera (1920x1080, 30 fps, its exposure's motion blur, noise and
+compression); ``annotate calibrate --every E`` writes the camera file from the video; then
+``simulate experiment --preset hd --config`` (the same lens, ``--throws`` throws) is annotated
+twice on the same footage, ``annotate bounces --camera`` with the calibrated file and with
+the simulator's exact one (``--audio off``: the times from the video alone, where the camera
+matters). Printed per seed and pooled: the focal and principal point errors, each run's floor
+and time RMS against the truth and % of errors within 2σ, and the paired difference: the RMS
+of the per-bounce position and time differences between the two runs. Renders are cached in
+``--dir`` (never the repository)::
+
+    nice python benchmarks/bench_calibration.py --video 30 --seeds 10 --throws 1
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+from clirun import run_tool
 
 from annotate.calibrate import calibrate_footage, charuco_finder
+from hitme.camerafile import load_camera
 from simulate.calibration import plan_footage, write_footage
+
+BOARD = "charuco:9x6:0.04:0.03"
 
 
 def one_seed(seed: int, views: int, width: int, height: int, folder: Path) -> dict:
@@ -39,12 +61,139 @@ def one_seed(seed: int, views: int, width: int, height: int, folder: Path) -> di
             "k1_true": plan.camera.distortion[0], "k1": cal.camera.distortion[0]}
 
 
+def _lens_toml(seed: int, path: Path) -> Path:
+    """A lens around the hd preset's overhead camera, as a scene TOML file."""
+    rng = np.random.default_rng(1000 + seed)
+    k1 = rng.uniform(-0.2, -0.06)
+    p = rng.uniform(-1e-3, 1e-3, 2)
+    off = (6.0 + rng.uniform(-19.2, 19.2), -4.0 + rng.uniform(-10.8, 10.8))
+    path.write_text("[overhead]\n"
+                    f"focal_px = {1150.0 * rng.uniform(0.96, 1.04):.3f}\n"
+                    f"principal_offset_px = [{off[0]:.3f}, {off[1]:.3f}]\n"
+                    f"distortion = [{k1:.5f}, {0.3 * k1 ** 2:.5f}, {p[0]:.6f}, {p[1]:.6f}, 0.0]\n")
+    return path
+
+
+def _errors(bounces: Path, truth: Path) -> pd.DataFrame:
+    """Each found bounce matched to the true one (times within 50 ms): errors and σ."""
+    b, t = pd.read_csv(bounces), pd.read_csv(truth)
+    rows = []
+    for _, r in b.iterrows():
+        k = int(np.argmin(np.abs(t["t_s"] - r["t_s"])))
+        if abs(t["t_s"][k] - r["t_s"]) <= 0.05:
+            rows.append({"truth": k, "t_s": r["t_s"], "x_m": r["x_m"], "y_m": r["y_m"],
+                         "et": r["t_s"] - t["t_s"][k], "ex": r["x_m"] - t["x_m"][k],
+                         "ey": r["y_m"] - t["y_m"][k], "st": r["sigma_t_s"],
+                         "sx": r["sigma_x_m"], "sy": r["sigma_y_m"]})
+    return pd.DataFrame(rows).drop_duplicates("truth")
+
+
+def _run_figures(e: pd.DataFrame, n_found: int, n_true: int) -> dict:
+    z = np.abs(np.concatenate([e["et"] / e["st"], e["ex"] / e["sx"], e["ey"] / e["sy"]]))
+    return {"found": len(e), "missed": n_true - len(e), "spurious": n_found - len(e),
+            "floor_mm": 1e3 * float(np.sqrt(np.mean(e["ex"] ** 2 + e["ey"] ** 2))),
+            "time_ms": 1e3 * float(np.sqrt(np.mean(e["et"] ** 2))),
+            "within_2sigma_pct": 100 * float(np.mean(z <= 2)), "n_z": len(z)}
+
+
+def video_seed(seed: int, args, root: Path) -> dict:
+    """One seed of ``--video``: film, calibrate, render the experiment, annotate it twice."""
+    lens = _lens_toml(seed, root / f"lens{seed}.toml")
+    calib, exp = root / f"video{seed}", root / f"exp{seed}"
+    if not (calib / "board.mp4").exists():
+        run_tool("simulate.cli", ["calibration", "-o", calib, "--seed", seed, "--video-s",
+                                  args.video, "--preset", "hd", "--config", lens, "--force"])
+    cam = root / f"cam{seed}.yaml"
+    doc = json.loads(run_tool("annotate.cli", ["calibrate", calib / "board.mp4", "--board",
+                                               BOARD, "--every", args.every, "-o", cam,
+                                               "--force", "--json"]))
+    if not (exp / "scene.json").exists():
+        run_tool("simulate.cli", ["experiment", "-o", exp, "--preset", "hd", "--config", lens,
+                                  "--seed", seed, "--throws", args.throws, "--force"])
+    true_cam, got = load_camera(exp / "overhead_camera.yaml"), load_camera(cam)
+    assert np.allclose(true_cam.camera_matrix, load_camera(calib / "camera_true.yaml")
+                       .camera_matrix), "the board video and the experiment differ in camera"
+    k, t = got.camera_matrix, true_cam.camera_matrix
+    row = {"seed": seed, "searched": doc["searched"], "found": doc["found"],
+           "views": doc["views"], "rms_px": doc["rms_px"], "f_true": t[0, 0],
+           "f_err_pct": 100 * (k[0, 0] - t[0, 0]) / t[0, 0],
+           "pp_err_px": float(np.hypot(*(k[:2, 2] - t[:2, 2])))}
+    truth = exp / "truth_bounces.csv"
+    n_true = len(pd.read_csv(truth))
+    runs = {}
+    for name, camera in (("calibrated", cam), ("exact", exp / "overhead_camera.yaml")):
+        out = root / f"b_{name}{seed}.csv"
+        run_tool("annotate.cli", ["bounces", exp / "overhead.mp4", "--grid", exp / "grid.json",
+                                  "--camera", camera, "-o", out, "--force", "--audio", "off"])
+        runs[name] = _errors(out, truth)
+        for key, v in _run_figures(runs[name], len(pd.read_csv(out)), n_true).items():
+            row[f"{name}_{key}"] = v
+    both = runs["calibrated"].merge(runs["exact"], on="truth", suffixes=("_c", "_e"))
+    row["paired"] = len(both)
+    row["diff_xy_mm"] = 1e3 * float(np.sqrt(np.mean((both["x_m_c"] - both["x_m_e"]) ** 2
+                                                    + (both["y_m_c"] - both["y_m_e"]) ** 2)))
+    row["diff_t_ms"] = 1e3 * float(np.sqrt(np.mean((both["t_s_c"] - both["t_s_e"]) ** 2)))
+    return row
+
+
+def _pooled_rms(df: pd.DataFrame, col: str, weight: str) -> float:
+    return float(np.sqrt(np.sum(df[col] ** 2 * df[weight]) / df[weight].sum()))
+
+
+def video_main(args) -> None:
+    root = args.dir
+    root.mkdir(parents=True, exist_ok=True)
+    rows, t0 = [], time.perf_counter()
+    for seed in range(1, args.seeds + 1):
+        r = video_seed(seed, args, root)
+        rows.append(r)
+        print(f"seed {seed:2d}: {r['views']}/{r['found']}/{r['searched']} views, rms "
+              f"{r['rms_px']:.3f} px, f {r['f_true']:.1f} px err {r['f_err_pct']:+.3f} %, pp "
+              f"err {r['pp_err_px']:.2f} px | floor {r['calibrated_floor_mm']:.2f} / "
+              f"{r['exact_floor_mm']:.2f} mm, time {r['calibrated_time_ms']:.2f} / "
+              f"{r['exact_time_ms']:.2f} ms, 2σ {r['calibrated_within_2sigma_pct']:.0f} / "
+              f"{r['exact_within_2sigma_pct']:.0f} % (calibrated / exact), {r['paired']} paired:"
+              f" Δxy {r['diff_xy_mm']:.2f} mm, Δt {r['diff_t_ms']:.2f} ms", flush=True)
+    df = pd.DataFrame(rows)
+    f, pp = df["f_err_pct"].abs(), df["pp_err_px"]
+    print(f"\n{len(df)} seeds, a {args.video:g} s 1920x1080 board video each (every "
+          f"{args.every}th frame searched), hd experiments of {args.throws} throw(s) "
+          f"({time.perf_counter() - t0:.0f} s)")
+    print(f"focal length error: median {f.median():.3f} %, max {f.max():.3f} % (target 0.3 %)")
+    print(f"principal point error: median {pp.median():.2f} px, max {pp.max():.2f} px "
+          "(target 2 px)")
+    for name in ("calibrated", "exact"):
+        n = df[f"{name}_found"]
+        z = np.sum(df[f"{name}_within_2sigma_pct"] * df[f"{name}_n_z"]) / df[f"{name}_n_z"].sum()
+        print(f"annotate bounces --camera {name:10s}: {n.sum()} found, "
+              f"{df[f'{name}_missed'].sum()} missed, {df[f'{name}_spurious'].sum()} spurious; "
+              f"floor RMS {_pooled_rms(df, f'{name}_floor_mm', f'{name}_found'):.2f} mm, time "
+              f"RMS {_pooled_rms(df, f'{name}_time_ms', f'{name}_found'):.2f} ms, "
+              f"{z:.0f} % within 2σ")
+    d = df["calibrated_floor_mm"] - df["exact_floor_mm"]
+    print(f"calibrated minus exact floor RMS, per seed: median {d.median():+.2f}, max "
+          f"|{d.abs().max():.2f}| mm")
+    print(f"paired per-bounce difference (calibrated vs exact, same footage, "
+          f"{df['paired'].sum()} bounces): position RMS "
+          f"{_pooled_rms(df, 'diff_xy_mm', 'paired'):.2f} mm, time RMS "
+          f"{_pooled_rms(df, 'diff_t_ms', 'paired'):.2f} ms")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--views", type=int, default=40)
     ap.add_argument("--size", default="1280x720")
+    ap.add_argument("--video", type=float, default=None,
+                    help="Seconds of hand-held board video per seed (the lab's workflow)")
+    ap.add_argument("--every", type=int, default=3, help="With --video: frames searched")
+    ap.add_argument("--throws", type=int, default=1, help="With --video: throws filmed")
+    ap.add_argument("--dir", type=Path,
+                    default=Path(tempfile.gettempdir()) / "hitme-bench-calibration")
     args = ap.parse_args()
+    if args.video is not None:
+        video_main(args)
+        return
     width, height = (int(v) for v in args.size.split("x"))
     rows = []
     t0 = time.perf_counter()

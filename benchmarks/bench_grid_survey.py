@@ -18,6 +18,14 @@ perfectly (the same throws, noise and frames). Then:
   after the rigid motion that puts the surveyed tag centres on the true ones (the frame's
   definition), the others as they are.
 
+Two comparisons, and they answer different questions. The *paired* one is on the same
+footage: the surveyed grid against the true ``grid_laid.json`` (a grid.json exactly where
+the tags lie, i.e. a perfectly laid grid from the pipeline's point of view), bounce by bounce
+(matched by time): the difference of the floor RMS over the bounces both runs found, the RMS
+of the per-bounce position differences, and the bounces only one run found. The *unpaired*
+one is against the separately rendered perfectly laid scene: its per-seed figures differ by
+the render noise of two footages (different pixels, different ball fits), not by the grid.
+
 Prints one row per seed and the pooled figures side by side.
 
 Usage::
@@ -28,17 +36,14 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import json
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from clirun import run_tool
 
-from hitme.cli import run
 from hitme.gridfile import load_grid
 
 
@@ -49,21 +54,9 @@ def _seeds(text: str) -> list[int]:
     return [int(s) for s in text.split(",")]
 
 
-def _run(module: str, argv: list[str]) -> str:
-    import importlib
-
-    cli = importlib.import_module(module).cli
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        code = run(cli, module.split(".")[0], [str(a) for a in argv])
-    if code != 0:
-        sys.exit(f"{module} {' '.join(map(str, argv))} failed ({code})")
-    return out.getvalue()
-
-
 def _simulate(folder: Path, preset: str, seed: int, laid: bool, throws: int) -> Path:
     if not (folder / "scene.json").exists():
-        _run("simulate.cli", ["experiment", "-o", folder, "--preset", preset, "--seed", seed,
+        run_tool("simulate.cli", ["experiment", "-o", folder, "--preset", preset, "--seed", seed,
                               "--throws", throws, *(["--hand-laid"] if laid else [])])
     return folder
 
@@ -97,15 +90,47 @@ def _floor_rms_mm(bounces: Path, truth: Path, gauge=None) -> float:
     return 1e3 * float(np.sqrt(np.mean(np.sum(np.square(errs), axis=1))))
 
 
+def _matched(bounces: Path, other: Path) -> tuple[np.ndarray, np.ndarray, int]:
+    """Row pairs (indices into ``bounces``, into ``other``) of the same bounce (times within
+    50 ms) and how many rows of either found no partner."""
+    a, b = pd.read_csv(bounces), pd.read_csv(other)
+    ia, ib = [], []
+    for i, t in enumerate(a["t_s"]):
+        k = int(np.argmin(np.abs(b["t_s"] - t))) if len(b) else -1
+        if k >= 0 and abs(b["t_s"][k] - t) <= 0.05 and k not in ib:
+            ia.append(i)
+            ib.append(k)
+    return np.array(ia, int), np.array(ib, int), len(a) + len(b) - 2 * len(ia)
+
+
+def _paired(run: Path, ref: Path, truth: Path, gauge) -> dict:
+    """The surveyed run ``run`` (its floor frame mapped by ``gauge``) against the reference run
+    ``ref`` on the same footage, over the bounces both found: the difference of their floor
+    RMS against ``truth``, the RMS of their per-bounce position differences, the unpaired."""
+    ia, ib, unpaired = _matched(run, ref)  # both in the laid grid's frame after ``gauge``
+    a, b = pd.read_csv(run).iloc[ia], pd.read_csv(ref).iloc[ib]
+    t = pd.read_csv(truth)
+    xa = gauge(a[["x_m", "y_m"]].to_numpy())
+    xb = b[["x_m", "y_m"]].to_numpy()
+    k = [int(np.argmin(np.abs(t["t_s"] - s))) for s in b["t_s"]]
+    xt = t[["x_m", "y_m"]].to_numpy()[k]
+
+    def rms(d):
+        return 1e3 * float(np.sqrt(np.mean(np.sum(d ** 2, axis=1))))
+    return {"paired_bounces": len(ia), "unpaired_bounces": unpaired,
+            "paired_floor_diff_mm": rms(xa - xt) - rms(xb - xt),
+            "paired_per_bounce_mm": rms(xa - xb)}
+
+
 def _annotate(video_dir: Path, grid: Path, out: Path) -> Path:
-    _run("annotate.cli", ["bounces", video_dir / "overhead.mp4", "--grid", grid, "--camera",
+    run_tool("annotate.cli", ["bounces", video_dir / "overhead.mp4", "--grid", grid, "--camera",
                           video_dir / "overhead_camera.yaml", "-o", out, "--force",
                           "--audio", "off"])
     return out
 
 
 def _survey(laid: Path, out: Path, tape: list[str]) -> dict:
-    return json.loads(_run("grid.cli", ["survey", laid / "overhead.mp4", "--grid",
+    return json.loads(run_tool("grid.cli", ["survey", laid / "overhead.mp4", "--grid",
                                         laid / "grid.json", "--camera",
                                         laid / "overhead_camera.yaml", "-o", out, "--force",
                                         "--json", *tape]))
@@ -138,8 +163,10 @@ def one_seed(root: Path, preset: str, seed: int, throws: int, rng) -> dict:
         if name == "survey_tape":  # annotate with the grid a lab would use: surveyed, taped
             b = _annotate(laid, out, root / f"b_{name}{seed}.csv")
             row[f"{name}_bounces_mm"] = _floor_rms_mm(b, laid / "truth_bounces.csv", gauge)
+            survey_run, survey_gauge = b, gauge
     b = _annotate(laid, laid / "grid_laid.json", root / f"b_truegrid{seed}.csv")
     row["true_grid_bounces_mm"] = _floor_rms_mm(b, laid / "truth_bounces.csv")
+    row.update(_paired(survey_run, b, laid / "truth_bounces.csv", survey_gauge))
     b = _annotate(laid, laid / "grid.json", root / f"b_nominal{seed}.csv")
     row["nominal_bounces_mm"] = _floor_rms_mm(b, laid / "truth_bounces.csv")
     b = _annotate(perfect, perfect / "grid.json", root / f"b_perfect{seed}.csv")
@@ -180,7 +207,17 @@ def main() -> None:
     for ref in ("perfect", "true_grid"):
         diff = df["survey_tape_bounces_mm"] - df[f"{ref}_bounces_mm"]
         print(f"  surveyed (tape) minus {ref.replace('_', ' ')}, per seed: median "
-              f"{diff.median():+.3f}, RMS {np.sqrt(np.mean(diff**2)):.3f}, max {diff.max():+.3f}")
+              f"{diff.median():+.3f}, RMS {np.sqrt(np.mean(diff**2)):.3f}, max "
+              f"|{diff.abs().max():.3f}|")
+    d, p = df["paired_floor_diff_mm"], df["paired_per_bounce_mm"]
+    print("paired, same footage: surveyed grid vs the true grid_laid.json, bounces both found "
+          f"({df['paired_bounces'].sum()}; {df['unpaired_bounces'].sum()} found by one run only)")
+    print(f"  floor RMS difference per seed: median {d.median():+.3f}, RMS "
+          f"{np.sqrt(np.mean(d**2)):.3f}, max |{d.abs().max():.3f}| mm")
+    n = df["paired_bounces"]
+    pooled_p = np.sqrt(np.sum(p**2 * n) / n.sum())
+    print(f"  per-bounce position difference, RMS per seed: median {p.median():.3f}, "
+          f"max {p.max():.3f} mm; pooled {pooled_p:.3f} mm")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from hitme.cli import PositiveInt, echo_json, main_exit, progress
+from hitme.cli import PositiveFloat, PositiveInt, echo_json, main_exit, progress
 from simulate.config import PRESETS, load_config
 from simulate.presets import preset
 
@@ -125,20 +125,33 @@ def campaign(outdir: Path, n: int, seed: int, presets: str, throws: int | None,
               help="Folder to write the footage into (created if missing).")
 @click.option("--seed", type=PositiveInt(0), default=1, show_default=True, help="Random seed.")
 @click.option("--views", type=PositiveInt(3), default=40, show_default=True,
-              help="Board poses (one frame each).")
-@click.option("--size", default="1280x720", show_default=True, help="Image WIDTHxHEIGHT.")
+              help="Board poses (one frame each; without --video-s).")
+@click.option("--size", default="1280x720", show_default=True,
+              help="Image WIDTHxHEIGHT of the random camera (not with --preset).")
+@click.option("--video-s", type=PositiveFloat(), default=None,
+              help="Film a video this long instead: the board held by hand moving smoothly "
+                   "through poses, blurred over the camera's exposure.")
+@click.option("--preset", "preset_name", type=click.Choice(PRESETS), default=None,
+              help="With --video-s: film through this scene's overhead camera (its lens, size, "
+                   "frame rate, exposure, noise and compression) instead of a random one.")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="TOML file overriding the preset's values (with --preset).")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-def calibration(outdir: Path, seed: int, views: int, size: str, force: bool,
+def calibration(outdir: Path, seed: int, views: int, size: str, video_s: float | None,
+                preset_name: str | None, config_path: Path | None, force: bool,
                 as_json: bool) -> None:
-    """Film a ChArUco board held at many angles through a random distorting lens.
+    """Film a ChArUco board held at many angles through a distorting lens.
 
-    Writes board.mp4 (one pose a frame), camera_true.yaml (the exact camera) and poses.csv;
-    the board is charuco:9x6:0.04:0.03 (see docs/calibration.md).
+    Writes board.mp4, camera_true.yaml (the exact camera) and poses.csv; the board is
+    charuco:9x6:0.04:0.03 (see docs/calibration.md). Without --video-s each frame is one
+    random pose of a random camera; with it, a continuous hand-held video (with --preset, of
+    the overhead camera that `simulate experiment --preset` films with).
 
     Example:
 
         simulate calibration -o calib1 --seed 3
+        simulate calibration -o calib2 --seed 3 --video-s 30 --preset hd
     """
     from simulate.calibration import plan_footage, write_footage
 
@@ -148,18 +161,56 @@ def calibration(outdir: Path, seed: int, views: int, size: str, force: bool,
         raise click.BadParameter(f"{size!r} is not WIDTHxHEIGHT", param_hint="--size") from None
     if width < 64 or height < 64:
         raise click.BadParameter("at least 64x64", param_hint="--size")
+    if video_s is not None and video_s > 600:
+        raise click.BadParameter("at most 600 s", param_hint="--video-s")
+    if preset_name is None and config_path is not None:
+        raise click.BadParameter("needs --preset", param_hint="--config")
+    if preset_name is not None and video_s is None:
+        raise click.BadParameter("needs --video-s", param_hint="--preset")
     footage = plan_footage(seed, width, height, views)
-    paths = write_footage(outdir, footage, force=force)
-    k = footage.camera.camera_matrix
-    summary = {"outdir": str(outdir), "board": footage.board.text, "views": views,
-               "camera_matrix": k.tolist(), "distortion": footage.camera.distortion.tolist(),
+    if video_s is None:
+        camera = footage.camera
+        paths = write_footage(outdir, footage, force=force)
+    else:
+        camera, paths = _board_video(outdir, seed, footage.camera, video_s, preset_name,
+                                     config_path, force)
+    k = camera.camera_matrix
+    what = f"{video_s:g} s video" if video_s is not None else f"{views} views"
+    summary = {"outdir": str(outdir), "board": footage.board.text,
+               "views": None if video_s is not None else views, "video_s": video_s,
+               "camera_matrix": k.tolist(), "distortion": camera.distortion.tolist(),
                "files": [str(p) for p in paths.values()]}
     if as_json:
         echo_json(summary)
     else:
-        click.echo(f"{views} views of {footage.board.text} through fx={k[0, 0]:.1f} "
-                   f"cx={k[0, 2]:.1f} cy={k[1, 2]:.1f} k1={footage.camera.distortion[0]:.3f}"
+        click.echo(f"{what} of {footage.board.text} through fx={k[0, 0]:.1f} "
+                   f"cx={k[0, 2]:.1f} cy={k[1, 2]:.1f} k1={camera.distortion[0]:.3f}"
                    f" into {outdir}")
+
+
+def _board_video(outdir: Path, seed: int, random_camera, video_s: float,
+                 preset_name: str | None, config_path: Path | None, force: bool):
+    """``simulate calibration --video-s``: the camera and the files written."""
+    import numpy as np
+
+    from hitme.outputs import Outputs
+    from simulate.board_video import Filming, plan_path, scene_camera, write_board_video
+    from simulate.calibration import DEFAULT_BOARD
+
+    camera, filming = random_camera, Filming()
+    if preset_name is not None:
+        cfg = preset(preset_name)
+        if config_path is not None:
+            cfg = load_config(config_path, cfg)
+        if cfg.overhead.readout_s > 0:
+            raise click.BadParameter(
+                f"the overhead camera of {preset_name} has a rolling shutter; the board video "
+                "is filmed with a global shutter only", param_hint="--preset")
+        camera, filming = scene_camera(cfg.overhead)
+    path = plan_path(np.random.default_rng(seed), camera, DEFAULT_BOARD, video_s)
+    with Outputs(force=force) as outputs:
+        paths = write_board_video(outdir, camera, path, filming, outputs, seed)
+    return camera, paths
 
 
 def main() -> None:
