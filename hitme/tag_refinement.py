@@ -40,6 +40,13 @@ _PROFILE_STEP_PX = 0.25
 _MAX_SAMPLES = 64
 """Most profiles per side (one per 1.5 px of side, at least 8)."""
 
+MAX_MOVE_BITS = 1.0
+"""How far a refined corner may lie from the detector's, in bits: the border is one bit wide
+and its outer edge the only dark-to-bright edge within a bit of it, so a fit within a bit has
+found that edge. (Half a bit kept the detector's own corners of tags 14 px wide, where
+pupil-apriltags' decimated quads are often a pixel, 0.6 bit, off: edge tags a millimetre or
+more off on 320x240 footage, and a false χ² alarm of a badly laid grid.)"""
+
 # The profile index along a side, shared by every call (the samples beyond a side's own count
 # are masked), so that a pass allocates no index array of its own.
 _SAMPLE_INDEX = np.arange(_MAX_SAMPLES)
@@ -195,7 +202,7 @@ def refine_corners(
     -------
     ndarray, the shape of ``corners_px``
         Refined corners; a tag's input unchanged where its fit is degenerate or moves a
-        corner by more than half a bit.
+        corner by more than :data:`MAX_MOVE_BITS` bit (1 px at least).
     """
     start = np.asarray(corners_px, dtype=np.float64)
     single = start.shape == (4, 2)
@@ -218,7 +225,7 @@ def refine_corners(
         # A tag that failed once starts every later pass from its input again.
         c = np.where(good[:, None, None], corners, start)
     moved = np.linalg.norm(c - start, axis=2).max(axis=1)
-    good &= moved <= np.maximum(0.5 * bit, 1.0)
+    good &= moved <= np.maximum(MAX_MOVE_BITS * bit, 1.0)
     out = np.where(good[:, None, None], c, start)
     return out[0] if single else out
 

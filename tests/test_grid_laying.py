@@ -122,6 +122,42 @@ def test_annotate_warns_about_a_badly_laid_grid(laid_experiment, tmp_path, capsy
     assert "do not lie where grid.json says" in result.err
 
 
+def test_the_tiny_footage_with_the_grid_as_laid_does_not_warn(laid_experiment, tmp_path,
+                                                               capsys):
+    # grid_laid.json is exactly where the tags lie: a perfectly laid grid for the pipeline.
+    # 320x240, tags 14 px wide: the decimated detector's quads of the edge tags are a pixel
+    # off, and the line refinement used to give up on them (more than half a bit to move),
+    # so they stayed millimetres off and the test warned (chi2 114 for 14 degrees of freedom)
+    out = laid_experiment
+    result = invoke("annotate", ["bounces", out / "overhead.mp4", "--grid",
+                                 out / "grid_laid.json", "--camera", out / "overhead_camera.yaml",
+                                 "-o", tmp_path / "b.csv", "--json"], capsys)
+    assert result.code == 0, result.err
+    summary = json.loads(result.out)
+    test = summary["rectification"]["tag_residual_test"]
+    # measured: chi2 1 for 16 degrees of freedom, the worst tag 0.24 mm off
+    assert not test["laid_badly"] and test["p_value"] > 0.01 and test["dof"] >= 10
+    assert test["worst"][0]["mm"] < 1.0
+    assert not any("grid survey" in w for w in summary["warnings"])
+
+
+def test_small_tags_corners_match_the_laid_grid_on_the_tiny_footage(laid_experiment):
+    # The annotate pipeline's detector settings (quad_decimate 2) on the first frame: every
+    # tag's corners within 0.2 px of the exact projection of where it lies (two used to keep
+    # the detector's corners, 1.1 and 1.3 px off)
+    out = laid_experiment
+    laid, cam = load_grid(out / "grid_laid.json"), load_camera(out / "overhead_camera.yaml")
+    ok, frame = cv2.VideoCapture(str(out / "overhead.mp4")).read()
+    assert ok
+    found = tags.detect_tags(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY),
+                             expected_ids=laid.tag_corners_m()[0], quad_decimate=2.0)
+    assert len(found) >= 6
+    truth = np.array([cam.project(np.c_[laid.tag(int(i)).corners_m, np.zeros(4)])
+                      for i in found.ids])
+    err = np.linalg.norm(found.corners_px - truth, axis=2)
+    assert err.max() < 0.2 and np.median(err) < 0.08
+
+
 def test_the_perfect_sample_does_not_warn(annotated_sample, annotated_sample_self):
     for run in (annotated_sample, annotated_sample_self):
         test = run.summary["rectification"]["tag_residual_test"]
