@@ -18,12 +18,16 @@ compression); ``annotate calibrate --every E`` writes the camera file from the v
 ``simulate experiment --preset hd --config`` (the same lens, ``--throws`` throws) is annotated
 twice on the same footage, ``annotate bounces --camera`` with the calibrated file and with
 the simulator's exact one (``--audio off``: the times from the video alone, where the camera
-matters). Printed per seed and pooled: the focal and principal point errors, each run's floor
-and time RMS against the truth and % of errors within 2σ, and the paired difference: the RMS
-of the per-bounce position and time differences between the two runs. Renders are cached in
-``--dir`` (never the repository)::
+matters; ``--readout 0`` for both: a calibration says nothing of the shutter, and without a
+stated readout annotate would widen and shift the calibrated run's times, not the camera).
+Printed per seed and pooled: the focal and principal point errors, each run's floor and time
+RMS against the truth and % of errors within 2σ, and the paired difference: the RMS of the
+per-bounce position and time differences between the two runs. Renders and each seed's
+figures are cached in ``--dir`` (never the repository; ``--again`` measures again), so that
+seeds can run in parallel processes and one last run prints them all::
 
     nice python benchmarks/bench_calibration.py --video 30 --seeds 10 --throws 1
+    (in parallel: --seeds 1-5 and --seeds 6-10, then --seeds 10 prints all)
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from clirun import run_tool
+from clirun import run_tool, seed_list
 
 from annotate.calibrate import calibrate_footage, charuco_finder
 from hitme.camerafile import load_camera
@@ -124,7 +128,8 @@ def video_seed(seed: int, args, root: Path) -> dict:
     for name, camera in (("calibrated", cam), ("exact", exp / "overhead_camera.yaml")):
         out = root / f"b_{name}{seed}.csv"
         run_tool("annotate.cli", ["bounces", exp / "overhead.mp4", "--grid", exp / "grid.json",
-                                  "--camera", camera, "-o", out, "--force", "--audio", "off"])
+                                  "--camera", camera, "-o", out, "--force", "--audio", "off",
+                                  "--readout", "0"])
         runs[name] = _errors(out, truth)
         for key, v in _run_figures(runs[name], len(pd.read_csv(out)), n_true).items():
             row[f"{name}_{key}"] = v
@@ -144,8 +149,13 @@ def video_main(args) -> None:
     root = args.dir
     root.mkdir(parents=True, exist_ok=True)
     rows, t0 = [], time.perf_counter()
-    for seed in range(1, args.seeds + 1):
-        r = video_seed(seed, args, root)
+    for seed in seed_list(args.seeds):
+        cached = root / f"row{seed}.json"  # a seed measured by an earlier (parallel) run
+        if cached.exists() and not args.again:
+            r = json.loads(cached.read_text())
+        else:
+            r = video_seed(seed, args, root)
+            cached.write_text(json.dumps(r))
         rows.append(r)
         print(f"seed {seed:2d}: {r['views']}/{r['found']}/{r['searched']} views, rms "
               f"{r['rms_px']:.3f} px, f {r['f_true']:.1f} px err {r['f_err_pct']:+.3f} %, pp "
@@ -181,13 +191,15 @@ def video_main(args) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--seeds", default="10", help="N (1 to N), A-B or a,b,c")
     ap.add_argument("--views", type=int, default=40)
     ap.add_argument("--size", default="1280x720")
     ap.add_argument("--video", type=float, default=None,
                     help="Seconds of hand-held board video per seed (the lab's workflow)")
     ap.add_argument("--every", type=int, default=3, help="With --video: frames searched")
     ap.add_argument("--throws", type=int, default=1, help="With --video: throws filmed")
+    ap.add_argument("--again", action="store_true",
+                    help="With --video: measure seeds already measured in --dir again")
     ap.add_argument("--dir", type=Path,
                     default=Path(tempfile.gettempdir()) / "hitme-bench-calibration")
     args = ap.parse_args()
@@ -198,7 +210,7 @@ def main() -> None:
     rows = []
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in range(1, args.seeds + 1):
+        for seed in seed_list(args.seeds):
             r = one_seed(seed, args.views, width, height, Path(tmp))
             rows.append(r)
             print(f"seed {seed:2d}: {r['found']:2d}/{args.views} views, rms {r['rms_px']:.3f} px,"

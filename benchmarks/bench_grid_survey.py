@@ -42,16 +42,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from clirun import run_tool
+from clirun import run_tool, seed_list
 
 from hitme.gridfile import load_grid
-
-
-def _seeds(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
 
 
 def _simulate(folder: Path, preset: str, seed: int, laid: bool, throws: int) -> Path:
@@ -184,7 +177,7 @@ def main() -> None:
     args.dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(0)
     rows = []
-    for seed in _seeds(args.seeds):
+    for seed in seed_list(args.seeds):
         rows.append(one_seed(args.dir, args.preset, seed, args.throws, rng))
         print(json.dumps({k: round(v, 3) if isinstance(v, float) else v
                           for k, v in rows[-1].items()}), flush=True)

@@ -1,4 +1,4 @@
-"""Run a hitme console script in-process from a benchmark: its standard output, or exit."""
+"""Helpers of the benchmarks: a hitme console script run in-process, a list of seeds."""
 
 from __future__ import annotations
 
@@ -20,3 +20,13 @@ def run_tool(module: str, argv: list) -> str:
     if code != 0:
         sys.exit(f"{module} {' '.join(map(str, argv))} failed ({code})")
     return out.getvalue()
+
+
+def seed_list(text: str) -> list[int]:
+    """``"10"`` (seeds 1 to 10), ``"3-7"`` (3 to 7) or ``"1,4,9"``."""
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    if "," in text:
+        return [int(s) for s in text.split(",")]
+    return list(range(1, int(text) + 1))

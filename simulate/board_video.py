@@ -158,43 +158,67 @@ def _bbox(camera: CameraModel, outline: NDArray, rvecs: NDArray, tvecs: NDArray
     return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
 
-def _render_crop(rays_padded: NDArray, texture: FloorTexture, rvec: NDArray, tvec: NDArray,
+def _render_crop(rays_padded: NDArray, sheet: _Sheet, rvec: NDArray, tvec: NDArray,
                  samples: int) -> NDArray[np.float32]:
     """The sheet in a crop of the image, ``samples^2`` rays a pixel, as
     :func:`simulate.overhead.render_floor` renders a floor (the same ray interpolation and
-    texture sampling), with the board plane's homography in place of its general ray-plane
-    intersection: a normalised ray ``r`` meets the plane at ``H^-1 r`` (``H = [r1 r2 t]``)."""
+    bilinear texture sampling, the room's floor colour beyond the sheet), with the board
+    plane's homography in place of its general ray-plane intersection: a normalised ray ``r``
+    meets the plane at ``H^-1 r`` (``H = [r1 r2 t]``)."""
     h, w = rays_padded.shape[0] - 2, rays_padded.shape[1] - 2
     s = samples
     R = cv2.Rodrigues(np.asarray(rvec, np.float64))[0]
     H = np.column_stack([R[:, 0], R[:, 1], np.asarray(tvec, np.float64)])
-    T = np.vstack([texture.affine, [0.0, 0.0, 1.0]]) @ np.linalg.inv(H)
+    T = (np.vstack([sheet.affine, [0.0, 0.0, 1.0]]) @ np.linalg.inv(H)).astype(np.float32)
     fine = cv2.resize(rays_padded.astype(np.float32), ((w + 2) * s, (h + 2) * s),
                       interpolation=cv2.INTER_LINEAR)[s:-s, s:-s]
     x, y = fine[..., 0], fine[..., 1]
-    T = T.astype(np.float32)
     den = T[2, 0] * x + T[2, 1] * y + T[2, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         u = (T[0, 0] * x + T[0, 1] * y + T[0, 2]) / den
         v = (T[1, 0] * x + T[1, 1] * y + T[1, 2]) / den
     behind = ~(den > 0)  # the ray meets the plane behind the camera, or never
     u[behind], v[behind] = -1e6, -1e6
-    img = cv2.remap(texture.image, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                    borderValue=ROOM_FLOOR_BGR).astype(np.float32)
+    # Bilinear sampling is linear: the grey sheet on black plus the room's colour times what
+    # is not sheet, two one-channel remaps (7 times faster than one of three channels).
+    grey = cv2.remap(sheet.grey, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                     borderValue=0).astype(np.float32)
+    cover = cv2.remap(sheet.ones, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                      borderValue=0).astype(np.float32) / 255.0
+    img = grey[..., None] + (1.0 - cover)[..., None] * np.array(ROOM_FLOOR_BGR, np.float32)
     return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA) if s > 1 else img
+
+
+@dataclass(frozen=True)
+class _Sheet:
+    """The board's texture as one grey channel, its coverage (255 on the sheet) and the
+    affine map from board metres to their pixels."""
+
+    grey: NDArray[np.uint8]
+    ones: NDArray[np.uint8]
+    affine: NDArray[np.float64]
+
+    @staticmethod
+    def of(texture: FloorTexture) -> _Sheet:
+        grey = np.ascontiguousarray(texture.image[..., 0])
+        return _Sheet(grey, np.full_like(grey, 255), texture.affine)
 
 
 def render_video(camera: CameraModel, path: BoardPath, filming: Filming,
                  seed: int = 0) -> Iterator[tuple[float, NDArray[np.uint8]]]:
-    """``(timestamp, BGR frame)`` of every frame: the board blurred over the exposure."""
-    rng = np.random.default_rng(seed)
+    """``(timestamp, BGR frame)`` of every frame: the board blurred over the exposure.
+
+    Reproducible from ``seed`` (the noise; OpenCV's global generator is reseeded)."""
+    # OpenCV's generator, seeded: a 1080p frame's noise in 10 ms rather than numpy's 60.
+    cv2.setRNGSeed(seed)
     rays = pixel_rays(camera)
-    texture = board_texture(path.board)
+    sheet = _Sheet.of(board_texture(path.board))
     outline = _outline_m(path.board)
-    back = 0.85 * np.array(ROOM_FLOOR_BGR, np.float32) + 0.15 * np.array(BACKGROUND_BGR,
-                                                                         np.float32)
+    back = 0.85 * np.array(ROOM_FLOOR_BGR, np.float64) + 0.15 * np.array(BACKGROUND_BGR,
+                                                                         np.float64)
     n = max(1, filming.blur_samples) if filming.exposure_s > 0 else 1
     offsets = filming.exposure_s * ((np.arange(n) + 0.5) / n - 0.5)
+    noise = np.empty((camera.height, camera.width), np.float32)
     for i in range(int(np.floor(path.duration_s * filming.fps + 1e-9)) + 1):
         t = i / filming.fps
         rvecs, tvecs = path.poses(t + offsets)
@@ -202,19 +226,21 @@ def render_video(camera: CameraModel, path: BoardPath, filming: Filming,
         _, keep, counts = np.unique(np.round(np.hstack([rvecs, tvecs]), 12), axis=0,
                                     return_index=True, return_counts=True)
         weights = counts.astype(np.float32) / n
-        img = np.empty((camera.height, camera.width, 3), np.float32)
-        img[:] = back
+        cv2.randn(noise, 0.0, filming.noise_sigma)
+        # Rounded and saturated as np.clip(np.rint(.)) would (OpenCV rounds half to even).
+        img = cv2.merge([cv2.add(noise, float(b), dtype=cv2.CV_8U) for b in back])
         box = _bbox(camera, outline, rvecs[keep], tvecs[keep])
         if box is not None:
             x0, y0, x1, y1 = box
             acc = np.zeros((y1 - y0, x1 - x0, 3), np.float32)
             ss = SUPERSAMPLE if len(keep) == 1 else 1
             for j, wgt in zip(keep, weights, strict=True):
-                acc += wgt * _render_crop(rays[y0:y1 + 2, x0:x1 + 2], texture, rvecs[j],
+                acc += wgt * _render_crop(rays[y0:y1 + 2, x0:x1 + 2], sheet, rvecs[j],
                                           tvecs[j], ss)
-            img[y0:y1, x0:x1] = 0.85 * acc + 0.15 * np.array(BACKGROUND_BGR, np.float32)
-        img += filming.noise_sigma * rng.standard_normal(img.shape[:2], np.float32)[..., None]
-        yield t, np.clip(np.rint(img), 0, 255).astype(np.uint8)
+            crop = (0.85 * acc + 0.15 * np.array(BACKGROUND_BGR, np.float32)
+                    + noise[y0:y1, x0:x1, None])
+            img[y0:y1, x0:x1] = np.clip(np.rint(crop), 0, 255).astype(np.uint8)
+        yield t, img
 
 
 def write_board_video(outdir, camera: CameraModel, path: BoardPath, filming: Filming,
