@@ -166,8 +166,8 @@ def video_main(args) -> None:
               f" Δxy {r['diff_xy_mm']:.2f} mm, Δt {r['diff_t_ms']:.2f} ms", flush=True)
     df = pd.DataFrame(rows)
     f, pp = df["f_err_pct"].abs(), df["pp_err_px"]
-    print(f"\n{len(df)} seeds, a {args.video:g} s 1920x1080 board video each (every "
-          f"{args.every}th frame searched), hd experiments of {args.throws} throw(s) "
+    print(f"\n{len(df)} seeds, a {args.video:g} s 1920x1080 board video each (one frame in "
+          f"{args.every} searched), hd experiments of {args.throws} throw(s) "
           f"({time.perf_counter() - t0:.0f} s)")
     print(f"focal length error: median {f.median():.3f} %, max {f.max():.3f} % (target 0.3 %)")
     print(f"principal point error: median {pp.median():.2f} px, max {pp.max():.2f} px "
