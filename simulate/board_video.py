@@ -1,6 +1,7 @@
 """Calibration video: a ChArUco board held by hand, moving smoothly in front of a camera.
 
-The board goes through ``keys`` poses drawn like :func:`simulate.calibration.random_poses`
+The board goes through a pose every :data:`SECONDS_PER_POSE`, drawn as
+:func:`simulate.calibration.random_poses` draws them
 (spread over the central 70 % of the image, tilted 10-50 degrees) in a continuous path: the
 board centre on a cubic spline and its orientation on a rotation spline (both through the
 poses, ordered so that each next pose is the nearest in the image), with a hand's rhythm:
