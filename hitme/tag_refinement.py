@@ -41,7 +41,8 @@ _MAX_SAMPLES = 64
 """Most profiles per side (one per 1.5 px of side, at least 8)."""
 
 MAX_MOVE_BITS = 1.0
-"""How far a refined corner may lie from the detector's, in bits: the border is one bit wide
+"""How far a refined corner may lie from the detector's, in bits of the tag's shortest side
+(half a bit of its mean side, if that is more): the border is one bit wide
 and its outer edge the only dark-to-bright edge within a bit of it, so a fit within a bit has
 found that edge. (Half a bit kept the detector's own corners of tags 14 px wide, where
 pupil-apriltags' decimated quads are often a pixel, 0.6 bit, off: edge tags a millimetre or
@@ -202,7 +203,8 @@ def refine_corners(
     -------
     ndarray, the shape of ``corners_px``
         Refined corners; a tag's input unchanged where its fit is degenerate or moves a
-        corner by more than :data:`MAX_MOVE_BITS` bit (1 px at least).
+        corner by more than :data:`MAX_MOVE_BITS` bit of its shortest side or half a bit
+        of the mean side, whichever is larger (1 px at least).
     """
     start = np.asarray(corners_px, dtype=np.float64)
     single = start.shape == (4, 2)
@@ -213,8 +215,9 @@ def refine_corners(
     if len(start) == 0:
         return start.copy()
     img = np.asarray(gray, dtype=np.float32)
-    bit = np.linalg.norm(np.roll(start, -1, 1) - start, axis=2).mean(axis=1) / get_family(
+    sides = np.linalg.norm(np.roll(start, -1, 1) - start, axis=2) / get_family(
         family).border_bits
+    bit = sides.mean(axis=1)
     prof = _profiles(bit)
     c = start.copy()
     good = np.ones(len(start), bool)
@@ -225,7 +228,10 @@ def refine_corners(
         # A tag that failed once starts every later pass from its input again.
         c = np.where(good[:, None, None], corners, start)
     moved = np.linalg.norm(c - start, axis=2).max(axis=1)
-    good &= moved <= np.maximum(MAX_MOVE_BITS * bit, 1.0)
+    # Half a mean bit, or a whole bit of the shortest side: a tag seen at a grazing angle
+    # (a webcam's) has bits far narrower one way than the mean, and keeps the older limit.
+    limit = np.maximum(np.maximum(0.5 * bit, MAX_MOVE_BITS * sides.min(axis=1)), 1.0)
+    good &= moved <= limit
     out = np.where(good[:, None, None], c, start)
     return out[0] if single else out
 
