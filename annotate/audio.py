@@ -96,13 +96,18 @@ class AudioRefinement:
 
 
 def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_centre_g,
-                 offset_s: float | None = None, groups=None) -> AudioRefinement | None:
+                 offset_s: float | None = None, groups=None, common_s=None,
+                 ) -> AudioRefinement | None:
     """Combine the video bounce times (K,) with the impact onsets; None if too few onsets.
 
     ``offset_s`` is the audio-minus-video clock offset; None estimates it from the bounces.
     ``groups`` (K,) labels bounces whose video times share errors (a throw's): the offset's
-    uncertainty counts each group once. An onset that disagrees with its video time by more
-    than 3 video sigmas plus 1 ms is some other sound and is not used.
+    uncertainty counts each group once. ``common_s`` (K, m) are the parts of the video
+    sigmas that every bounce shares, one column per shared unknown (the rolling shutter's
+    readout: each bounce's time per second of readout times the readout's sigma): they do not
+    average out of the offset, which carries their mean into every refined time. An onset that
+    disagrees with its video time by more than 3 video sigmas plus 1 ms is some other sound
+    and is not used.
     """
     t_v = np.asarray(t_video_s, dtype=np.float64)
     s_v = np.asarray(sigma_video_s, dtype=np.float64)
@@ -129,27 +134,38 @@ def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_
     w_v, w_a = 1.0 / s_v**2, np.where(ok, 1.0 / var_a, 0.0)
     t_ac = np.where(ok, t_a - offset, 0.0)
     t_r = (w_v * t_v + w_a * t_ac) / (w_v + w_a)
-    # The offset is estimated from the same bounces: its error adds to every refined time.
+    w = w_v / (w_v + w_a)
+    common = np.zeros((len(t_v), 0)) if common_s is None else np.asarray(common_s, np.float64)
+    common = common.reshape(len(t_v), -1)
+    s_ind2 = np.maximum(s_v**2 - np.sum(common**2, axis=1), 0.0)
+    # The offset is estimated from the same bounces: its error adds to every refined time,
+    # the independent part averaged over the groups, the shared part not at all.
     n_eff = len(np.unique(np.asarray(groups)[ok])) if groups is not None else int(ok.sum())
-    s_off2 = 0.0
+    s_off2, shared = 0.0, np.zeros(common.shape[1])
     if estimated:
-        s_off2 = max((np.pi / 2) * mad**2 / ok.sum(), float(np.mean(s_v[ok] ** 2)) / n_eff)
-    s_r = np.sqrt(1.0 / (w_v + w_a) + np.where(ok, (w_a / (w_v + w_a)) ** 2 * s_off2, 0.0))
+        s_off2 = max((np.pi / 2) * mad**2 / ok.sum(), float(np.mean(s_ind2[ok])) / n_eff)
+        shared = common[ok].mean(axis=0)
+    k = w[:, None] * common + np.where(ok, 1.0 - w, 0.0)[:, None] * shared
+    var_r = (w**2 * s_ind2 + np.where(ok, (1.0 - w) ** 2 * (var_a + s_off2), 0.0)
+             + np.sum(k**2, axis=1))
+    s_r = np.sqrt(var_r)
     t_a = np.where(ok, t_a, np.nan)
     return AudioRefinement(t_a, np.where(ok, dis, np.nan), t_r, s_r, offset,
-                           float(np.sqrt(var_a)), w_v / (w_v + w_a))
+                           float(np.sqrt(var_a)), w)
 
 
 def refine_table(table: dict, track: AudioTrack | None, camera_centre_g, trust_sync: bool,
-                 warnings: list[str]) -> dict:
+                 warnings: list[str], common_s=None) -> dict:
     """Refine the times of a bounce table (columns, changed in place) by the impact onsets of
-    ``track``; the audio summary. ``trust_sync`` takes the container's clocks as synchronous."""
+    ``track``; the audio summary. ``trust_sync`` takes the container's clocks as synchronous;
+    ``common_s`` (K, m): the shared parts of the video sigmas (:func:`refine_times`)."""
     if track is None or len(table["t_s"]) == 0:
         return {"used": False}
     t_video, sigma_video = table["t_s"], table["sigma_t_s"]
     contact = np.column_stack([table["x_m"], table["y_m"], np.zeros(len(t_video))])
     ref = refine_times(track, t_video, sigma_video, contact, camera_centre_g,
-                       offset_s=0.0 if trust_sync else None, groups=table["throw"])
+                       offset_s=0.0 if trust_sync else None, groups=table["throw"],
+                       common_s=common_s)
     if ref is None:
         warnings.append("the audio track has too few clear impact sounds; times from video only")
         return {"used": False}

@@ -429,8 +429,12 @@ def annotate_bounces(cfg: AnnotateConfig, progress: Callable | None = None) -> A
     table = _bounce_table(timed.fits, rect, cfg.ball_diameter_m)
     audio_summary = {"used": False}
     if fp.audio_job is not None:
+        # The readout's share of each bounce's video sigma is shared by all of them.
+        readout_t = np.concatenate([p.slope[:, 0] for p in timed.per_throw]) if timed.fits \
+            else np.zeros(0)
         audio_summary = refine_table(table, timed.audio_track, rect.camera.centre_g(),
-                                     cfg.audio is AudioMode.TRUST_SYNC, warnings)
+                                     cfg.audio is AudioMode.TRUST_SYNC, warnings,
+                                     common_s=readout_t[:, None] * timed.choice.readout.sigma_s)
     summary = _summary(inp, fp, timing=timing, rect=rect, drift=drift, exposure=timed.exposure,
                        drag=timed.drag, audio=audio_summary, fits=timed.fits, table=table,
                        warnings=warnings)

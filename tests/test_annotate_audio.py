@@ -75,3 +75,33 @@ def test_refined_bounces_keep_a_positive_semidefinite_covariance():
         corr = np.array([[1, a, b], [a, 1, c], [b, c, 1]])
         assert np.linalg.eigvalsh(corr).min() >= 0
         assert abs(a) <= abs([-0.6, -0.5, -0.4, 0.3][k])  # the mix never adds correlation
+
+
+def test_a_shared_video_error_is_carried_through_the_estimated_offset():
+    """An unknown readout moves every bounce's video time by its row's share of it; the
+    audio-video offset is fitted to those times and passes their mean shift to every refined
+    time, so the refined sigma must carry it (not average it out over the throws)."""
+    rng = np.random.default_rng(7)
+    t_true = np.array([0.4, 0.9, 1.5, 2.2, 2.8, 3.3])
+    contact = np.c_[rng.uniform(0, 4, (6, 2)), np.zeros(6)]
+    cam = np.array([2.0, 0.9, 4.8])
+    delay = np.linalg.norm(contact - cam, axis=1) / SPEED_OF_SOUND_MPS
+    tr = _track(t_true + delay + 0.005)
+    row = np.array([0.55, 0.9, 0.7, 0.95, 0.6, 0.8])  # each bounce's image row / height
+    sigma_r, sigma_ind = 0.008, 0.001
+    common = (row * sigma_r)[:, None]
+    sigma_v = np.sqrt(sigma_ind**2 + common[:, 0] ** 2)
+    z_with, z_without = [], []
+    for _ in range(60):
+        t_video = t_true + row * rng.normal(0, sigma_r) + rng.normal(0, sigma_ind, 6)
+        for out, c in ((z_with, common), (z_without, None)):
+            ref = refine_times(tr, t_video, sigma_v, contact, cam, groups=[1, 2, 3, 4, 5, 6],
+                               common_s=c)
+            out.append((ref.t_refined_s - t_true) / ref.sigma_refined_s)
+    within = np.mean(np.abs(np.concatenate(z_with)) < 2)
+    assert 0.90 <= within <= 0.995
+    assert np.mean(np.abs(np.concatenate(z_without)) < 2) < 0.7  # main's sigma: overconfident
+    # No shared part: the same numbers as before.
+    plain = refine_times(tr, t_true, np.full(6, 0.002), contact, cam)
+    zero = refine_times(tr, t_true, np.full(6, 0.002), contact, cam, common_s=np.zeros((6, 1)))
+    np.testing.assert_allclose(zero.sigma_refined_s, plain.sigma_refined_s, rtol=1e-12)
