@@ -3,11 +3,18 @@ the ``annotate`` script)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import click
 
 from hitme.calibration import MODELS
 from hitme.charuco import BoardParam
-from hitme.cli import PositiveInt, echo_json, to_stdout, warn
+from hitme.cli import NONNEGATIVE, PositiveInt, echo_json, to_stdout, warn
+
+NO_READOUT_WARNING = (
+    "the camera file states no rolling-shutter readout, so annotate bounces will estimate it "
+    "from the footage and widen the bounce times' sigma by what it cannot pin down; give "
+    "--readout 0 for a global shutter, or the camera's readout in seconds")
 
 
 @click.command("calibrate")
@@ -26,9 +33,12 @@ from hitme.cli import PositiveInt, echo_json, to_stdout, warn
               help="Keep at most this many well-spread views.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
               help="The camera file to write ('-': stdout).")
+@click.option("--readout", type=NONNEGATIVE, default=None,
+              help="The camera's rolling-shutter readout, s (0: a global shutter), written to "
+                   "the file as rolling_shutter_readout_s; a board does not measure it.")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
-def calibrate(inputs, board, grid_path, model, every, max_views, output, force,
+def calibrate(inputs, board, grid_path, model, every, max_views, readout, output, force,
               as_json) -> None:
     """Calibrate a camera from a video or images of a board held at many angles.
 
@@ -38,7 +48,7 @@ def calibrate(inputs, board, grid_path, model, every, max_views, output, force,
 
     \b
     Examples:
-      annotate calibrate board.mp4 --board charuco:7x5:0.04:0.03 --every 3 -o overhead.yaml
+      annotate calibrate board.mp4 --board charuco:7x5:0.04:0.03 --every 3 --readout 0 -o overhead.yaml
       annotate calibrate page*.png --grid grid.json --model pinhole8 -o overhead.yaml
       annotate calibrate board.mp4 --board charuco:9x6:0.04:0.03 --model fisheye -o fish.yaml
     """
@@ -49,17 +59,22 @@ def calibrate(inputs, board, grid_path, model, every, max_views, output, force,
 
     if (board is None) == (grid_path is None):
         raise click.UsageError("give exactly one of --board and --grid")
+    if readout is not None and readout >= 1.0:
+        raise click.BadParameter(f"{readout:g} s is longer than any frame (a readout is at "
+                                 "most one frame interval)", param_hint="--readout")
     piped = to_stdout(output, as_json)
     with Outputs(force=force, inputs={"INPUTS": inputs, "--grid": grid_path}) as outputs:
         dest = output if piped else outputs.file(output, "-o")
         find = charuco_finder(board) if board is not None else grid_finder(grid_path)
         res = calibrate_footage(inputs, find, model, every, max_views)
         cal = res.calibration
+        if readout is not None:
+            cal = replace(cal, camera=replace(cal.camera, rolling_shutter_readout_s=readout))
         if not piped:
             save_camera(outputs.stage(dest), cal.camera, calibration_notes(cal))
     if piped:  # after every file is published: standard output holds the camera file
         save_camera("-", cal.camera, calibration_notes(cal))
-    for line in cal.warnings:
+    for line in (*cal.warnings, *(() if readout is not None else (NO_READOUT_WARNING,))):
         warn("annotate calibrate", line)
     if as_json:
         echo_json({**cal.to_dict(res.labels), "searched": res.searched, "found": res.found,

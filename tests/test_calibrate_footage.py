@@ -47,6 +47,29 @@ def test_calibration_from_a_video_recovers_the_exact_camera(footage, capsys):
                                "-o", folder / "cam2.yaml", "--model", "pinhole8"], capsys)
     assert text.code == 0 and re.search(r"^  k6 .* \+- ", text.out, re.MULTILINE)
     assert load_camera(folder / "cam2.yaml").distortion.shape == (8,)
+    # Without --readout the file states none, and the user is told what that costs.
+    assert load_camera(folder / "cam2.yaml").rolling_shutter_readout_s is None
+    assert "states no rolling-shutter readout" in text.err and "--readout 0" in text.err
+
+
+def test_the_stated_readout_is_written_to_the_camera_file(footage, capsys):
+    folder, _ = footage
+    res = invoke("annotate", ["calibrate", folder / "board.mp4", "--board", BOARD,
+                              "--readout", 0, "-o", folder / "gs.yaml"], capsys)
+    assert res.code == 0 and "readout" not in res.err
+    assert load_camera(folder / "gs.yaml").rolling_shutter_readout_s == 0.0
+    res = invoke("annotate", ["calibrate", folder / "board.mp4", "--board", BOARD,
+                              "--readout", 0.028, "-o", folder / "rs.yaml"], capsys)
+    assert load_camera(folder / "rs.yaml").rolling_shutter_readout_s == pytest.approx(0.028)
+
+
+@pytest.mark.parametrize("value", ["-0.01", "nan", "2"])
+def test_a_bad_readout_is_refused(footage, tmp_path, capsys, value):
+    folder, _ = footage
+    before = snapshot(tmp_path)
+    res = invoke("annotate", ["calibrate", folder / "board.mp4", "--board", BOARD,
+                              "--readout", value, "-o", tmp_path / "cam.yaml"], capsys)
+    assert_refused(res, "--readout", before=before, folders=(tmp_path,))
 
 
 def test_one_board_pose_filmed_again_and_again_is_refused(tmp_path, capsys):
