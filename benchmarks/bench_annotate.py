@@ -48,6 +48,7 @@ from pathlib import Path
 import detection_truth
 import numpy as np
 import pandas as pd
+from clirun import ensure_experiment, parse_seeds
 
 from annotate.pipeline import AnnotateConfig, annotate_bounces
 
@@ -81,30 +82,9 @@ def match(bounces: pd.DataFrame, truth: pd.DataFrame, tol_s: float = 0.05):
             len(tt) - len(used), spurious)
 
 
-def footage_is_current(d: Path) -> bool:
-    """Whether ``d`` holds a whole experiment whose camera file states the readout.
-
-    Footage simulated before the camera files carried ``rolling_shutter_readout_s`` (0 for
-    this global shutter) makes ``--camera`` runs estimate the readout from the audio instead of
-    using the stated one: their bounce times move by up to 3 ms and their sigmas widen.
-    """
-    from hitme.camerafile import read_camera_file
-
-    cam = d / "overhead_camera.yaml"
-    if not ((d / "truth_bounces.csv").exists() and cam.exists()):
-        return False
-    return read_camera_file(cam).readout_s is not None
-
-
 def ensure_seed(root: Path, seed: int, throws: int | None = None) -> Path:
     d = root / (f"hd{seed}" if throws is None else f"hd{seed}-{throws}throws")
-    if not footage_is_current(d):
-        print(f"generating seed {seed} into {d} ...", file=sys.stderr, flush=True)
-        extra = [] if throws is None else ["--throws", str(throws)]
-        subprocess.run([str(BIN / "simulate"), "experiment", "--preset", "hd", "--seed",
-                        str(seed), "-o", str(d), "--force", *extra], check=True,
-                       stdout=subprocess.DEVNULL)
-    return d
+    return ensure_experiment(d, "hd", seed, throws)
 
 
 def timed(cmd: list[str]) -> float:
@@ -231,14 +211,6 @@ def residuals(res, d: Path, seed: int, truth: pd.DataFrame, rng: np.random.Gener
     bounces = detection_truth.bounce_errors(throws, res, truth, _white_px(frames),
                                             float(frames.ratio.std()) * r0, rng)
     return frames, bounces
-
-
-def parse_seeds(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out.extend(range(int(a), int(b or a) + 1))
-    return out
 
 
 def main() -> None:

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from clirun import run_tool, seed_list
+from clirun import parse_seeds, run_tool
 
 from annotate.calibrate import calibrate_footage, charuco_finder
 from hitme.camerafile import load_camera
@@ -151,7 +151,7 @@ def video_main(args) -> None:
     root = args.dir
     root.mkdir(parents=True, exist_ok=True)
     rows, t0 = [], time.perf_counter()
-    for seed in seed_list(args.seeds):
+    for seed in _seeds(args.seeds):
         cached = root / f"row{seed}.json"  # a seed measured by an earlier (parallel) run
         if cached.exists() and not args.again:
             r = json.loads(cached.read_text())
@@ -191,6 +191,12 @@ def video_main(args) -> None:
           f"{_pooled_rms(df, 'diff_t_ms', 'paired'):.2f} ms")
 
 
+def _seeds(text: str) -> list[int]:
+    """``--seeds``: ``N`` alone is seeds 1 to N (this benchmark's old meaning), else
+    :func:`clirun.parse_seeds`."""
+    return list(range(1, int(text) + 1)) if text.isdigit() else parse_seeds(text)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", default="10", help="N (1 to N), A-B or a,b,c")
@@ -212,24 +218,29 @@ def main() -> None:
     rows = []
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in seed_list(args.seeds):
+        for seed in _seeds(args.seeds):
             r = one_seed(seed, args.views, width, height, Path(tmp))
             rows.append(r)
             print(f"seed {seed:2d}: {r['found']:2d}/{args.views} views, rms {r['rms_px']:.3f} px,"
                   f" f {r['f_true']:.1f} px err {r['f_err_pct']:+.3f} % ({r['z_f']:.1f} σ), "
                   f"principal point err {r['pp_err_px']:.2f} px ({r['z_cx']:.1f}, "
                   f"{r['z_cy']:.1f} σ), k1 {r['k1_true']:+.3f} -> {r['k1']:+.3f}", flush=True)
+    print(f"\n{len(rows)} seeds, {width}x{height}, {args.views} poses each "
+          f"({time.perf_counter() - t0:.0f} s)")
+    print(summary(rows))
+
+
+def summary(rows: list[dict]) -> str:
+    """The pooled figures of :func:`one_seed`'s rows against the issue's targets."""
     f = np.abs([r["f_err_pct"] for r in rows])
     pp = np.array([r["pp_err_px"] for r in rows])
     z = np.array([[r["z_f"], r["z_cx"], r["z_cy"]] for r in rows]).ravel()
-    print(f"\n{len(rows)} seeds, {width}x{height}, {args.views} poses each "
-          f"({time.perf_counter() - t0:.0f} s)")
-    print(f"focal length error: median {np.median(f):.3f} %, max {f.max():.3f} % "
-          f"(target 0.3 %)")
-    print(f"principal point error: median {np.median(pp):.2f} px, max {pp.max():.2f} px "
-          f"(target 2 px)")
-    print(f"|error| / stated σ (fx, cx, cy): median {np.median(z):.2f}, "
-          f"{100 * np.mean(z <= 1):.0f} % within 1σ, {100 * np.mean(z <= 2):.0f} % within 2σ")
+    return (f"focal length error: median {np.median(f):.3f} %, max {f.max():.3f} % "
+            f"(target 0.3 %)\n"
+            f"principal point error: median {np.median(pp):.2f} px, max {pp.max():.2f} px "
+            f"(target 2 px)\n"
+            f"|error| / stated σ (fx, cx, cy): median {np.median(z):.2f}, "
+            f"{100 * np.mean(z <= 1):.0f} % within 1σ, {100 * np.mean(z <= 2):.0f} % within 2σ")
 
 
 if __name__ == "__main__":

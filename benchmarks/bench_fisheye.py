@@ -33,29 +33,15 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import match, parse_seeds
-from bench_calibration import one_seed
+from bench_annotate import match
+from bench_calibration import one_seed, summary
 from bench_rolling_shutter import CHEAP_WEBCAM
+from clirun import ensure_experiment, parse_seeds
 from timing import best_of
 
 BIN = Path(sys.executable).parent
 THROWS = 2
 PRESETS = ("fisheye", "hd")
-
-
-def ensure_footage(root: Path, preset: str, seed: int) -> Path:
-    """The experiment folder of one preset and seed, generated on first use."""
-    d = root / f"{preset}{seed}"
-    if (d / "truth_bounces.csv").exists():
-        return d
-    print(f"generating {preset} seed {seed} into {d} ...", file=sys.stderr, flush=True)
-    root.mkdir(parents=True, exist_ok=True)
-    toml = root / "cheap_webcam.toml"
-    toml.write_text(CHEAP_WEBCAM)
-    subprocess.run([str(BIN / "simulate"), "experiment", "--preset", preset, "--seed", str(seed),
-                    "--throws", str(THROWS), "--config", str(toml), "-o", str(d), "--force"],
-                   check=True, stdout=subprocess.DEVNULL)
-    return d
 
 
 def session(d: Path, camera: bool = True) -> dict:
@@ -106,13 +92,8 @@ def calibration(n: int, views: int) -> None:
             print(f"calibration seed {seed:2d}: {r['found']}/{views} views, rms {r['rms_px']:.3f} "
                   f"px, f err {r['f_err_pct']:+.3f} % ({r['z_f']:.1f} σ), principal point err "
                   f"{r['pp_err_px']:.2f} px ({r['z_cx']:.1f}, {r['z_cy']:.1f} σ)", flush=True)
-    f = np.abs([r["f_err_pct"] for r in rows])
-    pp = np.array([r["pp_err_px"] for r in rows])
-    z = np.array([[r["z_f"], r["z_cx"], r["z_cy"]] for r in rows]).ravel()
-    print(f"fisheye calibration, {len(rows)} sessions of {views} poses at 1280x720: focal "
-          f"error median {np.median(f):.3f} % max {f.max():.3f} % (target 0.3 %), principal "
-          f"point median {np.median(pp):.2f} px max {pp.max():.2f} px (target 2 px); "
-          f"{100 * np.mean(z <= 2):.0f} % within 2σ")
+    print(f"fisheye calibration, {len(rows)} sessions of {views} poses at 1280x720:")
+    print(summary(rows))
 
 
 def main() -> None:
@@ -129,7 +110,8 @@ def main() -> None:
     for preset in args.presets.split(","):
         if not preset:
             continue
-        folders = [ensure_footage(args.dir, preset, s) for s in seeds]
+        folders = [ensure_experiment(args.dir / f"{preset}{s}", preset, s, THROWS, CHEAP_WEBCAM)
+                   for s in seeds]
         report(f"{preset} --camera", [session(d) for d in folders])
         if args.self_calibration:
             report(f"{preset} without --camera", [session(d, camera=False) for d in folders])

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from clirun import run_tool, seed_list
+from clirun import parse_seeds, run_tool
 
 from hitme.gridfile import load_grid
 
@@ -177,7 +177,7 @@ def main() -> None:
     args.dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(0)
     rows = []
-    for seed in seed_list(args.seeds):
+    for seed in parse_seeds(args.seeds):
         rows.append(one_seed(args.dir, args.preset, seed, args.throws, rng))
         print(json.dumps({k: round(v, 3) if isinstance(v, float) else v
                           for k, v in rows[-1].items()}), flush=True)

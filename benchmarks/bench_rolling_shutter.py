@@ -41,7 +41,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import match, parse_seeds, speed
+from bench_annotate import match, speed
+from clirun import ensure_experiment, parse_seeds
 
 from hitme.camerafile import load_camera, save_camera
 
@@ -78,21 +79,10 @@ THROWS = {"phone": 3, "actioncam": 2, "hdflicker": 3, "actioncam5994": 2}
 
 
 def ensure_footage(root: Path, name: str, seed: int) -> Path:
-    """The experiment folder of one preset and seed, generated on first use."""
-    throws = THROWS[name]
-    d = root / f"{name}{seed}"
-    if (d / "truth_bounces.csv").exists():
-        return d
-    print(f"generating {name} seed {seed} into {d} ...", file=sys.stderr, flush=True)
-    root.mkdir(parents=True, exist_ok=True)
-    toml = root / f"{name}.toml"
+    """The experiment folder of one preset (or :data:`EXTRA` case) and seed."""
     preset, change = EXTRA.get(name, (name, ""))
-    toml.write_text(CHEAP_WEBCAM + change)
-    subprocess.run([str(BIN / "simulate"), "experiment", "--preset", preset, "--seed", str(seed),
-                    "--throws", str(throws), "--config", str(toml), "-o", str(d), "--force"],
-                   check=True, stdout=subprocess.DEVNULL)
-    return d
-
+    return ensure_experiment(root / f"{name}{seed}", preset, seed, THROWS[name],
+                             CHEAP_WEBCAM + change)
 
 def camera_without_readout(d: Path) -> Path:
     """A copy of the experiment's camera file without the readout key (a lab's own file)."""

@@ -26,19 +26,17 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import match, parse_seeds
+from bench_annotate import match
 from bench_rolling_shutter import CHEAP_WEBCAM
+from clirun import ensure_experiment, parse_seeds
 
 from annotate.pipeline import AnnotateConfig, annotate_bounces
 
-BIN = Path(sys.executable).parent
 THROWS = 3
 """Throws per seed (3 bounces each)."""
 SEEDS_SPREAD = 10
@@ -62,21 +60,6 @@ def scene_for(seed: int) -> dict:
         f"distortion = [{k1:.4f}, {k2:.4f}, 0.0008, -0.0006, 0.0]\n"
     )
     return {"tilt_deg": tilt, "focal_px": focal, "k1": k1, "k2": k2, "toml": toml}
-
-
-def ensure_footage(root: Path, seed: int) -> Path:
-    """The experiment folder of one seed, generated on first use."""
-    d = root / f"overhead{seed}"
-    if (d / "truth_bounces.csv").exists():
-        return d
-    print(f"generating seed {seed} into {d} ...", file=sys.stderr, flush=True)
-    root.mkdir(parents=True, exist_ok=True)
-    toml = root / f"overhead{seed}.toml"
-    toml.write_text(scene_for(seed)["toml"])
-    subprocess.run([str(BIN / "simulate"), "experiment", "--preset", "hd", "--seed", str(seed),
-                    "--throws", str(THROWS), "--config", str(toml), "-o", str(d), "--force"],
-                   check=True, stdout=subprocess.DEVNULL)
-    return d
 
 
 def session(d: Path, with_camera: bool) -> tuple[dict, np.ndarray, np.ndarray]:
@@ -125,7 +108,7 @@ def main() -> None:
     seeds = parse_seeds(args.seeds)
     rows, errs, zs = [], {True: [], False: []}, {True: [], False: []}
     for seed in seeds:
-        d = ensure_footage(root, seed)
+        d = ensure_experiment(root / f"overhead{seed}", "hd", seed, THROWS, scene_for(seed)["toml"])
         if args.render_only:
             continue
         sc = scene_for(seed)

@@ -1,11 +1,16 @@
-"""Helpers of the benchmarks: a hitme console script run in-process, a list of seeds."""
+"""Helpers of the benchmarks: a hitme console script run in-process, a list of seeds, a
+simulated experiment cached on disk."""
 
 from __future__ import annotations
 
 import contextlib
 import importlib
 import io
+import subprocess
 import sys
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
 
 
 def run_tool(module: str, argv: list) -> str:
@@ -22,11 +27,46 @@ def run_tool(module: str, argv: list) -> str:
     return out.getvalue()
 
 
-def seed_list(text: str) -> list[int]:
-    """``"10"`` (seeds 1 to 10), ``"3-7"`` (3 to 7) or ``"1,4,9"``."""
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    if "," in text:
-        return [int(s) for s in text.split(",")]
-    return list(range(1, int(text) + 1))
+def parse_seeds(text: str) -> list[int]:
+    """``"3"`` (seed 3), ``"3-7"`` (3 to 7), ``"1,4,9"`` or ``"1-3,8"``."""
+    out: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out.extend(range(int(a), int(b or a) + 1))
+    return out
+
+
+def footage_is_current(d: Path) -> bool:
+    """Whether ``d`` holds a whole experiment whose camera file states the readout.
+
+    Footage simulated before the camera files carried ``rolling_shutter_readout_s`` (0 for
+    a global shutter) makes ``--camera`` runs estimate the readout from the audio instead of
+    using the stated one: their bounce times move by up to 3 ms and their sigmas widen.
+    """
+    from hitme.camerafile import read_camera_file
+
+    cam = d / "overhead_camera.yaml"
+    if not ((d / "truth_bounces.csv").exists() and cam.exists()):
+        return False
+    return read_camera_file(cam).readout_s is not None
+
+
+def ensure_experiment(d: Path, preset: str, seed: int, throws: int | None = None,
+                      config_text: str | None = None) -> Path:
+    """The experiment folder ``d`` (``simulate experiment --preset PRESET --seed SEED``, with
+    ``--throws`` and a ``--config`` TOML of ``config_text`` when given), simulated on first
+    use and again when it is not current (:func:`footage_is_current`)."""
+    if footage_is_current(d):
+        return d
+    print(f"generating {preset} seed {seed} into {d} ...", file=sys.stderr, flush=True)
+    d.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [str(BIN / "simulate"), "experiment", "--preset", preset, "--seed", str(seed),
+           "-o", str(d), "--force"]
+    if throws is not None:
+        cmd += ["--throws", str(throws)]
+    if config_text is not None:
+        toml = d.parent / f"{d.name}.toml"
+        toml.write_text(config_text)
+        cmd += ["--config", str(toml)]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return d

@@ -397,17 +397,7 @@ class CameraModel:
         if self.model == FISHEYE:
             return self._fisheye_sphere_jacobian(Xc, radius_m, rot)
         n, r = _sphere_normalised(Xc, radius_m, f)
-        step = 1e-4
-        dn = np.empty((len(Xc), 3, 3))
-        drc = np.empty((len(Xc), 3))
-        for a in range(3):
-            Xp, Xm = Xc.copy(), Xc.copy()
-            Xp[:, a] += step
-            Xm[:, a] -= step
-            n_p, r_p = _sphere_normalised(Xp, radius_m, f)
-            n_m, r_m = _sphere_normalised(Xm, radius_m, f)
-            dn[:, :, a] = (n_p - n_m) / (2 * step)
-            drc[:, a] = (r_p - r_m) / (2 * step)
+        dn, drc = _central_differences(lambda X: _sphere_normalised(X, radius_m, f), Xc)
         px, jac = cv2.projectPoints(n.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
                                     self.camera_matrix, self.distortion)
         dp_dn = jac[:, 3:6].reshape(-1, 2, 3)
@@ -419,16 +409,7 @@ class CameraModel:
         0.1 mm of :meth:`_fisheye_sphere` (the rims' images are a few numpy operations and
         one projection)."""
         uv, r = self._fisheye_sphere(Xc, radius_m)
-        step = 1e-4
-        duv = np.empty((len(Xc), 2, 3))
-        dr = np.empty((len(Xc), 3))
-        for a in range(3):
-            Xp, Xm = Xc.copy(), Xc.copy()
-            Xp[:, a] += step
-            Xm[:, a] -= step
-            (up, rp), (um, rm) = self._fisheye_sphere(Xp, radius_m), self._fisheye_sphere(Xm, radius_m)
-            duv[:, :, a] = (up - um) / (2 * step)
-            dr[:, a] = (rp - rm) / (2 * step)
+        duv, dr = _central_differences(lambda X: self._fisheye_sphere(X, radius_m), Xc)
         return uv, r, duv @ rot, dr @ rot
 
     def undistort_to_normalised(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -495,6 +476,23 @@ def row_time_s(pts_s: ArrayLike, row_px: ArrayLike, readout_s: float,
     """
     return (np.asarray(pts_s, dtype=np.float64)
             + float(readout_s) * np.asarray(row_px, dtype=np.float64) / int(height))
+
+
+def _central_differences(fn, X: NDArray[np.float64], step: float = 1e-4):
+    """The derivatives by ``X`` ``(M, 3)`` of each array ``fn(X)`` returns (``(M, ...)`` ->
+    ``(M, ..., 3)``), by central differences of ``step`` metres (0.1 mm: the sphere images'
+    few numpy operations are smooth far beyond it)."""
+    out = None
+    for a in range(3):
+        Xp, Xm = X.copy(), X.copy()
+        Xp[:, a] += step
+        Xm[:, a] -= step
+        diffs = [(p - m) / (2 * step) for p, m in zip(fn(Xp), fn(Xm), strict=True)]
+        if out is None:
+            out = [np.empty((*d.shape, 3)) for d in diffs]
+        for o, d in zip(out, diffs, strict=True):
+            o[..., a] = d
+    return out
 
 
 def _sphere_normalised(X: NDArray[np.float64], radius_m: float, f: float):

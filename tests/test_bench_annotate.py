@@ -1,4 +1,4 @@
-"""benchmarks/bench_annotate.py's footage check: a cached experiment whose camera file does not
+"""The benchmarks' footage check (benchmarks/clirun.py): a cached experiment whose camera file does not
 state the readout is simulated again (its ``--camera`` runs would estimate the readout)."""
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ SAMPLE = REPO / "data" / "sample"
 
 
 @pytest.fixture(scope="module")
-def bench():
+def clirun():
     sys.path.insert(0, str(REPO / "benchmarks"))
     try:
-        import bench_annotate
+        import clirun
     finally:
         sys.path.remove(str(REPO / "benchmarks"))
-    return bench_annotate
+    return clirun
 
 
 def _experiment(tmp_path: Path, readout_line: bool) -> Path:
@@ -33,12 +33,12 @@ def _experiment(tmp_path: Path, readout_line: bool) -> Path:
     return d
 
 
-def test_footage_with_a_stated_readout_is_reused(bench, tmp_path):
-    assert bench.footage_is_current(_experiment(tmp_path, readout_line=True))
+def test_footage_with_a_stated_readout_is_reused(clirun, tmp_path):
+    assert clirun.footage_is_current(_experiment(tmp_path, readout_line=True))
 
 
-def test_footage_whose_camera_file_has_no_readout_is_simulated_again(bench, tmp_path):
+def test_footage_whose_camera_file_has_no_readout_is_simulated_again(clirun, tmp_path):
     d = _experiment(tmp_path, readout_line=False)
     assert "rolling_shutter" not in (d / "overhead_camera.yaml").read_text()
-    assert not bench.footage_is_current(d)
-    assert not bench.footage_is_current(tmp_path / "missing")
+    assert not clirun.footage_is_current(d)
+    assert not clirun.footage_is_current(tmp_path / "missing")
