@@ -128,16 +128,19 @@ def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_
         offset = float(np.median(diff[ok]))
         dis = diff - offset
     mad = 1.4826 * float(np.median(np.abs(dis[ok])))
+    common = np.zeros((len(t_v), 0)) if common_s is None else np.asarray(common_s, np.float64)
+    common = common.reshape(len(t_v), -1)
+    s_ind2 = np.maximum(s_v**2 - np.sum(common**2, axis=1), 0.0)
     # The onsets' own scatter is far below the video's; it is not separable from the
     # disagreement, so the audio sigma is bounded below by 0.1 ms (4.8 samples at 48 kHz).
-    var_a = max(mad**2 - float(np.median(s_v[ok] ** 2)), (0.1e-3) ** 2)
+    # What the video adds to the disagreement is its independent part and the shared part's
+    # spread about its mean: the mean itself went into the offset.
+    spread = np.sum((common - (common[ok].mean(axis=0) if estimated else 0.0)) ** 2, axis=1)
+    var_a = max(mad**2 - float(np.median((s_ind2 + spread)[ok])), (0.1e-3) ** 2)
     w_v, w_a = 1.0 / s_v**2, np.where(ok, 1.0 / var_a, 0.0)
     t_ac = np.where(ok, t_a - offset, 0.0)
     t_r = (w_v * t_v + w_a * t_ac) / (w_v + w_a)
     w = w_v / (w_v + w_a)
-    common = np.zeros((len(t_v), 0)) if common_s is None else np.asarray(common_s, np.float64)
-    common = common.reshape(len(t_v), -1)
-    s_ind2 = np.maximum(s_v**2 - np.sum(common**2, axis=1), 0.0)
     # The offset is estimated from the same bounces: its error adds to every refined time,
     # the independent part averaged over the groups, the shared part not at all.
     n_eff = len(np.unique(np.asarray(groups)[ok])) if groups is not None else int(ok.sum())

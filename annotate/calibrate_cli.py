@@ -59,9 +59,8 @@ def calibrate(inputs, board, grid_path, model, every, max_views, readout, output
 
     if (board is None) == (grid_path is None):
         raise click.UsageError("give exactly one of --board and --grid")
-    if readout is not None and readout >= 1.0:
-        raise click.BadParameter(f"{readout:g} s is longer than any frame (a readout is at "
-                                 "most one frame interval)", param_hint="--readout")
+    if readout is not None:
+        _check_readout(readout, inputs)
     piped = to_stdout(output, as_json)
     with Outputs(force=force, inputs={"INPUTS": inputs, "--grid": grid_path}) as outputs:
         dest = output if piped else outputs.file(output, "-o")
@@ -84,3 +83,20 @@ def calibrate(inputs, board, grid_path, model, every, max_views, readout, output
                f"well-spread views used", err=piped)
     click.echo("\n".join(calibration_lines(cal, res.labels)), err=piped)
     click.echo(f"  {dest}", err=piped)
+
+
+def _check_readout(readout: float, inputs) -> None:
+    """``--readout`` at most one frame interval: the video's (its nominal rate, read from the
+    container without decoding), else 1 s."""
+    from hitme.video import is_video_path, open_video
+
+    interval = 1.0
+    if len(inputs) == 1 and is_video_path(inputs[0]):
+        with open_video(inputs[0]) as container:
+            rate = container.streams.video[0].average_rate
+        if rate:
+            interval = 1.0 / float(rate)
+    if readout > interval:
+        raise click.BadParameter(f"{readout:g} s is longer than one frame interval "
+                                 f"({interval:.4g} s): a readout is at most that",
+                                 param_hint="--readout")

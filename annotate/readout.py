@@ -289,8 +289,13 @@ def pick_alias(aliases: Sequence[tuple[float, float]], other: tuple[float, float
         return (float(a[:, 0].mean()), float(np.hypot(spread, a[:, 1].max()))), \
             " (aliases unresolved)"
     z = np.abs(a[:, 0] - other[0]) / np.hypot(a[:, 1], other[1])
-    k = int(np.argmin(z))
-    return (float(a[k, 0]), float(a[k, 1])), " (alias chosen by the ballistic fit)"
+    order = np.argsort(z)
+    if z[order[1]] - z[order[0]] < 3.0:  # the other estimate cannot tell them apart
+        spread = float(np.std(a[:, 0]))
+        return (float(a[:, 0].mean()), float(np.hypot(spread, a[:, 1].max()))), \
+            " (aliases unresolved)"
+    k = int(order[0])
+    return (float(a[k, 0]), float(a[k, 1])), " (alias chosen by the ballistic fit or audio)"
 
 
 def footage_readout(per_throw: Sequence[ThrowReadout],

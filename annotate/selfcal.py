@@ -181,7 +181,8 @@ def focal_from_flights(rect: Rectification, matched: CornerSet, tracks: Sequence
     if not any(finite):
         return rect, "could not self-calibrate the focal length from the flights either"
     f, tags, flights, rho = prof.costs()
-    k = int(np.argmin(tags + flights.sum(axis=0)))
+    # Centred where the estimate will look: the flights weighed by their correlation.
+    k = int(np.argmin(tags + flights.sum(axis=0) * (1 - rho) / (1 + rho)))
     starts = prof.fits[int(np.argsort(prof.f)[k])]
     for g in f[k] * FINE:
         if not np.any(np.isclose(g, f, rtol=1e-3)):

@@ -204,9 +204,14 @@ def test_aliases_of_still_bands_are_chosen_by_the_ballistic_fit():
     fl = measure_flicker(prof, t, 1080)
     values = sorted(r for r, _ in fl.candidates())
     assert values == pytest.approx([0.03, 0.036], rel=0.01)
-    per = [rs.ThrowReadout(0.025, 0.031, 0.004, np.zeros((3, 3)))]
+    per = [rs.ThrowReadout(0.025, 0.031, 0.001, np.zeros((3, 3)))]
     out = rs.footage_readout(per, fl.candidates(), None, 1 / 20)
     assert out.readout_s == pytest.approx(0.03, rel=0.01) and "ballistic" in out.source
+    # 1.25 sigma from the other alias is no choice: the bands' tight sigma would then be
+    # stated for what may be the wrong one.
+    unsure = [rs.ThrowReadout(0.025, 0.031, 0.004, np.zeros((3, 3)))]
+    out = rs.footage_readout(unsure, fl.candidates(), None, 1 / 20)
+    assert "unresolved" in out.source and out.sigma_s >= 0.003
     vague = [rs.ThrowReadout(0.025, 0.031, 0.5, np.zeros((3, 3)))]
     mix = rs.footage_readout(vague, fl.candidates(), None, 1 / 20)
     assert mix.readout_s == pytest.approx(0.033, rel=0.01)

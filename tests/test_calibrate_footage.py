@@ -63,7 +63,7 @@ def test_the_stated_readout_is_written_to_the_camera_file(footage, capsys):
     assert load_camera(folder / "rs.yaml").rolling_shutter_readout_s == pytest.approx(0.028)
 
 
-@pytest.mark.parametrize("value", ["-0.01", "nan", "2"])
+@pytest.mark.parametrize("value", ["-0.01", "nan", "2", "0.6"])  # 0.6: over the 2 fps interval
 def test_a_bad_readout_is_refused(footage, tmp_path, capsys, value):
     folder, _ = footage
     before = snapshot(tmp_path)
