@@ -135,7 +135,9 @@ def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_
     # disagreement, so the audio sigma is bounded below by 0.1 ms (4.8 samples at 48 kHz).
     # What the video adds to the disagreement is its independent part and the shared part's
     # spread about its mean: the mean itself went into the offset.
-    spread = np.sum((common - (common[ok].mean(axis=0) if estimated else 0.0)) ** 2, axis=1)
+    # The shared part's mean over the bounces used goes into an estimated offset.
+    shared = common[ok].mean(axis=0) if estimated else np.zeros(common.shape[1])
+    spread = np.sum((common - shared) ** 2, axis=1)
     var_a = max(mad**2 - float(np.median((s_ind2 + spread)[ok])), (0.1e-3) ** 2)
     w_v, w_a = 1.0 / s_v**2, np.where(ok, 1.0 / var_a, 0.0)
     t_ac = np.where(ok, t_a - offset, 0.0)
@@ -144,10 +146,9 @@ def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_
     # The offset is estimated from the same bounces: its error adds to every refined time,
     # the independent part averaged over the groups, the shared part not at all.
     n_eff = len(np.unique(np.asarray(groups)[ok])) if groups is not None else int(ok.sum())
-    s_off2, shared = 0.0, np.zeros(common.shape[1])
+    s_off2 = 0.0
     if estimated:
         s_off2 = max((np.pi / 2) * mad**2 / ok.sum(), float(np.mean(s_ind2[ok])) / n_eff)
-        shared = common[ok].mean(axis=0)
     k = w[:, None] * common + np.where(ok, 1.0 - w, 0.0)[:, None] * shared
     var_r = (w**2 * s_ind2 + np.where(ok, (1.0 - w) ** 2 * (var_a + s_off2), 0.0)
              + np.sum(k**2, axis=1))

@@ -9,7 +9,7 @@ import click
 
 from hitme.calibration import MODELS
 from hitme.charuco import BoardParam
-from hitme.cli import NONNEGATIVE, PositiveInt, echo_json, to_stdout, warn
+from hitme.cli import PositiveInt, echo_json, readout_option, to_stdout, warn
 
 NO_READOUT_WARNING = (
     "the camera file states no rolling-shutter readout, so annotate bounces will estimate it "
@@ -33,7 +33,7 @@ NO_READOUT_WARNING = (
               help="Keep at most this many well-spread views.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
               help="The camera file to write ('-': stdout).")
-@click.option("--readout", type=NONNEGATIVE, default=None,
+@click.option("--readout", type=float, default=None, callback=readout_option,
               help="The camera's rolling-shutter readout, s (0: a global shutter), written to "
                    "the file as rolling_shutter_readout_s; a board does not measure it.")
 @click.option("--force", is_flag=True, help="Replace an existing output file.")
@@ -60,7 +60,7 @@ def calibrate(inputs, board, grid_path, model, every, max_views, readout, output
     if (board is None) == (grid_path is None):
         raise click.UsageError("give exactly one of --board and --grid")
     if readout is not None:
-        _check_readout(readout, inputs)
+        readout_option(None, None, readout, _frame_interval_s(inputs))
     piped = to_stdout(output, as_json)
     with Outputs(force=force, inputs={"INPUTS": inputs, "--grid": grid_path}) as outputs:
         dest = output if piped else outputs.file(output, "-o")
@@ -85,18 +85,14 @@ def calibrate(inputs, board, grid_path, model, every, max_views, readout, output
     click.echo(f"  {dest}", err=piped)
 
 
-def _check_readout(readout: float, inputs) -> None:
-    """``--readout`` at most one frame interval: the video's (its nominal rate, read from the
-    container without decoding), else 1 s."""
+def _frame_interval_s(inputs) -> float:
+    """The video's frame interval (its nominal rate, read from the container without
+    decoding), the longest readout it can have; 1 s for images."""
     from hitme.video import is_video_path, open_video
 
-    interval = 1.0
     if len(inputs) == 1 and is_video_path(inputs[0]):
         with open_video(inputs[0]) as container:
             rate = container.streams.video[0].average_rate
         if rate:
-            interval = 1.0 / float(rate)
-    if readout > interval:
-        raise click.BadParameter(f"{readout:g} s is longer than one frame interval "
-                                 f"({interval:.4g} s): a readout is at most that",
-                                 param_hint="--readout")
+            return 1.0 / float(rate)
+    return 1.0

@@ -21,20 +21,12 @@ from hitme.cli import (
     echo_json,
     main_exit,
     progress_wrapper,
+    readout_option,
     to_stdout,
     warn,
 )
 from hitme.fileio import write_csv_atomic
 from hitme.outputs import Outputs
-
-
-def _readout_option(ctx, param, value):
-    """``--readout``: a finite number of seconds >= 0 (the frame interval is checked later,
-    against the video)."""
-    if value is not None and not (np.isfinite(value) and value >= 0):
-        raise click.BadParameter(f"must be a finite number of seconds >= 0, got {value}",
-                                 param_hint="--readout")
-    return value
 
 
 @click.group()
@@ -74,7 +66,7 @@ def cli() -> None:
 @click.option("--no-drag", is_flag=True, help="Drag-free flights (eq. 10 exactly).")
 @click.option("--ball-colour", default="#e6c828", show_default=True,
               help="The ball's colour as #rrggbb (sRGB).")
-@click.option("--readout", type=float, default=None, callback=_readout_option,
+@click.option("--readout", type=float, default=None, callback=readout_option,
               help="Rolling shutter readout, s: row v of a frame is exposed readout * v / H "
               "after its PTS (0: global shutter; default: the camera file's "
               "rolling_shutter_readout_s, else estimated from the footage).")

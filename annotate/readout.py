@@ -284,16 +284,14 @@ def pick_alias(aliases: Sequence[tuple[float, float]], other: tuple[float, float
     a = np.array(aliases, dtype=np.float64)
     if len(a) == 1:
         return (float(a[0, 0]), float(a[0, 1])), ""
+    mixture = ((float(a[:, 0].mean()), float(np.hypot(np.std(a[:, 0]), a[:, 1].max()))),
+               " (aliases unresolved)")
     if not np.isfinite(other[0]):
-        spread = float(np.std(a[:, 0]))
-        return (float(a[:, 0].mean()), float(np.hypot(spread, a[:, 1].max()))), \
-            " (aliases unresolved)"
+        return mixture
     z = np.abs(a[:, 0] - other[0]) / np.hypot(a[:, 1], other[1])
     order = np.argsort(z)
     if z[order[1]] - z[order[0]] < 3.0:  # the other estimate cannot tell them apart
-        spread = float(np.std(a[:, 0]))
-        return (float(a[:, 0].mean()), float(np.hypot(spread, a[:, 1].max()))), \
-            " (aliases unresolved)"
+        return mixture
     k = int(order[0])
     return (float(a[k, 0]), float(a[k, 1])), " (alias chosen by the ballistic fit or audio)"
 

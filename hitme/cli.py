@@ -392,6 +392,22 @@ class FiniteFloat(click.ParamType):
         return x
 
 
+def readout_option(ctx: click.Context | None, param: click.Parameter | None,
+                   value: float | None, frame_interval_s: float | None = None) -> float | None:
+    """A ``--readout`` seconds value checked by :func:`hitme.camera.check_readout_s` (finite,
+    >= 0 and, given ``frame_interval_s``, at most one frame), as a click callback: a bad one
+    is a one-line usage error naming the option."""
+    from hitme.camera import READOUT_KEY, check_readout_s
+
+    if value is None:
+        return None
+    try:
+        return check_readout_s(value, frame_interval_s)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc).replace(f"{READOUT_KEY} ", ""),
+                                 ctx=ctx, param=param, param_hint="--readout") from None
+
+
 FINITE = FiniteFloat()
 POSITIVE = PositiveFloat()
 NONNEGATIVE = PositiveFloat(allow_zero=True)
