@@ -100,15 +100,8 @@ def pose_covariance(K: ArrayLike, dist: ArrayLike | None, object_m: ArrayLike,
     :math:`J` is OpenCV's analytic Jacobian of the projections with respect to the pose and
     :math:`\hat\sigma^2` the residuals' variance with 6 degrees of freedom removed.
     """
-    obj = np.asarray(object_m, dtype=np.float64).reshape(-1, 1, 3)
-    if model == FISHEYE:
-        proj, J = project_points(obj, rvec, tvec, K, dist, FISHEYE)
-        J = J.reshape(-1, 6)
-    else:
-        proj, J = cv2.projectPoints(obj, np.asarray(rvec, dtype=np.float64),
-                                    np.asarray(tvec, dtype=np.float64),
-                                    np.asarray(K, dtype=np.float64), dist)
-    r = (proj.reshape(-1, 2) - np.asarray(image_px, dtype=np.float64).reshape(-1, 2)).ravel()
-    Jp = J[:, :6]
+    proj, J = project_points(object_m, rvec, tvec, K, dist, model)
+    r = (proj - np.asarray(image_px, dtype=np.float64).reshape(-1, 2)).ravel()
+    Jp = J.reshape(-1, 6)
     dof = max(len(r) - 6, 1)
     return float(r @ r) / dof * np.linalg.inv(Jp.T @ Jp)
