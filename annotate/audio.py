@@ -134,8 +134,7 @@ def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_
     # The onsets' own scatter is far below the video's; it is not separable from the
     # disagreement, so the audio sigma is bounded below by 0.1 ms (4.8 samples at 48 kHz).
     # What the video adds to the disagreement is its independent part and the shared part's
-    # spread about its mean: the mean itself went into the offset.
-    # The shared part's mean over the bounces used goes into an estimated offset.
+    # spread about its mean over the bounces used: an estimated offset took the mean itself.
     shared = common[ok].mean(axis=0) if estimated else np.zeros(common.shape[1])
     spread = np.sum((common - shared) ** 2, axis=1)
     var_a = max(mad**2 - float(np.median((s_ind2 + spread)[ok])), (0.1e-3) ** 2)
