@@ -93,19 +93,23 @@ class AudioRefinement:
     sigma_audio_s: float
     video_weight: NDArray[np.float64]
     """Each refined time's weight on its video time, ``w_v / (w_v + w_a)`` (K,)."""
+    sigma_offset_s: float = 0.0
+    """The estimated offset's sigma (0 when it was given)."""
 
 
 def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_centre_g,
-                 offset_s: float | None = None, groups=None, common_s=None,
+                 offset_s: float | None = None, correlation=None, common_s=None,
                  ) -> AudioRefinement | None:
     """Combine the video bounce times (K,) with the impact onsets; None if too few onsets.
 
     ``offset_s`` is the audio-minus-video clock offset; None estimates it from the bounces.
-    ``groups`` (K,) labels bounces whose video times share errors (a throw's): the offset's
-    uncertainty counts each group once. ``common_s`` (K, m) are the parts of the video
-    sigmas that every bounce shares, one column per shared unknown (the rolling shutter's
-    readout: each bounce's time per second of readout times the readout's sigma): they do not
-    average out of the offset, which carries their mean into every refined time. An onset that
+    ``correlation`` (K, K) is the correlation of the video times' independent errors (a
+    throw's bounces share its fit's; default: none): the offset's uncertainty counts the
+    bounces as the effective number of independent ones it implies. ``common_s`` (K, m) are
+    the parts of the video sigmas that every bounce shares, one column per shared unknown
+    (the rolling shutter's readout, the pooled drag constant: each bounce's time per unit of
+    the unknown times its sigma): they do not average out of the offset, which carries their
+    mean into every refined time. An onset that
     disagrees with its video time by more than 3 video sigmas plus 1 ms is some other sound
     and is not used.
     """
@@ -142,32 +146,52 @@ def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_
     t_ac = np.where(ok, t_a - offset, 0.0)
     t_r = (w_v * t_v + w_a * t_ac) / (w_v + w_a)
     w = w_v / (w_v + w_a)
-    # The offset is estimated from the same bounces: its error adds to every refined time,
-    # the independent part averaged over the groups, the shared part not at all.
-    n_eff = len(np.unique(np.asarray(groups)[ok])) if groups is not None else int(ok.sum())
-    s_off2 = 0.0
-    if estimated:
-        s_off2 = max((np.pi / 2) * mad**2 / ok.sum(), float(np.mean(s_ind2[ok])) / n_eff)
+    # The offset is estimated from the same bounces: its error adds to every refined time.
+    s_off2 = _median_variance(s_ind2 + spread + var_a, mad, correlation, ok) if estimated else 0.0
     k = w[:, None] * common + np.where(ok, 1.0 - w, 0.0)[:, None] * shared
     var_r = (w**2 * s_ind2 + np.where(ok, (1.0 - w) ** 2 * (var_a + s_off2), 0.0)
              + np.sum(k**2, axis=1))
     s_r = np.sqrt(var_r)
     t_a = np.where(ok, t_a, np.nan)
     return AudioRefinement(t_a, np.where(ok, dis, np.nan), t_r, s_r, offset,
-                           float(np.sqrt(var_a)), w)
+                           float(np.sqrt(var_a)), w,
+                           float(np.sqrt(s_off2 + np.sum(shared**2))) if estimated else 0.0)
+
+
+def _median_variance(var_d: NDArray, mad: float, correlation, used: NDArray[np.bool_]) -> float:
+    """The variance of the median of the ``used`` disagreements, each normal of variance
+    ``var_d`` about the offset: ``1 / (4 n f(0)^2)`` with ``f(0)`` their mixture's density at
+    the centre, the mean of ``1 / sqrt(2 pi var_d)``; at least the robust spread's
+    ``(pi / 2) MAD^2 / n`` (the large-sample formula is overconfident for a handful of very
+    unequal sigmas); ``n`` the effective number of independent ones (:func:`effective_count`).
+    """
+    density = float(np.mean(1.0 / np.sqrt(var_d[used])))
+    return (np.pi / 2) * max(1.0 / density**2, mad**2) / effective_count(correlation, used)
+
+
+def effective_count(correlation, used: NDArray[np.bool_]) -> float:
+    """Kish's effective number of independent values among the ``used`` ones for their mean,
+    ``n^2 / sum(R)`` over the correlation ``R`` of their errors (n when None): one per throw
+    when its bounces' errors are one, n when they are independent."""
+    n = int(np.sum(used))
+    if correlation is None:
+        return float(n)
+    r = np.asarray(correlation, np.float64)[np.ix_(used, used)]
+    return float(n**2 / max(float(r.sum()), float(n)))
 
 
 def refine_table(table: dict, track: AudioTrack | None, camera_centre_g, trust_sync: bool,
-                 warnings: list[str], common_s=None) -> dict:
+                 warnings: list[str], correlation=None, common_s=None) -> dict:
     """Refine the times of a bounce table (columns, changed in place) by the impact onsets of
     ``track``; the audio summary. ``trust_sync`` takes the container's clocks as synchronous;
-    ``common_s`` (K, m): the shared parts of the video sigmas (:func:`refine_times`)."""
+    ``correlation`` (K, K) and ``common_s`` (K, m): how the video times' errors are shared
+    (:func:`refine_times`)."""
     if track is None or len(table["t_s"]) == 0:
         return {"used": False}
     t_video, sigma_video = table["t_s"], table["sigma_t_s"]
     contact = np.column_stack([table["x_m"], table["y_m"], np.zeros(len(t_video))])
     ref = refine_times(track, t_video, sigma_video, contact, camera_centre_g,
-                       offset_s=0.0 if trust_sync else None, groups=table["throw"],
+                       offset_s=0.0 if trust_sync else None, correlation=correlation,
                        common_s=common_s)
     if ref is None:
         warnings.append("the audio track has too few clear impact sounds; times from video only")
@@ -182,10 +206,10 @@ def refine_table(table: dict, track: AudioTrack | None, camera_centre_g, trust_s
     # correlation scales by w sigma_video / sigma_refined <= sqrt(w) <= 1: the bounce's
     # covariance stays positive semi-definite (sigma_refined carries the offset's error, so
     # it can exceed w sigma_video by much; scaling by sigma_refined / sigma_video could not).
-    shrink = ref.video_weight * sigma_video / ref.sigma_refined_s
+    shrink = np.minimum(ref.video_weight * sigma_video / ref.sigma_refined_s, 1.0)
     for col in ("corr_tx", "corr_ty"):
         table[col] = table[col] * shrink
     table["sigma_t_s"] = ref.sigma_refined_s
     return {"used": True, "offset_s": ref.offset_s, "offset_estimated": not trust_sync,
-            "sigma_audio_s": ref.sigma_audio_s,
+            "sigma_audio_s": ref.sigma_audio_s, "sigma_offset_s": ref.sigma_offset_s,
             "disagreement_rms_s": float(np.sqrt(np.nanmean(ref.disagreement_s**2)))}

@@ -44,7 +44,7 @@ from annotate.rectification import (
     floor_covariance,
     rectify_tags,
 )
-from annotate.throwfits import fit_at_readout
+from annotate.throwfits import fit_at_readout, time_correlation
 from annotate.throws import Track
 from annotate.video import probe, read_frames
 from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
@@ -429,12 +429,10 @@ def annotate_bounces(cfg: AnnotateConfig, progress: Callable | None = None) -> A
     table = _bounce_table(timed.fits, rect, cfg.ball_diameter_m)
     audio_summary = {"used": False}
     if fp.audio_job is not None:
-        # The readout's share of each bounce's video sigma is shared by all of them.
-        readout_t = np.concatenate([p.slope[:, 0] for p in timed.per_throw]) if timed.fits \
-            else np.zeros(0)
         audio_summary = refine_table(table, timed.audio_track, rect.camera.centre_g(),
                                      cfg.audio is AudioMode.TRUST_SYNC, warnings,
-                                     common_s=readout_t[:, None] * timed.choice.readout.sigma_s)
+                                     correlation=time_correlation(timed.fits),
+                                     common_s=timed.shared_time_errors())
     summary = _summary(inp, fp, timing=timing, rect=rect, drift=drift, exposure=timed.exposure,
                        drag=timed.drag, audio=audio_summary, fits=timed.fits, table=table,
                        warnings=warnings)

@@ -47,14 +47,16 @@ def fit_throws(tracks: list[Track], rect: Rectification, matched, fitcfg: FitCon
 
 
 def pool_drag(fits: list[tuple[Track, BounceFit]], camera: CameraModel, fitcfg: FitConfig):
-    """One drag constant for the ball: ``(refitted fits, drag summary)``.
+    """One drag constant for the ball: ``(refitted fits, drag summary, drag_t)``.
 
     The per-throw estimates are combined by inverse variance and every throw is refitted
     with it fixed; what its uncertainty does to the events is added back, by the
-    regression of the events on kappa in the free-drag fit.
+    regression of the events on kappa in the free-drag fit. ``drag_t`` (K,) is each bounce
+    time's share of it, in the table's order: one unknown, so shared by all throws.
     """
     if not fitcfg.fit_drag:
-        return fits, {"fitted": False, "drag_per_m": 0.0}
+        return fits, {"fitted": False, "drag_per_m": 0.0}, np.zeros(sum(len(f.t_s)
+                                                                         for _, f in fits))
     kap, var = [], []
     for _, f in fits:
         i = f.layout.kappa
@@ -65,17 +67,36 @@ def pool_drag(fits: list[tuple[Track, BounceFit]], camera: CameraModel, fitcfg: 
     sigma_k = float(np.sqrt(1.0 / w.sum()))
     drag = {"fitted": True, "drag_per_m": k_hat, "sigma_drag_per_m": sigma_k, "per_throw": kap}
     fixed = replace(fitcfg, fit_drag=False, drag_per_m=k_hat)
-    refits = []
+    refits, drag_t = [], []
     for tr, f in fits:
         g = selection.fit_throw(tr, camera, fixed, start=f)
         lay = f.layout
         i = lay.kappa
         beta = f.param_cov[lay.events, i] / max(f.param_cov[i, i], 1e-12)
         extra = np.outer(beta, beta) * sigma_k**2
+        drag_t.append(beta[lay.times] * sigma_k)
         cov = np.array([g.covariance[k] + extra[lay.event(k), lay.event(k)]
                         for k in range(lay.n_bounces)])
         refits.append((tr, replace(g, covariance=cov)))
-    return refits, drag
+    return refits, drag, np.concatenate(drag_t)
+
+
+def time_correlation(fits: list[tuple[Track, BounceFit]]) -> np.ndarray:
+    """The correlation (K, K) of all bounce times' errors from the fits alone, in the table's
+    order: each throw's from its fit's parameter covariance (its bounces share the track and
+    its slowly drifting detection bias), none between throws."""
+    blocks = []
+    for _, f in fits:
+        c = f.param_cov[f.layout.times, f.layout.times]
+        d = np.sqrt(np.maximum(np.diag(c), 1e-30))
+        blocks.append(np.clip(c / np.outer(d, d), -1.0, 1.0))
+    n = sum(len(b) for b in blocks)
+    out, i = np.eye(n), 0
+    for b in blocks:
+        out[i:i + len(b), i:i + len(b)] = b
+        i += len(b)
+    np.fill_diagonal(out, 1.0)
+    return out
 
 
 @dataclass(frozen=True)
@@ -90,6 +111,16 @@ class Timed:
     per_throw: list[rs.ThrowReadout]
     flicker: Flicker
     audio_track: object
+    drag_t: np.ndarray
+    """Each bounce time's share of the pooled drag constant's sigma (K,)."""
+
+    def shared_time_errors(self) -> np.ndarray:
+        """The parts (K, 2) of the bounce times' sigmas that all bounces share, one column
+        per shared unknown: the readout's (each bounce's time per second of readout times
+        the readout's sigma) and the pooled drag constant's."""
+        readout = (np.concatenate([p.slope[:, 0] for p in self.per_throw]) if self.fits
+                   else np.zeros(0)) * self.choice.readout.sigma_s
+        return np.column_stack([readout, self.drag_t])
 
 
 def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
@@ -117,7 +148,7 @@ def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
     warnings.extend(choice.notes)
     fits = rs.move_tracks(fits, choice.readout.readout_s - assumed, height,
                           not fitcfg.fit_drag, rect.camera, fitcfg)
-    fits, drag = pool_drag(fits, rect.camera, fitcfg)
+    fits, drag, drag_t = pool_drag(fits, rect.camera, fitcfg)
     if drag["fitted"]:
         fitcfg = replace(fitcfg, fit_drag=False, drag_per_m=drag["drag_per_m"])
     fits, per_throw = rs.with_uncertainty(fits, choice.readout, camera=rect.camera,
@@ -131,4 +162,4 @@ def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
     # The camera the bounces were measured with (--save-camera) has the readout used.
     rect = replace(rect, camera=replace(rect.camera,
                                         rolling_shutter_readout_s=choice.readout.readout_s))
-    return Timed(rect, fits, drag, exposure, choice, per_throw, flicker, audio_track)
+    return Timed(rect, fits, drag, exposure, choice, per_throw, flicker, audio_track, drag_t)

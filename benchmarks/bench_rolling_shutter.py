@@ -21,7 +21,10 @@ Presets: ``phone`` and ``actioncam`` (docs/simulate.md), and two cases beside th
 ``hdflicker``, the hd preset (global shutter) under 100 Hz light of 10 % depth with three
 auto-exposure steps; ``actioncam5994``, the action camera at 59.94 fps (NTSC-rate video, as
 most cameras sold for 60 Hz grids record) with exact frame times (no jitter), whose 120 Hz bands
-drift by 0.12 Hz instead of standing still.
+drift by 0.12 Hz instead of standing still; ``phoneglobal`` and ``actioncamglobal``, the same
+scenes, lenses, noise, flicker and exposure steps with a global shutter (readout 0), the like-
+for-like counterpart of each rolling-shutter preset ("floor points no worse than global
+shutter").
 
 Usage::
 
@@ -70,11 +73,17 @@ NTSC = """
 fps = 59.94
 jitter_s = 0.0
 """
-EXTRA = {"hdflicker": ("hd", HD_FLICKER), "actioncam5994": ("actioncam", NTSC)}
+GLOBAL = """
+[overhead]
+readout_s = 0.0
+"""
+EXTRA = {"hdflicker": ("hd", HD_FLICKER), "actioncam5994": ("actioncam", NTSC),
+         "phoneglobal": ("phone", GLOBAL), "actioncamglobal": ("actioncam", GLOBAL)}
 """Cases beside the presets: the preset they change and the change."""
 
 
-THROWS = {"phone": 3, "actioncam": 2, "hdflicker": 3, "actioncam5994": 2}
+THROWS = {"phone": 3, "actioncam": 2, "hdflicker": 3, "actioncam5994": 2, "phoneglobal": 3,
+          "actioncamglobal": 2}
 """Throws per seed (3 bounces each): the 60 fps actioncam renders twice the frames."""
 
 

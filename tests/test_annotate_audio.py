@@ -8,6 +8,7 @@ from annotate.audio import SPEED_OF_SOUND_MPS, AudioTrack, onset_near, refine_ti
 
 
 def _track(onsets, rate=48000, duration=4.0, seed=0):
+    # 4 s at 48 kHz by default; the many-session tests below use 16 kHz to stay fast.
     rng = np.random.default_rng(seed)
     t = np.arange(int(duration * rate)) / rate
     x = 0.002 * rng.standard_normal(len(t))
@@ -48,10 +49,11 @@ def test_too_few_sounds_is_none():
 
 
 def test_refined_bounces_keep_a_positive_semidefinite_covariance():
-    # Regression: with the audio offset estimated from one throw, a refined sigma can exceed
-    # the video one; scaling the correlations by sigma_refined / sigma_video then pushed them
-    # to +-1 and estimate refused the bounce (not positive semi-definite). Exact scaling is
-    # w_v sigma_video / sigma_refined.
+    # Regression: with the audio offset estimated, a refined sigma can exceed the video one
+    # (here: all bounces share a 3 ms error that the offset passes on whole, and the onsets
+    # jitter by 1 ms); scaling the correlations by sigma_refined / sigma_video then pushed
+    # them to +-1 and estimate refused the bounce (not positive semi-definite). The scaling
+    # is w_v sigma_video / sigma_refined, never above 1.
     from annotate.audio import refine_table
 
     rng = np.random.default_rng(4)
@@ -59,15 +61,16 @@ def test_refined_bounces_keep_a_positive_semidefinite_covariance():
     contact = np.c_[rng.uniform(0, 3, (4, 2)), np.zeros(4)]
     cam = np.array([1.5, 1.1, 4.2])
     delay = np.linalg.norm(contact - cam, axis=1) / SPEED_OF_SOUND_MPS
-    tr = _track(t_true + delay + 0.001)
-    sigma_v = np.array([0.0012, 0.0024, 0.0030, 0.0030])
+    tr = _track(t_true + delay + 0.001 + rng.normal(0, 0.001, 4))
+    common = np.full((4, 1), 0.003)
+    sigma_v = np.sqrt(np.array([0.0002, 0.002, 0.002, 0.002]) ** 2 + 0.003**2)
     table = {"t_s": t_true + rng.normal(0, 1, 4) * sigma_v, "sigma_t_s": sigma_v,
              "x_m": contact[:, 0], "y_m": contact[:, 1], "throw": np.ones(4, int),
              "sigma_x_m": np.full(4, 0.0026), "sigma_y_m": np.full(4, 0.0026),
              "corr_tx": np.array([-0.6, -0.5, -0.4, 0.3]),
              "corr_ty": np.array([-0.75, -0.3, 0.2, -0.5]),
              "corr_xy": np.array([0.17, 0.15, 0.1, 0.0])}
-    summary = refine_table(table, tr, cam, trust_sync=False, warnings=[])
+    summary = refine_table(table, tr, cam, trust_sync=False, warnings=[], common_s=common)
     assert summary["used"]
     assert (table["sigma_t_s"] > table["sigma_t_video_s"]).any()  # the case of the bug
     for k in range(4):
@@ -95,13 +98,77 @@ def test_a_shared_video_error_is_carried_through_the_estimated_offset():
     for _ in range(60):
         t_video = t_true + row * rng.normal(0, sigma_r) + rng.normal(0, sigma_ind, 6)
         for out, c in ((z_with, common), (z_without, None)):
-            ref = refine_times(tr, t_video, sigma_v, contact, cam, groups=[1, 2, 3, 4, 5, 6],
+            ref = refine_times(tr, t_video, sigma_v, contact, cam,
                                common_s=c)
             out.append((ref.t_refined_s - t_true) / ref.sigma_refined_s)
     within = np.mean(np.abs(np.concatenate(z_with)) < 2)
     assert 0.90 <= within <= 0.995
-    assert np.mean(np.abs(np.concatenate(z_without)) < 2) < 0.7  # main's sigma: overconfident
+    assert np.mean(np.abs(np.concatenate(z_without)) < 2) < 0.8  # unshared: overconfident
     # No shared part: the same numbers as before.
     plain = refine_times(tr, t_true, np.full(6, 0.002), contact, cam)
     zero = refine_times(tr, t_true, np.full(6, 0.002), contact, cam, common_s=np.zeros((6, 1)))
     np.testing.assert_allclose(zero.sigma_refined_s, plain.sigma_refined_s, rtol=1e-12)
+
+
+def _trials(n, s_v, corr, audio_jitter_s, seed, **kw):
+    """z-scores of refined times, offset errors and their sigmas over ``n`` simulated sessions
+    of len(s_v) bounces whose video errors have sigmas ``s_v`` and correlation ``corr``."""
+    rng = np.random.default_rng(seed)
+    k = len(s_v)
+    t_true = 0.3 + 0.55 * np.arange(k)
+    contact = np.c_[rng.uniform(0, 4, (k, 2)), np.zeros(k)]
+    cam = np.array([2.0, 0.9, 4.8])
+    delay = np.linalg.norm(contact - cam, axis=1) / SPEED_OF_SOUND_MPS
+    chol = np.linalg.cholesky(np.asarray(s_v)[:, None] * corr * np.asarray(s_v)[None, :])
+    z, off_err, off_sig = [], [], []
+    for i in range(n):
+        onsets = t_true + delay + 0.02 + rng.normal(0, audio_jitter_s, k)
+        tr = _track(onsets, rate=16000, duration=t_true[-1] + 0.5, seed=i)
+        ref = refine_times(tr, t_true + chol @ rng.standard_normal(k), s_v, contact, cam, **kw)
+        z.append((ref.t_refined_s - t_true) / ref.sigma_refined_s)
+        off_err.append(ref.offset_s - 0.02)
+        off_sig.append(ref.sigma_offset_s)
+    return np.concatenate(z), np.array(off_err), np.array(off_sig)
+
+
+def test_a_throws_shared_video_error_is_carried_through_the_offset():
+    """Two throws of three bounces, each throw's video errors 80 % correlated (one fit): the
+    estimated offset passes their mean on, and only the correlation says how much."""
+    block = np.full((3, 3), 0.8) + 0.2 * np.eye(3)
+    corr = np.kron(np.eye(2), block)
+    s_v = np.full(6, 0.002)
+    z, _, _ = _trials(80, s_v, corr, 1e-4, seed=3, correlation=corr)
+    assert np.mean(np.abs(z) < 2) >= 0.95
+    assert 0.6 < np.sqrt(np.mean(z**2)) < 1.05  # a median of 2.3 effective values: cautious
+    z_ind, _, _ = _trials(80, s_v, corr, 1e-4, seed=3)  # told the bounces are independent
+    assert np.mean(np.abs(z_ind) < 2) < 0.94
+    assert np.sqrt(np.mean(z_ind**2)) > 1.3 * np.sqrt(np.mean(z**2))
+
+
+def test_the_median_offset_states_its_own_error_with_unequal_video_sigmas():
+    """Video sigmas of 0.5 and 5 ms: the median offset is far better than a mean of all six
+    (1.7 ms), and the sigma it states is its error's: neither the mean video variance over
+    the bounces (1.5 ms, over-cautious) nor the large-sample median formula (overconfident
+    with six bounces, three of them broad)."""
+    s_v = np.array([0.0005, 0.0005, 0.0005, 0.005, 0.005, 0.005])
+    _, err, sig = _trials(80, s_v, np.eye(6), 1e-4, seed=5)
+    assert np.sqrt(np.mean(err**2)) < 0.001
+    assert np.median(sig) < 0.001
+    assert 0.7 < np.sqrt(np.mean((err / sig) ** 2)) < 1.2
+
+
+def test_the_onsets_own_scatter_is_measured():
+    """Onsets 1 ms apart from the truth at random, video times 0.5 ms: sigma_audio is the 1 ms."""
+    s_v = np.full(8, 0.0005)
+    rng = np.random.default_rng(2)
+    k = 8
+    t_true = 0.3 + 0.45 * np.arange(k)
+    contact = np.c_[rng.uniform(0, 4, (k, 2)), np.zeros(k)]
+    cam = np.array([2.0, 0.9, 4.8])
+    delay = np.linalg.norm(contact - cam, axis=1) / SPEED_OF_SOUND_MPS
+    got = []
+    for i in range(40):
+        tr = _track(t_true + delay + rng.normal(0, 0.001, k), rate=16000, duration=4.0, seed=i)
+        got.append(refine_times(tr, t_true + rng.normal(0, 0.0005, k), s_v, contact, cam,
+                                offset_s=0.0).sigma_audio_s)
+    assert 0.0008 < np.median(got) < 0.0012
