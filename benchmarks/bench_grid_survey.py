@@ -149,6 +149,11 @@ def one_seed(root: Path, preset: str, seed: int, throws: int, rng) -> dict:
         est, tru = _centres(surveyed, seen), _centres(truth, seen)
         gauge = _transform(est, tru, similarity)
         row[f"{name}_tags_mm"] = 1e3 * float(np.sqrt(np.mean(np.sum((gauge(est) - tru) ** 2, 1))))
+        if name == "survey":  # the stated sigmas against the errors (x and y of every tag)
+            sig = np.array([t.extra["sigma_m"] for t in surveyed.tags if t.extra.get("surveyed")])
+            z = (gauge(est) - tru) / sig
+            row["survey_z2"], row["survey_within_2sigma"] = float(np.mean(z**2)), float(
+                np.mean(np.abs(z) < 2))
         nom = _centres(nominal, seen)
         g0 = _transform(nom, tru, similarity)
         row[f"{name}_nominal_tags_mm"] = 1e3 * float(np.sqrt(np.mean(np.sum((g0(nom) - tru) ** 2,
@@ -192,6 +197,8 @@ def main() -> None:
           f"{pooled('survey_nominal_tags_mm'):.3f}")
     print(f"  one tape (rigid gauge)                 {pooled('survey_tape_tags_mm'):.3f} / "
           f"{pooled('survey_tape_nominal_tags_mm'):.3f}")
+    print(f"  stated sigmas (no tape): {100 * df['survey_within_2sigma'].mean():.1f} % of the "
+          f"tags' x, y errors within 2 sigma, RMS z {np.sqrt(df['survey_z2'].mean()):.2f}")
     print("annotate bounces --camera, floor RMS (mm):")
     print(f"  perfectly laid grid, grid.json         {pooled('perfect_bounces_mm'):.3f}")
     print(f"  laid by hand, nominal grid.json        {pooled('nominal_bounces_mm'):.3f}")

@@ -43,6 +43,19 @@ from hitme.gridfile import GridSpec, GridTag
 from hitme.lens import PINHOLE, project_points
 from hitme.pose import plane_pose
 
+WARP_BIAS_PX = 0.1
+"""The tags' corner bias that changes smoothly across the view (blur, the print, the
+detector's edge bias), as the first-order perspective warp of the layout it draws: its size at
+the farthest tag in pixels. From one static camera the warp is seen only through the tags'
+image sizes, so it is an allowance (type B), not fitted, for views from one place
+(:data:`STATIC_VIEWS`; views from places apart see it through their parallax): measured on 10 simulated hand-laid
+floors (``benchmarks/bench_grid_survey.py``), the surveyed layouts were warped by 0.09 px
+RMS at their farthest tags (0.6 mm; 1.4 mm at most), while the fit's sigmas said 0.04 mm."""
+
+STATIC_VIEWS = 0.01
+"""Views whose camera centres lie within this fraction of the distance to the grid are one
+camera's (the keyframes of a fixed overhead camera): the warp allowance applies to them."""
+
 _GAUGE_WEIGHT = 1e5
 """Pixels of residual per metre of gauge violation: the gauge rows hold to a micrometre."""
 
@@ -290,18 +303,65 @@ def _check_views(spec: GridSpec, views: SurveyViews, tapes, source: str,
                             f"any view (or not in grid.json)", source)
 
 
-def _tag_sigmas(fit, pb: _Problem) -> NDArray[np.float64]:
-    """(T, 3) sigmas of each tag's (dx, dy, turn) in the nominal gauge, from
-    ``sigma^2 (J^T J)^-1`` projected by :func:`_gauge_projector`."""
+def _noise_variance(res: NDArray, pb: _Problem, n_params: int) -> float:
+    """The corner noise variance that the sigmas use: the residuals' own, or, when it is
+    larger, what the corners' mean residuals over the views imply for one view.
+
+    The keyframes of a static camera show every corner at the same pixels: its detection
+    error is mostly the same in each (blur, the print, the detector's edge bias), not
+    averaged down by the number of views as independent noise would be. ``n |mean|^2`` of a
+    corner seen ``n`` times is the one-view variance either way: ``sigma^2`` for independent
+    views, ``n sigma^2`` for identical ones; its dof discount removes the tags' offsets and
+    one pose fitted to those means.
+    """
+    plain = float(res @ res) / max(len(res) - n_params, 1)
+    r = res.reshape(-1, 2)
+    key = 4 * pb.tag + np.arange(len(pb.tag)) % 4  # each tag's 4 corners, in every view
+    n = np.bincount(key, minlength=4 * len(pb.centres)).astype(float)
+    seen = n > 0
+    mean = np.stack([np.bincount(key, r[:, c], len(n)) for c in range(2)], axis=1)
+    mean = mean[seen] / n[seen, None]
+    dof = 2 * int(seen.sum()) - 3 * (len(pb.centres) - 1) - 6
+    shared = float(np.sum(n[seen] * np.sum(mean**2, axis=1))) / max(dof, 1)
+    return max(plain, shared)
+
+
+def _warp_modes(centres: NDArray, metres_per_px: float) -> NDArray[np.float64]:
+    """(2, 3T) the layout's two first-order perspective warps ``p (a x + b y)`` about the
+    centroid, each of :data:`WARP_BIAS_PX` at the farthest tag, as tag offsets (dx, dy,
+    turn: the warp's local rotation)."""
+    c = centres - centres.mean(axis=0)
+    x, y = c[:, 0], c[:, 1]
+    size = WARP_BIAS_PX * metres_per_px / max(float(np.max(np.sum(c**2, axis=1))), 1e-12)
+    return size * np.array([np.c_[x * x, x * y, y / 2].ravel(), np.c_[x * y, y * y, -x / 2].ravel()])
+
+
+def _tag_sigmas(fit, pb: _Problem, metres_per_px: float) -> NDArray[np.float64]:
+    """(T, 3) sigmas of each tag's (dx, dy, turn) in the nominal gauge: ``sigma^2 (J^T J)^-1``
+    (:func:`_noise_variance`) with the perspective warps' allowance (:data:`WARP_BIAS_PX`),
+    projected by :func:`_gauge_projector`."""
     x, res = fit.x, fit.fun
     J = fit.jac.toarray() if hasattr(fit.jac, "toarray") else np.asarray(fit.jac)
-    cov = float(res @ res) / max(len(res) - len(x), 1) * np.linalg.pinv(J.T @ J)
+    cov = _noise_variance(res, pb, len(x)) * np.linalg.pinv(J.T @ J)
     T, base = len(pb.centres), 6 * pb.n_views
     cov_offs = np.zeros((3 * T, 3 * T))
     keep = np.delete(np.arange(3 * T), np.arange(3 * pb.ref, 3 * pb.ref + 3))
     cov_offs[np.ix_(keep, keep)] = cov[base: base + 3 * (T - 1), base: base + 3 * (T - 1)]
+    warp = _warp_modes(pb.centres, metres_per_px)
+    cov_offs = cov_offs + warp.T @ warp
     P = _gauge_projector(pb.centres)
     return np.sqrt(np.clip(np.diag(P @ cov_offs @ P.T), 0, None)).reshape(T, 3)
+
+
+def _metres_per_px(x: NDArray, pb: _Problem, K: NDArray) -> float:
+    """The floor's metres per pixel at the layout's centroid, from the first view; 0 when
+    the views were not all taken from one place (:data:`WARP_BIAS_PX`)."""
+    centres = np.array([-cv2.Rodrigues(x[6 * k: 6 * k + 3])[0].T @ x[6 * k + 3: 6 * k + 6]
+                        for k in range(pb.n_views)])
+    distance = float(np.linalg.norm(centres[0] - np.r_[pb.centres.mean(axis=0), 0.0]))
+    if np.max(np.linalg.norm(centres - centres[0], axis=1)) > STATIC_VIEWS * distance:
+        return 0.0  # views from places apart see the warp through their parallax
+    return distance / float(K[0, 0])
 
 
 def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
@@ -338,7 +398,7 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
     fit = least_squares(_residuals, x0, args=(pb, K, dist, model), method="trf", x_scale="jac",
                         jac_sparsity=_sparsity(pb, len(x0)), max_nfev=200)
     x, res = fit.x, fit.fun
-    sd = _tag_sigmas(fit, pb)
+    sd = _tag_sigmas(fit, pb, _metres_per_px(x, pb, K))
     offs = pb.offsets(x)
     k, w, R, t = _similarity(pb.centres + offs[:, :2], pb.centres)
     scale, sigma_scale = 1.0, 0.0

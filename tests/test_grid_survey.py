@@ -182,3 +182,69 @@ def test_grid_survey_of_the_perfect_sample_finds_nothing_to_move(frames, tmp_pat
     assert doc["survey"]["views"] == 1 and doc["tag_size_m"] == 0.2
     assert all(t["surveyed"] and len(t["sigma_m"]) == 2 for t in doc["tags"])
     assert (tmp_path / "survey.png").stat().st_size > 10_000
+
+
+def _static_views(spec, laid, cam, rng, n_views=20, static_px=0.03, fresh_px=0.005, warp=0.0):
+    """``n_views`` keyframes of one fixed camera: each corner's detection error is mostly its
+    own and the same in every view (``static_px``), a little fresh noise in each; ``warp``
+    scales every tag's image about its centre by ``1 + warp * u``, ``u`` the tag centre's
+    offset from the image centre over the half-width (a size bias across the view)."""
+    ids = spec.tag_corners_m()[0]
+    px = cam.project(np.c_[laid.reshape(-1, 2), np.zeros(laid.size // 2)]).reshape(-1, 4, 2)
+    centre = px.mean(axis=1, keepdims=True)
+    u = (centre[..., 0] - cam.width / 2) / (cam.width / 2)
+    px = centre + (px - centre) * (1 + warp * u[..., None])
+    static = rng.normal(0, static_px, px.shape)
+    views = SurveyViews([], [], [])
+    for _ in range(n_views):
+        views.ids.append(ids)
+        views.corners_px.append(px + static + rng.normal(0, fresh_px, px.shape))
+    return views
+
+
+def test_keyframes_of_one_camera_do_not_average_their_shared_corner_errors(monkeypatch):
+    """20 keyframes of a fixed camera repeat the same corner errors: the sigmas are those of
+    one view (they were 1/sqrt(20) of it, rms z 4.3 on simulated footage)."""
+    import grid.survey as survey
+
+    monkeypatch.setattr(survey, "WARP_BIAS_PX", 0.0)  # the noise term alone
+    z = []
+    for seed in range(3):
+        rng = np.random.default_rng(10 + seed)
+        spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
+        laid, d_true, _ = _laid(spec, rng)
+        cam = _camera((1.5, 1.4, 3.2))
+        result = survey_grid(spec, cam, _static_views(spec, laid, cam, rng))
+        centres = spec.tag_corners_m()[1].mean(axis=1)
+        z.append((result.displacement_m - _in_gauge_similarity(d_true, centres)) / result.sigma_m)
+    rms = np.sqrt(np.mean(np.concatenate(z) ** 2))
+    assert 0.6 < rms < 1.5
+
+
+def test_a_size_bias_across_one_cameras_view_is_inside_the_sigmas(monkeypatch):
+    """Tags imaged 0.05 % larger per half-width to the right (a detector bias that changes
+    across the view, about what the simulated footage shows) warp the surveyed layout; the
+    warp allowance keeps the errors within 2 sigma, and the fit's sigmas alone do not."""
+    import grid.survey as survey
+
+    rng = np.random.default_rng(21)
+    spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
+    laid, d_true, _ = _laid(spec, rng)
+    cam = _camera((1.5, 1.4, 3.2))
+    views = _static_views(spec, laid, cam, rng, static_px=0.01, warp=0.0005)
+    centres = spec.tag_corners_m()[1].mean(axis=1)
+    result = survey_grid(spec, cam, views)
+    err = result.displacement_m - _in_gauge_similarity(d_true, centres)
+    assert 1e3 * np.sqrt(np.mean(np.sum(err**2, axis=1))) > 0.1  # the warp is there
+    assert np.mean(np.abs(err / result.sigma_m) < 2) > 0.9
+    monkeypatch.setattr(survey, "WARP_BIAS_PX", 0.0)
+    bare = survey_grid(spec, cam, views)
+    assert np.mean(np.abs(err / bare.sigma_m) < 2) < 0.8
+
+
+def _in_gauge_similarity(d, centres):
+    """Offsets with the survey's gauge (mean shift, turn, expansion) removed."""
+    x, y = (centres - centres.mean(axis=0)).T
+    fields = [(np.ones_like(x), 0 * x), (0 * x, np.ones_like(x)), (-y, x), (x, y)]
+    M = np.array([np.c_[u, v].ravel() for u, v in fields]).T  # noqa: N806
+    return d - (M @ np.linalg.lstsq(M, d.ravel(), rcond=None)[0]).reshape(-1, 2)
