@@ -48,9 +48,10 @@ WARP_BIAS_PX = 0.1
 detector's edge bias), as the first-order perspective warp of the layout it draws: its size at
 the farthest tag in pixels. From one static camera the warp is seen only through the tags'
 image sizes, so it is an allowance (type B), not fitted, for views from one place
-(:data:`STATIC_VIEWS`; views from places apart see it through their parallax): measured on
-10 simulated hand-laid floors (``benchmarks/bench_grid_survey.py``), the surveyed layouts
-were warped by 0.09 px RMS at their farthest tags (0.6 mm; 1.4 mm at most), while the fit's sigmas said 0.04 mm."""
+(:data:`STATIC_VIEWS`; views from places apart see it through their parallax). Measured on
+10 simulated hand-laid floors (``benchmarks/bench_grid_survey.py``): the surveyed layouts
+were warped by 0.09 px RMS at their farthest tags (0.6 mm, 1.4 mm at most) while the fit's
+sigmas said 0.04 mm."""
 
 STATIC_VIEWS = 0.01
 """Views whose camera centres lie within this fraction of the distance to the grid are one
