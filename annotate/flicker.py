@@ -316,17 +316,26 @@ def still_bands(prof: NDArray[np.float64], t: NDArray[np.float64], height: int,
                    aliases, still=True)
 
 
-def _beat(level: NDArray[np.float64], t: NDArray[np.float64], steps: tuple) -> Flicker | None:
-    """Global shutter: each frame's level beats at f aliased by the frame rate."""
+def _beat_fit(level: NDArray[np.float64], t: NDArray[np.float64]) -> tuple[float, complex] | None:
+    """Each frame's level beating at f aliased by the frame rate (a global shutter's flicker):
+    ``(f, c)`` with the beat ``Re(c exp(2 pi i f t))`` about the level's running median, or
+    None when no mains frequency stands out of the noise."""
     trend = np.array([np.median(level[max(0, k - WINDOW // 2):k + WINDOW // 2 + 1])
                       for k in range(len(level))])
     x = level / trend - 1.0
-    amps = [2 * abs(np.mean(x * np.exp(-2j * np.pi * f * t))) for f in MAINS_HZ]
-    k = int(np.argmax(amps))
+    phasors = [2 * np.mean(x * np.exp(-2j * np.pi * f * t)) for f in MAINS_HZ]
+    k = int(np.argmax(np.abs(phasors)))
     noise = 2 * float(np.std(x)) / np.sqrt(len(x))
-    if amps[k] > max(MIN_DEPTH, 4 * noise):
-        return Flicker(MAINS_HZ[k], float(amps[k]), False, np.nan, np.nan, np.nan, np.nan, steps)
+    if abs(phasors[k]) > max(MIN_DEPTH, 4 * noise):
+        return MAINS_HZ[k], complex(phasors[k])
     return None
+
+
+def _beat(beat: tuple[float, complex] | None, steps: tuple) -> Flicker | None:
+    """Global shutter: the flicker is the frames' beat (:func:`_beat_fit`)."""
+    if beat is None:
+        return None
+    return Flicker(beat[0], abs(beat[1]), False, np.nan, np.nan, np.nan, np.nan, steps)
 
 
 def _moving_bands(ratios: NDArray[np.float64], t: NDArray[np.float64], height: int,
@@ -373,11 +382,16 @@ def measure_flicker(profiles: NDArray, t_s: NDArray, height: int,
     prof = np.asarray(profiles, dtype=np.float64)
     t = np.asarray(t_s, dtype=np.float64)
     level = prof.mean(axis=1)
-    steps = exposure_steps(level)
     if len(prof) < 2 * WINDOW:
+        steps = exposure_steps(level)
         return Flicker(None, 0.0, False, np.nan, np.nan, np.nan, np.nan, steps)
+    # A beat of the frames' level (a global shutter under mains light) swamps the frame-to-
+    # frame scatter that steps are told from: the steps are found with it divided out.
+    beat = _beat_fit(level, t)
+    steps = exposure_steps(level if beat is None else
+                           level / (1.0 + np.real(beat[1] * np.exp(2j * np.pi * beat[0] * t))))
     found = (_moving_bands(normalised_ratios(prof), t, height, steps)
              or still_bands(prof if unclipped is None else np.asarray(unclipped, np.float64),
                             t, height, steps)
-             or _beat(level, t, steps))
+             or _beat(beat, steps))
     return found or Flicker(None, 0.0, False, np.nan, np.nan, np.nan, np.nan, steps)

@@ -152,6 +152,19 @@ def test_global_shutter_flicker_is_a_beat():
     assert fl.steps == ()
 
 
+@pytest.mark.parametrize("depth", [0.05, 0.10])
+def test_exposure_steps_are_found_through_a_global_shutters_beat(depth):
+    # 100 Hz at 30 fps beats the frames' level at 10 Hz by +-depth: frame-to-frame changes
+    # of up to 2 depth, which hid 5 % steps (main: none of three found on the simulated
+    # phone's global-shutter twin); with the beat divided out they stand out again.
+    steps = ((30, 1.05), (75, 0.95), (120, 1.06))
+    prof, t = _profiles(0.0, 100.0, 30.0, depth=depth, steps=steps, jitter_s=0.0)
+    fl = measure_flicker(prof, t, 540)
+    assert fl.frequency_hz == 100.0 and fl.depth == pytest.approx(depth, rel=0.15)
+    assert [k for k, _ in fl.steps] == [30, 75, 120]
+    np.testing.assert_allclose([r for _, r in fl.steps], [1.05, 0.95, 1.06], atol=0.01)
+
+
 @pytest.mark.parametrize(("fps", "jitter_s"), [(60.0, 5e-4), (59.94, 0.0), (30.0, 1e-3)])
 def test_bands_that_stand_still_give_the_readout(fps, jitter_s):
     # 120 Hz at 60 or 30 fps: the bands stand still, and a running mean removes them with
