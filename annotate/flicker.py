@@ -34,6 +34,7 @@ COLUMN_STEP = 16
 ROW_STEP = 2
 MAINS_HZ = (100.0, 120.0)
 WINDOW = 9
+BEAT_WINDOW = 31
 MIN_DEPTH = 0.01
 STEP_MIN = 0.03
 PERIOD_REL_FLOOR = 0.003
@@ -369,6 +370,40 @@ def _moving_bands(ratios: NDArray[np.float64], t: NDArray[np.float64], height: i
                    readout, readout * rel, steps)
 
 
+def _local_beat(level: NDArray[np.float64], t: NDArray[np.float64], f: float) -> NDArray:
+    """The beat ``1 + a_k cos(2 pi f t_k) + b_k sin(2 pi f t_k)`` fitted by least squares (with
+    a constant) over the ``BEAT_WINDOW`` frames about each frame, to the level over its
+    running median: clipping flattens the beat where the picture is bright, so its depth
+    changes with the exposure."""
+    trend = np.array([np.median(level[max(0, k - WINDOW // 2):k + WINDOW // 2 + 1])
+                      for k in range(len(level))])
+    x = level / trend - 1.0
+    basis = np.column_stack([np.cos(2 * np.pi * f * t), np.sin(2 * np.pi * f * t),
+                             np.ones(len(t))])
+    n, half = len(level), BEAT_WINDOW // 2
+    lo = np.clip(np.arange(n) - half, 0, n)
+    hi = np.clip(np.arange(n) + half + 1, 0, n)
+
+    def window_sum(v):  # sums over each frame's window of the rows of v (n, ...)
+        c = np.concatenate([np.zeros((1, *v.shape[1:])), np.cumsum(v, axis=0)])
+        return c[hi] - c[lo]
+
+    gram = window_sum(basis[:, :, None] * basis[:, None, :]) + 1e-9 * np.eye(3)
+    coef = np.linalg.solve(gram, window_sum(basis * x[:, None])[..., None])[..., 0]
+    # x = (L / trend)(1 + a cos + b sin) - 1: the constant is L / trend - 1.
+    return 1.0 + (coef[:, 0] * basis[:, 0] + coef[:, 1] * basis[:, 1]) / (1.0 + coef[:, 2])
+
+
+def _beat_and_steps(level: NDArray[np.float64], t: NDArray[np.float64]):
+    """The frames' beat (:func:`_beat_fit`) and the exposure steps, found with the beat
+    divided out (:func:`_local_beat`): a global shutter's beat under mains light swamps the
+    frame-to-frame scatter that steps are told from."""
+    beat = _beat_fit(level, t)
+    if beat is None:
+        return None, exposure_steps(level)
+    return beat, exposure_steps(level / _local_beat(level, t, beat[0]))
+
+
 def measure_flicker(profiles: NDArray, t_s: NDArray, height: int,
                     unclipped: NDArray | None = None) -> Flicker:
     """Flicker (bands that move, bands that stand still, or a beat) and exposure steps from
@@ -385,11 +420,7 @@ def measure_flicker(profiles: NDArray, t_s: NDArray, height: int,
     if len(prof) < 2 * WINDOW:
         steps = exposure_steps(level)
         return Flicker(None, 0.0, False, np.nan, np.nan, np.nan, np.nan, steps)
-    # A beat of the frames' level (a global shutter under mains light) swamps the frame-to-
-    # frame scatter that steps are told from: the steps are found with it divided out.
-    beat = _beat_fit(level, t)
-    steps = exposure_steps(level if beat is None else
-                           level / (1.0 + np.real(beat[1] * np.exp(2j * np.pi * beat[0] * t))))
+    beat, steps = _beat_and_steps(level, t)
     found = (_moving_bands(normalised_ratios(prof), t, height, steps)
              or still_bands(prof if unclipped is None else np.asarray(unclipped, np.float64),
                             t, height, steps)
