@@ -8,8 +8,12 @@
    corners matched to grid.json, pose by PnP with ``--camera`` or calibration, residuals
    and leave-one-tag-out), reads the audio track, and measures the drift of the tags on a
    keyframe every ``keyframe_every_s`` (:mod:`annotate.drift`: a camera that moved is an
-   error, not a silently wrong annotation); then the timing (:func:`_timing`: the real
-   timestamps, VFR, dropped and duplicated frames) and the camera (:func:`_camera`);
+   error, not a silently wrong annotation). Without ``--camera`` it also refines the first
+   keyframe's tags on each later keyframe (up to :data:`annotate.keyframes.MAX_KEYFRAMES`),
+   and after the pass the camera is calibrated again from all keyframes' corners pooled
+   (:mod:`annotate.keyframes`: a static camera sees the same image points on each); then the
+   timing (:func:`_timing`: the real timestamps, VFR, dropped and duplicated frames) and
+   the camera (:func:`_camera`);
 2. fit throws (:func:`_fit_throws`): the detections cut into throws
    (:mod:`annotate.throws`), the focal length self-calibrated by gravity when the tags
    cannot fix it, each throw's bounces fitted (:func:`annotate.selection.fit_throw`);
@@ -26,7 +30,7 @@ import enum
 import os
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -39,6 +43,7 @@ from annotate.drift import DriftMonitor
 from annotate.errors import BallNotFoundError, RectificationError
 from annotate.fit import BounceFit
 from annotate.flicker import RowProfiles
+from annotate.keyframes import MAX_KEYFRAMES, keyframe_corners, pool_corners
 from annotate.rectification import (
     Rectification,
     floor_covariance,
@@ -54,7 +59,7 @@ from hitme.errors import VideoError
 from hitme.gridfile import GridSpec, load_grid
 from hitme.limits import check_ball_diameter, check_ball_image, check_exposure
 from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCES_COLUMNS
-from hitme.tags import detect_tags
+from hitme.tags import TagDetections, detect_tags
 from hitme.video import timing_report
 
 if TYPE_CHECKING:
@@ -220,6 +225,10 @@ class _FramePass:
     monitor_job: Future | None = None
     audio_job: Future | None = None
     drift_jobs: list[Future] = field(default_factory=list)
+    key_t: float = 0.0
+    """The first keyframe's time."""
+    corner_jobs: list[tuple[float, Future]] = field(default_factory=list)
+    """Later keyframes' times and their tag corners (without ``--camera``: to be pooled)."""
     rows: RowProfiles = field(default_factory=RowProfiles)
     """Per frame: its rows' mean luma (flicker and exposure steps, :mod:`annotate.flicker`)."""
 
@@ -267,12 +276,26 @@ def _rectify(tag_job, inp: _Inputs):
                         grid_source=str(inp.cfg.grid))
 
 
+def _keyframe_corners(tag_job, y: NDArray[np.uint8], inp: _Inputs) -> NDArray[np.float64]:
+    """The first keyframe's tags refined on a later keyframe (annotate.keyframes)."""
+    return keyframe_corners(y, _found_tags(tag_job, inp.video).corners_px, inp.spec.family)
+
+
+def _later_keyframe(fp: _FramePass, pool: ThreadPoolExecutor, t_s: float,
+                    y: NDArray[np.uint8], inp: _Inputs) -> None:
+    """Queue a later keyframe's drift check and, without a camera file, its tag corners."""
+    y = y.copy()
+    fp.drift_jobs.append(pool.submit(_measure_drift, fp.monitor_job, t_s, y))
+    if inp.camera_in is None and len(fp.corner_jobs) < MAX_KEYFRAMES - 1:
+        fp.corner_jobs.append((t_s, pool.submit(_keyframe_corners, fp.tag_job, y, inp)))
+
+
 def _first_keyframe(fp: _FramePass, pool: ThreadPoolExecutor, t_s: float, y: NDArray[np.uint8],
                     inp: _Inputs) -> None:
     """Queue the first keyframe's jobs: its tags, the drift monitor and the camera from
     them, and the audio track (one worker: they run in this order)."""
     cfg = inp.cfg
-    fp.key_y = y.copy()
+    fp.key_y, fp.key_t = y.copy(), t_s
     fp.tag_job = pool.submit(detect_tags, fp.key_y, inp.spec.family, backend=cfg.tag_backend,
                              quad_decimate=2.0)
     fp.monitor_job = pool.submit(_drift_monitor, fp.tag_job, t_s, fp.key_y, inp)
@@ -307,8 +330,7 @@ def _decode_pass(inp: _Inputs, progress: Callable | None = None) -> _FramePass:
                 if fp.tag_job is None:
                     _first_keyframe(fp, pool, frame.t_s, frame.y, inp)
                 else:
-                    fp.drift_jobs.append(pool.submit(_measure_drift, fp.monitor_job, frame.t_s,
-                                                     frame.y.copy()))
+                    _later_keyframe(fp, pool, frame.t_s, frame.y, inp)
             fp.rows.add(frame.y)
             o = detector.detect(frame)
             if o is not None:
@@ -335,9 +357,24 @@ def _timing(fp: _FramePass, video: str, warnings: list[str]):
     return timing
 
 
-def _camera(fp: _FramePass, video: str, warnings: list[str]):
+def _pooled(fp: _FramePass, inp: _Inputs, matched, rect: Rectification):
+    """The camera calibrated again from every keyframe's corners pooled (annotate.keyframes),
+    and the pooling's summary in ``rect.keyframes``; the first keyframe's when no other is
+    pooled."""
+    tags = fp.tag_job.result()
+    pooled = pool_corners(tags.corners_px, fp.key_t,
+                          [(t, job.result()) for t, job in fp.corner_jobs])
+    if len(pooled.pooled_t_s) > 1:
+        mean = TagDetections(tags.ids, pooled.corners_px, tags.decision_margin, tags.hamming)
+        matched, rect = rectify_tags(mean, inp.spec, inp.camera_in, inp.info.width,
+                                     inp.info.height, inp.video, grid_source=str(inp.cfg.grid))
+    return matched, replace(rect, keyframes=pooled.summary())
+
+
+def _camera(fp: _FramePass, inp: _Inputs, warnings: list[str]):
     """``(matched corners, rectification, drift summary)``: the worker's results, their
     errors raised in the order of the steps."""
+    video = inp.video
     if fp.tag_job is None:
         raise RectificationError("no grid tag found on the first frame (is the grid in view?)",
                                  video)
@@ -346,6 +383,8 @@ def _camera(fp: _FramePass, video: str, warnings: list[str]):
         job.result()
     drift = monitor.summary()
     matched, rect = fp.rect_job.result()
+    if fp.corner_jobs:
+        matched, rect = _pooled(fp, inp, matched, rect)
     warnings.extend(rect.warnings)
     return matched, rect, drift
 
@@ -417,7 +456,7 @@ def annotate_bounces(cfg: AnnotateConfig, progress: Callable | None = None) -> A
     fp = _decode_pass(inp, progress)
     warnings: list[str] = list(inp.camera_warnings)
     timing = _timing(fp, video, warnings)
-    matched, rect, drift = _camera(fp, video, warnings)
+    matched, rect, drift = _camera(fp, inp, warnings)
     if not fp.obs:
         raise BallNotFoundError("no ball found in the video (is it the ball colour?)", video)
     # The diameter against the ball's image before any fit uses it (docs/annotate.md).

@@ -118,6 +118,9 @@ class Rectification:
     """Per throw, (K, 3, 3) of its bounces' (t, x, y): the focal length's uncertainty carried
     through the throw's fit (:func:`annotate.selfcal.lens_in_fits`, already in the fits'
     covariances); None while only :attr:`focal_shift_camera` says it."""
+    keyframes: dict | None = None
+    """How the keyframes' corners were pooled (:meth:`annotate.keyframes.PooledCorners.
+    summary`); None when only one keyframe's were read (with a camera file)."""
 
     def summary(self) -> dict:
         loo = [d["rms_px"] for d in self.leave_one_out]
@@ -138,6 +141,7 @@ class Rectification:
             "sigma_focal_px": self.sigma_f_px,
             "camera_centre_m": c.centre_g().tolist(),
             "tag_residual_test": self.tag_test,
+            "keyframes": self.keyframes,
             "warnings": list(self.warnings),
         }
 
