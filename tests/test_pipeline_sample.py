@@ -74,3 +74,17 @@ def test_truth_from_annotated_bounces_stays_within_its_sigma(annotated):
                          .to_numpy(), axis=1)
     assert float(np.sqrt(np.mean(err**2))) < 0.02  # centimetre truth from mm bounces
     assert math.isfinite(float(truth["delta_v_bound_mps"].mean()))
+
+
+def test_without_a_camera_file_every_keyframes_tags_are_pooled(annotated_sample,
+                                                                annotated_sample_self):
+    """The sample's keyframes (one every 2 s) are all pooled without --camera: the corners
+    of the pooled calibration are less noisy than one keyframe's (measured inside the tags);
+    with a camera file only the first keyframe's tags are read."""
+    rect = annotated_sample_self.summary["rectification"]
+    key = rect["keyframes"]
+    assert key["pooled"] >= 3 and key["not_pooled"] == []
+    assert key["pooled_t_s"][0] == 0.0
+    assert np.all(np.diff(key["pooled_t_s"]) == pytest.approx(2.0, abs=0.1))
+    assert 0 < key["pooled_random_noise_px"] < key["keyframe_noise_px"]
+    assert annotated_sample.summary["rectification"]["keyframes"] is None
