@@ -199,6 +199,39 @@ def focal_from_flights(rect: Rectification, matched: CornerSet, tracks: Sequence
                  f"frame to frame: their information divided by {vif:.1f})")
 
 
+def _vertex(f: NDArray, cost: NDArray) -> tuple[float, float]:
+    """``(minimum, sigma)`` of a chi^2 profile: the parabola through its lowest three points
+    (sigma inf when they do not curve upward)."""
+    k = int(np.clip(np.argmin(cost), 1, len(f) - 2))
+    a, v = _curvature(f[k - 1:k + 2], cost[k - 1:k + 2])
+    return v, (1.0 / np.sqrt(a) if a > 0 else float("inf"))
+
+
+def focal_terms(rect: Rectification, matched: CornerSet, tracks: Sequence[Track],
+                fitcfg: FitConfig, width: int, height: int,
+                focals: NDArray[np.float64]) -> dict[str, tuple[float, float]]:
+    """Which term of the self-calibration puts the focal length where (a diagnostic).
+
+    The profile of :func:`focal_from_flights` evaluated at ``focals`` (px) and split: the
+    tags' chi^2 alone, the flights' centre residuals alone, their radius residuals alone and
+    all the flights; each term's minimum and its curvature sigma (the flights' not inflated
+    for their correlation). Returns ``{"tags" | "centres" | "radii" | "flights": (f, sigma)}``.
+    """
+    prof = _Profile(rect, matched, tracks, fitcfg, width, height)
+    for f in focals:
+        prof.add(float(f))
+    order = np.argsort(prof.f)
+    f = np.asarray(prof.f)[order]
+    res = [prof.res[k] for k in order]
+    med = [np.median(np.where(np.isfinite(e), np.abs(e), np.inf), axis=0) for e in res]
+    scale = np.maximum(1.4826 * med[int(np.argmin([m[0] + m[1] for m in med]))], 0.03)
+    cols = np.array([np.minimum((e / scale) ** 2, CAP).sum(axis=0) for e in res])
+    sse = np.asarray(prof.sse)[order]
+    tags = sse / (sse.min() / max(2 * len(matched) - 12, 1))
+    return {"tags": _vertex(f, tags), "centres": _vertex(f, cols[:, 0] + cols[:, 1]),
+            "radii": _vertex(f, cols[:, 2]), "flights": _vertex(f, cols.sum(axis=1))}
+
+
 def lens_in_fits(fits: Sequence, rect: Rectification, cfg: FitConfig):
     r"""The focal length's uncertainty carried through every throw's fit.
 

@@ -17,15 +17,25 @@ bounces found, missed and spurious, floor-point RMS (mm), time RMS (ms), the fra
 errors within 2 sigma for t, x, y, and the recovered focal length +- its sigma against the
 true one.
 
+``--focal-terms``: where the focal length's bias comes from. Per seed, the self-calibration's
+profile over f (11 focal lengths within +-5 % of the true one,
+:func:`annotate.selfcal.focal_terms`) split into the tags' term, the flights' centre and
+radius terms and all the flights, on the real detections; then the flights again on the
+*exact observations* (the simulator's true sphere images, averaged over its exposure
+instants, the fit's observation model) and on the detections with only the centres' radial
+error (along the line from the camera's nadir, the direction of a raised ball's parallax)
+replaced by the exact one. Printed as % off the true focal length.
+
 Usage::
 
     nice -n 10 .venv/bin/python benchmarks/bench_selfcal.py --seeds 1-10 \\
-        [--dir /tmp/hitme-bench-selfcal]
+        [--dir /tmp/hitme-bench-selfcal] [--focal-terms]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 from pathlib import Path
 
@@ -35,7 +45,10 @@ from bench_annotate import match
 from bench_rolling_shutter import CHEAP_WEBCAM
 from clirun import ensure_experiment, parse_seeds
 
+from annotate.fitconfig import FitConfig
 from annotate.pipeline import AnnotateConfig, annotate_bounces
+from annotate.selfcal import focal_terms
+from annotate.throws import Track
 
 THROWS = 3
 """Throws per seed (3 bounces each)."""
@@ -78,8 +91,70 @@ def session(d: Path, with_camera: bool) -> tuple[dict, np.ndarray, np.ndarray]:
         **{f"in2s_{c}": float(np.mean(np.abs(z[:, i]) < 2)) for i, c in enumerate("txy")},
         "f_px": rect["focal_px"], "sigma_f_px": rect["sigma_focal_px"] or 0.0,
         "method": rect["method"], "warnings": len(res.summary["warnings"]),
+        "keyframes": (rect["keyframes"] or {}).get("pooled", 1),
     }
     return row, e, z
+
+
+def exact_tracks(d: Path, seed: int, tracks: list[Track], radial_only: bool) -> list[Track]:
+    """The tracks' exact observations (radii scaled by the detections' median ratio, which
+    the fit's own rho absorbs), or the detections with only their centres' radial error
+    from the nadir replaced (``radial_only``)."""
+    from simulate.config import load_config
+    from simulate.experiment import plan_scene
+    from simulate.frame import exposure_offsets
+    from simulate.presets import preset
+
+    cfg = load_config(d.parent / f"{d.name}.toml", preset("hd"))
+    cfg = dataclasses.replace(cfg, seed=seed,
+                              throws=dataclasses.replace(cfg.throws, count=THROWS))
+    scene = plan_scene(cfg)
+    cam, t_true = scene.cameras["overhead"], scene.frames["overhead"].t_true_s
+    offsets = exposure_offsets(cfg.overhead)
+    c = cam.centre_g()
+    nadir = cam.project(np.array([[c[0], c[1], 0.0]]))[0]
+    out = []
+    for tr in tracks:
+        p, _, which = scene.motion.state((t_true[tr.frame][:, None] + offsets).ravel())
+        uv, r = cam.sphere_image(p, cfg.ball.diameter_m / 2)
+        n = len(offsets)
+        uv, r = uv.reshape(-1, n, 2).mean(1), r.reshape(-1, n).mean(1)
+        ok = (which.reshape(-1, n) > 0).all(axis=1)
+        if radial_only:
+            out_dir = (uv - nadir) / np.linalg.norm(uv - nadir, axis=1)[:, None]
+            radial = np.sum((tr.uv_px - uv) * out_dir, axis=1)
+            out.append(Track(tr.t_s, tr.uv_px - radial[:, None] * out_dir, tr.r_px, tr.frame))
+        else:
+            ratio = float(np.median(tr.r_px / r))
+            out.append(Track(tr.t_s, uv, ratio * r, tr.frame).subset(ok))
+    return out
+
+
+def focal_rows(d: Path, seed: int) -> None:
+    """The ``--focal-terms`` line of one seed (module docstring)."""
+    res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
+                                          readout_s=0.0))
+    rect, tracks = res.rectification, [tr for tr, _ in res.fits]
+    f_true = scene_for(seed)["focal_px"]
+    cfg = FitConfig(ball_diameter_m=res.summary["diameter_m"],
+                    exposure_s=res.summary["exposure_s"])
+    w, h = res.summary["video"]["width"], res.summary["video"]["height"]
+    focals = f_true * np.exp(np.linspace(-0.05, 0.05, 11))
+    det = focal_terms(rect, rect.corners, tracks, cfg, w, h, focals)
+    exact = focal_terms(rect, rect.corners, exact_tracks(d, seed, tracks, False), cfg, w, h,
+                        focals)
+    radial = focal_terms(rect, rect.corners, exact_tracks(d, seed, tracks, True), cfg, w, h,
+                         focals)
+
+    def pct(v):
+        return f"{100 * (v[0] / f_true - 1):+.2f} +- {100 * v[1] / f_true:.2f} %"
+
+    annotated = 100 * (rect.camera.camera_matrix[0, 0] / f_true - 1)
+    print(f"seed={seed} f_true={f_true:.0f} annotated {annotated:+.2f} % | tags "
+          f"{pct(det['tags'])} | centres {pct(det['centres'])} | radii {pct(det['radii'])}"
+          f" | flights {pct(det['flights'])} | flights on exact "
+          f"observations {pct(exact['flights'])} | centres with their radial error removed "
+          f"{pct(radial['centres'])}", flush=True)
 
 
 def pooled(label: str, rows: pd.DataFrame, errs: list, zs: list) -> None:
@@ -103,6 +178,8 @@ def main() -> None:
     ap.add_argument("--seeds", default="1-10")
     ap.add_argument("--dir", default=str(Path(tempfile.gettempdir()) / "hitme-bench-selfcal"))
     ap.add_argument("--render-only", action="store_true", help="generate the footage, stop")
+    ap.add_argument("--focal-terms", action="store_true",
+                    help="where the focal length's bias comes from (module docstring)")
     args = ap.parse_args()
     root = Path(args.dir)
     seeds = parse_seeds(args.seeds)
@@ -111,17 +188,21 @@ def main() -> None:
         d = ensure_experiment(root / f"overhead{seed}", "hd", seed, THROWS, scene_for(seed)["toml"])
         if args.render_only:
             continue
+        if args.focal_terms:
+            focal_rows(d, seed)
+            continue
         sc = scene_for(seed)
         for with_camera in (True, False):
             row, e, z = session(d, with_camera)
             row = {"seed": seed, "tilt_deg": sc["tilt_deg"], "k1": sc["k1"],
-                   "f_true": sc["focal_px"], **row}
+                   "f_true": sc["focal_px"], **row,
+                   "f_err_pct": 100 * (row["f_px"] / sc["focal_px"] - 1)}
             rows.append(row)
             errs[with_camera].append(e)
             zs[with_camera].append(z)
             print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in row.items()), flush=True)
-    if args.render_only:
+    if args.render_only or args.focal_terms:
         return
     table = pd.DataFrame(rows)
     print()

@@ -151,3 +151,39 @@ def test_annotate_bounces_refuses_a_lens_beyond_the_model_in_one_line(tmp_path, 
                               sample / "grid.json", "-o", tmp_path / "b.csv"], capsys)
     assert_refused(res, "overhead.mp4", "beyond the pinhole model", "annotate calibrate",
                    before=before, folders=(tmp_path,))
+
+
+def test_focal_terms_split_the_profile_and_a_centroid_pulled_to_the_nadir_lengthens_f():
+    """annotate.selfcal.focal_terms (the diagnostic of benchmarks/bench_selfcal.py
+    --focal-terms): on a straight-down camera the flights' centres put f at the truth; the
+    same centres pulled toward the nadir by 0.3 px per metre of height (less parallax, as a
+    centroid drawn toward the ball's shadow would be) put it high, the radii do not move."""
+    from annotate.fitconfig import FitConfig
+    from annotate.selfcal import focal_terms
+    from annotate.throws import Track
+
+    ids, floor, pts = _grid()
+    cam = tilted_camera(f=1000.0, centre=(2.0, 2.0, 4.8), target=(2.0, 2.0001, 0.0),
+                        dist=(-0.2, 0.067, 0.0, 0.0, 0.0))
+    rng = np.random.default_rng(4)
+    px = cam.project(pts) + rng.normal(0, 0.05, (len(pts), 2))
+    matched = match_corners(ids, px.reshape(-1, 4, 2), ids, floor)
+    rect = rectify_without_camera(matched, 1920, 1080)
+    tracks, pulled = [], []
+    nadir = cam.project(np.array([[2.0, 2.0, 0.0]]))[0]
+    for _ in range(2):
+        _, pos, t_end = drag_throw(rng, n_bounces=2, tail_s=0.05)
+        tr = observe(cam, pos, t_end, rng, sigma_px=0.05, sigma_r=0.05)
+        out = (tr.uv_px - nadir) / np.linalg.norm(tr.uv_px - nadir, axis=1)[:, None]
+        z = pos(tr.t_s)[:, 2]
+        tracks.append(tr)
+        pulled.append(Track(tr.t_s, tr.uv_px - 0.3 * z[:, None] * out, tr.r_px, tr.frame))
+    cfg = FitConfig(exposure_s=1 / 60)
+    focals = 1000.0 * np.exp(np.linspace(-0.03, 0.03, 7))
+    clean = focal_terms(rect, matched, tracks, cfg, 1920, 1080, focals)
+    biased = focal_terms(rect, matched, pulled, cfg, 1920, 1080, focals)
+    assert set(clean) == {"tags", "centres", "radii", "flights"}
+    f, sigma = clean["centres"]
+    assert abs(f - 1000.0) < max(2 * sigma, 2.0) and sigma < 5.0
+    assert biased["centres"][0] - f > 3.0  # px: pulled to the nadir, f comes out long
+    assert abs(biased["radii"][0] - clean["radii"][0]) < 2 * clean["radii"][1]
