@@ -229,6 +229,8 @@ class _FramePass:
     """The first keyframe's time."""
     corner_jobs: list[tuple[float, Future]] = field(default_factory=list)
     """Later keyframes' times and their tag corners (without ``--camera``: to be pooled)."""
+    pooled_job: Future | None = None
+    """The camera from the pooled corners, queued once the last keyframe to pool is in."""
     rows: RowProfiles = field(default_factory=RowProfiles)
     """Per frame: its rows' mean luma (flicker and exposure steps, :mod:`annotate.flicker`)."""
 
@@ -288,6 +290,8 @@ def _later_keyframe(fp: _FramePass, pool: ThreadPoolExecutor, t_s: float,
     fp.drift_jobs.append(pool.submit(_measure_drift, fp.monitor_job, t_s, y))
     if inp.camera_in is None and len(fp.corner_jobs) < MAX_KEYFRAMES - 1:
         fp.corner_jobs.append((t_s, pool.submit(_keyframe_corners, fp.tag_job, y, inp)))
+        if len(fp.corner_jobs) == MAX_KEYFRAMES - 1:  # beside the rest of the decoding
+            fp.pooled_job = pool.submit(lambda: _pooled(fp, inp, *fp.rect_job.result()))
 
 
 def _first_keyframe(fp: _FramePass, pool: ThreadPoolExecutor, t_s: float, y: NDArray[np.uint8],
@@ -383,7 +387,9 @@ def _camera(fp: _FramePass, inp: _Inputs, warnings: list[str]):
         job.result()
     drift = monitor.summary()
     matched, rect = fp.rect_job.result()
-    if fp.corner_jobs:
+    if fp.pooled_job is not None:
+        matched, rect = fp.pooled_job.result()
+    elif fp.corner_jobs:
         matched, rect = _pooled(fp, inp, matched, rect)
     warnings.extend(rect.warnings)
     return matched, rect, drift

@@ -22,9 +22,10 @@ profile over f (11 focal lengths within +-5 % of the true one,
 :func:`annotate.selfcal.focal_terms`) split into the tags' term, the flights' centre and
 radius terms and all the flights, on the real detections; then the flights again on the
 *exact observations* (the simulator's true sphere images, averaged over its exposure
-instants, the fit's observation model) and on the detections with only the centres' radial
-error (along the line from the camera's nadir, the direction of a raised ball's parallax)
-replaced by the exact one. Printed as % off the true focal length.
+instants, the fit's observation model, plus white noise of the detections' own scatter) and
+on the detections with only the centres' radial error (along the line from the camera's
+nadir, the direction of a raised ball's parallax) replaced by the exact one. Printed as %
+off the true focal length.
 
 Usage::
 
@@ -98,8 +99,9 @@ def session(d: Path, with_camera: bool) -> tuple[dict, np.ndarray, np.ndarray]:
 
 def exact_tracks(d: Path, seed: int, tracks: list[Track], radial_only: bool) -> list[Track]:
     """The tracks' exact observations (radii scaled by the detections' median ratio, which
-    the fit's own rho absorbs), or the detections with only their centres' radial error
-    from the nadir replaced (``radial_only``)."""
+    the fit's own rho absorbs; white noise of the detections' scatter added), or the
+    detections with only their centres' radial error from the nadir replaced
+    (``radial_only``)."""
     from simulate.config import load_config
     from simulate.experiment import plan_scene
     from simulate.frame import exposure_offsets
@@ -113,7 +115,7 @@ def exact_tracks(d: Path, seed: int, tracks: list[Track], radial_only: bool) -> 
     offsets = exposure_offsets(cfg.overhead)
     c = cam.centre_g()
     nadir = cam.project(np.array([[c[0], c[1], 0.0]]))[0]
-    out = []
+    out, rng = [], np.random.default_rng(seed)
     for tr in tracks:
         p, _, which = scene.motion.state((t_true[tr.frame][:, None] + offsets).ravel())
         uv, r = cam.sphere_image(p, cfg.ball.diameter_m / 2)
@@ -123,10 +125,16 @@ def exact_tracks(d: Path, seed: int, tracks: list[Track], radial_only: bool) -> 
         if radial_only:
             out_dir = (uv - nadir) / np.linalg.norm(uv - nadir, axis=1)[:, None]
             radial = np.sum((tr.uv_px - uv) * out_dir, axis=1)
-            out.append(Track(tr.t_s, tr.uv_px - radial[:, None] * out_dir, tr.r_px, tr.frame))
-        else:
-            ratio = float(np.median(tr.r_px / r))
-            out.append(Track(tr.t_s, uv, ratio * r, tr.frame).subset(ok))
+            out.append(Track(tr.t_s, tr.uv_px - radial[:, None] * out_dir, tr.r_px,
+                             tr.frame).subset(ok))
+        else:  # with white noise of the detections' own scatter (a noise-free track has
+            # no scale for the flights' chi^2)
+            ratio = float(np.median(tr.r_px[ok] / r[ok]))
+            sd = 1.4826 * np.median(np.abs(tr.uv_px[ok] - uv[ok]
+                                           - np.median(tr.uv_px[ok] - uv[ok], axis=0)), axis=0)
+            sd_r = 1.4826 * np.median(np.abs(tr.r_px[ok] - ratio * r[ok]))
+            out.append(Track(tr.t_s, uv + rng.normal(0, 1, uv.shape) * sd,
+                             ratio * r + rng.normal(0, sd_r, len(r)), tr.frame).subset(ok))
     return out
 
 

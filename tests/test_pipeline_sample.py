@@ -88,3 +88,27 @@ def test_without_a_camera_file_every_keyframes_tags_are_pooled(annotated_sample,
     assert np.all(np.diff(key["pooled_t_s"]) == pytest.approx(2.0, abs=0.1))
     assert 0 < key["pooled_random_noise_px"] < key["keyframe_noise_px"]
     assert annotated_sample.summary["rectification"]["keyframes"] is None
+
+
+def test_the_pooled_camera_is_solved_beside_the_decoding_once_the_last_keyframe_is_in(
+        monkeypatch):
+    """With as many keyframes as are pooled at most, the pooled calibration is queued in the
+    worker at the last one (beside the rest of the frame pass), and gives the camera the
+    pass's end gives."""
+    from annotate import pipeline
+
+    if not (SAMPLE / "overhead.mp4").exists():
+        pytest.skip("no data/sample")
+    inp = pipeline._Inputs.read(pipeline.AnnotateConfig(
+        video=SAMPLE / "overhead.mp4", grid=SAMPLE / "grid.json", audio="off"))
+    monkeypatch.setattr(pipeline, "MAX_KEYFRAMES", 3)
+    early = pipeline._decode_pass(inp)
+    assert early.pooled_job is not None and len(early.corner_jobs) == 2
+    _, rect_early, _ = pipeline._camera(early, inp, [])
+    monkeypatch.setattr(pipeline, "MAX_KEYFRAMES", 4)
+    late = pipeline._decode_pass(inp)
+    assert late.pooled_job is None and len(late.corner_jobs) == 2
+    _, rect_late, _ = pipeline._camera(late, inp, [])
+    assert rect_early.keyframes == rect_late.keyframes
+    assert rect_early.keyframes["pooled"] == 3
+    np.testing.assert_allclose(rect_early.camera.camera_matrix, rect_late.camera.camera_matrix)
