@@ -104,10 +104,10 @@ class _Profile:
         self.res.append(res)
         self.fits.append(fits)
 
-    def costs(self) -> tuple[NDArray, NDArray, NDArray, float]:
-        """``(f (F,), tags chi^2 (F,), each throw's flights chi^2 (T, F), lag-one rho)``,
-        sorted by f; the flights' noise scales (u, v, r) from the focal length whose fit
-        leaves the smallest residuals."""
+    def scaled(self) -> tuple[NDArray, NDArray, list[NDArray], NDArray]:
+        """``(f (F,), tags chi^2 (F,), per f the frames' capped squared residuals (N, 3) of
+        u, v, r in units of the noise, and uncapped (N, 3) at the focal length whose fit
+        leaves the smallest residuals)``, sorted by f; the noise scales are that fit's."""
         order = np.argsort(self.f)
         f = np.asarray(self.f)[order]
         res = [self.res[k] for k in order]
@@ -115,14 +115,19 @@ class _Profile:
         med = [np.median(np.where(np.isfinite(e), np.abs(e), np.inf), axis=0) for e in res]
         best = int(np.argmin([m[0] + m[1] for m in med]))
         scale = np.maximum(1.4826 * med[best], 0.03)
-        lengths = [len(t.t_s) for t in self.args[2]]
-        cut = np.cumsum(lengths)[:-1]
-        flights = np.array([[np.sum(part) for part in np.split(
-            np.minimum((e / scale) ** 2, CAP).sum(axis=1), cut)] for e in res]).T
         n_tags = 2 * len(self.args[1])
         s2 = sse.min() / max(n_tags - 12, 1)
-        rho = _lag_one(res[best] / scale, lengths)
-        return f, sse / s2, flights, rho
+        return f, sse / s2, [np.minimum((e / scale) ** 2, CAP) for e in res], res[best] / scale
+
+    def costs(self) -> tuple[NDArray, NDArray, NDArray, float]:
+        """``(f (F,), tags chi^2 (F,), each throw's flights chi^2 (T, F), lag-one rho)``,
+        sorted by f (:meth:`scaled`)."""
+        f, tags, sq, best = self.scaled()
+        lengths = [len(t.t_s) for t in self.args[2]]
+        cut = np.cumsum(lengths)[:-1]
+        flights = np.array([[np.sum(part) for part in np.split(q.sum(axis=1), cut)]
+                            for q in sq]).T
+        return f, tags, flights, _lag_one(best, lengths)
 
 
 def _curvature(x: NDArray, y: NDArray) -> tuple[float, float]:
@@ -220,14 +225,8 @@ def focal_terms(rect: Rectification, matched: CornerSet, tracks: Sequence[Track]
     prof = _Profile(rect, matched, tracks, fitcfg, width, height)
     for f in focals:
         prof.add(float(f))
-    order = np.argsort(prof.f)
-    f = np.asarray(prof.f)[order]
-    res = [prof.res[k] for k in order]
-    med = [np.median(np.where(np.isfinite(e), np.abs(e), np.inf), axis=0) for e in res]
-    scale = np.maximum(1.4826 * med[int(np.argmin([m[0] + m[1] for m in med]))], 0.03)
-    cols = np.array([np.minimum((e / scale) ** 2, CAP).sum(axis=0) for e in res])
-    sse = np.asarray(prof.sse)[order]
-    tags = sse / (sse.min() / max(2 * len(matched) - 12, 1))
+    f, tags, sq, _ = prof.scaled()
+    cols = np.array([q.sum(axis=0) for q in sq])
     return {"tags": _vertex(f, tags), "centres": _vertex(f, cols[:, 0] + cols[:, 1]),
             "radii": _vertex(f, cols[:, 2]), "flights": _vertex(f, cols.sum(axis=1))}
 
