@@ -88,6 +88,20 @@ def test_without_a_camera_file_every_keyframes_tags_are_pooled(annotated_sample,
     assert np.all(np.diff(key["pooled_t_s"]) == pytest.approx(2.0, abs=0.1))
     assert 0 < key["pooled_random_noise_px"] < key["keyframe_noise_px"]
     assert annotated_sample.summary["rectification"]["keyframes"] is None
+    # The tag residual test's corner noise (measured inside the tags, on the corners the
+    # camera was calibrated from) against the first keyframe's alone: 0.023 against 0.033 px.
+    from annotate.rectification import rectify_tags
+    from annotate.video import read_frames
+    from hitme.gridfile import load_grid
+    from hitme.tags import detect_tags
+
+    spec = load_grid(SAMPLE / "grid.json")
+    first = next(iter(read_frames(SAMPLE / "overhead.mp4")))
+    tags = detect_tags(first.y, spec.family, quad_decimate=2.0)
+    _, one = rectify_tags(tags, spec, None, first.y.shape[1], first.y.shape[0], "sample")
+    pooled_sigma = rect["tag_residual_test"]["sigma_px"]
+    assert pooled_sigma < 0.8 * one.tag_test["sigma_px"]
+    assert rect["rms_px"] < 0.8 * one.rms_px
 
 
 def test_the_pooled_camera_is_solved_beside_the_decoding_once_the_last_keyframe_is_in(
