@@ -19,7 +19,13 @@ there give :math:`\sigma_f`. The flights' residuals are correlated from frame to
 detector's slowly varying bias), so their curvature is divided by the variance inflation
 :math:`(1 + \rho) / (1 - \rho)` of their measured lag-one autocorrelation :math:`\rho`;
 and a bias common to a whole throw (its radius, its blur) is seen only in how the throws'
-own estimates scatter, which bounds sigma_f from below (:func:`_estimate`).
+own estimates scatter, which bounds sigma_f from below (:func:`_estimate`). A centroid bias
+common to *all* throws is not seen at all, and the ball detector's centres have one along
+the parallax (on the 1080p benchmark it puts f 0.2-1.6 % long, docs/annotate.md, Limits):
+sigma_f therefore adds in quadrature how far the estimate moves when every throw's centres
+are pulled toward the nadir, in proportion to the ball's height, by the slowly varying bias
+the fit already allows for (:attr:`annotate.fitconfig.FitConfig.detector_bias_px`,
+:func:`_bias_allowance`).
 """
 
 from __future__ import annotations
@@ -104,10 +110,11 @@ class _Profile:
         self.res.append(res)
         self.fits.append(fits)
 
-    def scaled(self) -> tuple[NDArray, NDArray, list[NDArray], NDArray]:
+    def scaled(self) -> tuple[NDArray, NDArray, list[NDArray], NDArray, NDArray]:
         """``(f (F,), tags chi^2 (F,), per f the frames' capped squared residuals (N, 3) of
-        u, v, r in units of the noise, and uncapped (N, 3) at the focal length whose fit
-        leaves the smallest residuals)``, sorted by f; the noise scales are that fit's."""
+        u, v, r in units of the noise, uncapped (N, 3) at the focal length whose fit leaves
+        the smallest residuals, the noise scales (3,) px)``, sorted by f; the noise scales
+        are that fit's."""
         order = np.argsort(self.f)
         f = np.asarray(self.f)[order]
         res = [self.res[k] for k in order]
@@ -117,12 +124,13 @@ class _Profile:
         scale = np.maximum(1.4826 * med[best], 0.03)
         n_tags = 2 * len(self.args[1])
         s2 = sse.min() / max(n_tags - 12, 1)
-        return f, sse / s2, [np.minimum((e / scale) ** 2, CAP) for e in res], res[best] / scale
+        return (f, sse / s2, [np.minimum((e / scale) ** 2, CAP) for e in res],
+                res[best] / scale, scale)
 
     def costs(self) -> tuple[NDArray, NDArray, NDArray, float]:
         """``(f (F,), tags chi^2 (F,), each throw's flights chi^2 (T, F), lag-one rho)``,
         sorted by f (:meth:`scaled`)."""
-        f, tags, sq, best = self.scaled()
+        f, tags, sq, best, _ = self.scaled()
         lengths = [len(t.t_s) for t in self.args[2]]
         cut = np.cumsum(lengths)[:-1]
         flights = np.array([[np.sum(part) for part in np.split(q.sum(axis=1), cut)]
@@ -170,6 +178,53 @@ def _estimate(f, tags, flights, rho) -> tuple[float, float, float]:
     return f_best, float(sigma), vif
 
 
+def pulled_to_nadir(tracks: Sequence[Track], camera: CameraModel,
+                    bias_px: float) -> list[Track]:
+    """The tracks with their centres moved toward the camera's nadir in proportion to the
+    ball's height (its radius over its radius on the floor, the throw's 5th percentile, less
+    one), ``bias_px`` rms over all their frames: the one centroid bias pattern the focal
+    length is sensitive to (less parallax: a taller camera)."""
+    c = camera.centre_g()
+    nadir = camera.project(np.array([[c[0], c[1], 0.0]]))[0]
+    pats = [np.clip(tr.r_px / np.percentile(tr.r_px, 5) - 1.0, 0.0, None) for tr in tracks]
+    rms = float(np.sqrt(np.mean(np.concatenate(pats) ** 2)))
+    if not rms > 0:
+        return list(tracks)
+    out = []
+    for tr, p in zip(tracks, pats, strict=True):
+        d = tr.uv_px - nadir
+        unit = d / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
+        out.append(replace(tr, uv_px=tr.uv_px - bias_px * (p / rms)[:, None] * unit))
+    return out
+
+
+def _bias_allowance(prof: _Profile, f_best: float, camera: CameraModel, vif: float) -> float:
+    r"""How far the estimate moves, px, when the throws' centres carry a bias the fit cannot
+    see (:attr:`FitConfig.detector_bias_px`, the slowly varying centroid bias the fit's own
+    covariance allows for) in the pattern that moves f (:func:`pulled_to_nadir`).
+
+    A bias common to all throws is not seen in their spread (:func:`_estimate`) and the
+    ball detector's centres have one (docs/annotate.md, Limits): the three profiled focal
+    lengths nearest the estimate are evaluated again on the pulled tracks, each throw started
+    from its fit there, and the vertex of tags + flights / inflation compared.
+    """
+    rect, matched, tracks, cfg, width, height = prof.args
+    f, tags, sq, _, scale = prof.scaled()
+    k = int(np.clip(np.argmin(np.abs(f - f_best)), 1, len(f) - 2))
+    pulled = pulled_to_nadir(tracks, camera, cfg.detector_bias_px)
+    fits = [prof.fits[j] for j in np.argsort(prof.f)]
+    moved = []
+    for j in (k - 1, k, k + 1):
+        cam, _ = refit_with_focal(matched, rect.camera.camera_matrix, width, height, float(f[j]))
+        res, _ = _flight_residuals(cam, pulled, cfg, fits[j])
+        moved.append(np.sum(np.minimum((res / scale) ** 2, CAP)))
+    x = f[k - 1:k + 2]
+    flights = np.array([np.sum(q) for q in sq[k - 1:k + 2]])
+    a0, v0 = _curvature(x, tags[k - 1:k + 2] + flights / vif)
+    a1, v1 = _curvature(x, tags[k - 1:k + 2] + np.asarray(moved) / vif)
+    return abs(v1 - v0) if a0 > 0 and a1 > 0 else 0.0
+
+
 def focal_from_flights(rect: Rectification, matched: CornerSet, tracks: Sequence[Track],
                        fitcfg: FitConfig, width: int, height: int) -> tuple[Rectification, str]:
     """Self-calibrate the focal length from the tags and the flights (module docstring).
@@ -193,15 +248,19 @@ def focal_from_flights(rect: Rectification, matched: CornerSet, tracks: Sequence
         if not np.any(np.isclose(g, f, rtol=1e-3)):
             prof.add(float(g), starts)
     f, tags, flights, rho = prof.costs()
-    f_best, sigma_f, vif = _estimate(f, tags, flights, rho)
+    f_best, sigma_stat, vif = _estimate(f, tags, flights, rho)
     cam, _ = refit_with_focal(matched, rect.camera.camera_matrix, width, height, f_best)
+    bias = _bias_allowance(prof, f_best, cam, vif)
+    sigma_f = float(np.hypot(sigma_stat, bias))
     shifted, _ = refit_with_focal(matched, rect.camera.camera_matrix, width, height,
                                   f_best + sigma_f)
     out = replace(rect, camera=cam, method=RectificationMethod.GRAVITY, sigma_f_px=sigma_f,
                   focal_shift_camera=shifted)
     return out, (f"focal length self-calibrated from the tags and the flights (gravity): "
                  f"{f_best:.0f} +- {sigma_f:.0f} px (the flights' residuals correlated "
-                 f"frame to frame: their information divided by {vif:.1f})")
+                 f"frame to frame: their information divided by {vif:.1f}; {bias:.0f} px of "
+                 f"the sigma for a centroid bias of {fitcfg.detector_bias_px:g} px along "
+                 "the parallax, which no spread of the throws shows)")
 
 
 def _vertex(f: NDArray, cost: NDArray) -> tuple[float, float]:
@@ -225,7 +284,7 @@ def focal_terms(rect: Rectification, matched: CornerSet, tracks: Sequence[Track]
     prof = _Profile(rect, matched, tracks, fitcfg, width, height)
     for f in focals:
         prof.add(float(f))
-    f, tags, sq, _ = prof.scaled()
+    f, tags, sq, _, _ = prof.scaled()
     cols = np.array([q.sum(axis=0) for q in sq])
     return {"tags": _vertex(f, tags), "centres": _vertex(f, cols[:, 0] + cols[:, 1]),
             "radii": _vertex(f, cols[:, 2]), "flights": _vertex(f, cols.sum(axis=1))}

@@ -121,6 +121,12 @@ def test_the_flights_fix_the_focal_length_of_a_straight_down_camera():
                                    1920, 1080)
     f, sigma = out.camera.camera_matrix[0, 0], out.sigma_f_px
     assert out.method is RectificationMethod.GRAVITY and "self-calibrated" in note
+    # Its sigma includes the allowance for a centroid bias along the parallax.
+    import re
+
+    allowance = float(re.search(r"; (\d+) px of the sigma for a centroid bias of 0.3 px",
+                                note).group(1))
+    assert 0 < allowance <= sigma
     assert abs(f - 1000.0) < 2 * sigma and sigma < 20.0
     assert abs(out.camera.centre_g()[2] - 4.8) < 0.1
     # Its sigma reaches every bounce through a refit at f + sigma: time and floor point.
@@ -187,3 +193,23 @@ def test_focal_terms_split_the_profile_and_a_centroid_pulled_to_the_nadir_length
     assert abs(f - 1000.0) < max(2 * sigma, 2.0) and sigma < 5.0
     assert biased["centres"][0] - f > 3.0  # px: pulled to the nadir, f comes out long
     assert abs(biased["radii"][0] - clean["radii"][0]) < 2 * clean["radii"][1]
+
+
+def test_pulled_to_nadir_moves_the_raised_frames_toward_the_nadir_by_the_stated_rms():
+    from annotate.selfcal import pulled_to_nadir
+    from annotate.throws import Track
+
+    cam = tilted_camera(f=1000.0, centre=(2.0, 2.0, 4.8), target=(2.0, 2.0001, 0.0),
+                        dist=(0.0, 0.0, 0.0, 0.0, 0.0))
+    nadir = cam.project(np.array([[2.0, 2.0, 0.0]]))[0]
+    t = np.linspace(0.0, 0.6, 19)
+    z = 0.085 + 3.0 * t * (0.6 - t)  # one flight, apex 0.35 m above the contacts
+    pts = np.c_[1.0 + t, 1.5 + 0 * t, z]
+    uv, r = cam.sphere_image(pts, 0.085)
+    tr = Track(t, uv, r, np.arange(len(t)))
+    (moved,) = pulled_to_nadir([tr], cam, 0.3)
+    d = moved.uv_px - tr.uv_px
+    assert np.sqrt(np.mean(np.sum(d**2, axis=1))) == pytest.approx(0.3, rel=1e-6)
+    assert np.all(np.sum(d * (tr.uv_px - nadir), axis=1) <= 1e-12)  # toward the nadir
+    assert np.linalg.norm(d[0]) < 0.02 and np.argmax(np.linalg.norm(d, axis=1)) in (9, 10)
+    np.testing.assert_array_equal(moved.r_px, tr.r_px)
