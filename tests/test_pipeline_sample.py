@@ -74,3 +74,55 @@ def test_truth_from_annotated_bounces_stays_within_its_sigma(annotated):
                          .to_numpy(), axis=1)
     assert float(np.sqrt(np.mean(err**2))) < 0.02  # centimetre truth from mm bounces
     assert math.isfinite(float(truth["delta_v_bound_mps"].mean()))
+
+
+def test_without_a_camera_file_every_keyframes_tags_are_pooled(annotated_sample,
+                                                                annotated_sample_self):
+    """The sample's keyframes (one every 2 s) are all pooled without --camera: the corners
+    of the pooled calibration are less noisy than one keyframe's (measured inside the tags);
+    with a camera file only the first keyframe's tags are read."""
+    rect = annotated_sample_self.summary["rectification"]
+    key = rect["keyframes"]
+    assert key["pooled"] >= 3 and key["not_pooled"] == []
+    assert key["pooled_t_s"][0] == 0.0
+    assert np.all(np.diff(key["pooled_t_s"]) == pytest.approx(2.0, abs=0.1))
+    assert 0 < key["pooled_random_noise_px"] < key["keyframe_noise_px"]
+    assert annotated_sample.summary["rectification"]["keyframes"] is None
+    # The tag residual test's corner noise (measured inside the tags, on the corners the
+    # camera was calibrated from) against the first keyframe's alone: 0.023 against 0.033 px.
+    from annotate.rectification import rectify_tags
+    from annotate.video import read_frames
+    from hitme.gridfile import load_grid
+    from hitme.tags import detect_tags
+
+    spec = load_grid(SAMPLE / "grid.json")
+    first = next(iter(read_frames(SAMPLE / "overhead.mp4")))
+    tags = detect_tags(first.y, spec.family, quad_decimate=2.0)
+    _, one = rectify_tags(tags, spec, None, first.y.shape[1], first.y.shape[0], "sample")
+    pooled_sigma = rect["tag_residual_test"]["sigma_px"]
+    assert pooled_sigma < 0.8 * one.tag_test["sigma_px"]
+    assert rect["rms_px"] < 0.8 * one.rms_px
+
+
+def test_the_pooled_camera_is_solved_beside_the_decoding_once_the_last_keyframe_is_in(
+        monkeypatch):
+    """With as many keyframes as are pooled at most, the pooled calibration is queued in the
+    worker at the last one (beside the rest of the frame pass), and gives the camera the
+    pass's end gives."""
+    from annotate import pipeline
+
+    if not (SAMPLE / "overhead.mp4").exists():
+        pytest.skip("no data/sample")
+    inp = pipeline._Inputs.read(pipeline.AnnotateConfig(
+        video=SAMPLE / "overhead.mp4", grid=SAMPLE / "grid.json", audio="off"))
+    monkeypatch.setattr(pipeline, "MAX_KEYFRAMES", 3)
+    early = pipeline._decode_pass(inp)
+    assert early.pooled_job is not None and len(early.corner_jobs) == 2
+    _, rect_early, _ = pipeline._camera(early, inp, [])
+    monkeypatch.setattr(pipeline, "MAX_KEYFRAMES", 4)
+    late = pipeline._decode_pass(inp)
+    assert late.pooled_job is None and len(late.corner_jobs) == 2
+    _, rect_late, _ = pipeline._camera(late, inp, [])
+    assert rect_early.keyframes == rect_late.keyframes
+    assert rect_early.keyframes["pooled"] == 3
+    np.testing.assert_allclose(rect_early.camera.camera_matrix, rect_late.camera.camera_matrix)
