@@ -117,6 +117,13 @@ def test_direction_is_unit_or_zero_and_mirror_symmetric(p, v, R, reading):
     np.testing.assert_allclose(d_m, d * m, atol=1e-9)
 
 
+def test_a_direction_from_vanishingly_small_weights_is_still_unit():
+    # Found by hypothesis: the one weight is 2.5e-161, whose square is subnormal.
+    d = decide_parallelepiped([0.0, -1.0, -1.0], [5e-86, -1.0, 0.0], 1e-5,
+                              reading="cross-planes")[0]
+    assert np.linalg.norm(d) == pytest.approx(1.0, abs=1e-12)
+
+
 def test_vectorised_equals_one_at_a_time():
     p0, v0 = draw_throws(30, np.random.default_rng(2))
     batch = decide_parallelepiped(p0, v0, (0.2, 0.3, 0.1))
