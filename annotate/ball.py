@@ -30,12 +30,13 @@ test that encodes a known disc through PyAV).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from annotate import ballfit
 from hitme.video import Frame
 
 CHROMA_SITING_PX = (0.5, 0.5)
@@ -131,6 +132,11 @@ class BallConfig:
         Update the background every this many frames.
     background_rate : float
         Running-average weight of each update.
+    min_area_px : float
+        Smallest blob, luma px^2.
+    fit_model : bool
+        Refine the soft mask's centre and radius by fitting the image model of the blurred,
+        shaded ball to the chroma score (:mod:`annotate.ballfit`); False: the moments alone.
     """
 
     ball_cbcr: tuple[float, float] = YELLOW_CBCR
@@ -139,6 +145,7 @@ class BallConfig:
     background_every: int = 15
     background_rate: float = 0.2
     min_area_px: float = 12.0
+    fit_model: bool = True
 
 
 @dataclass(frozen=True)
@@ -231,13 +238,29 @@ def _observation(frame: Frame, window, wgt, raw, m00: float, peak: float) -> Bal
     )
 
 
+def _model_fitted(obs: BallObservation, score: NDArray, window) -> BallObservation:
+    """``obs`` with the centre and radius of the image model fitted to the chroma score
+    (:func:`annotate.ballfit.fit_disc`), started from the moments; ``obs`` unchanged when
+    the fit fails."""
+    cov = np.array([[obs.cov_uu_px2, obs.cov_uv_px2], [obs.cov_uv_px2, obs.cov_vv_px2]])
+    # The blur's direction: the raw matte's major axis.
+    along = np.linalg.eigh(cov)[1][:, 1] if np.all(np.isfinite(cov)) else np.zeros(2)
+    start = (obs.u_px, obs.v_px, obs.radius_px, *(max(obs.blur_px, 0.5) * along))
+    origin = (2.0 * window[0] + CHROMA_SITING_PX[0], 2.0 * window[1] + CHROMA_SITING_PX[1])
+    fit = ballfit.fit_disc(score, origin, start)
+    if not fit.ok:
+        return obs
+    return replace(obs, u_px=fit.u_px, v_px=fit.v_px, radius_px=fit.radius_px)
+
+
 class BallDetector:
     """Stateful per-frame detector (the background model is its state).
 
     Examples
     --------
     >>> import numpy as np
-    >>> from hitme.video import Frame
+    >>> from annotate import ballfit
+from hitme.video import Frame
     >>> h, w = 120, 160
     >>> y = np.full((h, w), 200, np.uint8)
     >>> cb = np.full((h // 2, w // 2), 128, np.uint8)
@@ -374,7 +397,10 @@ class BallDetector:
         m00 = float(wgt.sum())
         if m00 < 2.0:
             return None, window
-        return _observation(frame, window, wgt, raw, m00, _percentile90(s[core])), window
+        obs = _observation(frame, window, wgt, raw, m00, _percentile90(s[core]))
+        if cfg.fit_model:
+            obs = _model_fitted(obs, s, window)
+        return obs, window
 
     def _mattes(self, frame: Frame, window, bg, core):
         """The ball's soft mask (weights in [0, 1]) and raw matte in ``window``, or None.
