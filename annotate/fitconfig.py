@@ -32,14 +32,16 @@ class FitConfig:
         an inserted one must lower it by more.
     detector_bias_px : float
         Rms size of the slowly varying centroid bias the fit cannot see, px; it enters the
-        covariance (see :func:`annotate.fit.covariance`). 0.3 px is what the simulator's
-        shaded, blurred ball shows: per frame the centroid is 0.42 px rms from the truth on
-        1080p footage, of which 0.25 px is left in the fit's residuals and the rest is
-        absorbed by it.
+        covariance (see :func:`annotate.fit.covariance`). 0.17 px is what the simulator's
+        shaded, blurred ball shows with the fitted image model (:mod:`annotate.ballfit`): per
+        frame the centre is 0.22 px rms from the truth on 1080p footage, of which 0.14 px is
+        left in the fit's residuals and the rest, sqrt(0.22^2 - 0.14^2), is absorbed by it
+        (0.3 px with the soft mask's moments: 0.42 and 0.25 px).
     local_bias_px : float
         Rms size of each bounce's own centroid bias, px, over the frames low over the floor
         nearest to it, independent from bounce to bounce (:func:`annotate.fit.covariance`);
-        0.25 px on the simulated 1080p footage (``bench_annotate.py --residuals``).
+        0.15 px on the simulated 1080p footage with the fitted image model (0.25 px with the
+        soft mask's moments; ``bench_annotate.py --residuals``).
     """
 
     ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
@@ -50,8 +52,8 @@ class FitConfig:
     drag_per_m: float = 0.0
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
-    detector_bias_px: float = 0.3
-    local_bias_px: float = 0.25
+    detector_bias_px: float = 0.17
+    local_bias_px: float = 0.15
 
     @property
     def contact_height_m(self) -> float:

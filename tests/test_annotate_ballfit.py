@@ -1,0 +1,114 @@
+"""The fitted image model of the ball (annotate.ballfit): its Jacobian, exact recovery on the
+model's own image, and the centre of a blurred, shaded ball through H.264 against the soft
+mask's moments."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from annotate import ballfit
+from annotate.ball import BallConfig, BallDetector
+from annotate.video import read_frames
+from hitme.video import write_video
+from tests.test_annotate_ball import PAPER, YELLOW, _blurred_over_lines, H, W
+
+Q = np.array([31.3, 28.7, 10.5, 6.0, -2.5])
+LIN = np.array([1.5, 60.0, 8.0, -5.0, -20.0, -15.0, 3.0])
+
+
+def _grid(h=30, w=32):
+    jj, ii = np.mgrid[0:h, 0:w]
+    return 2.0 * ii.ravel() + 0.5, 2.0 * jj.ravel() + 0.5
+
+
+def test_jacobian_matches_finite_differences():
+    pu, pv = _grid()
+    model, jac = ballfit.model_and_jacobian(pu, pv, Q, LIN, 1.75, 7)
+    theta = np.concatenate([Q, LIN])
+    for j in range(theta.size):
+        h = 1e-5 * max(1.0, abs(theta[j]))
+        tp, tm = theta.copy(), theta.copy()
+        tp[j] += h
+        tm[j] -= h
+        fp = ballfit.model_and_jacobian(pu, pv, tp[:5], tp[5:], 1.75, 7)[0]
+        fm = ballfit.model_and_jacobian(pu, pv, tm[:5], tm[5:], 1.75, 7)[0]
+        num = (fp - fm) / (2 * h)
+        assert np.max(np.abs(num - jac[:, j])) < 1e-5 * max(1.0, np.max(np.abs(num))), j
+    assert np.allclose(ballfit.shading_basis(pu, pv, Q, 1.75, 7), jac[:, 5:])
+    assert np.allclose(model, jac[:, 5:] @ LIN)
+
+
+def test_recovers_the_model_image_from_the_moments_start():
+    """On the model's own image the fit lands on the truth from a start 0.6 px and 4 % off."""
+    pu, pv = _grid()
+    n = ballfit.n_instants(float(np.hypot(Q[3], Q[4])))
+    image = ballfit.model_and_jacobian(pu, pv, Q, LIN, ballfit.EDGE_SIGMA_PX, n)[0]
+    start = (Q[0] + 0.4, Q[1] - 0.45, Q[2] * 0.96, Q[3] * 0.8, Q[4] * 1.2)
+    fit = ballfit.fit_disc(image.reshape(30, 32), (0.5, 0.5), start, iters=6)
+    assert fit.ok
+    assert abs(fit.u_px - Q[0]) < 2e-3 and abs(fit.v_px - Q[1]) < 2e-3
+    assert abs(fit.radius_px - Q[2]) < 2e-3
+
+
+def _shaded_blurred(cx, cy, r, length, angle, n=9, ss=4):
+    """A ball lit from one side (Lambertian with ambient, as the simulator draws it) blurred over
+    ``length`` px, on the module's paper (BGR uint8)."""
+    d = np.array([np.cos(angle), np.sin(angle)])
+    light = np.array([0.3, -0.4, 1.0]) / np.linalg.norm([0.3, -0.4, 1.0])
+    yy, xx = (np.mgrid[0:H * ss, 0:W * ss] + 0.5) / ss - 0.5
+    col = np.zeros((H * ss, W * ss, 3))
+    a = np.zeros((H * ss, W * ss))
+    for s in np.linspace(-length / 2, length / 2, n):
+        X, Y = (xx - cx - d[0] * s) / r, (yy - cy - d[1] * s) / r
+        inside = X * X + Y * Y < 1
+        nz = np.sqrt(np.clip(1 - X * X - Y * Y, 0, None))
+        k = 0.35 + 0.65 * np.clip(X * light[0] + Y * light[1] + nz * light[2], 0, None)
+        col += (inside * k)[..., None] * np.asarray(YELLOW, float) / n
+        a += inside / n
+    img = col + (1 - a[..., None]) * PAPER
+    img = img.reshape(H, ss, W, ss, 3).mean(axis=(1, 3))
+    return np.round(img).astype(np.uint8)
+
+
+def _centre_errors(make, fit_model, crf=23):
+    err = []
+    for k, off in enumerate(np.linspace(0.0, 12.0, 7)):
+        cx, cy = 80.3 + off, 60.2 + 0.6 * off
+        img, floor = make(cx, cy)
+        import tempfile
+        from pathlib import Path
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / f"b{k}.mp4"
+            write_video(path, [floor, img], np.arange(2) / 30, crf=crf)
+            det = BallDetector(dataclasses.replace(BallConfig(), fit_model=fit_model))
+            obs = [det.detect(f) for f in read_frames(path)][-1]
+        err.append([obs.u_px - cx, obs.v_px - cy, obs.radius_px])
+    return np.array(err)
+
+
+def test_shaded_blurred_ball_through_h264():
+    """A 20 px motion-blurred, Lambert-shaded ball (radius 10.5 px) at CRF 23: the soft mask's
+    moments are pulled 0.61 px rms toward the lit side and read the radius 17 % short; the
+    fitted model is 0.39 px rms off (its quadratic shading does not follow the Lambertian's
+    clipped crescent on the dark side) and reads the radius within 3 %."""
+    def make(cx, cy):
+        return _shaded_blurred(cx, cy, 10.5, 20.0, 0.8), np.full((H, W, 3), PAPER, np.uint8)
+    moments = _centre_errors(make, False)
+    fitted = _centre_errors(make, True)
+    rms_m = float(np.sqrt(np.mean(moments[:, :2] ** 2)))
+    rms_f = float(np.sqrt(np.mean(fitted[:, :2] ** 2)))
+    assert rms_m > 0.55 and rms_f < 0.45, (rms_m, rms_f)
+    assert np.all(np.abs(moments[:, 2] / 10.5 - 1) > 0.1)
+    assert np.all(np.abs(fitted[:, 2] / 10.5 - 1) < 0.05)
+
+
+def test_blurred_ball_over_grid_lines_fitted():
+    """The ruled floor of test_annotate_ball's grid-line test (CRF 23): the moments scatter
+    0.28 px rms about the truth, the fitted model 0.18 px."""
+    fitted = _centre_errors(lambda cx, cy: _blurred_over_lines(cx, cy, 10.5, 20.0, 0.8), True)
+    moments = _centre_errors(lambda cx, cy: _blurred_over_lines(cx, cy, 10.5, 20.0, 0.8), False)
+    rms_f = float(np.sqrt(np.mean(fitted[:, :2] ** 2)))
+    rms_m = float(np.sqrt(np.mean(moments[:, :2] ** 2)))
+    assert rms_m > 0.25 and rms_f < 0.2, (rms_m, rms_f)
