@@ -239,9 +239,19 @@ def _observation(frame: Frame, window, wgt, raw, m00: float, peak: float) -> Bal
 
 
 def _model_fitted(obs: BallObservation, score: NDArray, window) -> BallObservation:
-    """``obs`` with the centre and radius of the image model fitted to the chroma score
+    """``obs`` with the centre of the image model fitted to the chroma score
     (:func:`annotate.ballfit.fit_disc`), started from the moments; ``obs`` unchanged when
-    the fit fails."""
+    the fit fails.
+
+    The radius stays the moments': the fitted one scatters less (0.8 % against 1.2 % of the
+    exact one on the simulated 1080p footage) but grows with the blur length (0.971 of the
+    exact radius below 8 px of blur, 0.976 at 8-16 px, 0.982 above: the blur vector also takes
+    up the off-axis sphere's elliptical outline), so it reads the ball higher while it falls
+    fast than while it rises. The bounce times took that for a time lag (video-only RMS 1.28
+    against 1.16 ms refitted with the moments' radius), and the readout estimated from the
+    ballistic fit for a time lag along the image rows (7.6 +- 3.1 ms for a global shutter on
+    one seed).
+    """
     cov = np.array([[obs.cov_uu_px2, obs.cov_uv_px2], [obs.cov_uv_px2, obs.cov_vv_px2]])
     # The blur's direction: the raw matte's major axis.
     along = np.linalg.eigh(cov)[1][:, 1] if np.all(np.isfinite(cov)) else np.zeros(2)
@@ -250,7 +260,7 @@ def _model_fitted(obs: BallObservation, score: NDArray, window) -> BallObservati
     fit = ballfit.fit_disc(score, origin, start)
     if not fit.ok:
         return obs
-    return replace(obs, u_px=fit.u_px, v_px=fit.v_px, radius_px=fit.radius_px)
+    return replace(obs, u_px=fit.u_px, v_px=fit.v_px)
 
 
 class BallDetector:

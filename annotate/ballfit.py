@@ -1,5 +1,5 @@
 r"""The ball's centre and radius by fitting an image model of the blurred, shaded ball to its
-chroma score (two Gauss-Newton steps in the detection's window).
+chroma score (one Gauss-Newton step in the detection's window).
 
 The soft mask's moments (:mod:`annotate.ball`) weigh each chroma sample by a clipped
 chromaticity: where the ball's chroma edge is softened by the 4:2:0 subsampling, H.264's
@@ -27,9 +27,13 @@ constant :math:`b_0` for the background's residual. A shadow darkens the floor w
 moving its chroma toward the ball's, so it is not in the model and does not pull it. The
 chroma of a pixel is linear in the ball's coverage of it, which the chromaticity ratio is not,
 so the model needs no luma. Parameters: **c**, r and **d** (nonlinear) and
-:math:`b_0, a_0 \ldots a_5` (linear), all in the same Gauss-Newton steps with the analytic
-Jacobian, started from the moments (centre, radius, the raw matte's major axis for **d**).
+:math:`b_0, a_0 \ldots a_5` (linear, started at their least-squares values), all in the same
+Gauss-Newton step with the analytic Jacobian, started from the moments (centre, radius, the
+raw matte's major axis for **d**).
 """
+
+# Symbols of the model: the disc's coordinates X, Y, the shading G (STYLE.md 6).
+# ruff: noqa: N806
 
 from __future__ import annotations
 
@@ -58,9 +62,12 @@ N_Q = 5
 N_LIN = 7
 """Linear parameters: the background b0 and the shading's a0 .. a5."""
 
-MAX_ITER = 2
-"""Gauss-Newton steps after the linear parameters' least-squares start (on the simulated
-footage a third moves the centres by 0.02 px rms and changes neither scatter nor bias)."""
+MAX_ITER = 1
+"""Gauss-Newton steps after the linear parameters' least-squares start: one, a one-step
+estimator from the moments. Measured: refitting the 10 benchmark seeds' throws on the
+centres, one step 1.08 ms / 1.21 mm (time / floor RMS) against 1.16 / 1.21 with two; the
+shaded blurred test ball 0.26 against 0.39 px rms (the quadratic shading's mismatch with the
+Lambertian's clipped crescent is what further steps converge to); a third of the cost."""
 
 
 @dataclass(frozen=True)

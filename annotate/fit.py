@@ -238,7 +238,7 @@ def correlation_inflation(e: NDArray[np.float64], m: int = 6) -> float:
     return float(np.clip(np.mean(out), 1.0, 10.0)) if out else 1.0
 
 
-def _bias_patterns(problem: FitProblem, params: NDArray[np.float64],
+def bias_patterns(problem: FitProblem, params: NDArray[np.float64],
                    s_uv: float) -> NDArray[np.float64]:
     """Whitened centroid-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`)."""
     track, cfg = problem.track, problem.cfg
@@ -277,7 +277,7 @@ def _bias_covariance(problem: FitProblem, params: NDArray[np.float64], J: NDArra
     bounce to bounce by about 0.25 px once their own noise is removed; it is what makes the
     errors of consecutive bounces less alike than the throw-wide patterns alone say).
     """
-    B = np.linalg.lstsq(J, _bias_patterns(problem, params, s_uv), rcond=None)[0]  # (P, M)
+    B = np.linalg.lstsq(J, bias_patterns(problem, params, s_uv), rcond=None)[0]  # (P, M)
     return B @ B.T
 
 

@@ -32,11 +32,13 @@ class FitConfig:
         an inserted one must lower it by more.
     detector_bias_px : float
         Rms size of the slowly varying centroid bias the fit cannot see, px; it enters the
-        covariance (see :func:`annotate.fit.covariance`). 0.17 px is what the simulator's
-        shaded, blurred ball shows with the fitted image model (:mod:`annotate.ballfit`): per
-        frame the centre is 0.22 px rms from the truth on 1080p footage, of which 0.14 px is
-        left in the fit's residuals and the rest, sqrt(0.22^2 - 0.14^2), is absorbed by it
-        (0.3 px with the soft mask's moments: 0.42 and 0.25 px).
+        covariance (see :func:`annotate.fit.covariance`). 0.3 px is what the simulator's
+        shaded, blurred ball showed with the soft mask's moments: per frame the centroid was
+        0.42 px rms from the truth on 1080p footage, of which 0.25 px was left in the fit's
+        residuals and the rest absorbed by it. With the fitted image model
+        (:mod:`annotate.ballfit`) the same split gives 0.22 and 0.14 px, so 0.17 px; but
+        with 0.17 px the video-only bounce times were within 2 sigma for 85 % of the
+        benchmark's bounces (t's errors have more than these patterns carry), so 0.3 stays.
     local_bias_px : float
         Rms size of each bounce's own centroid bias, px, over the frames low over the floor
         nearest to it, independent from bounce to bounce (:func:`annotate.fit.covariance`);
@@ -52,7 +54,7 @@ class FitConfig:
     drag_per_m: float = 0.0
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
-    detector_bias_px: float = 0.17
+    detector_bias_px: float = 0.3
     local_bias_px: float = 0.15
 
     @property

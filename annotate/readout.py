@@ -150,7 +150,7 @@ def throw_readout(track: Track, fit: BounceFit, camera: CameraModel, cfg: FitCon
     events' slope :math:`-A^{-1} J^T g`; :math:`\Sigma_{RR}` is inflated by the residuals'
     correlation as the fit's own covariance is.
     """
-    from annotate.fit import FitProblem, correlation_inflation
+    from annotate.fit import FitProblem, bias_patterns, correlation_inflation
 
     sub = track.subset(fit.inliers)
     problem = FitProblem(sub, camera, cfg, len(fit.t_s), fit.sigma_px, fit.sigma_r_px)
@@ -176,9 +176,14 @@ def throw_readout(track: Track, fit: BounceFit, camera: CameraModel, cfg: FitCon
     n = len(sub.t_s)
     uv_res = r[: 2 * n].reshape(n, 2)
     inflation = correlation_inflation(uv_res)
+    # The centroid-bias patterns the fit cannot see move R as they move the events
+    # (annotate.fit._bias_covariance): R's shift by each, as by the residuals above.
+    B = bias_patterns(problem, fit.params, fit.sigma_px)
+    shifts = s_rr * (g @ (B - J @ np.linalg.solve(A, J.T @ B)))
     slope_free = -A_inv_b
     slope = np.array([slope_free[problem.free.event(k)] for k in range(len(fit.t_s))])
-    return ThrowReadout(assumed_s, assumed_s + step, float(np.sqrt(s_rr * inflation)), slope)
+    return ThrowReadout(assumed_s, assumed_s + step,
+                        float(np.sqrt(s_rr * inflation + float(shifts @ shifts))), slope)
 
 
 def stated(option_s: float | None, camera: CameraModel | None,

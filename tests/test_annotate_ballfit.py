@@ -12,7 +12,7 @@ from annotate import ballfit
 from annotate.ball import BallConfig, BallDetector
 from annotate.video import read_frames
 from hitme.video import write_video
-from tests.test_annotate_ball import PAPER, YELLOW, _blurred_over_lines, H, W
+from tests.test_annotate_ball import PAPER, YELLOW, H, W, _blurred_over_lines
 
 Q = np.array([31.3, 28.7, 10.5, 6.0, -2.5])
 LIN = np.array([1.5, 60.0, 8.0, -5.0, -20.0, -15.0, 3.0])
@@ -90,25 +90,24 @@ def _centre_errors(make, fit_model, crf=23):
 
 def test_shaded_blurred_ball_through_h264():
     """A 20 px motion-blurred, Lambert-shaded ball (radius 10.5 px) at CRF 23: the soft mask's
-    moments are pulled 0.61 px rms toward the lit side and read the radius 17 % short; the
-    fitted model is 0.39 px rms off (its quadratic shading does not follow the Lambertian's
-    clipped crescent on the dark side) and reads the radius within 3 %."""
+    moments are pulled 0.61 px rms toward the lit side, the fitted model's centre is 0.26 px
+    rms off (its quadratic shading does not follow the Lambertian's clipped crescent on the
+    dark side). The radius stays the moments' (annotate.ball._model_fitted says why)."""
     def make(cx, cy):
         return _shaded_blurred(cx, cy, 10.5, 20.0, 0.8), np.full((H, W, 3), PAPER, np.uint8)
     moments = _centre_errors(make, False)
     fitted = _centre_errors(make, True)
     rms_m = float(np.sqrt(np.mean(moments[:, :2] ** 2)))
     rms_f = float(np.sqrt(np.mean(fitted[:, :2] ** 2)))
-    assert rms_m > 0.55 and rms_f < 0.45, (rms_m, rms_f)
-    assert np.all(np.abs(moments[:, 2] / 10.5 - 1) > 0.1)
-    assert np.all(np.abs(fitted[:, 2] / 10.5 - 1) < 0.05)
+    assert rms_m > 0.55 and rms_f < 0.32, (rms_m, rms_f)
+    np.testing.assert_allclose(fitted[:, 2], moments[:, 2])
 
 
 def test_blurred_ball_over_grid_lines_fitted():
     """The ruled floor of test_annotate_ball's grid-line test (CRF 23): the moments scatter
-    0.28 px rms about the truth, the fitted model 0.18 px."""
+    0.28 px rms about the truth, the fitted model 0.12 px."""
     fitted = _centre_errors(lambda cx, cy: _blurred_over_lines(cx, cy, 10.5, 20.0, 0.8), True)
     moments = _centre_errors(lambda cx, cy: _blurred_over_lines(cx, cy, 10.5, 20.0, 0.8), False)
     rms_f = float(np.sqrt(np.mean(fitted[:, :2] ** 2)))
     rms_m = float(np.sqrt(np.mean(moments[:, :2] ** 2)))
-    assert rms_m > 0.25 and rms_f < 0.2, (rms_m, rms_f)
+    assert rms_m > 0.25 and rms_f < 0.16, (rms_m, rms_f)

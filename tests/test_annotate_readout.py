@@ -224,3 +224,25 @@ def test_a_stated_readout_the_footage_contradicts_is_warned_with_both_values():
     note = rs.readout_note(stated, footage)
     assert "15.00 ms" in note and "28.00 ± 1.00 ms" in note and "flicker bands" in note
     assert rs.readout_note(stated, rs.Readout(0.017, 0.001, "audio")) is None
+
+
+def test_ballistic_readout_sigma_carries_the_unseen_centroid_bias():
+    """A centroid bias the fit cannot see (here 0.3 px in v growing with the ball's height,
+    one of annotate.fit's bias patterns) moves the ballistic readout as it moves the events:
+    its sigma includes it. With the white-noise sigma alone 5 of these 8 throws were more than
+    2 sigma off (down to -6 sigma); with the patterns none is."""
+    import dataclasses
+
+    white = dataclasses.replace(CFG, detector_bias_px=0.0, local_bias_px=0.0)
+    z, z_white = [], []
+    for seed in range(10, 18):
+        cam, _, track = _throw(seed, 0.028)
+        h = (track.r_px - track.r_px.min()) / np.ptp(track.r_px)
+        uv = track.uv_px + np.column_stack([np.zeros(len(h)), 0.3 * (2 * h - 1)])
+        biased = Track(track.t_s, uv, track.r_px, track.frame).shifted_rows(0.0167, H)
+        fit = fit_throw(biased, cam, CFG)
+        for cfg, out in ((CFG, z), (white, z_white)):
+            tr = rs.throw_readout(biased, fit, cam, cfg, H, 0.0167)
+            out.append((tr.readout_s - 0.028) / tr.sigma_s)
+    assert np.all(np.abs(z) < 2), z
+    assert np.sum(np.abs(z_white) > 2) >= 4, z_white
