@@ -42,8 +42,10 @@ class FitConfig:
     local_bias_px : float
         Rms size of each bounce's own centroid bias, px, over the frames low over the floor
         nearest to it, independent from bounce to bounce (:func:`annotate.fit.covariance`);
-        0.15 px on the simulated 1080p footage with the fitted image model (0.25 px with the
-        soft mask's moments; ``bench_annotate.py --residuals``).
+        0.25 px: measured on the simulated 1080p footage (``bench_annotate.py --residuals``)
+        with the soft mask's moments; with the fitted image model (:mod:`annotate.ballfit`)
+        the hd footage shows 0.14 px, but the rolling-shutter 60 fps action camera then had
+        87 % of its video-only bounce times within 2 sigma (93 % at 0.25 px), so 0.25 stays.
     """
 
     ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
@@ -55,7 +57,7 @@ class FitConfig:
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
     detector_bias_px: float = 0.3
-    local_bias_px: float = 0.15
+    local_bias_px: float = 0.25
 
     @property
     def contact_height_m(self) -> float:
