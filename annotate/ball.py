@@ -23,6 +23,12 @@ blob's covariance has the disc's :math:`r^2/4` across the blur and :math:`r^2/4 
 along it (blur length :math:`\ell`), so the radius is :math:`2\sqrt{\lambda_{min}}` and the
 blur length is :math:`\sqrt{12(\lambda_{max} - \lambda_{min})}`.
 
+The centre is then refined by fitting an image model of the blurred, shaded ball to the
+score in the same window (:mod:`annotate.ballfit`: the clipped mask cuts the ball's soft,
+compressed chroma edge at heights that depend on its shading, the floor and the blur; the
+model follows that edge). The radius, the blur and the raw matte's covariance stay the
+mask's.
+
 Chroma sample (i, j) of an H.264 / swscale 4:2:0 frame covers luma pixels 2i..2i+1,
 2j..2j+1; its centre is at luma (2i + 0.5, 2j + 0.5) (``CHROMA_SITING_PX``, pinned by a
 test that encodes a known disc through PyAV).
@@ -135,8 +141,8 @@ class BallConfig:
     min_area_px : float
         Smallest blob, luma px^2.
     fit_model : bool
-        Refine the soft mask's centre and radius by fitting the image model of the blurred,
-        shaded ball to the chroma score (:mod:`annotate.ballfit`); False: the moments alone.
+        Refine the soft mask's centre by fitting the image model of the blurred, shaded ball
+        to the chroma score (:mod:`annotate.ballfit`); False: the moments alone.
     """
 
     ball_cbcr: tuple[float, float] = YELLOW_CBCR
@@ -269,8 +275,7 @@ class BallDetector:
     Examples
     --------
     >>> import numpy as np
-    >>> from annotate import ballfit
-from hitme.video import Frame
+    >>> from hitme.video import Frame
     >>> h, w = 120, 160
     >>> y = np.full((h, w), 200, np.uint8)
     >>> cb = np.full((h // 2, w // 2), 128, np.uint8)

@@ -239,7 +239,7 @@ def correlation_inflation(e: NDArray[np.float64], m: int = 6) -> float:
 
 
 def bias_patterns(problem: FitProblem, params: NDArray[np.float64],
-                   s_uv: float) -> NDArray[np.float64]:
+                  s_uv: float) -> NDArray[np.float64]:
     """Whitened centroid-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`)."""
     track, cfg = problem.track, problem.cfg
     n = len(track.t_s)
