@@ -246,6 +246,7 @@ def main() -> None:
     flight_z: dict[str, list] = {"with the fit's cross-covariance": [], "bounces independent": []}
     truth_z: list[np.ndarray] = []
     resid_frames: list[pd.DataFrame] = []
+    resid_contacts: list[tuple[pd.DataFrame, pd.DataFrame]] = []
     resid_bounces: dict[str, list] = {}
     rng = np.random.default_rng(0)
     for seed in seeds:
@@ -264,6 +265,7 @@ def main() -> None:
             if with_cam and args.residuals:
                 frames, bounces = residuals(res, d, seed, truth, rng)
                 resid_frames.append(frames)
+                resid_contacts.append((frames, truth))
                 for key, errs in bounces.items():
                     resid_bounces.setdefault(key, []).extend(errs)
             all_tv[with_cam].append(tv)
@@ -321,7 +323,8 @@ def main() -> None:
     if args.residuals:
         frames = pd.concat(resid_frames, ignore_index=True)
         print("detections against the exact truth (with --camera):")
-        print(detection_truth.report(frames, resid_bounces, _white_px(frames)))
+        print(detection_truth.report(frames, resid_bounces, _white_px(frames),
+                                     detection_truth.contact_bias(resid_contacts)))
     if args.long and not args.no_timing:
         d = ensure_seed(root, 21, throws=20)
         res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",

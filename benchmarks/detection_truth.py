@@ -62,8 +62,37 @@ def frame_residuals(throws, res) -> pd.DataFrame:
         keep = np.isin(tr.frame, full.frame[fit.inliers])
         e = tr.uv_px - exact.uv_px
         rows.append(pd.DataFrame({"du": e[keep, 0], "dv": e[keep, 1],
-                                  "ratio": (tr.r_px / exact.r_px)[keep], "z": z[keep]}))
+                                  "ratio": (tr.r_px / exact.r_px)[keep], "z": z[keep],
+                                  "t": tr.t_s[keep]}))
     return pd.concat(rows, ignore_index=True)
+
+
+CONTACT_M = 0.25
+"""Centre heights below this, nearest a true bounce, are that contact's frames."""
+
+
+def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Each contact's own bias over ``(frames, truth bounces)`` of several seeds: per true
+    bounce, the mean (du, dv) of its frames below ``CONTACT_M`` (nearest that bounce in
+    time); returned as the rms of those means and that rms less their own noise (the low
+    frames' scatter over the square root of their number), px, u and v.
+    ``FitConfig.local_bias_px`` allows for the second."""
+    means, counts, lows = [], [], []
+    for frames, truth in seeds:
+        low = frames[frames.z < CONTACT_M]
+        tb = truth.t_s.to_numpy()
+        k = np.argmin(np.abs(low.t.to_numpy()[:, None] - tb[None, :]), axis=1)
+        for _, g in low.groupby(k):
+            if len(g) >= 2:
+                means.append([g.du.mean(), g.dv.mean()])
+                counts.append(len(g))
+        lows.append(low)
+    low = pd.concat(lows, ignore_index=True)
+    sd = np.array([low.du.std(), low.dv.std()])
+    rms = np.sqrt(np.mean(np.square(means), axis=0))
+    excess = np.sqrt(np.maximum(rms**2 - np.mean(1.0 / np.asarray(counts)) * sd**2, 0.0))
+    return rms, excess
 
 
 def bounce_errors(throws, res, truth: pd.DataFrame, sd_px: float, sd_r: float,
@@ -89,14 +118,20 @@ def bounce_errors(throws, res, truth: pd.DataFrame, sd_px: float, sd_r: float,
     return out
 
 
-def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float) -> str:
-    """The printed summary of :func:`frame_residuals` and :func:`bounce_errors`."""
+def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
+           contact: tuple[np.ndarray, np.ndarray] | None = None) -> str:
+    """The printed summary of :func:`frame_residuals`, :func:`contact_bias` and
+    :func:`bounce_errors`."""
     lines = []
     for name, m in (("near the floor", frames.z < LOW_M), ("higher", frames.z >= LOW_M)):
         f = frames[m]
         lines.append(f"  per frame, {name} ({len(f)}): bias du {f.du.mean():+.3f} dv "
                      f"{f.dv.mean():+.3f} px, sd {f.du.std():.3f} {f.dv.std():.3f} px; radius "
                      f"ratio {f.ratio.mean():.4f} (sd {f.ratio.std():.4f})")
+    if contact is not None:
+        lines.append(f"  each contact's own bias (mean of its frames below {CONTACT_M} m): rms "
+                     f"{contact[0][0]:.3f} {contact[0][1]:.3f} px, less their noise "
+                     f"{contact[1][0]:.3f} {contact[1][1]:.3f} px")
     lines.append(f"  refits ({sd_px:.2f} px white noise = the detections' own scatter):")
     for key, e in bounces.items():
         a = np.asarray(e).reshape(-1, 3)
