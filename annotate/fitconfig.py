@@ -36,9 +36,11 @@ class FitConfig:
         shaded, blurred ball showed with the soft mask's moments: per frame the centroid was
         0.42 px rms from the truth on 1080p footage, of which 0.25 px was left in the fit's
         residuals and the rest absorbed by it. With the fitted image model
-        (:mod:`annotate.ballfit`) the same split gives 0.22 and 0.14 px, so 0.17 px; but
-        with 0.17 px the video-only bounce times were within 2 sigma for 85 % of the
-        benchmark's bounces (t's errors have more than these patterns carry), so 0.3 stays.
+        (:mod:`annotate.ballfit`) the same split gives 0.22 and 0.14 px, so 0.17 px; with
+        0.17 px the video-only bounce times were within 2 sigma for 92 % of the benchmark's
+        bounces (85 % with each contact's allowance at its measured 0.15 px too) while x and
+        y stayed at 100 %: these patterns do not say where the times' errors come from
+        better than 0.3 px does, so 0.3 stays (the pipeline's own default is 0.3 as well).
     local_bias_px : float
         Rms size of each bounce's own centroid bias, px, over the frames low over the floor
         nearest to it, independent from bounce to bounce (:func:`annotate.fit.covariance`);
