@@ -170,7 +170,7 @@ def _samples(score: NDArray, origin_px, q: NDArray, sigma_px: float):
     """Luma positions and scores of the samples fitted: inside the start's blurred outline
     and up to ``BAND_SIGMAS`` edge widths outside it, every other one in a checkerboard (the
     compressed chroma's errors are correlated over neighbouring samples: all of them cost
-    twice as much for centres 0.01 px rms apart on the simulated footage)."""
+    twice as much for the same scatter and bias, to 0.003 px, on the simulated footage)."""
     h, w = score.shape
     pu = (origin_px[0] + 2.0 * np.arange(w, dtype=np.float64))[None, :].repeat(h, 0).ravel()
     pv = (origin_px[1] + 2.0 * np.arange(h, dtype=np.float64))[:, None].repeat(w, 1).ravel()
