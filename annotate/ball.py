@@ -23,6 +23,12 @@ blob's covariance has the disc's :math:`r^2/4` across the blur and :math:`r^2/4 
 along it (blur length :math:`\ell`), so the radius is :math:`2\sqrt{\lambda_{min}}` and the
 blur length is :math:`\sqrt{12(\lambda_{max} - \lambda_{min})}`.
 
+The centre is then refined by fitting an image model of the blurred, shaded ball to the
+score in the same window (:mod:`annotate.ballfit`: the clipped mask cuts the ball's soft,
+compressed chroma edge at heights that depend on its shading, the floor and the blur; the
+model follows that edge). The radius, the blur and the raw matte's covariance stay the
+mask's.
+
 Chroma sample (i, j) of an H.264 / swscale 4:2:0 frame covers luma pixels 2i..2i+1,
 2j..2j+1; its centre is at luma (2i + 0.5, 2j + 0.5) (``CHROMA_SITING_PX``, pinned by a
 test that encodes a known disc through PyAV).
@@ -30,12 +36,13 @@ test that encodes a known disc through PyAV).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from annotate import ballfit
 from hitme.video import Frame
 
 CHROMA_SITING_PX = (0.5, 0.5)
@@ -131,6 +138,11 @@ class BallConfig:
         Update the background every this many frames.
     background_rate : float
         Running-average weight of each update.
+    min_area_px : float
+        Smallest blob, luma px^2.
+    fit_model : bool
+        Refine the soft mask's centre by fitting the image model of the blurred, shaded ball
+        to the chroma score (:mod:`annotate.ballfit`); False: the moments alone.
     """
 
     ball_cbcr: tuple[float, float] = YELLOW_CBCR
@@ -139,6 +151,7 @@ class BallConfig:
     background_every: int = 15
     background_rate: float = 0.2
     min_area_px: float = 12.0
+    fit_model: bool = True
 
 
 @dataclass(frozen=True)
@@ -229,6 +242,31 @@ def _observation(frame: Frame, window, wgt, raw, m00: float, peak: float) -> Bal
         float(r), float(blur), area, float(area / expected) if expected > 0 else 0.0, peak,
         *map(float, raw_cov),
     )
+
+
+def _model_fitted(obs: BallObservation, score: NDArray, window) -> BallObservation:
+    """``obs`` with the centre of the image model fitted to the chroma score
+    (:func:`annotate.ballfit.fit_disc`), started from the moments; ``obs`` unchanged when
+    the fit fails.
+
+    The radius stays the moments': the fitted one scatters less (0.8 % against 1.2 % of the
+    exact one on the simulated 1080p footage) but grows with the blur length (0.971 of the
+    exact radius below 8 px of blur, 0.976 at 8-16 px, 0.982 above: the blur vector also takes
+    up the off-axis sphere's elliptical outline), so it reads the ball higher while it falls
+    fast than while it rises. The bounce times took that for a time lag (video-only RMS 1.28
+    against 1.16 ms refitted with the moments' radius), and the readout estimated from the
+    ballistic fit for a time lag along the image rows (7.6 +- 3.1 ms for a global shutter on
+    one seed).
+    """
+    cov = np.array([[obs.cov_uu_px2, obs.cov_uv_px2], [obs.cov_uv_px2, obs.cov_vv_px2]])
+    # The blur's direction: the raw matte's major axis.
+    along = np.linalg.eigh(cov)[1][:, 1] if np.all(np.isfinite(cov)) else np.zeros(2)
+    start = (obs.u_px, obs.v_px, obs.radius_px, *(max(obs.blur_px, 0.5) * along))
+    origin = (2.0 * window[0] + CHROMA_SITING_PX[0], 2.0 * window[1] + CHROMA_SITING_PX[1])
+    fit = ballfit.fit_disc(score, origin, start)
+    if not fit.ok:
+        return obs
+    return replace(obs, u_px=fit.u_px, v_px=fit.v_px)
 
 
 class BallDetector:
@@ -374,7 +412,10 @@ class BallDetector:
         m00 = float(wgt.sum())
         if m00 < 2.0:
             return None, window
-        return _observation(frame, window, wgt, raw, m00, _percentile90(s[core])), window
+        obs = _observation(frame, window, wgt, raw, m00, _percentile90(s[core]))
+        if cfg.fit_model:
+            obs = _model_fitted(obs, s, window)
+        return obs, window
 
     def _mattes(self, frame: Frame, window, bg, core):
         """The ball's soft mask (weights in [0, 1]) and raw matte in ``window``, or None.

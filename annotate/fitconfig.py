@@ -33,13 +33,21 @@ class FitConfig:
     detector_bias_px : float
         Rms size of the slowly varying centroid bias the fit cannot see, px; it enters the
         covariance (see :func:`annotate.fit.covariance`). 0.3 px is what the simulator's
-        shaded, blurred ball shows: per frame the centroid is 0.42 px rms from the truth on
-        1080p footage, of which 0.25 px is left in the fit's residuals and the rest is
-        absorbed by it.
+        shaded, blurred ball showed with the soft mask's moments: per frame the centroid was
+        0.42 px rms from the truth on 1080p footage, of which 0.25 px was left in the fit's
+        residuals and the rest absorbed by it. With the fitted image model
+        (:mod:`annotate.ballfit`) the same split gives 0.22 and 0.14 px, so 0.17 px; with
+        0.17 px the video-only bounce times were within 2 sigma for 92 % of the benchmark's
+        bounces (85 % with each contact's allowance at its measured 0.15 px too) while x and
+        y stayed at 100 %: these patterns do not say where the times' errors come from
+        better than 0.3 px does, so 0.3 stays (the pipeline's own default is 0.3 as well).
     local_bias_px : float
         Rms size of each bounce's own centroid bias, px, over the frames low over the floor
         nearest to it, independent from bounce to bounce (:func:`annotate.fit.covariance`);
-        0.25 px on the simulated 1080p footage (``bench_annotate.py --residuals``).
+        0.25 px: measured on the simulated 1080p footage (``bench_annotate.py --residuals``)
+        with the soft mask's moments; with the fitted image model (:mod:`annotate.ballfit`)
+        the hd footage shows 0.14 px, but the rolling-shutter 60 fps action camera then had
+        87 % of its video-only bounce times within 2 sigma (93 % at 0.25 px), so 0.25 stays.
     """
 
     ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
