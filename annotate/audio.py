@@ -25,6 +25,8 @@ import av
 import numpy as np
 from numpy.typing import NDArray
 
+from hitme.schemas import SHARED_TIME_COLUMN
+
 SPEED_OF_SOUND_MPS = 343.0
 
 
@@ -210,6 +212,8 @@ def refine_table(table: dict, track: AudioTrack | None, camera_centre_g, trust_s
     for col in ("corr_tx", "corr_ty"):
         table[col] = table[col] * shrink
     table["sigma_t_s"] = ref.sigma_refined_s
+    if not trust_sync:  # the estimated offset's error, in every refined time by 1 - w
+        table[SHARED_TIME_COLUMN] = (1.0 - ref.video_weight) * ref.sigma_offset_s
     return {"used": True, "offset_s": ref.offset_s, "offset_estimated": not trust_sync,
             "sigma_audio_s": ref.sigma_audio_s, "sigma_offset_s": ref.sigma_offset_s,
             "disagreement_rms_s": float(np.sqrt(np.nanmean(ref.disagreement_s**2)))}

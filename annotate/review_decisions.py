@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from annotate.errors import AnnotateError
-from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCES_COLUMNS
+from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCES_COLUMNS, SHARED_TIME_COLUMN
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -56,7 +56,7 @@ DECISION_COLUMNS: tuple[str, ...] = ("throw", "bounce", "action", "t_s", "x_m", 
 (``bounce`` is empty for ``add``). Optional: ``sigma_t_s``, ``sigma_xy_m``, ``note``."""
 
 AUDIO_TIME_COLUMNS: tuple[str, ...] = ("t_video_s", "sigma_t_video_s", "t_audio_s",
-                                       "audio_minus_video_s")
+                                       "audio_minus_video_s", SHARED_TIME_COLUMN)
 """annotate's audio columns: they describe the automatic time, so a new time clears them."""
 
 DEFAULT_CLICK_SIGMA_M = 0.005

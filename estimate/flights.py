@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from estimate.errors import BouncesError, ImplausibleFlightError, SkippedFlightWarning
 from hitme.ballistics import G_STANDARD, flight_velocity, launch_velocity
 from hitme.limits import APEX_HEIGHT, check_metres
-from hitme.tables import BounceTable, as_bounce_table, bounce_covariance, fail_or_warn
+from hitme.tables import BounceTable, as_bounce_table, bounce_covariance, fail_or_warn, shared_time_sigma
 
 
 @dataclass(frozen=True)
@@ -259,6 +259,8 @@ def _throw_flights(rows: pd.DataFrame, positions: NDArray[np.int64], throw: int,
         cov = np.zeros((6, 6))
         cov[:3, :3] = bounce_covariance(ra)
         cov[3:, 3:] = bounce_covariance(rb)
+        # A time error every bounce shares moves the flight in time, not its duration.
+        cov[0, 3] = cov[3, 0] = shared_time_sigma(ra) * shared_time_sigma(rb)
         flights.append(Flight(
             throw=throw, bounce0=int(ra["bounce"]), bounce1=int(rb["bounce"]),
             t0_s=float(ra["t_s"]), t1_s=float(rb["t_s"]), x0_m=x0, x1_m=x1,

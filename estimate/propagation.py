@@ -166,6 +166,9 @@ class SampleJacobian:
         Variances of the global parameters (all independent).
     global_names : tuple of str
         Their names, e.g. ``("time_offset_s", "drag_per_m")``.
+    shared_t : ndarray, shape (R,), optional
+        Each bounce row's loading on a time error all bounces share (an estimated
+        audio-video offset): a flight's two bounce times covary by the product of theirs.
     """
 
     local: NDArray[np.float64]
@@ -173,6 +176,13 @@ class SampleJacobian:
     bounce_cov: NDArray[np.float64]
     global_var: NDArray[np.float64]
     global_names: tuple[str, ...] = ()
+    shared_t: NDArray[np.float64] | None = None
+
+    def _shared_tt(self) -> NDArray[np.float64]:
+        """Covariance (N,) of each sample's flight's two bounce times."""
+        if self.shared_t is None:
+            return np.zeros(len(self.index))
+        return self.shared_t[self.index[:, 0] // 3] * self.shared_t[self.index[:, 3] // 3]
 
     def __post_init__(self) -> None:
         n, k = self.local.shape[0], len(self.global_var)
@@ -189,6 +199,7 @@ class SampleJacobian:
         same = r0 == r1  # never for a flight, kept for safety
         C[same, :3, 3:] = self.bounce_cov[r0[same]]
         C[same, 3:, :3] = self.bounce_cov[r0[same]]
+        C[~same, 0, 3] = C[~same, 3, 0] = self._shared_tt()[~same]
         J6 = self.local[:, :, :6]
         cov = J6 @ C @ np.swapaxes(J6, 1, 2)
         Jg = self.local[:, :, 6:]
@@ -207,6 +218,7 @@ class SampleJacobian:
             for a in range(3):
                 for b in range(3):
                     var += J[:, :, a] * J[:, :, b] * C[:, a, b][:, None]
+        var += 2 * self.local[:, :, 0] * self.local[:, :, 3] * self._shared_tt()[:, None]
         Jg = self.local[:, :, 6:]
         var += (Jg**2 * self.global_var).sum(axis=-1)
         return np.sqrt(np.clip(var, 0.0, None))
@@ -223,11 +235,17 @@ class SampleJacobian:
         return J.reshape(6 * n, n_params)
 
     def parameter_covariance(self) -> NDArray[np.float64]:
-        """The block-diagonal covariance of all parameters, shape (3R + K, 3R + K)."""
+        """The covariance of all parameters, shape (3R + K, 3R + K): block-diagonal but for
+        the bounce times' shared error (:attr:`shared_t`)."""
         r, k = len(self.bounce_cov), len(self.global_var)
         S = np.zeros((3 * r + k, 3 * r + k))
         for i in range(r):
             S[3 * i:3 * i + 3, 3 * i:3 * i + 3] = self.bounce_cov[i]
+        if self.shared_t is not None:  # the shared time error between different bounces
+            t = np.arange(r) * 3
+            cross = np.outer(self.shared_t, self.shared_t)
+            np.fill_diagonal(cross, 0.0)
+            S[np.ix_(t, t)] += cross
         S[3 * r:, 3 * r:] = np.diag(self.global_var)
         return S
 
@@ -252,7 +270,7 @@ class SampleJacobian:
         """The Jacobian of the samples ``rows`` only."""
         rows = np.asarray(rows)
         return SampleJacobian(self.local[rows], self.index[rows], self.bounce_cov,
-                              self.global_var, self.global_names)
+                              self.global_var, self.global_names, self.shared_t)
 
 
 def draw_parameters(
@@ -261,12 +279,17 @@ def draw_parameters(
     """Monte Carlo draws of the parameter vector, shape (n_draws, 3R + K).
 
     Each bounce's ``(t, x, y)`` is drawn once per draw, so flights sharing a bounce see the same
-    perturbation of it; the global parameters likewise.
+    perturbation of it; the global parameters likewise, and the bounce times' shared error.
     """
     r, k = len(jac.bounce_cov), len(jac.global_var)
-    L = np.stack([_sqrt_psd(c) for c in jac.bounce_cov]) if r else np.zeros((0, 3, 3))
+    shared = np.zeros(r) if jac.shared_t is None else jac.shared_t
+    own = jac.bounce_cov.copy()
+    own[:, 0, 0] -= shared**2  # the shared part is drawn once for all bounces, below
+    L = np.stack([_sqrt_psd(c) for c in own]) if r else np.zeros((0, 3, 3))
     z = rng.standard_normal((n_draws, r, 3))
-    bounce = np.einsum("rij,mrj->mri", L, z).reshape(n_draws, 3 * r)
+    bounce = np.einsum("rij,mrj->mri", L, z)
+    bounce[:, :, 0] += rng.standard_normal((n_draws, 1)) * shared
+    bounce = bounce.reshape(n_draws, 3 * r)
     glob = rng.standard_normal((n_draws, k)) * np.sqrt(jac.global_var)
     return theta[None, :] + np.concatenate([bounce, glob], axis=1)
 

@@ -53,7 +53,7 @@ from estimate.sampling import assign_flights, flight_arrays, rate_times, sample_
 from hitme.ballistics import G_STANDARD
 from hitme.limits import BALL_CENTRE, check_allocation, check_metres, check_seed
 from hitme.schemas import TRUTH_COLUMNS
-from hitme.tables import BounceTable, as_bounce_table, bounce_covariance
+from hitme.tables import BounceTable, as_bounce_table, bounce_covariance, shared_time_sigma
 
 __all__ = [
     "BoundConfig", "FlightBound", "TruthConfig", "TruthResult", "assign_flights",
@@ -324,12 +324,15 @@ def _theta(bounces: BounceTable) -> NDArray[np.float64]:
     return values.ravel()
 
 
-def _bounce_covs(bounces: BounceTable) -> NDArray[np.float64]:
-    covs = np.zeros((len(bounces), 3, 3))
+def _bounce_covs(bounces: BounceTable) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each bounce row's (t, x, y) covariance (R, 3, 3) and its loading on the time error all
+    bounces share (R,) (:func:`hitme.tables.shared_time_sigma`)."""
+    covs, shared = np.zeros((len(bounces), 3, 3)), np.zeros(len(bounces))
     for i, (_, row) in enumerate(bounces.rows.iterrows()):
         if row["usable"]:
             covs[i] = bounce_covariance(row)
-    return covs
+            shared[i] = shared_time_sigma(row)
+    return covs, shared
 
 
 def _sample_jacobian(params, z, index, t, flight_of, bounces, config: TruthConfig,
@@ -340,7 +343,8 @@ def _sample_jacobian(params, z, index, t, flight_of, bounces, config: TruthConfi
     if config.has_drag:
         names += ("drag_per_m",)
         var.append(config.drag_sigma_per_m**2)
-    return SampleJacobian(local, index[flight_of], _bounce_covs(bounces), np.array(var), names)
+    covs, shared = _bounce_covs(bounces)
+    return SampleJacobian(local, index[flight_of], covs, np.array(var), names, shared)
 
 
 def estimate_truth(

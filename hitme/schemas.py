@@ -20,8 +20,14 @@ BOUNCES_COLUMNS: tuple[str, ...] = (
 x_m, y_m are the floor contact point (under the ball's centre). Optional extra columns that
 ``estimate`` reads: ``corr_tx``, ``corr_ty``, ``corr_xy`` (correlations within the bounce's
 (t, x, y)), ``event`` and ``z_m`` (a ``release`` row); ``annotate`` adds ``t_video_s``,
-``sigma_t_video_s``, ``t_audio_s``, ``audio_minus_video_s`` when it used the audio track.
+``sigma_t_video_s``, ``t_audio_s``, ``audio_minus_video_s`` when it used the audio track, and
+:data:`SHARED_TIME_COLUMN` when it estimated the audio-video offset.
 """
+
+SHARED_TIME_COLUMN = "sigma_t_shared_s"
+"""Optional ``bounces.csv`` column: the part of ``sigma_t_s`` that is one error shared by every
+bounce of the file (``annotate``: the estimated audio-video offset's), as this bounce's loading
+on it; a flight's two bounce times covary by the product of theirs."""
 
 BOUNCE_CORRELATION_COLUMNS: tuple[str, ...] = ("corr_tx", "corr_ty", "corr_xy")
 """Optional ``bounces.csv`` columns: the correlations within one bounce's (t, x, y)."""

@@ -73,6 +73,10 @@ def test_refined_bounces_keep_a_positive_semidefinite_covariance():
     summary = refine_table(table, tr, cam, trust_sync=False, warnings=[], common_s=common)
     assert summary["used"]
     assert (table["sigma_t_s"] > table["sigma_t_video_s"]).any()  # the case of the bug
+    # The estimated offset's share, which every refined time carries alike, is written out.
+    shared = table["sigma_t_shared_s"]
+    assert ((shared > 0) & (shared <= table["sigma_t_s"])).all()
+    assert shared.max() <= summary["sigma_offset_s"] * (1 + 1e-12)
     for k in range(4):
         a, b, c = table["corr_tx"][k], table["corr_ty"][k], table["corr_xy"][k]
         corr = np.array([[1, a, b], [a, 1, c], [b, c, 1]])

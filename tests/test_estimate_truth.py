@@ -320,3 +320,21 @@ def test_simulator_physics_is_reproduced_from_its_bounces(preset_name):
     assert (k > 0) == (preset_name == "hd")
     assert np.abs(truth[["x_m", "y_m", "z_m"]].to_numpy() - p[i]).max() < tol_x
     assert np.abs(truth[["vx_mps", "vy_mps", "vz_mps"]].to_numpy() - v[i]).max() < tol_v
+
+
+def test_a_time_error_all_bounces_share_moves_the_flight_not_its_duration():
+    """Both bounce times 1 ms off by one shared error (annotate's estimated audio offset,
+    column sigma_t_shared_s): mid-flight, vz = g ((t0 + t1) / 2 - t) is off by g x 1 ms and
+    z by nothing; read as independent, vz would be off by g x 1 ms / sqrt(2) and z by the
+    duration's error."""
+    base = {"throw": 1, "bounce": [1, 2], "t_s": [0.0, 0.8], "x_m": [0.0, 1.0], "y_m": 0.0,
+            "sigma_t_s": 0.001, "sigma_x_m": 1e-9, "sigma_y_m": 1e-9}
+    shared = estimate_truth(pd.DataFrame(base | {"sigma_t_shared_s": 0.001}), [0.4]).samples
+    alone = estimate_truth(pd.DataFrame(base), [0.4]).samples
+    assert shared["sigma_vz_mps"].iloc[0] == pytest.approx(G * 0.001, rel=1e-3)
+    assert alone["sigma_vz_mps"].iloc[0] == pytest.approx(G * 0.001 / math.sqrt(2), rel=1e-3)
+    assert shared["sigma_z_m"].iloc[0] < 1e-6 < alone["sigma_z_m"].iloc[0]
+    # The Monte Carlo over the parameters draws the shared error once for both bounces.
+    table = pd.DataFrame(base | {"sigma_t_shared_s": 0.0006})
+    mc = estimate_truth(table, rate_hz=50).check_monte_carlo(draws=4000).monte_carlo
+    assert mc.median_rel_sigma_diff < 0.05

@@ -29,6 +29,7 @@ from hitme.tables.bounces import (
     load_bounces,
     read_bounces_text,
     save_bounces,
+    shared_time_sigma,
     validate_bounces,
     with_default_sigmas,
 )
@@ -52,6 +53,7 @@ from hitme.tables.truth import (
 __all__ = [
     "BOUNCE_REQUIRED", "EVENTS", "KEPT_ROW", "BounceTable", "BouncesText", "LengthUnit",
     "RunTable", "RunTimes", "TruthFormat", "TruthTable", "as_bounce_table", "bounce_covariance",
+    "shared_time_sigma",
     "bounces_csv_text", "fail_or_warn", "load_bounces", "load_run", "load_run_times",
     "load_truth", "read_bounces_text", "save_bounces", "save_run", "save_truth", "truth_to_tum",
     "validate_bounces", "validate_truth", "with_default_sigmas",

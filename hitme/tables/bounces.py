@@ -31,7 +31,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from hitme.errors import BouncesFileError, InputError, SkippedRowWarning
 from hitme.fileio import read_table, write_csv_atomic
-from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCE_SOURCES, BOUNCES_COLUMNS
+from hitme.schemas import (
+    BOUNCE_CORRELATION_COLUMNS,
+    BOUNCE_SOURCES,
+    BOUNCES_COLUMNS,
+    SHARED_TIME_COLUMN,
+)
 
 BOUNCE_REQUIRED: tuple[str, ...] = (
     "throw", "bounce", "t_s", "x_m", "y_m", "sigma_t_s", "sigma_x_m", "sigma_y_m",
@@ -403,6 +408,24 @@ def bounce_covariance(row: pd.Series) -> NDArray[np.float64]:
     corr[0, 2] = corr[2, 0] = row.get("corr_ty", 0.0)
     corr[1, 2] = corr[2, 1] = row.get("corr_xy", 0.0)
     return corr * np.outer(s, s)
+
+
+def shared_time_sigma(row: pd.Series) -> float:
+    """This bounce's loading (s) on the time error all bounces share (:data:`SHARED_TIME_COLUMN`;
+    0 when absent), at most what leaves its own covariance positive semi-definite.
+
+    Two bounces' times then covary by the product of their loadings: a flight between them
+    is shifted in time as a whole by it, its duration not at all.
+    """
+    c = float(row.get(SHARED_TIME_COLUMN, 0.0) or 0.0)
+    if not np.isfinite(c) or c <= 0.0:
+        return 0.0
+    cov = bounce_covariance(row)
+    b = cov[0, 1:]
+    # What t must keep of its own variance for the (t, x, y) covariance without the shared
+    # part to stay positive semi-definite: the Schur complement's floor.
+    floor = float(b @ np.linalg.pinv(cov[1:, 1:]) @ b)
+    return float(min(c, np.sqrt(max(cov[0, 0] - floor, 0.0))))
 
 
 def _check_duplicates(table: pd.DataFrame, source: str | None, skip_bad: bool) -> None:
