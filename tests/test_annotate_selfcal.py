@@ -99,19 +99,25 @@ def test_focal_estimate_weights_the_throws_and_widens_sigma_by_their_spread():
     assert _estimate(f, tags, agree, 0.5)[1] == pytest.approx(10.0, rel=1e-6)
 
 
-def test_the_flights_fix_the_focal_length_of_a_straight_down_camera():
-    from annotate.fitconfig import FitConfig
-    from annotate.rectification import RectificationMethod
-    from annotate.selection import fit_throw
-    from annotate.selfcal import focal_from_flights, lens_in_fits
-
+def _straight_down():
+    """A camera 4.8 m straight down over the grid, its tags' corners seen with 0.05 px of
+    noise: (camera, matched corners, the rectification without a camera file, the rng)."""
     ids, floor, pts = _grid()
     cam = tilted_camera(f=1000.0, centre=(2.0, 2.0, 4.8), target=(2.0, 2.0001, 0.0),
                         dist=(-0.2, 0.067, 0.0, 0.0, 0.0))
     rng = np.random.default_rng(4)
     px = cam.project(pts) + rng.normal(0, 0.05, (len(pts), 2))
     matched = match_corners(ids, px.reshape(-1, 4, 2), ids, floor)
-    rect = rectify_without_camera(matched, 1920, 1080)
+    return cam, matched, rectify_without_camera(matched, 1920, 1080), rng
+
+
+def test_the_flights_fix_the_focal_length_of_a_straight_down_camera():
+    from annotate.fitconfig import FitConfig
+    from annotate.rectification import RectificationMethod
+    from annotate.selection import fit_throw
+    from annotate.selfcal import focal_from_flights, lens_in_fits
+
+    cam, matched, rect, rng = _straight_down()
     assert rect.method is RectificationMethod.HOMOGRAPHY  # the tags cannot fix f
     tracks = []
     for _ in range(2):
@@ -168,13 +174,7 @@ def test_focal_terms_split_the_profile_and_a_centroid_pulled_to_the_nadir_length
     from annotate.selfcal import focal_terms
     from annotate.throws import Track
 
-    ids, floor, pts = _grid()
-    cam = tilted_camera(f=1000.0, centre=(2.0, 2.0, 4.8), target=(2.0, 2.0001, 0.0),
-                        dist=(-0.2, 0.067, 0.0, 0.0, 0.0))
-    rng = np.random.default_rng(4)
-    px = cam.project(pts) + rng.normal(0, 0.05, (len(pts), 2))
-    matched = match_corners(ids, px.reshape(-1, 4, 2), ids, floor)
-    rect = rectify_without_camera(matched, 1920, 1080)
+    cam, matched, rect, rng = _straight_down()
     tracks, pulled = [], []
     nadir = cam.project(np.array([[2.0, 2.0, 0.0]]))[0]
     for _ in range(2):
