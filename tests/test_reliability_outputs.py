@@ -189,7 +189,16 @@ def test_sigint_leaves_nothing_and_says_aborted_on_one_line(sample, tmp_path, po
 
     argv = ["bounces", "overhead.mp4", "--grid", "grid.json", *FAST, "-o", out / "b.csv",
             "--save-camera", out / "cam.yaml", "--debug", out / "dbg"]
-    done = _interrupt_when(out, ready, argv, sample)
+    for _ in range(3):
+        done = _interrupt_when(out, ready, argv, sample)
+        if done.returncode != 0:
+            break
+        # On a loaded machine the last second can end before the signal lands: the command
+        # then finished and wrote everything (a run, not a half-written one); start again.
+        assert (out / "b.csv").exists(), done.stderr
+        shutil.rmtree(out)
+        out.mkdir()
+        started.clear()
     assert done.returncode == 130, done.stderr
     assert done.stderr.splitlines()[-1] == "annotate: aborted", done.stderr
     assert "\n\n" not in done.stderr and not done.stderr.startswith("\n"), repr(done.stderr)
