@@ -152,6 +152,28 @@ def test_bad_bounces_give_one_line_exit_2_and_write_nothing(tmp_path, capsys, na
     assert list(tmp_path.iterdir()) == [b]
 
 
+SHARED_BAD = "column sigma_t_shared_s must be in [0, sigma_t_s], got"
+
+
+@pytest.mark.parametrize(("shared", "match"), [
+    ([0.0, -0.001, 0.0, 0.0, 0.0], f"data row 2: {SHARED_BAD} -0.001"),
+    ([0.0, 0.0, 0.005, 0.0, 0.0], f"data row 3: {SHARED_BAD} 0.005"),
+    ([0.0, 0.0, 0.0, np.inf, 0.0], f"data row 4: {SHARED_BAD} inf"),
+    ([0.0, "abc", 0.0, 0.0, 0.0], f"data row 2: {SHARED_BAD} nan"),
+])
+def test_a_bad_shared_time_sigma_is_refused_in_one_line(tmp_path, capsys, shared, match):
+    # Text in the column ended in a traceback (float('abc')); an empty cell is a time that
+    # nothing shares.
+    b = write_bounces(tmp_path / "bounces.csv", sigma_t_shared_s=shared)
+    out = tmp_path / "truth.csv"
+    line = one_error_line(*call(capsys, "truth", b, "-o", out))
+    assert match in line and "bounces.csv" in line
+    assert list(tmp_path.iterdir()) == [b]
+    ok = write_bounces(tmp_path / "ok.csv", sigma_t_shared_s=["", None, 0.001, "", ""])
+    code, _, err = call(capsys, "truth", ok, "--rate", 100, "-o", out)
+    assert code == 0, err
+
+
 def test_skip_bad_warns_and_writes_the_rest(tmp_path, capsys):
     df = pd.DataFrame(ROWS, columns=["throw", "bounce", "t_s", "x_m", "y_m"])
     df["x_m"] = [0.0, 2.0, 40.0, 1.0, 1.5]

@@ -351,6 +351,10 @@ def _with_defaults(table: pd.DataFrame, numeric: tuple[str, ...]) -> pd.DataFram
     out = table.copy()
     if "data_row" not in out.columns:
         out["data_row"] = np.arange(1, len(out) + 1)
+    if SHARED_TIME_COLUMN in out:  # empty: a time nothing shares (a person's, say); text: NaN
+        raw = out[SHARED_TIME_COLUMN]
+        blank = raw.isna() | raw.astype(str).str.strip().eq("")
+        out[SHARED_TIME_COLUMN] = pd.to_numeric(raw.where(~blank, 0.0), errors="coerce")
     for col in [*numeric, *[c for c in (*BOUNCE_CORRELATION_COLUMNS, "z_m") if c in out]]:
         out[col] = pd.to_numeric(out[col], errors="coerce").astype(float)
     for col in BOUNCE_CORRELATION_COLUMNS:
@@ -391,6 +395,9 @@ def _row_problem(row: pd.Series, finite: tuple[str, ...] = BOUNCE_REQUIRED) -> s
     for col in BOUNCE_CORRELATION_COLUMNS:
         if not (np.isfinite(row[col]) and -1.0 <= row[col] <= 1.0):
             return f"column {col} must be a correlation in [-1, 1], got {float(row[col])!r}"
+    shared = row.get(SHARED_TIME_COLUMN, 0.0)
+    if not (np.isfinite(shared) and 0.0 <= shared <= row["sigma_t_s"]):
+        return f"column {SHARED_TIME_COLUMN} must be in [0, sigma_t_s], got {float(shared)!r}"
     if np.linalg.eigvalsh(bounce_covariance(row))[0] < -1e-12 * (1.0 + row["sigma_t_s"] ** 2):
         return "the correlations give a covariance that is not positive semi-definite"
     if row["event"] not in EVENTS:
@@ -417,8 +424,8 @@ def shared_time_sigma(row: pd.Series) -> float:
     Two bounces' times then covary by the product of their loadings: a flight between them
     is shifted in time as a whole by it, its duration not at all.
     """
-    c = float(row.get(SHARED_TIME_COLUMN, 0.0) or 0.0)
-    if not np.isfinite(c) or c <= 0.0:
+    c = float(row.get(SHARED_TIME_COLUMN, 0.0))  # validated: in [0, sigma_t_s]
+    if c <= 0.0:
         return 0.0
     cov = bounce_covariance(row)
     b = cov[0, 1:]
