@@ -212,8 +212,12 @@ def refine_table(table: dict, track: AudioTrack | None, camera_centre_g, trust_s
     for col in ("corr_tx", "corr_ty"):
         table[col] = table[col] * shrink
     table["sigma_t_s"] = ref.sigma_refined_s
-    if not trust_sync:  # the estimated offset's error, in every refined time by 1 - w
-        table[SHARED_TIME_COLUMN] = (1.0 - ref.video_weight) * ref.sigma_offset_s
+    if not trust_sync:
+        # The estimated offset's error (with the mean of the shared video parts it took on),
+        # in every refined time by 1 - w; at most the time's own sigma, which the shared parts'
+        # loadings of either sign can make smaller than the offset's share alone.
+        table[SHARED_TIME_COLUMN] = np.minimum((1.0 - ref.video_weight) * ref.sigma_offset_s,
+                                               ref.sigma_refined_s)
     return {"used": True, "offset_s": ref.offset_s, "offset_estimated": not trust_sync,
             "sigma_audio_s": ref.sigma_audio_s, "sigma_offset_s": ref.sigma_offset_s,
             "disagreement_rms_s": float(np.sqrt(np.nanmean(ref.disagreement_s**2)))}

@@ -53,14 +53,8 @@ STILL_BLOCKS = 8
 """Contiguous blocks of frames whose separate periods give a still-band period's sigma."""
 
 
-def row_profile(luma: NDArray[np.uint8]) -> NDArray[np.float32]:
-    """Mean luma ``(H / ROW_STEP,)`` of every ROW_STEP-th row of a frame ``(H, W)`` (over every
-    COLUMN_STEP-th column: a tenth of a millisecond per 1080p frame)."""
-    return luma[::ROW_STEP, ::COLUMN_STEP].mean(axis=1, dtype=np.float32)
-
-
 class RowProfiles:
-    """Every frame's row profile (:func:`row_profile`), and a second one over the pixels
+    """Every frame's row profile (:meth:`add`), and a second one over the pixels
     that stay clear of clipping.
 
     A pixel that clips in a bright band (white paper under a gain step) flattens the band
@@ -78,6 +72,9 @@ class RowProfiles:
         self._count: NDArray[np.float32] | None = None
 
     def add(self, luma: NDArray[np.uint8]) -> None:
+        """One frame ``(H, W)``: its row profile, the mean luma ``(H / ROW_STEP,)`` of every
+        ROW_STEP-th row over every COLUMN_STEP-th column (a tenth of a millisecond per 1080p
+        frame), and its mean over the unclipped pixels."""
         sub = luma[::ROW_STEP, ::COLUMN_STEP]
         self._all.append(sub.mean(axis=1, dtype=np.float32))
         if self._mask is None:
@@ -88,7 +85,7 @@ class RowProfiles:
         self._clear.append(np.einsum("ij,ij->i", sub, self._mask) / self._count)
 
     def all(self) -> NDArray[np.float64]:
-        """``(N, H / ROW_STEP)``: every frame's :func:`row_profile`."""
+        """``(N, H / ROW_STEP)``: every frame's row profile."""
         return np.asarray(self._all, dtype=np.float64)
 
     def unclipped(self) -> NDArray[np.float64]:
@@ -161,15 +158,29 @@ def exposure_steps(level: NDArray[np.float64]) -> tuple[tuple[int, float], ...]:
     return tuple((int(k + 1), float(np.exp(d[k]))) for k in hits)
 
 
+def _window_sum(v: NDArray[np.float64], half: int) -> NDArray[np.float64]:
+    """Sums of the rows of ``v`` ``(N, ...)`` over each row's window of ``half`` rows either
+    side (cut short at the ends)."""
+    n = len(v)
+    c = np.concatenate([np.zeros((1, *v.shape[1:])), np.cumsum(v, axis=0)])
+    return c[np.clip(np.arange(n) + half + 1, 0, n)] - c[np.clip(np.arange(n) - half, 0, n)]
+
+
 def normalised_ratios(profiles: NDArray[np.float64]) -> NDArray[np.float64]:
     """``r_k(v)``: each profile over its mean, over the median of its neighbours ``(N, H)``."""
     p = profiles / profiles.mean(axis=1, keepdims=True)
     # A running mean, not a median: the beat's phases cycle, and their mean is what cancels.
-    c = np.cumsum(np.vstack([np.zeros((1, p.shape[1])), p]), axis=0)
-    n, half = len(p), WINDOW // 2
-    lo = np.clip(np.arange(n) - half, 0, n)
-    hi = np.clip(np.arange(n) + half + 1, 0, n)
-    return p / ((c[hi] - c[lo]) / (hi - lo)[:, None])
+    half = WINDOW // 2
+    return p / (_window_sum(p, half) / _window_sum(np.ones((len(p), 1)), half))
+
+
+def _over_trend(level: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each frame's level over the running median of ``WINDOW`` frames about it, less 1 (a
+    median follows exposure steps without smearing them)."""
+    half = WINDOW // 2
+    padded = np.pad(level, half, constant_values=np.nan)
+    trend = np.nanmedian(np.lib.stride_tricks.sliding_window_view(padded, WINDOW), axis=1)
+    return level / trend - 1.0
 
 
 def _band_fit(ratio: NDArray[np.float64]) -> tuple[float, float, complex]:
@@ -317,13 +328,10 @@ def still_bands(prof: NDArray[np.float64], t: NDArray[np.float64], height: int,
                    aliases, still=True)
 
 
-def _beat_fit(level: NDArray[np.float64], t: NDArray[np.float64]) -> tuple[float, complex] | None:
+def _beat_fit(x: NDArray[np.float64], t: NDArray[np.float64]) -> tuple[float, complex] | None:
     """Each frame's level beating at f aliased by the frame rate (a global shutter's flicker):
-    ``(f, c)`` with the beat ``Re(c exp(2 pi i f t))`` about the level's running median, or
-    None when no mains frequency stands out of the noise."""
-    trend = np.array([np.median(level[max(0, k - WINDOW // 2):k + WINDOW // 2 + 1])
-                      for k in range(len(level))])
-    x = level / trend - 1.0
+    ``(f, c)`` with the beat ``Re(c exp(2 pi i f t))`` in ``x``, the level over its running
+    median (:func:`_over_trend`), or None when no mains frequency stands out of the noise."""
     phasors = [2 * np.mean(x * np.exp(-2j * np.pi * f * t)) for f in MAINS_HZ]
     k = int(np.argmax(np.abs(phasors)))
     noise = 2 * float(np.std(x)) / np.sqrt(len(x))
@@ -370,26 +378,16 @@ def _moving_bands(ratios: NDArray[np.float64], t: NDArray[np.float64], height: i
                    readout, readout * rel, steps)
 
 
-def _local_beat(level: NDArray[np.float64], t: NDArray[np.float64], f: float) -> NDArray:
+def _local_beat(x: NDArray[np.float64], t: NDArray[np.float64], f: float) -> NDArray:
     """The beat ``1 + a_k cos(2 pi f t_k) + b_k sin(2 pi f t_k)`` fitted by least squares (with
-    a constant) over the ``BEAT_WINDOW`` frames about each frame, to the level over its
-    running median: clipping flattens the beat where the picture is bright, so its depth
-    changes with the exposure."""
-    trend = np.array([np.median(level[max(0, k - WINDOW // 2):k + WINDOW // 2 + 1])
-                      for k in range(len(level))])
-    x = level / trend - 1.0
+    a constant) over the ``BEAT_WINDOW`` frames about each frame, to ``x``, the level over its
+    running median (:func:`_over_trend`): clipping flattens the beat where the picture is
+    bright, so its depth changes with the exposure."""
     basis = np.column_stack([np.cos(2 * np.pi * f * t), np.sin(2 * np.pi * f * t),
                              np.ones(len(t))])
-    n, half = len(level), BEAT_WINDOW // 2
-    lo = np.clip(np.arange(n) - half, 0, n)
-    hi = np.clip(np.arange(n) + half + 1, 0, n)
-
-    def window_sum(v):  # sums over each frame's window of the rows of v (n, ...)
-        c = np.concatenate([np.zeros((1, *v.shape[1:])), np.cumsum(v, axis=0)])
-        return c[hi] - c[lo]
-
-    gram = window_sum(basis[:, :, None] * basis[:, None, :]) + 1e-9 * np.eye(3)
-    coef = np.linalg.solve(gram, window_sum(basis * x[:, None])[..., None])[..., 0]
+    half = BEAT_WINDOW // 2
+    gram = _window_sum(basis[:, :, None] * basis[:, None, :], half) + 1e-9 * np.eye(3)
+    coef = np.linalg.solve(gram, _window_sum(basis * x[:, None], half)[..., None])[..., 0]
     # x = (L / trend)(1 + a cos + b sin) - 1: the constant is L / trend - 1.
     return 1.0 + (coef[:, 0] * basis[:, 0] + coef[:, 1] * basis[:, 1]) / (1.0 + coef[:, 2])
 
@@ -398,10 +396,11 @@ def _beat_and_steps(level: NDArray[np.float64], t: NDArray[np.float64]):
     """The frames' beat (:func:`_beat_fit`) and the exposure steps, found with the beat
     divided out (:func:`_local_beat`): a global shutter's beat under mains light swamps the
     frame-to-frame scatter that steps are told from."""
-    beat = _beat_fit(level, t)
+    x = _over_trend(level)
+    beat = _beat_fit(x, t)
     if beat is None:
         return None, exposure_steps(level)
-    return beat, exposure_steps(level / _local_beat(level, t, beat[0]))
+    return beat, exposure_steps(level / _local_beat(x, t, beat[0]))
 
 
 def measure_flicker(profiles: NDArray, t_s: NDArray, height: int,

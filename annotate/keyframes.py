@@ -166,7 +166,7 @@ def pool_corners(ref_corners_px: NDArray[np.float64], t0_s: float,
         c = np.asarray(c, dtype=np.float64)
         ok, sigma, p, shift = _compare(ref, c)
         if not np.isfinite(shift) or (p < MOVED_P_VALUE and shift > MOVED_MIN_PX):
-            left.append({"t_s": float(t_s), "shift_px": shift if np.isfinite(shift) else None,
+            left.append({"t_s": float(t_s), "shift_px": shift,  # NaN: null in --json
                          "p_value": p})
             continue
         total[ok] += c[ok]

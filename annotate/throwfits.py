@@ -85,18 +85,16 @@ def time_correlation(fits: list[tuple[Track, BounceFit]]) -> np.ndarray:
     """The correlation (K, K) of all bounce times' errors from the fits alone, in the table's
     order: each throw's from its fit's parameter covariance (its bounces share the track and
     its slowly drifting detection bias), none between throws."""
+    from scipy.linalg import block_diag  # loaded with scipy.optimize by the fits already
+
     blocks = []
     for _, f in fits:
         c = f.param_cov[f.layout.times, f.layout.times]
         d = np.sqrt(np.maximum(np.diag(c), 1e-30))
-        blocks.append(np.clip(c / np.outer(d, d), -1.0, 1.0))
-    n = sum(len(b) for b in blocks)
-    out, i = np.eye(n), 0
-    for b in blocks:
-        out[i:i + len(b), i:i + len(b)] = b
-        i += len(b)
-    np.fill_diagonal(out, 1.0)
-    return out
+        r = np.clip(c / np.outer(d, d), -1.0, 1.0)
+        np.fill_diagonal(r, 1.0)
+        blocks.append(r)
+    return block_diag(*blocks)
 
 
 @dataclass(frozen=True)
@@ -118,8 +116,8 @@ class Timed:
         """The parts (K, 2) of the bounce times' sigmas that all bounces share, one column
         per shared unknown: the readout's (each bounce's time per second of readout times
         the readout's sigma) and the pooled drag constant's."""
-        readout = (np.concatenate([p.slope[:, 0] for p in self.per_throw]) if self.fits
-                   else np.zeros(0)) * self.choice.readout.sigma_s
+        # fit_at_readout refuses footage without a fitted throw: per_throw is never empty.
+        readout = np.concatenate([p.slope[:, 0] for p in self.per_throw]) * self.choice.readout.sigma_s
         return np.column_stack([readout, self.drag_t])
 
 
