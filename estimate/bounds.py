@@ -107,8 +107,7 @@ def flight_bound(flight: Flight, config: BoundConfig, g: float = G_STANDARD) -> 
     c = flight.covariance
     s = np.sqrt(np.clip(np.diag(c), 0.0, None))
     dx = config.cell_m if config.cell_m is not None else config.k_sigma * max(s[[1, 2, 4, 5]])
-    dtau = config.dtau_s if config.dtau_s is not None else \
-        config.k_sigma * math.sqrt(c[0, 0] + c[3, 3] - 2.0 * c[0, 3])
+    dtau = config.dtau_s if config.dtau_s is not None else config.k_sigma * flight.sigma_tau_s
     chord = float(horizontal_chord(flight.x0_m, flight.x1_m))
     e_pos, e_vert, e_hor = velocity_error_bound(chord, flight.tau_s, dx, dtau, g)
     return FlightBound(float(dx), float(dtau), flight.tau_s, chord, float(e_pos),

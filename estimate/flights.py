@@ -129,6 +129,11 @@ class Flight:
         return self.t1_s - self.t0_s
 
     @property
+    def sigma_tau_s(self) -> float:
+        """σ of τ from :attr:`covariance`: a time error both bounces share cancels in it."""
+        return flight_time_sigma(self.covariance)
+
+    @property
     def param_index(self) -> NDArray[np.int64]:
         """Indices of ``(t0, x0, y0, t1, x1, y1)`` in the bounce table's parameter vector."""
         r0, r1 = self.rows
@@ -247,7 +252,12 @@ def _throw_flights(rows: pd.DataFrame, positions: NDArray[np.int64], throw: int,
                 continue
         x0 = np.array([ra["x_m"], ra["y_m"], z0])
         x1 = np.array([rb["x_m"], rb["y_m"], rules.centre_height_m])
-        sigma_tau = math.sqrt(ra["sigma_t_s"] ** 2 + rb["sigma_t_s"] ** 2)
+        cov = np.zeros((6, 6))
+        cov[:3, :3] = bounce_covariance(ra)
+        cov[3:, 3:] = bounce_covariance(rb)
+        # A time error every bounce shares moves the flight in time, not its duration.
+        cov[0, 3] = cov[3, 0] = shared_time_sigma(ra) * shared_time_sigma(rb)
+        sigma_tau = flight_time_sigma(cov)
         problem = _implausible(x0, x1, tau, rules.g, rules.limits)
         if problem is None and kind == "bounce" and tau_prev is not None:
             problem = _grew(tau, sigma_tau, tau_prev, sigma_tau_prev, rules.limits)
@@ -256,17 +266,17 @@ def _throw_flights(rows: pd.DataFrame, positions: NDArray[np.int64], throw: int,
         if problem is not None:
             rules.fail(f"{where}: {problem}", ImplausibleFlightError)
             continue
-        cov = np.zeros((6, 6))
-        cov[:3, :3] = bounce_covariance(ra)
-        cov[3:, 3:] = bounce_covariance(rb)
-        # A time error every bounce shares moves the flight in time, not its duration.
-        cov[0, 3] = cov[3, 0] = shared_time_sigma(ra) * shared_time_sigma(rb)
         flights.append(Flight(
             throw=throw, bounce0=int(ra["bounce"]), bounce1=int(rb["bounce"]),
             t0_s=float(ra["t_s"]), t1_s=float(rb["t_s"]), x0_m=x0, x1_m=x1,
             covariance=cov, rows=(int(a), int(b)), kind=kind,
         ))
     return flights
+
+
+def flight_time_sigma(cov: NDArray[np.float64]) -> float:
+    """σ of a flight time t1 − t0 from its (t0, x0, y0, t1, x1, y1) covariance."""
+    return math.sqrt(max(cov[0, 0] + cov[3, 3] - 2.0 * cov[0, 3], 0.0))
 
 
 def _grew(tau: float, sigma_tau: float, tau_prev: float, sigma_tau_prev: float,

@@ -229,11 +229,10 @@ class TruthResult:
             apex = max(f.x0_m[2], f.x1_m[2])
             if v0[2] > 0 and not cfg.has_drag:
                 apex = max(apex, f.x0_m[2] + v0[2] ** 2 / (2 * cfg.g))
-            c = f.covariance
             out.append({
                 "flight": i, "throw": f.throw, "bounces": [f.bounce0, f.bounce1],
                 "kind": f.kind, "t0_s": f.t0_s, "t1_s": f.t1_s, "tau_s": f.tau_s,
-                "sigma_tau_s": math.sqrt(max(c[0, 0] + c[3, 3] - 2 * c[0, 3], 0.0)),
+                "sigma_tau_s": f.sigma_tau_s,
                 "x0_m": f.x0_m, "x1_m": f.x1_m, "v0_mps": v0, "sigma_v0_mps": sig[i, 3:],
                 "v1_mps": v1, "sigma_v1_mps": sig[nf + i, 3:],
                 "speed0_mps": float(np.linalg.norm(v0)),

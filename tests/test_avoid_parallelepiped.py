@@ -122,6 +122,12 @@ def test_a_direction_from_vanishingly_small_weights_is_still_unit():
     d = decide_parallelepiped([0.0, -1.0, -1.0], [5e-86, -1.0, 0.0], 1e-5,
                               reading="cross-planes")[0]
     assert np.linalg.norm(d) == pytest.approx(1.0, abs=1e-12)
+    # The optimal method normalises through the same helper.
+    from avoid.decisions.vectors import unit_rows
+
+    u, n = unit_rows(np.array([[1e-161, 1e-161, 0.0], [3e-170, 0.0, 0.0]]))
+    np.testing.assert_allclose(np.linalg.norm(u, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(n, [np.sqrt(2) * 1e-161, 3e-170], rtol=1e-12)
 
 
 def test_vectorised_equals_one_at_a_time():

@@ -174,6 +174,16 @@ def test_a_bad_shared_time_sigma_is_refused_in_one_line(tmp_path, capsys, shared
     assert code == 0, err
 
 
+def test_text_in_a_correlation_column_is_refused_and_an_empty_cell_is_zero(tmp_path, capsys):
+    # It was read as 0, like an empty cell, while the same text in sigma_t_shared_s is refused.
+    b = write_bounces(tmp_path / "bounces.csv", corr_tx=[0.0, "abc", 0.0, 0.0, 0.0])
+    line = one_error_line(*call(capsys, "truth", b, "-o", tmp_path / "truth.csv"))
+    assert "data row 2: column corr_tx must be a correlation in [-1, 1], got nan" in line
+    ok = write_bounces(tmp_path / "ok.csv", corr_tx=["", 0.1, None, "", ""])
+    code, _, err = call(capsys, "truth", ok, "--rate", 100, "-o", tmp_path / "truth.csv")
+    assert code == 0, err
+
+
 def test_skip_bad_warns_and_writes_the_rest(tmp_path, capsys):
     df = pd.DataFrame(ROWS, columns=["throw", "bounce", "t_s", "x_m", "y_m"])
     df["x_m"] = [0.0, 2.0, 40.0, 1.0, 1.5]

@@ -51,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from avoid.decisions.vectors import unit_rows
 from avoid.errors import ParameterError
 from avoid.trajectories import as_states, check_gravity, position_at, velocity_at
 from hitme.ballistics import E_Z, G_STANDARD
@@ -304,11 +305,6 @@ def _descend_one(
     return t
 
 
-def _unit(x: NDArray) -> tuple[NDArray, NDArray]:
-    n = np.linalg.norm(x, axis=1)
-    return x / np.where(n > 0, n, 1.0)[:, None], n
-
-
 def optimal_direction(r_opt_m: ArrayLike, v_opt_mps: ArrayLike, theta: float) -> NDArray:
     r"""The direction :math:`\vec d = -\cos\theta\,\hat r_{opt} + \sin\theta\,\hat v_{opt}` (§2.1).
 
@@ -332,14 +328,14 @@ def optimal_direction(r_opt_m: ArrayLike, v_opt_mps: ArrayLike, theta: float) ->
     """
     theta = check_theta(theta)
     r, v = as_states(r_opt_m, v_opt_mps)
-    r_hat, r_norm = _unit(r)
-    v_hat, _ = _unit(v)
+    r_hat, r_norm = unit_rows(r)
+    v_hat, _ = unit_rows(v)
     side = np.cross(E_Z, v_hat)
-    side_hat, side_norm = _unit(side)
+    side_hat, side_norm = unit_rows(side)
     side_hat[side_norm == 0] = (1.0, 0.0, 0.0)
     away = np.where((r_norm > CENTRE_TOL_M)[:, None], -r_hat, side_hat)
     d = math.cos(theta) * away + math.sin(theta) * v_hat
-    d_hat, d_norm = _unit(d)
+    d_hat, d_norm = unit_rows(d)
     # d = 0 only if theta = pi/2 and v_opt = 0: fall back on moving away.
     return np.where((d_norm > 0)[:, None], d_hat, away)
 

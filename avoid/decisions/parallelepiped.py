@@ -39,6 +39,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from avoid.decisions.vectors import unit_rows
 from avoid.errors import ParameterError
 from avoid.trajectories import as_states, check_gravity, position_at
 from hitme.ballistics import G_STANDARD
@@ -253,10 +254,5 @@ def decide_parallelepiped(
     [[-0.6464, -0.3997, 0.6499]]
     """
     w = weight(first_position_values(position_m, velocity_mps, half_size_m, g, reading))
-    # Scaled by the largest weight first: weights of 1e-161 (a crossing 1e80 m out) square
-    # into subnormals, whose norm is off by a part in 500.
-    top = np.max(np.abs(w), axis=1, keepdims=True)
-    w = w / np.where(top > 0, top, 1.0)
-    norm = np.linalg.norm(w, axis=1)
-    return w / np.where(norm > 0, norm, 1.0)[:, None] + 0.0  # + 0.0: no negative zeros
+    return unit_rows(w)[0] + 0.0  # + 0.0: no negative zeros
 

@@ -351,16 +351,16 @@ def _with_defaults(table: pd.DataFrame, numeric: tuple[str, ...]) -> pd.DataFram
     out = table.copy()
     if "data_row" not in out.columns:
         out["data_row"] = np.arange(1, len(out) + 1)
-    if SHARED_TIME_COLUMN in out:  # empty: a time nothing shares (a person's, say); text: NaN
-        raw = out[SHARED_TIME_COLUMN]
-        blank = raw.isna() | raw.astype(str).str.strip().eq("")
-        out[SHARED_TIME_COLUMN] = pd.to_numeric(raw.where(~blank, 0.0), errors="coerce")
-    for col in [*numeric, *[c for c in (*BOUNCE_CORRELATION_COLUMNS, "z_m") if c in out]]:
+    for col in [*numeric, *[c for c in ("z_m",) if c in out]]:
         out[col] = pd.to_numeric(out[col], errors="coerce").astype(float)
-    for col in BOUNCE_CORRELATION_COLUMNS:
+    # Optional numbers whose empty cell means 0 (no correlation, a time nothing shares); text
+    # becomes NaN, which the row checks refuse.
+    for col in (*BOUNCE_CORRELATION_COLUMNS, *[c for c in (SHARED_TIME_COLUMN,) if c in out]):
         if col not in out:
             out[col] = 0.0
-        out[col] = out[col].fillna(0.0)
+        raw = out[col]
+        blank = raw.isna() | raw.astype(str).str.strip().eq("")
+        out[col] = pd.to_numeric(raw.where(~blank, 0.0), errors="coerce").astype(float)
     if "event" in out:
         out["event"] = out["event"].fillna("bounce").astype(str).str.strip().str.lower()
     else:
