@@ -337,7 +337,7 @@ def _warp_modes(centres: NDArray, metres_per_px: float) -> NDArray[np.float64]:
     return size * np.array([np.c_[x * x, x * y, y / 2].ravel(), np.c_[x * y, y * y, -x / 2].ravel()])
 
 
-def _tag_sigmas(fit, pb: _Problem, metres_per_px: float) -> NDArray[np.float64]:
+def _tag_sigmas(fit, pb: _Problem, metres_per_px: float | None) -> NDArray[np.float64]:
     """(T, 3) sigmas of each tag's (dx, dy, turn) in the nominal gauge: ``sigma^2 (J^T J)^-1``
     (:func:`_noise_variance`) with the perspective warps' allowance (:data:`WARP_BIAS_PX`),
     projected by :func:`_gauge_projector`."""
@@ -348,20 +348,21 @@ def _tag_sigmas(fit, pb: _Problem, metres_per_px: float) -> NDArray[np.float64]:
     cov_offs = np.zeros((3 * T, 3 * T))
     keep = np.delete(np.arange(3 * T), np.arange(3 * pb.ref, 3 * pb.ref + 3))
     cov_offs[np.ix_(keep, keep)] = cov[base: base + 3 * (T - 1), base: base + 3 * (T - 1)]
-    warp = _warp_modes(pb.centres, metres_per_px)
-    cov_offs = cov_offs + warp.T @ warp
+    if metres_per_px is not None:  # views from one place: the warp allowance
+        warp = _warp_modes(pb.centres, metres_per_px)
+        cov_offs = cov_offs + warp.T @ warp
     P = _gauge_projector(pb.centres)
     return np.sqrt(np.clip(np.diag(P @ cov_offs @ P.T), 0, None)).reshape(T, 3)
 
 
-def _metres_per_px(x: NDArray, pb: _Problem, K: NDArray) -> float:
-    """The floor's metres per pixel at the layout's centroid, from the first view; 0 when
-    the views were not all taken from one place (:data:`WARP_BIAS_PX`)."""
+def _metres_per_px(x: NDArray, pb: _Problem, K: NDArray) -> float | None:
+    """The floor's metres per pixel at the layout's centroid, from the first view; None when
+    the views were not all taken from one place (:data:`WARP_BIAS_PX` does not apply)."""
     centres = np.array([-cv2.Rodrigues(x[6 * k: 6 * k + 3])[0].T @ x[6 * k + 3: 6 * k + 6]
                         for k in range(pb.n_views)])
     distance = float(np.linalg.norm(centres[0] - np.r_[pb.centres.mean(axis=0), 0.0]))
     if np.max(np.linalg.norm(centres - centres[0], axis=1)) > STATIC_VIEWS * distance:
-        return 0.0  # views from places apart see the warp through their parallax
+        return None  # views from places apart see the warp through their parallax
     return distance / float(K[0, 0])
 
 
