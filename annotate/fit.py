@@ -238,47 +238,79 @@ def correlation_inflation(e: NDArray[np.float64], m: int = 6) -> float:
     return float(np.clip(np.mean(out), 1.0, 10.0)) if out else 1.0
 
 
-def bias_patterns(problem: FitProblem, params: NDArray[np.float64],
-                  s_uv: float) -> NDArray[np.float64]:
-    """Whitened centroid-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`)."""
+def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
+                  s_r: float | None = None) -> NDArray[np.float64]:
+    """Whitened detection-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`).
+
+    Centre patterns (u and v each) of ``detector_bias_px`` (constant, growing with height) and
+    ``local_bias_px`` (each contact's low frames); radius patterns, a fraction of the predicted
+    radius, of ``radius_bias`` (growing with height: a constant ratio is rho) and
+    ``local_radius_bias`` (each contact's low frames). ``s_r`` whitens the radius rows
+    (default: the problem's). Patterns of size 0 are left out.
+    """
     track, cfg = problem.track, problem.cfg
+    s_r = problem.s_r if s_r is None else s_r
     n = len(track.t_s)
     z = trajectory(params, problem.full, track.t_s, cfg)[:, 2]
     hgt = (z - z.min()) / max(np.ptp(z), 1e-6)
-    shapes = [(cfg.detector_bias_px, np.ones(n)),
-              (cfg.detector_bias_px, hgt / max(np.sqrt(np.mean(hgt**2)), 1e-6))]
-    if cfg.local_bias_px > 0:
-        # Each contact's own: the frames low over the floor nearest to it.
-        tb = params[problem.full.times]
-        nearest = np.argmin(np.abs(track.t_s[:, None] - tb[None, :]), axis=1)
-        low = z - cfg.contact_height_m < LOCAL_BIAS_HEIGHT_M
-        shapes += [(cfg.local_bias_px, (low & (nearest == k)).astype(float))
-                   for k in range(len(tb))]
+    grow = hgt / max(np.sqrt(np.mean(hgt**2)), 1e-6)
+    tb = params[problem.full.times]
+    nearest = np.argmin(np.abs(track.t_s[:, None] - tb[None, :]), axis=1)
+    low = z - cfg.contact_height_m < LOCAL_BIAS_HEIGHT_M
+    # Each contact's own: the frames low over the floor nearest to it.
+    contacts = [(low & (nearest == k)).astype(float) for k in range(len(tb))]
+    centre = [(cfg.detector_bias_px, np.ones(n)), (cfg.detector_bias_px, grow)]
+    centre += [(cfg.local_bias_px, c) for c in contacts]
     patterns = []
-    for size, shape in shapes:
-        for comp in range(2):
-            b = np.zeros(3 * n)
-            b[comp:2 * n:2] = size * shape / s_uv
-            patterns.append(b)
-    return np.array(patterns).T
+    for size, shape in centre:
+        if size > 0:
+            for comp in range(2):
+                b = np.zeros(3 * n)
+                b[comp:2 * n:2] = size * shape / s_uv
+                patterns.append(b)
+    radius = [(cfg.radius_bias, grow)] + [(cfg.local_radius_bias, c) for c in contacts]
+    if cfg.radius_bias > 0 or cfg.local_radius_bias > 0:
+        _, r = problem.predict(params)
+        for size, shape in radius:
+            if size > 0:
+                b = np.zeros(3 * n)
+                b[2 * n:] = size * shape * r / s_r
+                patterns.append(b)
+    return np.array(patterns).reshape(-1, 3 * n).T
 
 
-def _bias_covariance(problem: FitProblem, params: NDArray[np.float64], J: NDArray[np.float64],
-                     s_uv: float) -> NDArray[np.float64]:
-    """Covariance (P, P) of the parameters from a centroid bias the fit cannot see.
+def _bias_covariance(B: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Covariance (P, P) of the parameters from detection biases the fit cannot see.
 
-    The ball's shading, its shadow, the motion blur and the video's chroma compression pull
-    the soft mask by a fraction of a pixel, in a way that changes slowly along the track: a
-    bias pattern b moves the parameters by ``(J^T J)^-1 J^T b``. The patterns, in u and in
-    v: constant and growing with height over the throw, each of rms size
-    ``detector_bias_px``; and, for each bounce, a constant of size ``local_bias_px`` over the
-    frames below ``LOCAL_BIAS_HEIGHT_M`` nearest to it (measured on the simulated 1080p
-    footage: the mean error of those frames about the exact image of the ball differs from
-    bounce to bounce by about 0.25 px once their own noise is removed; it is what makes the
-    errors of consecutive bounces less alike than the throw-wide patterns alone say).
+    ``B`` (P, M) is each pattern's shift of the parameters, ``(J^T J)^-1 J^T b`` (the fit's
+    response to a bias b in its observations). The ball's shading, its shadow, the motion
+    blur and the video's chroma compression pull the detected centre and radius by a
+    fraction of a pixel, in a way that changes slowly along the track; each pattern of
+    :func:`bias_patterns` is one such independent bias at its rms size (GUM type B: the sizes
+    are measured on the simulator against the exact image of the ball,
+    ``benchmarks/detection_truth.py``; :class:`annotate.fitconfig.FitConfig`), so the
+    covariance is ``B B^T``. Each contact's own patterns make the errors of consecutive
+    bounces less alike than the throw-wide patterns alone say.
     """
-    B = np.linalg.lstsq(J, bias_patterns(problem, params, s_uv), rcond=None)[0]  # (P, M)
     return B @ B.T
+
+
+def white_inflation(J: NDArray[np.float64], patterns: NDArray[np.float64],
+                    e: NDArray[np.float64], n: int) -> float:
+    """:func:`correlation_inflation` of the centre residuals with the bias patterns taken out.
+
+    The residuals ``e`` (3N,) of a fit (Jacobian ``J``, whitened as ``patterns`` (3N, M)) hold
+    what the fit left of any bias: ``(I - H) b`` with ``H`` the fit's hat matrix. Such a bias,
+    slowly varying, also raises the batch means, so it would be counted twice, once as
+    correlated noise and once by its own pattern in :func:`_bias_covariance`. The residuals'
+    least-squares component along each pattern's image ``(I - H) b`` is removed first; what is
+    left is the correlated noise the inflation is for.
+    """
+    e = np.asarray(e, dtype=float)
+    if patterns.shape[1]:
+        R = patterns - J @ np.linalg.lstsq(J, patterns, rcond=None)[0]
+        e = e - R @ np.linalg.lstsq(R, e, rcond=None)[0]
+    return correlation_inflation(e[: 2 * n].reshape(n, 2))
 
 
 def covariance(problem: FitProblem, params: NDArray[np.float64], res):
@@ -301,18 +333,20 @@ def covariance(problem: FitProblem, params: NDArray[np.float64], res):
     # larger than white noise would give. The factor is estimated by batch means: blocks of
     # m consecutive residuals have means whose variance is m times the white-noise value
     # times the factor (the lag-1 estimate (1 + rho) / (1 - rho) is its short-range floor).
-    inflation = correlation_inflation(uv - track.uv_px)
     J = np.array(res.jac, dtype=np.float64, copy=True)
     J[: 2 * n] *= problem.s_uv / s_uv_new
     J[2 * n :] *= problem.s_r / s_r_new
+    patterns = bias_patterns(problem, params, s_uv_new, s_r_new)
+    e = np.concatenate([((uv - track.uv_px) / s_uv_new).ravel(), (r - track.r_px) / s_r_new])
+    inflation = white_inflation(J, patterns, e, n)
     JTJ = J.T @ J
     try:
         cov = np.linalg.inv(JTJ)
     except np.linalg.LinAlgError:
         cov = np.linalg.pinv(JTJ)
     cov = cov * inflation
-    if problem.cfg.detector_bias_px > 0 or problem.cfg.local_bias_px > 0:
-        cov = cov + _bias_covariance(problem, params, J, s_uv_new)
+    if patterns.shape[1]:
+        cov = cov + _bias_covariance(np.linalg.lstsq(J, patterns, rcond=None)[0])
     if not problem.cfg.fit_drag:
         i = problem.full.kappa
         cov = np.insert(np.insert(cov, i, 0.0, axis=0), i, 0.0, axis=1)

@@ -60,6 +60,8 @@ class FitConfig:
     min_removal_chi2: float = 60.0
     detector_bias_px: float = 0.3
     local_bias_px: float = 0.25
+    radius_bias: float = 0.0
+    local_radius_bias: float = 0.0
 
     @property
     def contact_height_m(self) -> float:

@@ -58,41 +58,85 @@ def exact_observations(d: Path, seed: int, res) -> list[tuple[Track, Track, np.n
 def frame_residuals(throws, res) -> pd.DataFrame:
     """One row per kept (inlier) frame: du, dv (px), radius ratio, true height."""
     rows = []
-    for (tr, exact, z), (full, fit) in zip(throws, res.fits, strict=True):
+    for i, ((tr, exact, z), (full, fit)) in enumerate(zip(throws, res.fits, strict=True)):
         keep = np.isin(tr.frame, full.frame[fit.inliers])
         e = tr.uv_px - exact.uv_px
         rows.append(pd.DataFrame({"du": e[keep, 0], "dv": e[keep, 1],
                                   "ratio": (tr.r_px / exact.r_px)[keep], "z": z[keep],
-                                  "t": tr.t_s[keep]}))
+                                  "t": tr.t_s[keep], "throw": i}))
     return pd.concat(rows, ignore_index=True)
 
 
 CONTACT_M = 0.25
-"""Centre heights below this, nearest a true bounce, are that contact's frames."""
+"""Centre heights below this, nearest a true bounce, are that contact's frames (as
+``annotate.fit.LOCAL_BIAS_HEIGHT_M`` above the contact height)."""
+
+COLUMNS = ("du", "dv", "ratio")
+"""The detection errors: centre u, v (px) and radius ratio - 1 (the fit's patterns)."""
 
 
-def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Each contact's own bias over ``(frames, truth bounces)`` of several seeds: per true
-    bounce, the mean (du, dv) of its frames below ``CONTACT_M`` (nearest that bounce in
-    time); returned as the rms of those means and that rms less their own noise (the low
-    frames' scatter over the square root of their number), px, u and v.
-    ``FitConfig.local_bias_px`` allows for the second."""
-    means, counts, lows = [], [], []
+def _excess(coefs: list, variances: list) -> np.ndarray:
+    """Rms of per-group bias estimates less their own noise: sqrt(mean c^2 - mean var)."""
+    c, v = np.asarray(coefs), np.asarray(variances)
+    return np.sqrt(np.maximum(np.mean(c**2, axis=0) - np.mean(v, axis=0), 0.0))
+
+
+def _throw_fit(g: pd.DataFrame):
+    """One throw's errors against ``annotate.fit.bias_patterns``' throw-wide shapes: the
+    coefficients (2, 3) of a constant and of the height pattern (0 at the lowest frame, rms
+    1), their white-noise variances (2, 3) and the frames' residuals about the fit (n, 3)."""
+    z = g.z.to_numpy()
+    hgt = (z - z.min()) / max(np.ptp(z), 1e-6)
+    X = np.column_stack([np.ones(len(z)), hgt / max(np.sqrt(np.mean(hgt**2)), 1e-6)])
+    Y = g[list(COLUMNS)].to_numpy() - np.array([0.0, 0.0, 1.0])
+    coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
+    resid = Y - X @ coef
+    s2 = np.sum(resid**2, axis=0) / max(len(z) - 2, 1)
+    var = np.outer(np.diag(np.linalg.inv(X.T @ X)), s2)
+    return coef, var, resid
+
+
+def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np.ndarray]:
+    """The detection-bias sizes ``FitConfig`` allows for, measured over ``(frames, truth
+    bounces)`` of several seeds, each (3,) for u, v (px) and the radius ratio (GUM type B
+    allowances for the fit's patterns, ``annotate.fit.bias_patterns``):
+
+    - ``constant``, ``height``: per throw, the least-squares coefficients of a constant and
+      of the height pattern in its frames' errors; their rms over the throws less their own
+      (white) noise (``detector_bias_px``; ``radius_bias`` for the radius's height pattern:
+      a constant ratio is the fit's rho);
+    - ``contact``: per true bounce, the mean of its frames below ``CONTACT_M`` (nearest that
+      bounce in time) about its throw's constant + height fit; rms less the low frames'
+      scatter over the square root of their number (``local_bias_px``,
+      ``local_radius_bias``);
+    - ``contact_raw``: the same means without the throw's fit removed (how it was measured
+      before).
+    """
+    coefs, cvars, means, mvars, raw, rvars = [], [], [], [], [], []
     for frames, truth in seeds:
-        low = frames[frames.z < CONTACT_M]
         tb = truth.t_s.to_numpy()
-        k = np.argmin(np.abs(low.t.to_numpy()[:, None] - tb[None, :]), axis=1)
-        for _, g in low.groupby(k):
-            if len(g) >= 2:
-                means.append([g.du.mean(), g.dv.mean()])
-                counts.append(len(g))
-        lows.append(low)
-    low = pd.concat(lows, ignore_index=True)
-    sd = np.array([low.du.std(), low.dv.std()])
-    rms = np.sqrt(np.mean(np.square(means), axis=0))
-    excess = np.sqrt(np.maximum(rms**2 - np.mean(1.0 / np.asarray(counts)) * sd**2, 0.0))
-    return rms, excess
+        for _, g in frames.groupby("throw"):
+            if len(g) < 6:
+                continue
+            coef, var, resid = _throw_fit(g)
+            coefs.append(coef)
+            cvars.append(var)
+            low = (g.z < CONTACT_M).to_numpy()
+            k = np.argmin(np.abs(g.t.to_numpy()[:, None] - tb[None, :]), axis=1)
+            err = g[list(COLUMNS)].to_numpy() - np.array([0.0, 0.0, 1.0])
+            sd2 = np.var(resid[low], axis=0, ddof=1) if low.sum() > 2 else np.zeros(3)
+            for j in np.unique(k[low]):
+                m = low & (k == j)
+                if m.sum() >= 2:
+                    means.append(resid[m].mean(axis=0))
+                    raw.append(err[m].mean(axis=0))
+                    mvars.append(sd2 / m.sum())
+                    rvars.append(sd2 / m.sum())
+    coefs, cvars = np.asarray(coefs), np.asarray(cvars)
+    return {"constant": _excess(list(coefs[:, 0]), list(cvars[:, 0])),
+            "height": _excess(list(coefs[:, 1]), list(cvars[:, 1])),
+            "contact": _excess(means, mvars), "contact_raw": _excess(raw, rvars),
+            "throws": np.array([len(coefs)]), "contacts": np.array([len(means)])}
 
 
 def bounce_errors(throws, res, truth: pd.DataFrame, sd_px: float, sd_r: float,
@@ -119,7 +163,7 @@ def bounce_errors(throws, res, truth: pd.DataFrame, sd_px: float, sd_r: float,
 
 
 def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
-           contact: tuple[np.ndarray, np.ndarray] | None = None) -> str:
+           contact: dict[str, np.ndarray] | None = None) -> str:
     """The printed summary of :func:`frame_residuals`, :func:`contact_bias` and
     :func:`bounce_errors`."""
     lines = []
@@ -129,9 +173,16 @@ def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
                      f"{f.dv.mean():+.3f} px, sd {f.du.std():.3f} {f.dv.std():.3f} px; radius "
                      f"ratio {f.ratio.mean():.4f} (sd {f.ratio.std():.4f})")
     if contact is not None:
-        lines.append(f"  each contact's own bias (mean of its frames below {CONTACT_M} m): rms "
-                     f"{contact[0][0]:.3f} {contact[0][1]:.3f} px, less their noise "
-                     f"{contact[1][0]:.3f} {contact[1][1]:.3f} px")
+        lines.append(f"  bias sizes, rms less their noise (u px, v px, radius ratio; "
+                     f"{int(contact['throws'][0])} throws, {int(contact['contacts'][0])} "
+                     "contacts):")
+        for key, what in (("constant", "throw-wide constant"),
+                          ("height", "throw-wide, growing with height"),
+                          ("contact", f"each contact's own (frames below {CONTACT_M} m, "
+                                      "about the throw's fit)"),
+                          ("contact_raw", "each contact's own, raw mean")):
+            u, v, q = contact[key]
+            lines.append(f"    {what}: {u:.3f} {v:.3f} px, {100 * q:.2f} %")
     lines.append(f"  refits ({sd_px:.2f} px white noise = the detections' own scatter):")
     for key, e in bounces.items():
         a = np.asarray(e).reshape(-1, 3)

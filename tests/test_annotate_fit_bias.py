@@ -1,0 +1,99 @@
+"""The bias allowances of the bounce fit's covariance (annotate.fit.bias_patterns,
+_bias_covariance, white_inflation) on synthetic observations with known biases."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from annotate_synth import drag_throw, observe, tilted_camera
+
+from annotate.fit import FitProblem, _bias_covariance, bias_patterns, correlation_inflation, white_inflation
+from annotate.fitconfig import FitConfig
+from annotate.throws import Track
+
+S_UV, S_R = 0.2, 0.25
+
+
+@pytest.fixture(scope="module")
+def exact_fit():
+    """A three-bounce throw seen without noise, solved by plain least squares."""
+    cam = tilted_camera()
+    events, pos, t_end = drag_throw(np.random.default_rng(11), n_bounces=3)
+    track = observe(cam, pos, t_end, np.random.default_rng(0), sigma_px=0.0, sigma_r=0.0,
+                    exposure=0.0)
+    cfg = FitConfig(exposure_s=0.0, detector_bias_px=0.0, local_bias_px=0.0,
+                    local_radius_bias=0.01)
+    problem = FitProblem(track, cam, cfg, 3, S_UV, S_R)
+    lay = problem.full
+    p0 = lay.pack(events, np.zeros(3), np.zeros(3), 0.02, 1.0)
+    p, _ = problem.solve(p0, "linear")
+    p, _ = problem.solve(p, "linear")
+    return problem, p
+
+
+def test_contact_radius_bias_moves_the_events_as_its_covariance_says(exact_fit):
+    """Each contact's radius a fraction s too large over its low frames moves the fitted
+    events by (J^T J)^-1 J^T b, b its whitened pattern; the covariance's bias term is the sum
+    of those moves' outer products."""
+    problem, p = exact_fit
+    x = problem.free.from_full(p)
+    J = problem.jacobian(x)
+    P = bias_patterns(problem, p, S_UV, S_R)
+    assert P.shape[1] == 3  # one radius pattern per contact, nothing else at size 0
+    B = np.linalg.lstsq(J, P, rcond=None)[0]
+    _, r = problem.predict(p)
+    moves = []
+    for m in range(3):
+        shape = P[2 * len(r):, m] * S_R / r  # the pattern's own ratio, 0.01 on its frames
+        assert set(np.round(shape, 6)) == {0.0, 0.01}
+        tr = problem.track
+        biased = Track(tr.t_s, tr.uv_px, tr.r_px + shape * r, tr.frame)
+        q, _ = problem.on(biased).solve(p, "linear")
+        moves.append(problem.free.from_full(q) - x)
+        ev = problem.full.events
+        np.testing.assert_allclose(moves[-1][ev], B[ev, m], rtol=0.05,
+                                   atol=0.02 * np.abs(B[ev, m]).max())
+    C = _bias_covariance(B)
+    ours = np.sum(np.square(moves), axis=0)
+    t = problem.full.times
+    np.testing.assert_allclose(np.diag(C)[t], ours[t], rtol=0.1)
+
+
+def test_inflation_does_not_count_a_modelled_bias_twice(exact_fit):
+    """White residuals plus what the fit leaves of a large height-growing centroid bias:
+    the plain batch means call it strongly correlated noise; with the bias pattern taken out
+    (the covariance carries it by its own term) the inflation is that of white noise."""
+    problem, p = exact_fit
+
+    prob = replace(problem, cfg=replace(problem.cfg, detector_bias_px=0.3, local_radius_bias=0.0))
+    x = prob.free.from_full(p)
+    J = prob.jacobian(x)
+    P = bias_patterns(prob, p, S_UV, S_R)
+    n = len(prob.track.t_s)
+    H = J @ np.linalg.pinv(J)
+    rng = np.random.default_rng(4)
+    white = [], []
+    for _ in range(20):
+        w = rng.normal(size=3 * n)
+        e = (np.eye(3 * n) - H) @ (w + 8.0 * P[:, 2])  # u, growing with height, 2.4 px rms
+        white[0].append(correlation_inflation(e[: 2 * n].reshape(n, 2)))
+        white[1].append(white_inflation(J, P, e, n))
+    plain, projected = np.mean(white[0]), np.mean(white[1])
+    assert plain > 2.0, plain
+    assert projected < 1.3, projected
+    # And on white residuals alone the projection changes little.
+    e = (np.eye(3 * n) - H) @ rng.normal(size=3 * n)
+    assert abs(white_inflation(J, P, e, n) - correlation_inflation(e[: 2 * n].reshape(n, 2))) < 0.3
+
+
+def test_sizes_zero_leave_no_pattern(exact_fit):
+    problem, p = exact_fit
+
+    none = replace(problem, cfg=replace(problem.cfg, local_radius_bias=0.0))
+    assert bias_patterns(none, p, S_UV, S_R).shape == (3 * len(problem.track.t_s), 0)
+    both = replace(problem, cfg=replace(problem.cfg, detector_bias_px=0.2, local_bias_px=0.1,
+                                        radius_bias=0.01))
+    # 2 x (constant, height, 3 contacts) centre patterns, 1 height + 3 contacts for the radius
+    assert bias_patterns(both, p, S_UV, S_R).shape[1] == 10 + 4
