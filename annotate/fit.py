@@ -34,6 +34,10 @@ from hitme.camera import CameraModel
 MAX_SPEED_MPS = 15.0
 """Bound on each component of the incoming / outgoing velocity, m/s."""
 
+LAG_STEP_S = 2e-4
+"""Half-step of the central difference of the predicted observations by time (the lag
+pattern of :func:`bias_patterns`)."""
+
 LOCAL_BIAS_HEIGHT_M = 0.25
 """Frames whose centre is less than this above its contact height carry a bounce's own
 centroid bias (:func:`_bias_covariance`)."""
@@ -245,8 +249,10 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
     Centre patterns (u and v each) of ``detector_bias_px`` (constant, growing with height) and
     ``local_bias_px`` (each contact's low frames); radius patterns, a fraction of the predicted
     radius, of ``radius_bias`` (growing with height: a constant ratio is rho) and
-    ``local_radius_bias`` (each contact's low frames). ``s_r`` whitens the radius rows
-    (default: the problem's). Patterns of size 0 are left out.
+    ``local_radius_bias`` (each contact's low frames); and the detections ``detection_lag_s``
+    late (centre and radius as the ball was that much earlier: the pattern moves every bounce
+    time of the throw by the lag and nothing else). ``s_r`` whitens the radius rows (default:
+    the problem's). Patterns of size 0 are left out.
     """
     track, cfg = problem.track, problem.cfg
     s_r = problem.s_r if s_r is None else s_r
@@ -276,6 +282,13 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
                 b = np.zeros(3 * n)
                 b[2 * n:] = size * shape * r / s_r
                 patterns.append(b)
+    if cfg.detection_lag_s > 0:
+        # The observations as the ball was detection_lag_s earlier: lag times their rate.
+        rate = [(u1 - u0) / (2 * LAG_STEP_S) for u0, u1 in zip(
+            *(problem.on(Track(track.t_s + d, track.uv_px, track.r_px, track.frame))
+              .predict(params) for d in (-LAG_STEP_S, LAG_STEP_S)), strict=True)]
+        patterns.append(-cfg.detection_lag_s * np.concatenate([rate[0].ravel() / s_uv,
+                                                               rate[1] / s_r]))
     return np.array(patterns).reshape(-1, 3 * n).T
 
 
@@ -296,21 +309,24 @@ def _bias_covariance(B: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def white_inflation(J: NDArray[np.float64], patterns: NDArray[np.float64],
-                    e: NDArray[np.float64], n: int) -> float:
-    """:func:`correlation_inflation` of the centre residuals with the bias patterns taken out.
+                    e: NDArray[np.float64], n: int) -> tuple[float, float]:
+    """:func:`correlation_inflation` of the centre and of the radius residuals, with the bias
+    patterns taken out.
 
     The residuals ``e`` (3N,) of a fit (Jacobian ``J``, whitened as ``patterns`` (3N, M)) hold
     what the fit left of any bias: ``(I - H) b`` with ``H`` the fit's hat matrix. Such a bias,
     slowly varying, also raises the batch means, so it would be counted twice, once as
     correlated noise and once by its own pattern in :func:`_bias_covariance`. The residuals'
     least-squares component along each pattern's image ``(I - H) b`` is removed first; what is
-    left is the correlated noise the inflation is for.
+    left is the correlated noise the inflation is for. Centre and radius get a factor each:
+    the matte's radius errors are correlated from frame to frame differently from its
+    centre's (blur, compression of the outline).
     """
     e = np.asarray(e, dtype=float)
     if patterns.shape[1]:
         R = patterns - J @ np.linalg.lstsq(J, patterns, rcond=None)[0]
         e = e - R @ np.linalg.lstsq(R, e, rcond=None)[0]
-    return correlation_inflation(e[: 2 * n].reshape(n, 2))
+    return correlation_inflation(e[: 2 * n].reshape(n, 2)), correlation_inflation(e[2 * n:, None])
 
 
 def covariance(problem: FitProblem, params: NDArray[np.float64], res):
@@ -338,13 +354,16 @@ def covariance(problem: FitProblem, params: NDArray[np.float64], res):
     J[2 * n :] *= problem.s_r / s_r_new
     patterns = bias_patterns(problem, params, s_uv_new, s_r_new)
     e = np.concatenate([((uv - track.uv_px) / s_uv_new).ravel(), (r - track.r_px) / s_r_new])
-    inflation = white_inflation(J, patterns, e, n)
+    infl_uv, infl_r = white_inflation(J, patterns, e, n)
     JTJ = J.T @ J
     try:
-        cov = np.linalg.inv(JTJ)
+        A_inv = np.linalg.inv(JTJ)
     except np.linalg.LinAlgError:
-        cov = np.linalg.pinv(JTJ)
-    cov = cov * inflation
+        A_inv = np.linalg.pinv(JTJ)
+    # The sandwich A^-1 J^T S J A^-1 of the (unchanged) fit, S the residuals' variance: each
+    # type's own inflation (equal factors give the inflated (J^T J)^-1).
+    Jc, Jr = J[: 2 * n], J[2 * n :]
+    cov = A_inv @ (infl_uv * (Jc.T @ Jc) + infl_r * (Jr.T @ Jr)) @ A_inv
     if patterns.shape[1]:
         cov = cov + _bias_covariance(np.linalg.lstsq(J, patterns, rcond=None)[0])
     if not problem.cfg.fit_drag:

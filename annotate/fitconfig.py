@@ -31,23 +31,29 @@ class FitConfig:
         A bounce whose removal (merging its two flights) raises chi^2 by less is spurious;
         an inserted one must lower it by more.
     detector_bias_px : float
-        Rms size of the slowly varying centroid bias the fit cannot see, px; it enters the
-        covariance (see :func:`annotate.fit.covariance`). 0.3 px is what the simulator's
-        shaded, blurred ball showed with the soft mask's moments: per frame the centroid was
-        0.42 px rms from the truth on 1080p footage, of which 0.25 px was left in the fit's
-        residuals and the rest absorbed by it. With the fitted image model
-        (:mod:`annotate.ballfit`) the same split gives 0.22 and 0.14 px, so 0.17 px; with
-        0.17 px the video-only bounce times were within 2 sigma for 92 % of the benchmark's
-        bounces (85 % with each contact's allowance at its measured 0.15 px too) while x and
-        y stayed at 100 %: these patterns do not say where the times' errors come from
-        better than 0.3 px does, so 0.3 stays (the pipeline's own default is 0.3 as well).
+        Rms size of the slowly varying centroid bias the fit cannot see, px, in u and in v,
+        constant and growing with height over the throw (:func:`annotate.fit.bias_patterns`).
+        GUM type B, measured on the simulated 1080p footage against the exact image of the
+        ball (``benchmarks/detection_truth.py``, ``bench_annotate.py --seeds 1-10 --residuals``,
+        50 throws): the per-throw coefficients of the two shapes in the detections' errors
+        have rms 0.12 / 0.14 px (constant, u / v) and 0.14 / 0.07 px (height) less their own
+        noise; 0.12 px is the rms of the four.
     local_bias_px : float
         Rms size of each bounce's own centroid bias, px, over the frames low over the floor
-        nearest to it, independent from bounce to bounce (:func:`annotate.fit.covariance`);
-        0.25 px: measured on the simulated 1080p footage (``bench_annotate.py --residuals``)
-        with the soft mask's moments; with the fitted image model (:mod:`annotate.ballfit`)
-        the hd footage shows 0.14 px, but the rolling-shutter 60 fps action camera then had
-        87 % of its video-only bounce times within 2 sigma (93 % at 0.25 px), so 0.25 stays.
+        nearest to it, independent from bounce to bounce: measured the same way, the mean
+        error of each contact's frames below 0.25 m about its throw's constant + height fit,
+        0.10 / 0.10 px (u / v, 150 contacts) less their own noise.
+    radius_bias : float
+        Rms size of the radius's bias growing with height, as a fraction of the radius (a
+        constant fraction is the fit's rho): 0.6 %, measured the same way.
+    local_radius_bias : float
+        Rms size of each contact's own radius bias, as a fraction: 0.7 %, measured the same
+        way.
+    detection_lag_s : float
+        Rms delay of the detections, s: the detected centre trails the exact image of the
+        ball along its image motion (the detections' error along the motion over the image
+        speed, fitted per throw: mean 0.34 ms, sd 0.28 ms, rms less noise 0.43 ms over the 50
+        throws). It moves every bounce time of a throw alike and x, y not at all.
     """
 
     ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
@@ -58,10 +64,11 @@ class FitConfig:
     drag_per_m: float = 0.0
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
-    detector_bias_px: float = 0.3
-    local_bias_px: float = 0.25
-    radius_bias: float = 0.0
-    local_radius_bias: float = 0.0
+    detector_bias_px: float = 0.12
+    local_bias_px: float = 0.10
+    radius_bias: float = 0.006
+    local_radius_bias: float = 0.007
+    detection_lag_s: float = 0.43e-3
 
     @property
     def contact_height_m(self) -> float:

@@ -23,8 +23,8 @@ def exact_fit():
     events, pos, t_end = drag_throw(np.random.default_rng(11), n_bounces=3)
     track = observe(cam, pos, t_end, np.random.default_rng(0), sigma_px=0.0, sigma_r=0.0,
                     exposure=0.0)
-    cfg = FitConfig(exposure_s=0.0, detector_bias_px=0.0, local_bias_px=0.0,
-                    local_radius_bias=0.01)
+    cfg = FitConfig(exposure_s=0.0, detector_bias_px=0.0, local_bias_px=0.0, radius_bias=0.0,
+                    local_radius_bias=0.01, detection_lag_s=0.0)
     problem = FitProblem(track, cam, cfg, 3, S_UV, S_R)
     lay = problem.full
     p0 = lay.pack(events, np.zeros(3), np.zeros(3), 0.02, 1.0)
@@ -79,13 +79,13 @@ def test_inflation_does_not_count_a_modelled_bias_twice(exact_fit):
         w = rng.normal(size=3 * n)
         e = (np.eye(3 * n) - H) @ (w + 8.0 * P[:, 2])  # u, growing with height, 2.4 px rms
         white[0].append(correlation_inflation(e[: 2 * n].reshape(n, 2)))
-        white[1].append(white_inflation(J, P, e, n))
+        white[1].append(white_inflation(J, P, e, n)[0])
     plain, projected = np.mean(white[0]), np.mean(white[1])
     assert plain > 2.0, plain
     assert projected < 1.3, projected
     # And on white residuals alone the projection changes little.
     e = (np.eye(3 * n) - H) @ rng.normal(size=3 * n)
-    assert abs(white_inflation(J, P, e, n) - correlation_inflation(e[: 2 * n].reshape(n, 2))) < 0.3
+    assert abs(white_inflation(J, P, e, n)[0] - correlation_inflation(e[: 2 * n].reshape(n, 2))) < 0.3
 
 
 def test_sizes_zero_leave_no_pattern(exact_fit):
@@ -94,6 +94,32 @@ def test_sizes_zero_leave_no_pattern(exact_fit):
     none = replace(problem, cfg=replace(problem.cfg, local_radius_bias=0.0))
     assert bias_patterns(none, p, S_UV, S_R).shape == (3 * len(problem.track.t_s), 0)
     both = replace(problem, cfg=replace(problem.cfg, detector_bias_px=0.2, local_bias_px=0.1,
-                                        radius_bias=0.01))
-    # 2 x (constant, height, 3 contacts) centre patterns, 1 height + 3 contacts for the radius
-    assert bias_patterns(both, p, S_UV, S_R).shape[1] == 10 + 4
+                                        radius_bias=0.01, detection_lag_s=1e-3))
+    # 2 x (constant, height, 3 contacts) centre patterns, 1 height + 3 contacts for the
+    # radius, the lag
+    assert bias_patterns(both, p, S_UV, S_R).shape[1] == 10 + 4 + 1
+
+
+def test_detection_lag_moves_every_bounce_time_by_the_lag(exact_fit):
+    """Detections that show the ball 0.5 ms late: the pattern's response is every bounce
+    time 0.5 ms, the floor points unmoved, and a refit on so delayed observations agrees."""
+    problem, p = exact_fit
+    lag = 5e-4
+    prob = replace(problem, cfg=replace(problem.cfg, local_radius_bias=0.0, detection_lag_s=lag))
+    x = prob.free.from_full(p)
+    J = prob.jacobian(x)
+    P = bias_patterns(prob, p, S_UV, S_R)
+    assert P.shape[1] == 1
+    B = np.linalg.lstsq(J, P, rcond=None)[0][:, 0]
+    lay = prob.full
+    np.testing.assert_allclose(B[lay.times], lag, rtol=1e-3)
+    xy = np.array([B[lay.event(k)][1:] for k in range(3)])
+    assert np.abs(xy).max() < 1e-6  # m
+    # The same observations as seen lag later (times lag later): the refit's bounces move
+    # by the lag.
+    tr = prob.track
+    late = replace(tr, t_s=tr.t_s + lag)
+    q, _ = prob.on(late).solve(p, "linear")
+    np.testing.assert_allclose(q[lay.times] - p[lay.times], lag, rtol=1e-3)
+    C = _bias_covariance(B[:, None])
+    np.testing.assert_allclose(np.sqrt(np.diag(C)[lay.times]), lag, rtol=1e-3)
