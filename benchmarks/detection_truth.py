@@ -56,14 +56,20 @@ def exact_observations(d: Path, seed: int, res) -> list[tuple[Track, Track, np.n
 
 
 def frame_residuals(throws, res) -> pd.DataFrame:
-    """One row per kept (inlier) frame: du, dv (px), radius ratio, true height."""
+    """One row per kept (inlier) frame: du, dv (px), radius ratio, true height, time, throw,
+    the error along the exact image's motion (px) and that motion's speed (px/s)."""
     rows = []
     for i, ((tr, exact, z), (full, fit)) in enumerate(zip(throws, res.fits, strict=True)):
         keep = np.isin(tr.frame, full.frame[fit.inliers])
         e = tr.uv_px - exact.uv_px
+        # The exact image's motion: the error along it over its speed is a delay.
+        vel = np.gradient(exact.uv_px, exact.t_s, axis=0)
+        speed = np.linalg.norm(vel, axis=1)
+        along = np.sum(e * vel, axis=1) / np.maximum(speed, 1e-9)
         rows.append(pd.DataFrame({"du": e[keep, 0], "dv": e[keep, 1],
                                   "ratio": (tr.r_px / exact.r_px)[keep], "z": z[keep],
-                                  "t": tr.t_s[keep], "throw": i}))
+                                  "t": tr.t_s[keep], "throw": i, "along": along[keep],
+                                  "speed": speed[keep]}))
     return pd.concat(rows, ignore_index=True)
 
 
@@ -110,14 +116,22 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
       scatter over the square root of their number (``local_bias_px``,
       ``local_radius_bias``);
     - ``contact_raw``: the same means without the throw's fit removed (how it was measured
-      before).
+      before);
+    - ``lag`` (3,): the detections' delay, s: per throw, the least-squares ``lag`` of
+      ``along = -lag * speed`` (the error along the exact image's motion, a detection that
+      trails the ball); its mean and sd over the throws and its rms less its own noise
+      (``detection_lag_s``).
     """
-    coefs, cvars, means, mvars, raw, rvars = [], [], [], [], [], []
+    coefs, cvars, means, mvars, raw, rvars, lags, lvars = [], [], [], [], [], [], [], []
     for frames, truth in seeds:
         tb = truth.t_s.to_numpy()
         for _, g in frames.groupby("throw"):
             if len(g) < 6:
                 continue
+            # The delay: along = -lag * speed, by least squares over the throw's frames.
+            sp, al = g.speed.to_numpy(), g.along.to_numpy()
+            lags.append(-float(al @ sp) / float(sp @ sp))
+            lvars.append(float(np.var(al + lags[-1] * sp)) / float(sp @ sp))
             coef, var, resid = _throw_fit(g)
             coefs.append(coef)
             cvars.append(var)
@@ -136,6 +150,7 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
     return {"constant": _excess(list(coefs[:, 0]), list(cvars[:, 0])),
             "height": _excess(list(coefs[:, 1]), list(cvars[:, 1])),
             "contact": _excess(means, mvars), "contact_raw": _excess(raw, rvars),
+            "lag": np.array([np.mean(lags), np.std(lags), float(_excess(lags, lvars))]),
             "throws": np.array([len(coefs)]), "contacts": np.array([len(means)])}
 
 
@@ -183,6 +198,9 @@ def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
                           ("contact_raw", "each contact's own, raw mean")):
             u, v, q = contact[key]
             lines.append(f"    {what}: {u:.3f} {v:.3f} px, {100 * q:.2f} %")
+        m, sd, rms = 1e3 * contact["lag"]
+        lines.append(f"    delay (error along the motion / image speed, per throw): mean "
+                     f"{m:.2f} ms, sd {sd:.2f} ms, rms less noise {rms:.2f} ms")
     lines.append(f"  refits ({sd_px:.2f} px white noise = the detections' own scatter):")
     for key, e in bounces.items():
         a = np.asarray(e).reshape(-1, 3)
