@@ -246,12 +246,13 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
                   s_r: float | None = None) -> NDArray[np.float64]:
     """Whitened detection-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`).
 
-    Centre patterns (u and v each) of ``detector_bias_px`` (constant, growing with height) and
-    ``local_bias_px`` (each contact's low frames); radius patterns, a fraction of the predicted
-    radius, of ``radius_bias`` (growing with height: a constant ratio is rho) and
-    ``local_radius_bias`` (each contact's low frames); and the detections ``detection_lag_s``
-    late (centre and radius as the ball was that much earlier: the pattern moves every bounce
-    time of the throw by the lag and nothing else). ``s_r`` whitens the radius rows (default:
+    Centre patterns (u and v each) of ``detector_bias_px`` (constant over the throw),
+    ``height_bias_px`` (growing with height) and ``local_bias_px`` (each contact's low
+    frames); radius patterns, a fraction of the predicted radius, of ``radius_bias`` (growing
+    with height: a constant ratio is rho) and ``local_radius_bias`` (each contact's low
+    frames); and the detections ``detection_lag_s`` late (centre and radius as the ball was
+    that much earlier: the pattern moves every bounce time of the throw by the lag and
+    nothing else). ``s_r`` whitens the radius rows (default:
     the problem's). Patterns of size 0 are left out.
     """
     track, cfg = problem.track, problem.cfg
@@ -265,7 +266,7 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
     low = z - cfg.contact_height_m < LOCAL_BIAS_HEIGHT_M
     # Each contact's own: the frames low over the floor nearest to it.
     contacts = [(low & (nearest == k)).astype(float) for k in range(len(tb))]
-    centre = [(cfg.detector_bias_px, np.ones(n)), (cfg.detector_bias_px, grow)]
+    centre = [(cfg.detector_bias_px, np.ones(n)), (cfg.height_bias_px, grow)]
     centre += [(cfg.local_bias_px, c) for c in contacts]
     patterns = []
     for size, shape in centre:

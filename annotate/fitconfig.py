@@ -30,30 +30,24 @@ class FitConfig:
     min_removal_chi2 : float
         A bounce whose removal (merging its two flights) raises chi^2 by less is spurious;
         an inserted one must lower it by more.
-    detector_bias_px : float
-        Rms size of the slowly varying centroid bias the fit cannot see, px, in u and in v,
-        constant and growing with height over the throw (:func:`annotate.fit.bias_patterns`).
-        GUM type B, measured on the simulated 1080p footage against the exact image of the
-        ball (``benchmarks/detection_truth.py``, ``bench_annotate.py --seeds 1-10 --residuals``,
-        50 throws): the per-throw coefficients of the two shapes in the detections' errors
-        have rms 0.12 / 0.14 px (constant, u / v) and 0.14 / 0.07 px (height) less their own
-        noise; 0.12 px is the rms of the four.
-    local_bias_px : float
-        Rms size of each bounce's own centroid bias, px, over the frames low over the floor
-        nearest to it, independent from bounce to bounce: measured the same way, the mean
-        error of each contact's frames below 0.25 m about its throw's constant + height fit,
-        0.10 / 0.10 px (u / v, 150 contacts) less their own noise.
-    radius_bias : float
-        Rms size of the radius's bias growing with height, as a fraction of the radius (a
-        constant fraction is the fit's rho): 0.6 %, measured the same way.
-    local_radius_bias : float
-        Rms size of each contact's own radius bias, as a fraction: 0.7 %, measured the same
-        way.
+    detector_bias_px, height_bias_px, local_bias_px, radius_bias, local_radius_bias,
     detection_lag_s : float
-        Rms delay of the detections, s: the detected centre trails the exact image of the
-        ball along its image motion (the detections' error along the motion over the image
-        speed, fitted per throw: mean 0.34 ms, sd 0.28 ms, rms less noise 0.43 ms over the 50
-        throws). It moves every bounce time of a throw alike and x, y not at all.
+        The detection biases the fit cannot see (:func:`annotate.fit.bias_patterns`), GUM
+        type B allowances, each measured on the simulated benchmark footage against the
+        exact image of the ball (``benchmarks/detection_truth.py``: per throw or per contact,
+        the rms of the estimates less their own noise; hd, phone, phoneglobal, actioncam and
+        actioncamglobal, 10 seeds each; the table in docs/annotate.md, Error bars):
+        ``detector_bias_px``, px in u and in v, constant over a throw: 0.30, the largest
+        measured (0.12-0.14 in u everywhere, 0.14 in v on hd, 0.26-0.32 in v on the phone
+        and action camera scenes: a pull toward the ball's lit side, whose direction the
+        lights set, so either axis may get it); ``height_bias_px``, px, growing with height:
+        0.11 (0.07-0.14, rms over the scenes and axes); ``local_bias_px``, px, each contact's
+        own over its frames below ``LOCAL_BIAS_HEIGHT_M``, about its throw's fit: 0.12
+        (0.09-0.18, rms); ``radius_bias``, a fraction of the radius growing with height (a
+        constant fraction is the fit's rho): 0.68 % (0.54-0.84 %, rms); ``local_radius_bias``,
+        each contact's own: 0.86 % (0.72-1.08 %, rms); ``detection_lag_s``, s, the detections
+        trailing the ball along its image motion (moves every bounce time of a throw alike, x
+        and y not at all): 0.60 ms (0.41-0.84 ms, rms).
     """
 
     ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
@@ -64,11 +58,12 @@ class FitConfig:
     drag_per_m: float = 0.0
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
-    detector_bias_px: float = 0.12
-    local_bias_px: float = 0.10
-    radius_bias: float = 0.006
-    local_radius_bias: float = 0.007
-    detection_lag_s: float = 0.43e-3
+    detector_bias_px: float = 0.30
+    height_bias_px: float = 0.11
+    local_bias_px: float = 0.12
+    radius_bias: float = 0.0068
+    local_radius_bias: float = 0.0086
+    detection_lag_s: float = 0.60e-3
 
     @property
     def contact_height_m(self) -> float:

@@ -129,7 +129,7 @@ class AnnotateConfig:
     fit_drag: bool = True
     ball_cbcr: tuple[float, float] = ballmod.YELLOW_CBCR
     audio: AudioMode = AudioMode.ESTIMATE_OFFSET
-    detector_bias_px: float = 0.12
+    detector_bias_px: float = 0.3
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "audio", AudioMode(self.audio))

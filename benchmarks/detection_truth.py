@@ -31,23 +31,54 @@ LOW_M = 0.3
 """Centre heights below this are "near the floor" in the per-frame table."""
 
 
-def exact_observations(d: Path, seed: int, res) -> list[tuple[Track, Track, np.ndarray]]:
-    """Per fitted throw: (detections, exact observations, true centre heights)."""
-    from simulate.experiment import plan_scene
-    from simulate.frame import exposure_offsets
+def scene_config(d: Path, seed: int, preset_name: str = "hd", throws: int | None = None):
+    """The simulator's settings of the experiment folder ``d`` (as ``simulate experiment
+    --preset PRESET --seed SEED [--throws N] [--config d.parent/<d.name>.toml]`` made it)."""
+    from simulate.config import load_config
     from simulate.presets import preset
 
-    cfg = dataclasses.replace(preset("hd"), seed=seed)
+    cfg = preset(preset_name)
+    toml = d.parent / f"{d.name}.toml"
+    if toml.exists():
+        cfg = load_config(toml, cfg)
+    cfg = dataclasses.replace(cfg, seed=seed)
+    if throws is not None:
+        cfg = dataclasses.replace(cfg, throws=dataclasses.replace(cfg.throws, count=throws))
+    return cfg
+
+
+def exact_observations(d: Path, seed: int, res, preset_name: str = "hd",
+                       throws: int | None = None) -> list[tuple[Track, Track, np.ndarray]]:
+    """Per fitted throw: (detections, exact observations, true centre heights).
+
+    The exact observation of a frame is the mean image of the true sphere over its exposure
+    instants (the frame's own exposure, ``frames_overhead.csv``) around its centre row's
+    time (``hitme.camera.row_time_s``: row 0 at the frame's time, a rolling shutter's rows
+    later; the row is the exact centre's, found by iterating twice)."""
+    from hitme.camera import row_time_s
+    from simulate.experiment import plan_scene
+    from simulate.frame import exposure_offsets
+
+    cfg = scene_config(d, seed, preset_name, throws)
     scene = plan_scene(cfg)
     cam, t_true = scene.cameras["overhead"], scene.frames["overhead"].t_true_s
-    offsets = exposure_offsets(cfg.overhead)
+    frames = pd.read_csv(d / "frames_overhead.csv")
+    # Older footage has no per-frame exposure column: the configured one throughout.
+    exposure = (frames.set_index("frame").exposure_s if "exposure_s" in frames
+                else pd.Series(cfg.overhead.exposure_s, index=frames.frame))
+    readout, height = cfg.overhead.readout_s, cfg.overhead.height
     radius = cfg.ball.diameter_m / 2
     out = []
     for tr, _ in res.fits:
-        t = t_true[tr.frame][:, None] + offsets[None, :]
-        p, _, which = scene.motion.state(t.ravel())
-        uv, r = cam.sphere_image(p, radius)
-        S = len(offsets)
+        offsets = np.array([exposure_offsets(cfg.overhead, float(exposure.loc[f]))
+                            for f in tr.frame])
+        rows = tr.uv_px[:, 1]
+        for _ in range(3 if readout > 0 else 1):
+            t = row_time_s(t_true[tr.frame], rows, readout, height)[:, None] + offsets
+            p, _, which = scene.motion.state(t.ravel())
+            uv, r = cam.sphere_image(p, radius)
+            S = offsets.shape[1]
+            rows = uv.reshape(-1, S, 2).mean(1)[:, 1]
         ok = (which.reshape(-1, S) > 0).all(axis=1)
         exact = Track(tr.t_s, uv.reshape(-1, S, 2).mean(1), r.reshape(-1, S).mean(1), tr.frame)
         z = p[:, 2].reshape(-1, S).mean(1)

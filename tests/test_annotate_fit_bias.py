@@ -23,8 +23,8 @@ def exact_fit():
     events, pos, t_end = drag_throw(np.random.default_rng(11), n_bounces=3)
     track = observe(cam, pos, t_end, np.random.default_rng(0), sigma_px=0.0, sigma_r=0.0,
                     exposure=0.0)
-    cfg = FitConfig(exposure_s=0.0, detector_bias_px=0.0, local_bias_px=0.0, radius_bias=0.0,
-                    local_radius_bias=0.01, detection_lag_s=0.0)
+    cfg = FitConfig(exposure_s=0.0, detector_bias_px=0.0, height_bias_px=0.0, local_bias_px=0.0,
+                    radius_bias=0.0, local_radius_bias=0.01, detection_lag_s=0.0)
     problem = FitProblem(track, cam, cfg, 3, S_UV, S_R)
     lay = problem.full
     p0 = lay.pack(events, np.zeros(3), np.zeros(3), 0.02, 1.0)
@@ -67,7 +67,8 @@ def test_inflation_does_not_count_a_modelled_bias_twice(exact_fit):
     (the covariance carries it by its own term) the inflation is that of white noise."""
     problem, p = exact_fit
 
-    prob = replace(problem, cfg=replace(problem.cfg, detector_bias_px=0.3, local_radius_bias=0.0))
+    prob = replace(problem, cfg=replace(problem.cfg, detector_bias_px=0.3, height_bias_px=0.3,
+                                        local_radius_bias=0.0))
     x = prob.free.from_full(p)
     J = prob.jacobian(x)
     P = bias_patterns(prob, p, S_UV, S_R)
@@ -93,7 +94,8 @@ def test_sizes_zero_leave_no_pattern(exact_fit):
 
     none = replace(problem, cfg=replace(problem.cfg, local_radius_bias=0.0))
     assert bias_patterns(none, p, S_UV, S_R).shape == (3 * len(problem.track.t_s), 0)
-    both = replace(problem, cfg=replace(problem.cfg, detector_bias_px=0.2, local_bias_px=0.1,
+    both = replace(problem, cfg=replace(problem.cfg, detector_bias_px=0.2, height_bias_px=0.1,
+                                        local_bias_px=0.1,
                                         radius_bias=0.01, detection_lag_s=1e-3))
     # 2 x (constant, height, 3 contacts) centre patterns, 1 height + 3 contacts for the
     # radius, the lag
