@@ -38,6 +38,7 @@ raw matte's major axis for **d**).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -103,18 +104,86 @@ def _offsets(pu: NDArray, pv: NDArray, q: NDArray, n: int):
     return tau, pu[None, :] - (q[0] + tau * q[3]), pv[None, :] - (q[1] + tau * q[4])
 
 
+@dataclass(frozen=True)
+class _Terms:
+    """What the model's value and Jacobian share at one ``q``: the instants' tau ``(n, 1)``,
+    the offsets ``dx``, ``dy`` and their norm ``rho`` ``(n, npix)``, the edge profile times
+    the shading's monomials, ``mono`` ``(6, n, npix)`` = m (1, X, Y, X^2, Y^2, XY), and their
+    means over the instants, the linear parameters' columns ``basis`` ``(npix, N_LIN)``."""
+
+    tau: NDArray
+    dx: NDArray
+    dy: NDArray
+    rho: NDArray
+    mono: NDArray
+    basis: NDArray
+
+
+def _terms(pu: NDArray, pv: NDArray, q: NDArray, sigma: float, n: int) -> _Terms:
+    """The shared terms at ``q`` (one offset, square root and exponential per sample and
+    instant for both the value and the Jacobian)."""
+    r = q[2]
+    tau, dx, dy = _offsets(pu, pv, q, n)
+    rho = np.sqrt(dx * dx + dy * dy)
+    rho += 1e-9
+    mono = np.empty((6, n, pu.size))
+    mono[0] = _edge((r - rho) / sigma)[0]
+    X, Y = dx / r, dy / r
+    np.multiply(mono[0], X, out=mono[1])
+    np.multiply(mono[0], Y, out=mono[2])
+    np.multiply(mono[1], X, out=mono[3])
+    np.multiply(mono[2], Y, out=mono[4])
+    np.multiply(mono[1], Y, out=mono[5])
+    basis = np.empty((pu.size, N_LIN))
+    basis[:, 0] = 1.0
+    basis[:, 1:] = mono.sum(axis=1).T
+    basis[:, 1:] /= n
+    return _Terms(tau, dx, dy, rho, mono, basis)
+
+
+def _jacobian(t: _Terms, q: NDArray, lin: NDArray, sigma: float) -> tuple[NDArray, NDArray]:
+    """The model and its Jacobian ``(npix, N_Q + N_LIN)`` from the shared terms.
+
+    The shading G and its gradient (gx, gy) enter only multiplied by the edge m, and m G,
+    m gx, m gy are linear combinations of ``t.mono``: one matrix product for the three;
+    the edge's derivative is ``EDGE_LOGISTIC m (1 - m)``, so the edge term
+    ``dens G / sigma`` is ``EDGE_LOGISTIC (1 - m) (m G) / sigma``.
+    """
+    r = q[2]
+    a0, a1, a2, a3, a4, a5 = lin[1:]
+    coef = np.array([[a0, a1, a2, a3, a4, a5],
+                     [a1 / r, 2.0 * a3 / r, a5 / r, 0.0, 0.0, 0.0],
+                     [a2 / r, a5 / r, 2.0 * a4 / r, 0.0, 0.0, 0.0]])
+    n, npix = t.dx.shape
+    mg = (coef @ t.mono.reshape(6, -1)).reshape(3, n, npix)  # m G, m gx, m gy
+    e = 1.0 - t.mono[0]
+    e *= mg[0]
+    e *= EDGE_LOGISTIC / sigma
+    d = np.empty((3, n, npix))
+    # d(model)/d(centre): the edge moves with it (e w / rho) and the shading too (m g).
+    u = e / t.rho
+    np.multiply(u, t.dx, out=d[0])
+    d[0] -= mg[1]
+    np.multiply(u, t.dy, out=d[1])
+    d[1] -= mg[2]
+    # d(model)/dr: the edge (e) and the shading's coordinates X = dx / r, Y = dy / r.
+    np.multiply(t.dx, mg[1], out=d[2])
+    mg[2] *= t.dy
+    d[2] += mg[2]
+    d[2] *= -1.0 / r
+    d[2] += e
+    jac = np.empty((npix, N_Q + N_LIN))
+    jac[:, :3] = d.sum(axis=1).T
+    jac[:, 3:N_Q] = (t.tau[:, 0] @ d[:2]).T
+    jac[:, :N_Q] /= n
+    jac[:, N_Q:] = t.basis
+    return t.basis @ lin, jac
+
+
 def shading_basis(pu: NDArray, pv: NDArray, q: NDArray, sigma: float, n: int) -> NDArray:
     """The model's columns ``(npix, N_LIN)`` for (b0, a0 .. a5) at ``q`` (it is linear in
     them)."""
-    r = q[2]
-    _, dx, dy = _offsets(pu, pv, q, n)
-    X, Y = dx / r, dy / r
-    m, _ = _edge(r * (1.0 - np.sqrt(X * X + Y * Y)) / sigma)
-    out = np.empty((pu.size, N_LIN))
-    out[:, 0] = n
-    for j, f in enumerate((m, m * X, m * Y, m * X * X, m * Y * Y, m * X * Y)):
-        np.add.reduce(f, axis=0, out=out[:, 1 + j])
-    return out / n
+    return _terms(pu, pv, q, sigma, n).basis
 
 
 def model_and_jacobian(pu: NDArray, pv: NDArray, q: NDArray, lin: NDArray, sigma: float,
@@ -124,37 +193,7 @@ def model_and_jacobian(pu: NDArray, pv: NDArray, q: NDArray, lin: NDArray, sigma
     ``q`` = (cu, cv, r, du, dv), ``lin`` = (b0, a0 .. a5); Jacobian columns in that order
     (the module docstring's model, all N instants at once).
     """
-    r = q[2]
-    b0, a0, a1, a2, a3, a4, a5 = lin
-    tau, dx, dy = _offsets(pu, pv, q, n)
-    rho = np.sqrt(dx * dx + dy * dy) + 1e-9
-    m, dens = _edge((r - rho) / sigma)
-    X, Y = dx / r, dy / r
-    XX, YY, XY = X * X, Y * Y, X * Y
-    G = a0 + a1 * X + a2 * Y + a3 * XX + a4 * YY + a5 * XY
-    gx = (a1 + 2.0 * a3 * X + a5 * Y) / r
-    gy = (a2 + 2.0 * a4 * Y + a5 * X) / r
-    e = dens * G / sigma
-    # d(model)/d(centre): the edge moves with it (e w / rho) and the shading too (m g).
-    d_cu = e * dx / rho - m * gx
-    d_cv = e * dy / rho - m * gy
-    jac = np.empty((pu.size, N_Q + N_LIN))
-    add = np.add.reduce
-    add(d_cu, axis=0, out=jac[:, 0])
-    add(d_cv, axis=0, out=jac[:, 1])
-    add(e - m * (gx * X + gy * Y), axis=0, out=jac[:, 2])
-    d_cu *= tau
-    d_cv *= tau
-    add(d_cu, axis=0, out=jac[:, 3])
-    add(d_cv, axis=0, out=jac[:, 4])
-    jac[:, N_Q] = n
-    add(m, axis=0, out=jac[:, N_Q + 1])
-    for j, f in enumerate((X, Y, XX, YY, XY)):
-        f *= m
-        add(f, axis=0, out=jac[:, N_Q + 2 + j])
-    jac /= n
-    model = b0 + jac[:, N_Q + 1:] @ lin[1:]
-    return model, jac
+    return _jacobian(_terms(pu, pv, q, sigma, n), q, lin, sigma)
 
 
 def _segment_distance(pu: NDArray, pv: NDArray, q: NDArray) -> NDArray:
@@ -162,8 +201,23 @@ def _segment_distance(pu: NDArray, pv: NDArray, q: NDArray) -> NDArray:
     cu, cv, _, du, dv = q[:5]
     ax, ay = pu - cu, pv - cv
     dd = du * du + dv * dv
-    t = np.clip((ax * du + ay * dv) / dd, -0.5, 0.5) if dd > 1e-12 else 0.0
-    return np.hypot(ax - t * du, ay - t * dv)
+    if dd > 1e-12:
+        t = ax * (du / dd)
+        t += ay * (dv / dd)
+        # np.clip's Python wrapper costs more than the two ufuncs on a window's samples.
+        np.minimum(np.maximum(t, -0.5, out=t), 0.5, out=t)
+        ax -= t * du
+        ay -= t * dv
+    return np.sqrt(ax * ax + ay * ay)
+
+
+@lru_cache(maxsize=256)
+def _checkerboard(h: int, w: int) -> tuple[NDArray, NDArray]:
+    """Rows and columns ``(j, i)`` of the samples of an ``h x w`` window with i + j even,
+    row by row (read-only: cached per window shape)."""
+    jj, ii = np.nonzero((np.arange(h)[:, None] + np.arange(w)[None, :]) % 2 == 0)
+    jj.flags.writeable = ii.flags.writeable = False
+    return jj, ii
 
 
 def _samples(score: NDArray, origin_px, q: NDArray, sigma_px: float):
@@ -171,12 +225,22 @@ def _samples(score: NDArray, origin_px, q: NDArray, sigma_px: float):
     and up to ``BAND_SIGMAS`` edge widths outside it, every other one in a checkerboard (the
     compressed chroma's errors are correlated over neighbouring samples: all of them cost
     twice as much for the same scatter and bias, to 0.003 px, on the simulated footage)."""
-    h, w = score.shape
-    pu = (origin_px[0] + 2.0 * np.arange(w, dtype=np.float64))[None, :].repeat(h, 0).ravel()
-    pv = (origin_px[1] + 2.0 * np.arange(h, dtype=np.float64))[:, None].repeat(w, 1).ravel()
+    jj, ii = _checkerboard(*score.shape)
+    pu = origin_px[0] + 2.0 * ii
+    pv = origin_px[1] + 2.0 * jj
     near = _segment_distance(pu, pv, q) - q[2] < BAND_SIGMAS * sigma_px + 2.0
-    near &= ((np.arange(h)[:, None] + np.arange(w)[None, :]) % 2 == 0).ravel()
-    return pu[near], pv[near], score.astype(np.float64).ravel()[near]
+    return pu[near], pv[near], score[jj[near], ii[near]].astype(np.float64)
+
+
+def _linear_start(basis: NDArray, s: NDArray) -> NDArray:
+    """The linear parameters' least-squares values by the normal equations (the basis is well
+    conditioned: condition number 9-42 on the simulated footage, so its square loses nothing
+    a float64 holds that matters; several times faster than an SVD on a few hundred rows);
+    the SVD's minimum-norm solution when they are singular."""
+    try:
+        return np.linalg.solve(basis.T @ basis, basis.T @ s)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(basis, s, rcond=None)[0]
 
 
 def fit_disc(score: NDArray, origin_px: tuple[float, float], start: tuple[float, ...],
@@ -203,10 +267,13 @@ def fit_disc(score: NDArray, origin_px: tuple[float, float], start: tuple[float,
     if s.size < 4 * (N_Q + N_LIN):
         return DiscFit(*start[:5], np.inf, False)
     n = n_instants(float(np.hypot(q[3], q[4])), sigma_px)
-    lin = np.linalg.lstsq(shading_basis(pu, pv, q, sigma_px, n), s, rcond=None)[0]
+    terms = _terms(pu, pv, q, sigma_px, n)
+    lin = _linear_start(terms.basis, s)
     rms = np.inf
-    for _ in range(iters):
-        model, jac = model_and_jacobian(pu, pv, q, lin, sigma_px, n)
+    for it in range(iters):
+        if it:
+            terms = _terms(pu, pv, q, sigma_px, n)
+        model, jac = _jacobian(terms, q, lin, sigma_px)
         res = s - model
         rms = float(np.sqrt(np.mean(res * res)))
         jtj = jac.T @ jac
