@@ -36,6 +36,7 @@ test that encodes a known disc through PyAV).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import cv2
@@ -244,6 +245,19 @@ def _observation(frame: Frame, window, wgt, raw, m00: float, peak: float) -> Bal
     )
 
 
+def _major_axis(uu: float, uv: float, vv: float) -> tuple[float, float]:
+    """Unit eigenvector of the larger eigenvalue of the symmetric ``[[uu, uv], [uv, vv]]``,
+    in closed form (eigh's LAPACK call costs more than the rest of the start); (0, 1) when
+    the two are equal, (0, 0) when the matrix is not finite. Its sign is arbitrary, as
+    eigh's is: the blurred disc is the same with the blur vector reversed."""
+    if not all(map(math.isfinite, (uu, uv, vv))):
+        return 0.0, 0.0
+    lam = 0.5 * (uu + vv) + math.hypot(0.5 * (uu - vv), uv)
+    x, y = (lam - vv, uv) if uu >= vv else (uv, lam - uu)
+    norm = math.hypot(x, y)
+    return (x / norm, y / norm) if norm > 0 else (0.0, 1.0)
+
+
 def _model_fitted(obs: BallObservation, score: NDArray, window) -> BallObservation:
     """``obs`` with the centre of the image model fitted to the chroma score
     (:func:`annotate.ballfit.fit_disc`), started from the moments; ``obs`` unchanged when
@@ -258,10 +272,10 @@ def _model_fitted(obs: BallObservation, score: NDArray, window) -> BallObservati
     ballistic fit for a time lag along the image rows (7.6 +- 3.1 ms for a global shutter on
     one seed).
     """
-    cov = np.array([[obs.cov_uu_px2, obs.cov_uv_px2], [obs.cov_uv_px2, obs.cov_vv_px2]])
     # The blur's direction: the raw matte's major axis.
-    along = np.linalg.eigh(cov)[1][:, 1] if np.all(np.isfinite(cov)) else np.zeros(2)
-    start = (obs.u_px, obs.v_px, obs.radius_px, *(max(obs.blur_px, 0.5) * along))
+    du, dv = _major_axis(obs.cov_uu_px2, obs.cov_uv_px2, obs.cov_vv_px2)
+    blur = max(obs.blur_px, 0.5)
+    start = (obs.u_px, obs.v_px, obs.radius_px, blur * du, blur * dv)
     origin = (2.0 * window[0] + CHROMA_SITING_PX[0], 2.0 * window[1] + CHROMA_SITING_PX[1])
     fit = ballfit.fit_disc(score, origin, start)
     if not fit.ok:

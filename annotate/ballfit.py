@@ -37,6 +37,7 @@ raw matte's major axis for **d**).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -94,7 +95,7 @@ def _edge(z: NDArray) -> tuple[NDArray, NDArray]:
 def n_instants(blur_px: float, sigma_px: float = EDGE_SIGMA_PX) -> int:
     """Instants over the blur segment, at most two edge widths apart (the sum of the instants'
     soft outlines then ripples by ~1 % along the motion), 3 to 12."""
-    return int(np.clip(np.ceil(blur_px / (2.0 * sigma_px)) + 1, 3, 12))
+    return min(max(math.ceil(blur_px / (2.0 * sigma_px)) + 1, 3), 12)
 
 
 def _offsets(pu: NDArray, pv: NDArray, q: NDArray, n: int):
@@ -266,7 +267,7 @@ def fit_disc(score: NDArray, origin_px: tuple[float, float], start: tuple[float,
     pu, pv, s = _samples(score, origin_px, q, sigma_px)
     if s.size < 4 * (N_Q + N_LIN):
         return DiscFit(*start[:5], np.inf, False)
-    n = n_instants(float(np.hypot(q[3], q[4])), sigma_px)
+    n = n_instants(math.hypot(q[3], q[4]), sigma_px)
     terms = _terms(pu, pv, q, sigma_px, n)
     lin = _linear_start(terms.basis, s)
     rms = np.inf
@@ -275,16 +276,16 @@ def fit_disc(score: NDArray, origin_px: tuple[float, float], start: tuple[float,
             terms = _terms(pu, pv, q, sigma_px, n)
         model, jac = _jacobian(terms, q, lin, sigma_px)
         res = s - model
-        rms = float(np.sqrt(np.mean(res * res)))
+        rms = math.sqrt(float(res @ res) / res.size)
         jtj = jac.T @ jac
-        jtj[np.diag_indices(N_Q + N_LIN)] *= 1.0 + 1e-6
+        jtj.flat[::N_Q + N_LIN + 1] *= 1.0 + 1e-6
         try:
             step = np.linalg.solve(jtj, jac.T @ res)
         except np.linalg.LinAlgError:
             return DiscFit(*start[:5], rms, False)
-        q += np.clip(step[:N_Q], -3.0, 3.0)
+        q += np.minimum(np.maximum(step[:N_Q], -3.0), 3.0)
         lin += step[N_Q:]
         q[2] = max(q[2], 1.0)
-    ok = bool(np.all(np.isfinite(q)) and abs(q[0] - start[0]) < 0.5 * start[2]
+    ok = bool(all(map(math.isfinite, q)) and abs(q[0] - start[0]) < 0.5 * start[2]
               and abs(q[1] - start[1]) < 0.5 * start[2] and 0.5 < q[2] / start[2] < 2.0)
     return DiscFit(float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(q[4]), rms, ok)
