@@ -258,7 +258,10 @@ def _ls_period(x: NDArray[np.float64], v: NDArray[np.float64], lo: float, hi: fl
 
     total = float(np.sum(x * x))
     grid = np.arange(lo, hi, step)
-    k = int(np.argmin([_rss(x, v, nu, total) for nu in grid]))
+    # The scan's bases side by side: one matrix product for all of them (one per frequency
+    # is as many small products, each split over the BLAS threads: 5x the CPU time).
+    proj = x @ np.concatenate([_basis(v, nu) for nu in grid], axis=1)
+    k = int(np.argmin(total - np.einsum("ij,ij->j", proj, proj).reshape(-1, 3).sum(axis=1)))
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
     res = minimize_scalar(lambda nu: _rss(x, v, nu, total), bounds=(a, b), method="bounded",
                           options={"xatol": step * 1e-4})
