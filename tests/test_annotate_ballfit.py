@@ -40,6 +40,82 @@ def test_jacobian_matches_finite_differences():
     assert np.allclose(model, jac[:, 5:] @ LIN)
 
 
+def _reference_model(pu, pv, q, lin, sigma, n):
+    """The module docstring's model written out instant by instant (complex-safe: the
+    complex step below differentiates it), with the implementation's 1e-9 px added to the
+    distance from the centre (its derivative is finite there)."""
+    cu, cv, r, du, dv = q
+    b0, a = lin[0], lin[1:]
+    total = 0.0
+    for k in range(1, n + 1):
+        tau = (k - 0.5) / n - 0.5
+        wx, wy = pu - cu - tau * du, pv - cv - tau * dv
+        edge = 1.0 / (1.0 + np.exp(-ballfit.EDGE_LOGISTIC * (r - np.sqrt(wx * wx + wy * wy) - 1e-9)
+                                   / sigma))
+        X, Y = wx / r, wy / r
+        total = total + edge * (a[0] + a[1] * X + a[2] * Y + a[3] * X * X + a[4] * Y * Y
+                                + a[5] * X * Y)
+    return b0 + total / n
+
+
+def _reference_jacobian(pu, pv, q, lin, sigma, n):
+    """d(model)/d(q, lin) by the complex step (exact to rounding, no finite difference)."""
+    theta = np.concatenate([q, lin]).astype(complex)
+    cols = []
+    for j in range(theta.size):
+        t = theta.copy()
+        t[j] += 1e-30j
+        cols.append(_reference_model(pu, pv, t[:5], t[5:], sigma, n).imag / 1e-30)
+    return np.column_stack(cols)
+
+
+def test_shared_evaluation_equals_the_reference_formula():
+    """The model and Jacobian evaluated from one set of shared terms equal the docstring's
+    formula and its exact derivative, for every instant count the fit uses."""
+    pu, pv = _grid()
+    for n in (3, 7, 12):
+        model, jac = ballfit.model_and_jacobian(pu, pv, Q, LIN, 1.75, n)
+        np.testing.assert_allclose(model, _reference_model(pu, pv, Q, LIN, 1.75, n),
+                                   rtol=1e-12, atol=1e-11)
+        ref = _reference_jacobian(pu, pv, Q, LIN, 1.75, n)
+        np.testing.assert_allclose(jac, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+        # (to 1e-9: before the shared terms, the basis did without the 1e-9 px)
+        np.testing.assert_allclose(ballfit.shading_basis(pu, pv, Q, 1.75, n), ref[:, 5:],
+                                   rtol=0, atol=1e-9)
+
+
+def test_one_step_fit_equals_the_reference_step():
+    """fit_disc = the linear parameters' SVD least squares at the start, then one damped
+    Gauss-Newton step with the exact Jacobian, on the checkerboard samples within the band
+    (written out here from the docstrings), to 1e-9 px, on a noisy model image."""
+    h, w = 30, 32
+    pu, pv = _grid(h, w)
+    n = ballfit.n_instants(float(np.hypot(Q[3], Q[4])))
+    rng = np.random.default_rng(3)
+    image = ballfit.model_and_jacobian(pu, pv, Q, LIN, 1.75, n)[0] + rng.normal(0, 2, pu.size)
+    start = np.array([Q[0] + 0.4, Q[1] - 0.45, Q[2] * 0.96, Q[3] * 0.8, Q[4] * 1.2])
+    # The samples: i + j even, within the band about the start's blur segment.
+    jj, ii = np.divmod(np.arange(h * w), w)
+    ax, ay = pu - start[0], pv - start[1]
+    t = np.clip((ax * start[3] + ay * start[4]) / (start[3] ** 2 + start[4] ** 2), -0.5, 0.5)
+    dist = np.hypot(ax - t * start[3], ay - t * start[4])
+    keep = ((ii + jj) % 2 == 0) & (dist - start[2] < ballfit.BAND_SIGMAS * 1.75 + 2.0)
+    su, sv, s = pu[keep], pv[keep], image[keep]
+    basis = _reference_jacobian(su, sv, start, LIN, 1.75, n)[:, 5:]
+    lin = np.linalg.lstsq(basis, s, rcond=None)[0]
+    jac = _reference_jacobian(su, sv, start, lin, 1.75, n)
+    res = s - _reference_model(su, sv, start, lin, 1.75, n)
+    jtj = jac.T @ jac
+    jtj[np.diag_indices(12)] *= 1.0 + 1e-6
+    step = np.linalg.solve(jtj, jac.T @ res)
+    q = start + np.clip(step[:5], -3.0, 3.0)
+    fit = ballfit.fit_disc(image.reshape(h, w), (0.5, 0.5), tuple(start))
+    assert fit.ok
+    np.testing.assert_allclose([fit.u_px, fit.v_px, fit.radius_px, fit.blur_u_px,
+                                fit.blur_v_px], q, rtol=0, atol=1e-9)
+    assert abs(fit.rms - np.sqrt(np.mean(res ** 2))) < 1e-9
+
+
 def test_recovers_the_model_image_from_the_moments_start():
     """On the model's own image the fit lands on the truth from a start 0.6 px and 4 % off."""
     pu, pv = _grid()
