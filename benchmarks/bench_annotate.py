@@ -11,7 +11,9 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
 - the fraction of errors within 2 sigma of the reported sigmas, per component;
 - speed: the whole command (a subprocess, as a user runs it) against merely decoding the
   same file with PyAV to numpy (a subprocess too), measured side by side, alternating,
-  ``--repeats`` times each; per seed the ratio of the medians, then the median over seeds.
+  ``--repeats`` times each; per seed the ratio of the medians, then the median over seeds;
+  in wall time and in CPU time (user + system over all threads: on a machine other
+  processes load, the wall times stretch by what they take, the CPU times much less).
   The project's modules are byte-compiled first, as an installed copy is (this machine sets
   PYTHONDONTWRITEBYTECODE, which would otherwise make every run compile them again);
 - ``--long``: the same on one longer session (20 throws, about 45 s), where the fixed costs
@@ -38,6 +40,8 @@ from __future__ import annotations
 
 import argparse
 import compileall
+import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -87,14 +91,20 @@ def ensure_seed(root: Path, seed: int, throws: int | None = None) -> Path:
     return ensure_experiment(d, "hd", seed, throws)
 
 
-def timed(cmd: list[str]) -> float:
+def timed(cmd: list[str]) -> tuple[float, float]:
+    """Wall time and CPU time (user + system, all its threads) of a subprocess, s."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def speed(d: Path, repeats: int) -> dict:
-    """Median wall time of decoding ``d``'s video and of annotating it, alternating."""
+    """Median wall and CPU times of decoding ``d``'s video and of annotating it,
+    alternating. The CPU times' ratio holds when other processes load the machine, which
+    stretch the wall times by whatever they take, differently from run to run."""
     video = str(d / "overhead.mp4")
     decode = [sys.executable, "-c",
               "import sys; from hitme.video import decode_only; decode_only(sys.argv[1])", video]
@@ -105,8 +115,10 @@ def speed(d: Path, repeats: int) -> dict:
         for _ in range(repeats):
             dec.append(timed(decode))
             cmd.append(timed(command))
-    t_dec, t_cmd = statistics.median(dec), statistics.median(cmd)
-    return {"decode_s": t_dec, "command_s": t_cmd, "ratio": t_cmd / t_dec}
+    (t_dec, c_dec), (t_cmd, c_cmd) = (map(statistics.median, zip(*x, strict=True))
+                                      for x in (dec, cmd))
+    return {"decode_s": t_dec, "command_s": t_cmd, "ratio": t_cmd / t_dec,
+            "decode_cpu_s": c_dec, "command_cpu_s": c_cmd, "cpu_ratio": c_cmd / c_dec}
 
 
 def breakdown(d: Path) -> str:
@@ -308,6 +320,10 @@ def main() -> None:
         print(f"speed: command {t.command_s.median():.2f} s vs decode only {t.decode_s.median():.2f} s "
               f"(medians); ratio median {t.ratio.median():.2f}, range {t.ratio.min():.2f}-"
               f"{t.ratio.max():.2f}")
+        print(f"speed, CPU time (user + system): command {t.command_cpu_s.median():.2f} s vs "
+              f"decode only {t.decode_cpu_s.median():.2f} s (medians); ratio median "
+              f"{t.cpu_ratio.median():.2f}, range {t.cpu_ratio.min():.2f}-{t.cpu_ratio.max():.2f}"
+              f"; load average {os.getloadavg()[0]:.1f}")
     if args.flights:
         for key, zz in flight_z.items():
             a = np.abs(np.array(zz))
@@ -337,7 +353,8 @@ def main() -> None:
               f"{missed}, spurious {spurious}, floor RMS "
               f"{1e3 * np.sqrt(np.mean(e[:, 1]**2 + e[:, 2]**2)):.2f} mm): command "
               f"{sp['command_s']:.2f} s vs decode only {sp['decode_s']:.2f} s, ratio "
-              f"{sp['ratio']:.2f}")
+              f"{sp['ratio']:.2f} (CPU time {sp['command_cpu_s']:.2f} s vs "
+              f"{sp['decode_cpu_s']:.2f} s, ratio {sp['cpu_ratio']:.2f})")
     if args.breakdown and not args.no_timing:
         print("where the time goes (seed", seeds[0], "):", breakdown(ensure_seed(root, seeds[0])))
 
