@@ -164,6 +164,13 @@ class _Problem:
     n_views: int
     ref: int
     """The tag held at its nominal place while fitting (the gauge is fixed afterwards)."""
+    tag_group: NDArray[np.int64]   # (T,) the print group (sheet, strip) of each tag
+    n_groups: int
+
+    @property
+    def n_params(self) -> int:
+        """Poses, the tags' offsets (not the reference's), the groups' print scales less one."""
+        return 6 * self.n_views + 3 * (len(self.centres) - 1) + self.n_groups - 1
 
     def offsets(self, x: NDArray) -> NDArray[np.float64]:
         """(T, 3) offsets from the parameters (the reference tag's are zero)."""
@@ -171,12 +178,19 @@ class _Problem:
         free = x[6 * self.n_views: 6 * self.n_views + 3 * (T - 1)].reshape(T - 1, 3)
         return np.insert(free, self.ref, 0.0, axis=0)
 
+    def print_scales(self, x: NDArray) -> NDArray[np.float64]:
+        """(G,) each group's print scale less 1, summing to zero: only the groups' differences
+        are fitted (a common scale is the camera's distance, :func:`survey_grid`)."""
+        free = x[6 * self.n_views + 3 * (len(self.centres) - 1):]
+        return np.r_[free, -free.sum()]
+
 
 def _floor_points(x: NDArray, pb: _Problem) -> NDArray[np.float64]:
     """(M, 2) floor corners of the laid tags for parameters ``x``."""
     offs = pb.offsets(x)
     th = offs[pb.tag, 2]
-    c, sn = np.cos(th), np.sin(th)
+    grow = 1.0 + pb.print_scales(x)[pb.tag_group[pb.tag]]
+    c, sn = grow * np.cos(th), grow * np.sin(th)
     r = pb.rel
     turned = np.stack([c * r[:, 0] - sn * r[:, 1], sn * r[:, 0] + c * r[:, 1]], axis=1)
     return pb.centres[pb.tag] + turned + offs[pb.tag, :2]
@@ -193,18 +207,24 @@ def _residuals(x: NDArray, pb: _Problem, K, dist, model: str = PINHOLE) -> NDArr
     return (proj - pb.image).ravel()
 
 
-def _sparsity(pb: _Problem, n_params: int) -> coo_matrix:
-    """Which parameters each residual depends on (its view's pose, its tag's offsets)."""
-    M = len(pb.view)
-    res = np.repeat(np.arange(2 * M), 9).reshape(2 * M, 9)
+def _sparsity(pb: _Problem) -> coo_matrix:
+    """Which parameters each residual depends on (its view's pose, its tag's offsets, its
+    group's print scale: the last group's is minus the others' sum)."""
+    M, G = len(pb.view), pb.n_groups
+    width = 9 + G - 1
+    res = np.repeat(np.arange(2 * M), width).reshape(2 * M, width)
     view = np.repeat(pb.view, 2)[:, None]
     tag = np.repeat(pb.tag, 2)
+    base = 6 * pb.n_views + 3 * (len(pb.centres) - 1)
     tag_col = 6 * pb.n_views + 3 * (tag - (tag > pb.ref))
-    cols = np.concatenate([6 * view + np.arange(6), tag_col[:, None] + np.arange(3)], axis=1)
+    cols = np.concatenate([6 * view + np.arange(6), tag_col[:, None] + np.arange(3),
+                           np.broadcast_to(base + np.arange(G - 1), (2 * M, G - 1))], axis=1)
     ok = np.ones_like(cols, dtype=bool)
-    ok[:, 6:] = (tag != pb.ref)[:, None]  # the reference tag has no parameters
+    ok[:, 6:9] = (tag != pb.ref)[:, None]  # the reference tag has no parameters
+    group = pb.tag_group[tag]
+    ok[:, 9:] = (group[:, None] == np.arange(G - 1)) | (group[:, None] == G - 1)
     return coo_matrix((np.ones(int(ok.sum()), dtype=np.int8), (res[ok], cols[ok])),
-                      shape=(2 * M, n_params))
+                      shape=(2 * M, pb.n_params))
 
 
 def _similarity(positions: NDArray, centres: NDArray) -> tuple[float, float, NDArray, NDArray]:
@@ -245,8 +265,9 @@ def _gauge_projector(centres: NDArray) -> NDArray[np.float64]:
     return np.eye(3 * T) - modes.T @ fit
 
 
-def _problem(spec: GridSpec, views: SurveyViews):
-    """The flattened problem, the surveyed ids and the views kept (:meth:`SurveyViews.usable`)."""
+def _problem(spec: GridSpec, views: SurveyViews, print_groups=None):
+    """The flattened problem and the surveyed ids, over the views kept
+    (:meth:`SurveyViews.usable`); ``print_groups`` maps a tag id to its print group."""
     grid_ids, grid_corners = spec.tag_corners_m()
     lookup = {int(i): k for k, i in enumerate(grid_ids)}
     kept = views.usable()
@@ -262,14 +283,17 @@ def _problem(spec: GridSpec, views: SurveyViews):
             rel.append(grid_corners[lookup[int(i)]] - centres[t])
             image.append(c)
     ref = int(np.argmin(np.linalg.norm(centres - centres.mean(axis=0), axis=1)))
+    labels = [print_groups.get(i) if print_groups else None for i in seen]
+    _, tag_group = np.unique(np.array([str(g) for g in labels]), return_inverse=True)
     pb = _Problem(np.array(view), np.array(tag), np.concatenate(rel), np.concatenate(image),
-                  centres, len(kept), ref)
+                  centres, len(kept), ref, tag_group.astype(np.int64),
+                  int(tag_group.max()) + 1)
     return pb, np.array(seen, dtype=np.int64)
 
 
 def _initial(pb: _Problem, K, dist, model: str = PINHOLE) -> NDArray[np.float64]:
     """Each view's pose from the nominal layout (PnP), offsets 0, scale 1."""
-    x = np.zeros(6 * pb.n_views + 3 * (len(pb.centres) - 1))
+    x = np.zeros(pb.n_params)
     pts = pb.centres[pb.tag] + pb.rel
     for k in range(pb.n_views):
         sel = pb.view == k
@@ -322,7 +346,7 @@ def _noise_variance(res: NDArray, pb: _Problem, n_params: int) -> float:
     seen = n > 0
     mean = np.stack([np.bincount(key, r[:, c], len(n)) for c in range(2)], axis=1)
     mean = mean[seen] / n[seen, None]
-    dof = 2 * int(seen.sum()) - 3 * (len(pb.centres) - 1) - 6
+    dof = 2 * int(seen.sum()) - 3 * (len(pb.centres) - 1) - (pb.n_groups - 1) - 6
     shared = float(np.sum(n[seen] * np.sum(mean**2, axis=1))) / max(dof, 1)
     return max(plain, shared)
 
@@ -368,7 +392,8 @@ def _metres_per_px(x: NDArray, pb: _Problem, K: NDArray) -> float | None:
 
 def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
                 tapes: tuple[Tape, ...] = (), tape_sigma_m: float = 0.001,
-                source: str = "views", grid_source: str | None = None) -> SurveyResult:
+                source: str = "views", grid_source: str | None = None,
+                print_groups: dict[int, object] | None = None) -> SurveyResult:
     """Measure where every seen tag lies (see the module docstring for the model).
 
     Parameters
@@ -385,6 +410,13 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
         The tape measures' sigma.
     source, grid_source : str
         Name the footage and the grid file in errors.
+    print_groups : dict, optional
+        Tag id to the sheet or strip it is printed on (``grid.tiling.page_of_tags``): each
+        group's print scale (paper stretch) is fitted, their mean held at grid.json's. Without,
+        every tag has its printed size. A different stretch per strip changes the tags' image
+        sizes strip by strip, which a fit of the printed size reads as a tilt of the floor: a
+        perspective warp of the layout (1 mm at the corners of a 3 m grid for 0.1 % between
+        strips, seen by one camera).
 
     Raises
     ------
@@ -395,10 +427,10 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
     """
     _check_views(spec, views, tapes, source, grid_source)
     K, dist, model = camera.camera_matrix, camera.distortion, camera.model
-    pb, ids = _problem(spec, views)
+    pb, ids = _problem(spec, views, print_groups)
     x0 = _initial(pb, K, dist, model)
     fit = least_squares(_residuals, x0, args=(pb, K, dist, model), method="trf", x_scale="jac",
-                        jac_sparsity=_sparsity(pb, len(x0)), max_nfev=200)
+                        jac_sparsity=_sparsity(pb), max_nfev=200)
     x, res = fit.x, fit.fun
     sd = _tag_sigmas(fit, pb, _metres_per_px(x, pb, K))
     offs = pb.offsets(x)
@@ -437,68 +469,3 @@ def _laid_spec(spec: GridSpec, ids, pts, pb: _Problem, moved, sd, turns) -> Grid
             "displacement_m": moved[n].tolist(), "sigma_m": sd[n, :2].tolist(),
             "turn_deg": math.degrees(turns[n]), "sigma_turn_deg": math.degrees(sd[n, 2])}))
     return GridSpec(spec.family, spec.size_m, spec.cells, tuple(tags), dict(spec.extra))
-
-
-
-
-def views_from_video(path: str, spec: GridSpec, every_s: float = 0.5,
-                     max_views: int = 30) -> tuple[SurveyViews, int, int]:
-    """The tags of one frame every ``every_s`` seconds (at most ``max_views``).
-
-    Returns the views and the frames' width and height.
-
-    Raises
-    ------
-    VideoError
-        An unreadable video.
-    """
-    from hitme.tags import detect_tags
-    from hitme.video import PixelFormat, read_frames
-
-    grid_ids = spec.tag_corners_m()[0]
-    views = SurveyViews([], [], [])
-    size = (0, 0)
-    next_t = -math.inf
-    for frame in read_frames(path, PixelFormat.YUV420P):
-        if frame.t_s < next_t:
-            continue
-        next_t = frame.t_s + every_s
-        y = frame.y
-        size = (y.shape[1], y.shape[0])
-        det = detect_tags(y, spec.family, expected_ids=grid_ids)
-        views.ids.append(det.ids)
-        views.corners_px.append(det.corners_px)
-        views.names.append(f"t = {frame.t_s:.2f} s")
-        if len(views.ids) >= max_views:
-            break
-    if not views.ids:
-        raise GridError("has no frame that could be decoded", path)
-    return views, *size
-
-
-def views_from_images(paths: list[str], spec: GridSpec) -> tuple[SurveyViews, int, int]:
-    """The tags of each image (all of one size).
-
-    Raises
-    ------
-    GridError
-        An image that cannot be read, or images of different sizes.
-    """
-    from hitme.tags import detect_tags
-
-    grid_ids = spec.tag_corners_m()[0]
-    views = SurveyViews([], [], [])
-    size = None
-    for p in paths:
-        gray = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-        if gray is None:
-            raise GridError("not a readable image", str(p))
-        if size is not None and gray.shape != size:
-            raise GridError(f"is {gray.shape[1]}x{gray.shape[0]} px, the first image "
-                            f"{size[1]}x{size[0]}: every view must come from one camera", str(p))
-        size = gray.shape
-        det = detect_tags(gray, spec.family, expected_ids=grid_ids)
-        views.ids.append(det.ids)
-        views.corners_px.append(det.corners_px)
-        views.names.append(str(p))
-    return views, size[1], size[0]

@@ -8,13 +8,8 @@ from pathlib import Path
 import click
 import numpy as np
 
-from grid.survey import (
-    SurveyResult,
-    parse_tape,
-    survey_grid,
-    views_from_images,
-    views_from_video,
-)
+from grid.survey import SurveyResult, parse_tape, survey_grid
+from grid.survey_views import views_from_images, views_from_video
 from grid.tiling import page_of_tags, parse_paper, plan_pages
 from hitme.camerafile import load_camera
 from hitme.cli import POSITIVE, PositiveInt, echo_json
@@ -110,7 +105,8 @@ def _plot(path: Path, fmt: str, spec: GridSpec, result: SurveyResult, magnify: f
 @click.option("--threshold-mm", type=POSITIVE, default=1.0, show_default=True,
               help="List tags and strips off by more than this.")
 @click.option("--paper", default="roll:0.914", show_default=True,
-              help="How the grid was printed (groups tags by strip or page in the table).")
+              help="How the grid was printed: each strip or page's print scale (paper "
+                   "stretch) is fitted, and the table groups tags by it.")
 @click.option("--every", type=POSITIVE, default=0.5, show_default=True,
               help="One view every so many seconds of the video.")
 @click.option("--max-views", type=PositiveInt(1), default=30, show_default=True,
@@ -156,7 +152,11 @@ def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, thre
         else:
             views, w, h = views_from_images([str(p) for p in inputs], spec)
         camera.check_image_size(w, h)
-        result = survey_grid(spec, camera, views, parsed, tape_sigma, source, str(grid_path))
+        pages = plan_pages(spec, parse_paper(paper))
+        groups = {t.id: pages[o].label for t, o in zip(spec.tags, page_of_tags(spec, pages),
+                                                        strict=True)}
+        result = survey_grid(spec, camera, views, parsed, tape_sigma, source, str(grid_path),
+                             print_groups=groups)
         laid = result.laid
         laid.extra["survey"] = {
             "nominal_grid": str(grid_path), "views": result.n_views, "corners": result.n_corners,
