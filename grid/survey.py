@@ -19,8 +19,18 @@ and the corner detector's edge bias change by tenths of a percent), so the gauge
 to the nominal layout by least squares: the similarity that best puts the surveyed centres on
 grid.json's is applied (no net shift, turn or expansion of the centres). Tape-measured
 distances between tag centres then set the scale (least squares over the tapes; paper that
-stretched moved its tags apart). The covariance :math:`\hat\sigma^2 (J^T J)^{-1}`, projected
-into the gauge, gives each tag's sigma.
+stretched moved its tags apart).
+
+Paper stretches sheet by sheet (0.1-0.3 %), tags and all: with ``print_groups`` each sheet or
+strip gets a print scale :math:`1 + s_g` of its tags' corners about their centres (the
+:math:`s_g` sum to zero: a common one is the camera's distance). Without it, strips stretched
+differently change the tags' image sizes strip by strip, which a fit of the printed size
+reads as a tilt of the floor: from one camera a perspective warp of the layout, 0.9 mm at the
+corners of a 3 m grid for 0.15 % between strips. With ``sheet_sigma_m`` the tags are also held
+to where their sheet, laid as one piece, puts them (:mod:`grid.survey_sheets`).
+
+The covariance :math:`\hat\sigma^2 (J^T J)^{-1}`, projected into the gauge, gives each tag's
+sigma.
 """
 
 # The equations' symbols: K camera matrix, J Jacobian, R rotation (STYLE.md 6).
@@ -29,7 +39,7 @@ into the gauge, gives each tag's sigma.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -38,27 +48,34 @@ from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
 from grid.errors import GridError
+from grid.survey_sheets import sheet_residuals, sheet_sparsity
 from hitme.camera import CameraModel
 from hitme.gridfile import GridSpec, GridTag
 from hitme.lens import PINHOLE, project_points
 from hitme.pose import plane_pose
 
 WARP_BIAS_PX = 0.1
-"""The tags' corner bias that changes smoothly across the view (blur, the print, the
-detector's edge bias), as the first-order perspective warp of the layout it draws: its size at
-the farthest tag in pixels. From one static camera the warp is seen only through the tags'
-image sizes, so it is an allowance (type B), not fitted, for views from one place
-(:data:`STATIC_VIEWS`; views from places apart see it through their parallax). Measured on
-10 simulated hand-laid floors (``benchmarks/bench_grid_survey.py``): the surveyed layouts
-were warped by 0.09 px RMS at their farthest tags (0.6 mm, 1.4 mm at most) while the fit's
-sigmas said 0.04 mm."""
+"""The first-order perspective warp of the layout that a fit of free tags draws from one
+camera position, as an allowance (type B, not fitted): its size at the farthest tag in
+pixels. From one static camera the warp is seen only through the tags' image sizes, and
+anything that changes them across the view — paper stretched differently strip by strip,
+the detector's edge bias — draws one; views from places apart (:data:`STATIC_VIEWS`) see it
+through their parallax and get none. Measured on 10 simulated hand-laid floors
+(``benchmarks/bench_grid_survey.py``) with every tag free and its printed size: warped by
+0.09 px RMS at the farthest tags (0.6 mm, 1.4 mm at most) while the fit's sigmas said
+0.04 mm. Nearly all of it was the strips' different stretch (with exact corners the same
+0.9 mm), which ``print_groups`` fits."""
+
+SHEET_WARP_BIAS_PX = 0.02
+""":data:`WARP_BIAS_PX` when the tags are held to their sheets (``sheet_sigma_m``): the
+sheets' own perspective then shows the warp. Measured on the same floors with 0.1 mm: the
+surveyed layouts warped by 0.015 px RMS (0.03 px at most), from the corners' detection errors
+(0.01-0.02 px per tag, the same on every keyframe)."""
 
 STATIC_VIEWS = 0.01
 """Views whose camera centres lie within this fraction of the distance to the grid are one
 camera's (the keyframes of a fixed overhead camera): the warp allowance applies to them."""
 
-_GAUGE_WEIGHT = 1e5
-"""Pixels of residual per metre of gauge violation: the gauge rows hold to a micrometre."""
 
 
 @dataclass(frozen=True)
@@ -166,11 +183,25 @@ class _Problem:
     """The tag held at its nominal place while fitting (the gauge is fixed afterwards)."""
     tag_group: NDArray[np.int64]   # (T,) the print group (sheet, strip) of each tag
     n_groups: int
+    sheet_weight: tuple[float, float] | None = None
+    """Pixels of residual per metre and per radian of a tag's offset from where its sheet puts
+    it (:mod:`grid.survey_sheets`); None: the tags are free."""
+
+    @property
+    def scale_base(self) -> int:
+        """Where the groups' print scales start in the parameters (poses, tags' offsets)."""
+        return 6 * self.n_views + 3 * (len(self.centres) - 1)
+
+    @property
+    def sheet_base(self) -> int:
+        """Where the sheets' motions start (after the print scales, one fewer than groups)."""
+        return self.scale_base + self.n_groups - 1
 
     @property
     def n_params(self) -> int:
-        """Poses, the tags' offsets (not the reference's), the groups' print scales less one."""
-        return 6 * self.n_views + 3 * (len(self.centres) - 1) + self.n_groups - 1
+        """Poses, the tags' offsets (not the reference's), the groups' print scales less one,
+        and with the sheet prior each sheet's motion (dx, dy, turn)."""
+        return self.sheet_base + (3 * self.n_groups if self.sheet_weight else 0)
 
     def offsets(self, x: NDArray) -> NDArray[np.float64]:
         """(T, 3) offsets from the parameters (the reference tag's are zero)."""
@@ -181,7 +212,7 @@ class _Problem:
     def print_scales(self, x: NDArray) -> NDArray[np.float64]:
         """(G,) each group's print scale less 1, summing to zero: only the groups' differences
         are fitted (a common scale is the camera's distance, :func:`survey_grid`)."""
-        free = x[6 * self.n_views + 3 * (len(self.centres) - 1):]
+        free = x[self.scale_base: self.sheet_base]
         return np.r_[free, -free.sum()]
 
 
@@ -204,7 +235,8 @@ def _residuals(x: NDArray, pb: _Problem, K, dist, model: str = PINHOLE) -> NDArr
         p3 = np.c_[pts[sel], np.zeros(int(sel.sum()))]
         uv, _ = project_points(p3, x[6 * k: 6 * k + 3], x[6 * k + 3: 6 * k + 6], K, dist, model)
         proj[sel] = uv.reshape(-1, 2)
-    return (proj - pb.image).ravel()
+    res = (proj - pb.image).ravel()
+    return np.r_[res, sheet_residuals(x, pb)] if pb.sheet_weight else res
 
 
 def _sparsity(pb: _Problem) -> coo_matrix:
@@ -223,8 +255,13 @@ def _sparsity(pb: _Problem) -> coo_matrix:
     ok[:, 6:9] = (tag != pb.ref)[:, None]  # the reference tag has no parameters
     group = pb.tag_group[tag]
     ok[:, 9:] = (group[:, None] == np.arange(G - 1)) | (group[:, None] == G - 1)
-    return coo_matrix((np.ones(int(ok.sum()), dtype=np.int8), (res[ok], cols[ok])),
-                      shape=(2 * M, pb.n_params))
+    rows, cols = res[ok], cols[ok]
+    if pb.sheet_weight:
+        more_rows, more_cols = sheet_sparsity(pb)
+        rows, cols = np.r_[rows, 2 * M + more_rows], np.r_[cols, more_cols]
+    n_rows = 2 * M + (3 * len(pb.centres) if pb.sheet_weight else 0)
+    return coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)),
+                      shape=(n_rows, pb.n_params))
 
 
 def _similarity(positions: NDArray, centres: NDArray) -> tuple[float, float, NDArray, NDArray]:
@@ -351,29 +388,30 @@ def _noise_variance(res: NDArray, pb: _Problem, n_params: int) -> float:
     return max(plain, shared)
 
 
-def _warp_modes(centres: NDArray, metres_per_px: float) -> NDArray[np.float64]:
+def _warp_modes(centres: NDArray, metres_per_px: float, bias_px: float) -> NDArray[np.float64]:
     """(2, 3T) the layout's two first-order perspective warps ``p (a x + b y)`` about the
-    centroid, each of :data:`WARP_BIAS_PX` at the farthest tag, as tag offsets (dx, dy,
-    turn: the warp's local rotation)."""
+    centroid, each of ``bias_px`` at the farthest tag, as tag offsets (dx, dy, turn: the
+    warp's local rotation)."""
     c = centres - centres.mean(axis=0)
     x, y = c[:, 0], c[:, 1]
-    size = WARP_BIAS_PX * metres_per_px / max(float(np.max(np.sum(c**2, axis=1))), 1e-12)
+    size = bias_px * metres_per_px / max(float(np.max(np.sum(c**2, axis=1))), 1e-12)
     return size * np.array([np.c_[x * x, x * y, y / 2].ravel(), np.c_[x * y, y * y, -x / 2].ravel()])
 
 
-def _tag_sigmas(fit, pb: _Problem, metres_per_px: float | None) -> NDArray[np.float64]:
+def _tag_sigmas(fit, pb: _Problem, metres_per_px: float | None,
+                variance: float) -> NDArray[np.float64]:
     """(T, 3) sigmas of each tag's (dx, dy, turn) in the nominal gauge: ``sigma^2 (J^T J)^-1``
-    (:func:`_noise_variance`) with the perspective warps' allowance (:data:`WARP_BIAS_PX`),
-    projected by :func:`_gauge_projector`."""
-    x, res = fit.x, fit.fun
+    (``variance``: :func:`_noise_variance`) with the perspective warps' allowance
+    (:data:`WARP_BIAS_PX`, :data:`SHEET_WARP_BIAS_PX`), projected by :func:`_gauge_projector`."""
     J = fit.jac.toarray() if hasattr(fit.jac, "toarray") else np.asarray(fit.jac)
-    cov = _noise_variance(res, pb, len(x)) * np.linalg.pinv(J.T @ J)
+    cov = variance * np.linalg.pinv(J.T @ J)
     T, base = len(pb.centres), 6 * pb.n_views
     cov_offs = np.zeros((3 * T, 3 * T))
     keep = np.delete(np.arange(3 * T), np.arange(3 * pb.ref, 3 * pb.ref + 3))
     cov_offs[np.ix_(keep, keep)] = cov[base: base + 3 * (T - 1), base: base + 3 * (T - 1)]
     if metres_per_px is not None:  # views from one place: the warp allowance
-        warp = _warp_modes(pb.centres, metres_per_px)
+        bias = WARP_BIAS_PX if pb.sheet_weight is None else SHEET_WARP_BIAS_PX
+        warp = _warp_modes(pb.centres, metres_per_px, bias)
         cov_offs = cov_offs + warp.T @ warp
     P = _gauge_projector(pb.centres)
     return np.sqrt(np.clip(np.diag(P @ cov_offs @ P.T), 0, None)).reshape(T, 3)
@@ -390,10 +428,31 @@ def _metres_per_px(x: NDArray, pb: _Problem, K: NDArray) -> float | None:
     return distance / float(K[0, 0])
 
 
+def _fit(pb: _Problem, x0: NDArray, K, dist, model: str):
+    """``scipy.optimize.least_squares`` of :func:`_residuals` from ``x0``, sparse Jacobian."""
+    return least_squares(_residuals, x0, args=(pb, K, dist, model), method="trf", x_scale="jac",
+                         jac_sparsity=_sparsity(pb), max_nfev=200)
+
+
+def _solve(pb: _Problem, K, dist, model: str, sheet_sigma_m: float | None):
+    """The fit, the problem it solved and the corner noise variance: the tags free first;
+    with ``sheet_sigma_m`` again from there, each tag pulled toward where its sheet puts it
+    (weighted by the first fit's noise, :mod:`grid.survey_sheets`)."""
+    fit = _fit(pb, _initial(pb, K, dist, model), K, dist, model)
+    variance = _noise_variance(fit.fun, pb, len(fit.x))
+    if sheet_sigma_m is not None:
+        half_side = 0.5 * float(np.median(np.linalg.norm(pb.rel, axis=1))) * math.sqrt(2)
+        w = math.sqrt(variance) / sheet_sigma_m
+        pb = replace(pb, sheet_weight=(w, w * half_side))
+        fit = _fit(pb, np.r_[fit.x, np.zeros(3 * pb.n_groups)], K, dist, model)
+    return fit, pb, variance
+
+
 def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
                 tapes: tuple[Tape, ...] = (), tape_sigma_m: float = 0.001,
                 source: str = "views", grid_source: str | None = None,
-                print_groups: dict[int, object] | None = None) -> SurveyResult:
+                print_groups: dict[int, object] | None = None,
+                sheet_sigma_m: float | None = None) -> SurveyResult:
     """Measure where every seen tag lies (see the module docstring for the model).
 
     Parameters
@@ -404,19 +463,17 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
         Calibrated intrinsics and distortion (the pose is solved per view).
     views : SurveyViews
         The tags detected in each view.
-    tapes : tuple of Tape
-        Tape-measured centre distances; they set the layout's scale.
-    tape_sigma_m : float
-        The tape measures' sigma.
+    tapes, tape_sigma_m : tuple of Tape, float
+        Tape-measured centre distances (they set the layout's scale), and their sigma.
     source, grid_source : str
         Name the footage and the grid file in errors.
     print_groups : dict, optional
         Tag id to the sheet or strip it is printed on (``grid.tiling.page_of_tags``): each
-        group's print scale (paper stretch) is fitted, their mean held at grid.json's. Without,
-        every tag has its printed size. A different stretch per strip changes the tags' image
-        sizes strip by strip, which a fit of the printed size reads as a tilt of the floor: a
-        perspective warp of the layout (1 mm at the corners of a 3 m grid for 0.1 % between
-        strips, seen by one camera).
+        group's print scale is fitted (module docstring). Without, every tag has its printed
+        size.
+    sheet_sigma_m : float, optional
+        With ``print_groups``: how far (sigma, metres) a tag may lie from where its sheet puts
+        it (:mod:`grid.survey_sheets`). None: every tag free.
 
     Raises
     ------
@@ -428,11 +485,9 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
     _check_views(spec, views, tapes, source, grid_source)
     K, dist, model = camera.camera_matrix, camera.distortion, camera.model
     pb, ids = _problem(spec, views, print_groups)
-    x0 = _initial(pb, K, dist, model)
-    fit = least_squares(_residuals, x0, args=(pb, K, dist, model), method="trf", x_scale="jac",
-                        jac_sparsity=_sparsity(pb), max_nfev=200)
-    x, res = fit.x, fit.fun
-    sd = _tag_sigmas(fit, pb, _metres_per_px(x, pb, K))
+    fit, pb, variance = _solve(pb, K, dist, model, sheet_sigma_m)
+    x, res = fit.x, fit.fun[: 2 * len(pb.view)]
+    sd = _tag_sigmas(fit, pb, _metres_per_px(x, pb, K), variance)
     offs = pb.offsets(x)
     k, w, R, t = _similarity(pb.centres + offs[:, :2], pb.centres)
     scale, sigma_scale = 1.0, 0.0

@@ -36,6 +36,13 @@ def _strip_rows(spec: GridSpec, result: SurveyResult, paper: str) -> list[dict]:
     return rows
 
 
+def _print_groups(spec: GridSpec, paper: str) -> dict[int, str]:
+    """Tag id to the strip or page of ``paper`` it is printed on."""
+    pages = plan_pages(spec, parse_paper(paper))
+    return {t.id: pages[o].label for t, o in zip(spec.tags, page_of_tags(spec, pages),
+                                                 strict=True)}
+
+
 def _tag_rows(result: SurveyResult) -> list[dict]:
     return [{"id": int(i), "dx_mm": 1e3 * d[0], "dy_mm": 1e3 * d[1],
              "mm": 1e3 * float(np.hypot(*d)), "sigma_mm": 1e3 * float(np.hypot(*s)),
@@ -107,6 +114,12 @@ def _plot(path: Path, fmt: str, spec: GridSpec, result: SurveyResult, magnify: f
 @click.option("--paper", default="roll:0.914", show_default=True,
               help="How the grid was printed: each strip or page's print scale (paper "
                    "stretch) is fitted, and the table groups tags by it.")
+@click.option("--sheet-sigma-mm", type=POSITIVE, default=0.1, show_default=True,
+              help="How far (sigma) a tag may lie from where its strip or page, laid as one "
+                   "piece (shift, turn, stretch), puts it.")
+@click.option("--free-tags", is_flag=True,
+              help="Every tag on its own (tags cut out and laid one by one), not held to its "
+                   "strip or page.")
 @click.option("--every", type=POSITIVE, default=0.5, show_default=True,
               help="One view every so many seconds of the video.")
 @click.option("--max-views", type=PositiveInt(1), default=30, show_default=True,
@@ -116,7 +129,7 @@ def _plot(path: Path, fmt: str, spec: GridSpec, result: SurveyResult, magnify: f
 @click.option("--force", is_flag=True, help="Replace existing outputs.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
 def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, threshold_mm, paper,
-           every, max_views, magnify, force, as_json) -> None:
+           sheet_sigma_mm, free_tags, every, max_views, magnify, force, as_json) -> None:
     """Measure where every tag of a laid grid lies, from overhead footage or images.
 
     A bundle adjustment over the views (camera poses) and a planar offset and turn of every
@@ -152,11 +165,9 @@ def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, thre
         else:
             views, w, h = views_from_images([str(p) for p in inputs], spec)
         camera.check_image_size(w, h)
-        pages = plan_pages(spec, parse_paper(paper))
-        groups = {t.id: pages[o].label for t, o in zip(spec.tags, page_of_tags(spec, pages),
-                                                        strict=True)}
         result = survey_grid(spec, camera, views, parsed, tape_sigma, source, str(grid_path),
-                             print_groups=groups)
+                             print_groups=_print_groups(spec, paper),
+                             sheet_sigma_m=None if free_tags else 1e-3 * sheet_sigma_mm)
         laid = result.laid
         laid.extra["survey"] = {
             "nominal_grid": str(grid_path), "views": result.n_views, "corners": result.n_corners,
