@@ -139,6 +139,7 @@ def _rolled_grid(folder):
     ("wrong size", ("overhead_camera.yaml", "640x480", "320x240")),
     ("rolled corners", ("rolled.json", "start one corner late")),
     ("bad paper", ("--paper", "is not a4")),
+    ("sheet sigma", ("--sheet-sigma-mm", "0")),
 ])
 def test_grid_survey_refuses_in_one_line_and_writes_nothing(frames, tmp_path, capsys, case,
                                                             names):
@@ -161,6 +162,8 @@ def test_grid_survey_refuses_in_one_line_and_writes_nothing(frames, tmp_path, ca
         grid = _rolled_grid(tmp_path)
     elif case == "bad paper":
         extra = ["--paper", "b5"]
+    elif case == "sheet sigma":
+        extra = ["--sheet-sigma-mm", "0"]
     before = snapshot(tmp_path, frames, SAMPLE)
     result = invoke("grid", ["survey", *views, "--grid", grid, "--camera",
                              SAMPLE / "overhead_camera.yaml", "-o", out, *extra], capsys)
@@ -248,3 +251,74 @@ def _in_gauge_similarity(d, centres):
     fields = [(np.ones_like(x), 0 * x), (0 * x, np.ones_like(x)), (-y, x), (x, y)]
     M = np.array([np.c_[u, v].ravel() for u, v in fields]).T  # noqa: N806
     return d - (M @ np.linalg.lstsq(M, d.ravel(), rcond=None)[0]).reshape(-1, 2)
+
+
+def _strips(spec, rng, stretch=(0.001, 0.003)):
+    """The grid laid as 0.9 m wide strips along y, each shifted (2 mm), turned (0.03 deg) and
+    stretched about its centre as one piece: (tag id -> strip, laid corners, true offsets,
+    the strips' stretch)."""
+    ids, corners = spec.tag_corners_m()
+    centres = corners.mean(axis=1)
+    strip = (centres[:, 0] // 0.9).astype(int)
+    laid, stretch_of = corners.copy(), {}
+    for g in np.unique(strip):
+        sel = strip == g
+        c = centres[sel].mean(axis=0)
+        th, s = np.radians(rng.normal(0, 0.03)), rng.uniform(*stretch)
+        R = (1 + s) * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])  # noqa: N806
+        laid[sel] = c + (corners[sel] - c) @ R.T + rng.normal(0, 0.002, 2)
+        stretch_of[int(g)] = s
+    groups = {int(i): int(g) for i, g in zip(ids, strip, strict=True)}
+    return groups, laid, laid.mean(axis=1) - centres, stretch_of
+
+
+def _side_m(spec, i):
+    c = spec.tag(int(i)).corners_m
+    return float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1)))
+
+
+@pytest.mark.parametrize("sheet_sigma_m", [None, 1e-4])
+def test_each_strips_print_scale_is_fitted_and_the_layout_recovered_exactly(sheet_sigma_m):
+    """Strips stretched by 0.1-0.3 % each, seen exactly by one camera: the printed size read
+    the strips' different stretch as a tilt of the floor (the layout warped, 0.3 mm here); a
+    print scale per strip recovers the layout and the stretches' differences to ~0, with the
+    tags free or held to their strips."""
+    rng = np.random.default_rng(8)
+    spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
+    groups, laid, d_true, stretch = _strips(spec, rng)
+    cam = _camera((1.5, 1.4, 3.2))
+    views = _static_views(spec, laid, cam, rng, n_views=2, static_px=0.0, fresh_px=0.0)
+    centres = spec.tag_corners_m()[1].mean(axis=1)
+    true = _in_gauge_similarity(d_true, centres)
+
+    def rms_mm(result):
+        return 1e3 * np.sqrt(np.mean(np.sum((result.displacement_m - true) ** 2, axis=1)))
+
+    assert rms_mm(survey_grid(spec, cam, views)) > 0.2  # measured 0.32 mm
+    result = survey_grid(spec, cam, views, print_groups=groups, sheet_sigma_m=sheet_sigma_m)
+    assert rms_mm(result) < 0.005  # the gauge's linearisation only
+    side = {g: np.mean([_side_m(result.laid, i) for i, h in groups.items() if h == g])
+            for g in stretch}
+    for g in stretch:  # the stretches' differences (their common part is the gauge's)
+        assert side[g] / side[0] == pytest.approx((1 + stretch[g]) / (1 + stretch[0]), abs=2e-6)
+
+
+def test_tags_held_to_their_strips_are_surveyed_better_from_one_camera_with_honest_sigmas():
+    """One fixed camera, corner errors of 0.02 px that repeat on every keyframe: with the
+    tags free the floor's tilt is left to the tags' sizes inside each strip; held to their
+    strips (0.1 mm) the strips' own perspective shows it, and the sigmas still cover."""
+    free_mm, held_mm, z = [], [], []
+    for seed in range(2):
+        rng = np.random.default_rng(30 + seed)
+        spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
+        groups, laid, d_true, _ = _strips(spec, rng)
+        cam = _camera((1.5, 1.4, 3.2))
+        views = _static_views(spec, laid, cam, rng, n_views=3, static_px=0.02, fresh_px=0.003)
+        true = _in_gauge_similarity(d_true, spec.tag_corners_m()[1].mean(axis=1))
+        for out, sigma in ((free_mm, None), (held_mm, 1e-4)):
+            result = survey_grid(spec, cam, views, print_groups=groups, sheet_sigma_m=sigma)
+            err = result.displacement_m - true
+            out.append(1e3 * np.sqrt(np.mean(np.sum(err**2, axis=1))))
+        z.append(err / result.sigma_m)
+    assert np.mean(held_mm) < 0.9 * np.mean(free_mm)  # measured 0.050 against 0.061 mm
+    assert 0.9 <= np.mean(np.abs(np.concatenate(z)) < 2) <= 1.0
