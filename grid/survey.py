@@ -48,7 +48,7 @@ from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
 from grid.errors import GridError
-from grid.survey_sheets import sheet_residuals, sheet_sparsity
+from grid.survey_sheets import sheet_residuals, sheet_rms, sheet_sparsity
 from hitme.camera import CameraModel
 from hitme.gridfile import GridSpec, GridTag
 from hitme.lens import PINHOLE, project_points
@@ -167,6 +167,11 @@ class SurveyResult:
     n_views: int
     n_corners: int
     laid: GridSpec
+    sheet_rms_m: float | None = None
+    """With the tags held to their sheets: the RMS of how far the fitted tag centres lie from
+    where their sheets put them (:func:`grid.survey_sheets.sheet_offsets`), to compare with
+    ``sheet_sigma_m``: far more says the tags were not printed or laid as ``print_groups``
+    says."""
 
 
 @dataclass(frozen=True)
@@ -506,7 +511,8 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
     turns = offs[:, 2] + w
     return SurveyResult(ids, np.c_[moved, turns], moved, scale * sd[:, :2], sd[:, 2], scale,
                         sigma_scale, float(np.sqrt(np.mean(res**2))), pb.n_views,
-                        len(pb.view), _laid_spec(spec, ids, corners, pb, moved, sd, turns))
+                        len(pb.view), _laid_spec(spec, ids, corners, pb, moved, sd, turns),
+                        sheet_rms(x, pb) if pb.sheet_weight else None)
 
 
 def _laid_spec(spec: GridSpec, ids, pts, pb: _Problem, moved, sd, turns) -> GridSpec:

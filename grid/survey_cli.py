@@ -12,7 +12,7 @@ from grid.survey import SurveyResult, parse_tape, survey_grid
 from grid.survey_views import views_from_images, views_from_video
 from grid.tiling import page_of_tags, parse_paper, plan_pages
 from hitme.camerafile import load_camera
-from hitme.cli import POSITIVE, PositiveInt, echo_json
+from hitme.cli import POSITIVE, PositiveInt, echo_json, warn
 from hitme.fileio import check_figure_path
 from hitme.gridfile import GridSpec, load_grid, save_grid
 from hitme.outputs import Outputs
@@ -41,6 +41,38 @@ def _print_groups(spec: GridSpec, paper: str) -> dict[int, str]:
     pages = plan_pages(spec, parse_paper(paper))
     return {t.id: pages[o].label for t, o in zip(spec.tags, page_of_tags(spec, pages),
                                                  strict=True)}
+
+
+SHEET_ALARM = 3.0
+"""Tags held to their sheets that lie on average more than this many ``--sheet-sigma-mm``
+from where their sheets put them were not printed or laid as ``--paper`` says: a warning.
+Measured on the simulated hand-laid floors: 0.04-0.06 mm with the paper they were printed
+on (0.1 mm allowed), 0.5-1.3 mm with a roll 0.61 m or 1.5 m wide instead."""
+
+
+def _sheet_warnings(result: SurveyResult, paper: str, sheet_sigma_mm: float | None) -> list[str]:
+    """The warning that the tags do not lie as strips or pages of ``paper`` would put them."""
+    if sheet_sigma_mm is None or result.sheet_rms_m is None:
+        return []
+    rms_mm = 1e3 * result.sheet_rms_m
+    if rms_mm <= SHEET_ALARM * sheet_sigma_mm:
+        return []
+    return [f"the tags lie {rms_mm:.2f} mm RMS from where their strips or pages of --paper "
+            f"{paper} put them (--sheet-sigma-mm {sheet_sigma_mm:g}): was it printed on other "
+            f"paper (--paper) or laid tag by tag (--free-tags)? Its positions and sigmas hold "
+            f"only for the strips or pages of --paper"]
+
+
+def _record(result: SurveyResult, grid_path, tapes, paper: str, sheet_sigma_mm: float | None,
+            warnings: list[str]) -> dict:
+    """The grid_laid.json's top-level ``survey`` record (docs/formats.md)."""
+    return {"nominal_grid": str(grid_path), "views": result.n_views, "corners": result.n_corners,
+            "rms_px": result.rms_px, "scale": result.scale, "sigma_scale": result.sigma_scale,
+            "tapes": [[t.a, t.b, t.metres] for t in tapes],
+            "gauge": "similarity, least squares to grid.json's tag centres",
+            "paper": paper, "sheet_sigma_mm": sheet_sigma_mm,
+            "sheet_rms_mm": None if result.sheet_rms_m is None else 1e3 * result.sheet_rms_m,
+            "warnings": warnings}
 
 
 def _tag_rows(result: SurveyResult) -> list[dict]:
@@ -168,20 +200,21 @@ def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, thre
         result = survey_grid(spec, camera, views, parsed, tape_sigma, source, str(grid_path),
                              print_groups=_print_groups(spec, paper),
                              sheet_sigma_m=None if free_tags else 1e-3 * sheet_sigma_mm)
-        laid = result.laid
-        laid.extra["survey"] = {
-            "nominal_grid": str(grid_path), "views": result.n_views, "corners": result.n_corners,
-            "rms_px": result.rms_px, "scale": result.scale, "sigma_scale": result.sigma_scale,
-            "tapes": [[t.a, t.b, t.metres] for t in parsed], "gauge": "similarity, least squares to "
-            "grid.json's tag centres"}
+        laid, held = result.laid, None if free_tags else sheet_sigma_mm
+        warnings = _sheet_warnings(result, paper, held)
+        laid.extra["survey"] = _record(result, grid_path, parsed, paper, held, warnings)
         tags, strips = _tag_rows(result), _strip_rows(spec, result, paper)
         if plot is not None:
             _plot(outputs.stage(plot), plot.suffix.lstrip(".") or "png", spec, result, magnify)
         save_grid(outputs.stage(output), laid)
+    for w in warnings:
+        warn("grid survey", w)
     if as_json:
         echo_json({"output": str(output), "views": result.n_views, "tags": len(result.ids),
                    "rms_px": result.rms_px, "scale": result.scale,
                    "sigma_scale": result.sigma_scale, "threshold_mm": threshold_mm,
+                   "sheet_sigma_mm": laid.extra["survey"]["sheet_sigma_mm"],
+                   "sheet_rms_mm": laid.extra["survey"]["sheet_rms_mm"], "warnings": warnings,
                    "tags_off": [t for t in tags if t["mm"] > threshold_mm],
                    "strips": strips, "all_tags": tags})
         return

@@ -50,6 +50,12 @@ def sheet_residuals(x: NDArray, pb) -> NDArray[np.float64]:
     return ((pb.offsets(x) - sheet_offsets(x, pb)) * np.array([w_m, w_m, w_rad])).ravel()
 
 
+def sheet_rms(x: NDArray, pb) -> float:
+    """RMS (metres) of the tag centres' distances from where their sheets put them."""
+    dev = pb.offsets(x)[:, :2] - sheet_offsets(x, pb)[:, :2]
+    return float(np.sqrt(np.mean(np.sum(dev**2, axis=1))))
+
+
 def sheet_sparsity(pb) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Rows (from 0 for the first tag's dx row) and columns of the prior's nonzero Jacobian:
     each row, its tag's offsets, its sheet's motion and every print scale."""

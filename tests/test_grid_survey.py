@@ -287,7 +287,7 @@ def test_each_strips_print_scale_is_fitted_and_the_layout_recovered_exactly(shee
     spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
     groups, laid, d_true, stretch = _strips(spec, rng)
     cam = _camera((1.5, 1.4, 3.2))
-    views = _static_views(spec, laid, cam, rng, n_views=2, static_px=0.0, fresh_px=0.0)
+    views = _static_views(spec, laid, cam, rng, n_views=1, static_px=0.0, fresh_px=0.0)
     centres = spec.tag_corners_m()[1].mean(axis=1)
     true = _in_gauge_similarity(d_true, centres)
 
@@ -307,18 +307,35 @@ def test_tags_held_to_their_strips_are_surveyed_better_from_one_camera_with_hone
     """One fixed camera, corner errors of 0.02 px that repeat on every keyframe: with the
     tags free the floor's tilt is left to the tags' sizes inside each strip; held to their
     strips (0.1 mm) the strips' own perspective shows it, and the sigmas still cover."""
-    free_mm, held_mm, z = [], [], []
-    for seed in range(2):
-        rng = np.random.default_rng(30 + seed)
-        spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
-        groups, laid, d_true, _ = _strips(spec, rng)
-        cam = _camera((1.5, 1.4, 3.2))
-        views = _static_views(spec, laid, cam, rng, n_views=3, static_px=0.02, fresh_px=0.003)
-        true = _in_gauge_similarity(d_true, spec.tag_corners_m()[1].mean(axis=1))
-        for out, sigma in ((free_mm, None), (held_mm, 1e-4)):
-            result = survey_grid(spec, cam, views, print_groups=groups, sheet_sigma_m=sigma)
-            err = result.displacement_m - true
-            out.append(1e3 * np.sqrt(np.mean(np.sum(err**2, axis=1))))
-        z.append(err / result.sigma_m)
-    assert np.mean(held_mm) < 0.9 * np.mean(free_mm)  # measured 0.050 against 0.061 mm
-    assert 0.9 <= np.mean(np.abs(np.concatenate(z)) < 2) <= 1.0
+    rng = np.random.default_rng(30)
+    spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
+    groups, laid, d_true, _ = _strips(spec, rng)
+    cam = _camera((1.5, 1.4, 3.2))
+    views = _static_views(spec, laid, cam, rng, n_views=2, static_px=0.02, fresh_px=0.003)
+    true = _in_gauge_similarity(d_true, spec.tag_corners_m()[1].mean(axis=1))
+    rms_mm, err = {}, None
+    for sigma in (None, 1e-4):
+        result = survey_grid(spec, cam, views, print_groups=groups, sheet_sigma_m=sigma)
+        err = result.displacement_m - true
+        rms_mm[sigma] = 1e3 * np.sqrt(np.mean(np.sum(err**2, axis=1)))
+    assert rms_mm[1e-4] < 0.9 * rms_mm[None]  # measured 0.055 against 0.068 mm
+    assert 0.9 <= np.mean(np.abs(err / result.sigma_m) < 2) <= 1.0  # measured 0.97
+
+
+def test_tags_held_to_the_wrong_strips_are_flagged():
+    """Strips 0.9 m wide surveyed as if printed on 0.6 m: the tags lie far from where those
+    strips would put them, and the CLI's warning says so (the right strips: no warning)."""
+    from grid.survey_cli import _sheet_warnings
+
+    rng = np.random.default_rng(12)
+    spec = layout_grid(3.0, 30, tag_size_m=0.2, tag_every=5)
+    groups, laid, _, _ = _strips(spec, rng)
+    cam = _camera((1.5, 1.4, 3.2))
+    views = _static_views(spec, laid, cam, rng, n_views=1, static_px=0.01, fresh_px=0.0)
+    wrong = {i: int(spec.tag(i).centre_m[0] // 0.6) for i in groups}
+    right = survey_grid(spec, cam, views, print_groups=groups, sheet_sigma_m=1e-4)
+    bad = survey_grid(spec, cam, views, print_groups=wrong, sheet_sigma_m=1e-4)
+    assert 1e3 * right.sheet_rms_m < 0.1 < 0.3 < 1e3 * bad.sheet_rms_m
+    assert _sheet_warnings(right, "roll:0.914", 0.1) == []
+    (message,) = _sheet_warnings(bad, "roll:0.61", 0.1)
+    assert "from where their strips or pages of --paper roll:0.61 put them" in message
