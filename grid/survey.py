@@ -72,6 +72,10 @@ sheets' own perspective then shows the warp. Measured on the same floors with 0.
 surveyed layouts warped by 0.015 px RMS (0.03 px at most), from the corners' detection errors
 (0.01-0.02 px per tag, the same on every keyframe)."""
 
+_MIN_NOISE_PX = 1e-3
+"""The corner noise that weights the sheet prior is at least this (exact synthetic corners
+would leave the prior without weight)."""
+
 STATIC_VIEWS = 0.01
 """Views whose camera centres lie within this fraction of the distance to the grid are one
 camera's (the keyframes of a fixed overhead camera): the warp allowance applies to them."""
@@ -252,10 +256,9 @@ def _sparsity(pb: _Problem) -> coo_matrix:
     res = np.repeat(np.arange(2 * M), width).reshape(2 * M, width)
     view = np.repeat(pb.view, 2)[:, None]
     tag = np.repeat(pb.tag, 2)
-    base = 6 * pb.n_views + 3 * (len(pb.centres) - 1)
     tag_col = 6 * pb.n_views + 3 * (tag - (tag > pb.ref))
     cols = np.concatenate([6 * view + np.arange(6), tag_col[:, None] + np.arange(3),
-                           np.broadcast_to(base + np.arange(G - 1), (2 * M, G - 1))], axis=1)
+                           np.broadcast_to(pb.scale_base + np.arange(G - 1), (2 * M, G - 1))], axis=1)
     ok = np.ones_like(cols, dtype=bool)
     ok[:, 6:9] = (tag != pb.ref)[:, None]  # the reference tag has no parameters
     group = pb.tag_group[tag]
@@ -447,7 +450,7 @@ def _solve(pb: _Problem, K, dist, model: str, sheet_sigma_m: float | None):
     variance = _noise_variance(fit.fun, pb, len(fit.x))
     if sheet_sigma_m is not None:
         half_side = 0.5 * float(np.median(np.linalg.norm(pb.rel, axis=1))) * math.sqrt(2)
-        w = math.sqrt(variance) / sheet_sigma_m
+        w = max(math.sqrt(variance), _MIN_NOISE_PX) / sheet_sigma_m
         pb = replace(pb, sheet_weight=(w, w * half_side))
         fit = _fit(pb, np.r_[fit.x, np.zeros(3 * pb.n_groups)], K, dist, model)
     return fit, pb, variance
