@@ -42,10 +42,11 @@ class FitConfig:
         and action camera scenes: a pull toward the ball's lit side, whose direction the
         lights set, so either axis may get it); ``height_bias_px``, px, growing with height:
         0.11 (0.07-0.14, rms over the scenes and axes); ``local_bias_px``, px, each contact's
-        own over its frames below ``LOCAL_BIAS_HEIGHT_M``, about its throw's fit: 0.12
-        (0.09-0.18, rms); ``radius_bias``, a fraction of the radius growing with height (a
+        own over its frames below ``LOCAL_BIAS_HEIGHT_M``, about its throw's fit: 0.18
+        (0.09-0.18, the largest: at the rms, 0.12, consecutive bounces' time differences on
+        hd were within 2 sigma for 85 %); ``radius_bias``, a fraction of the radius growing with height (a
         constant fraction is the fit's rho): 0.68 % (0.54-0.84 %, rms); ``local_radius_bias``,
-        each contact's own: 0.86 % (0.72-1.08 %, rms); ``detection_lag_s``, s, the detections
+        each contact's own: 1.08 % (0.72-1.08 %, the largest, with ``local_bias_px``); ``detection_lag_s``, s, the detections
         trailing the ball along its image motion (moves every bounce time of a throw alike, x
         and y not at all): 0.60 ms (0.41-0.84 ms, rms).
     """
@@ -60,9 +61,9 @@ class FitConfig:
     min_removal_chi2: float = 60.0
     detector_bias_px: float = 0.30
     height_bias_px: float = 0.11
-    local_bias_px: float = 0.12
+    local_bias_px: float = 0.18
     radius_bias: float = 0.0068
-    local_radius_bias: float = 0.0086
+    local_radius_bias: float = 0.0108
     detection_lag_s: float = 0.60e-3
 
     @property

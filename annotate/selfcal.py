@@ -23,9 +23,10 @@ own estimates scatter, which bounds sigma_f from below (:func:`_estimate`). A ce
 common to *all* throws is not seen at all, and the ball detector's centres have one along
 the parallax (on the 1080p benchmark it puts f 0.2-1.6 % long, docs/annotate.md, Limits):
 sigma_f therefore adds in quadrature how far the estimate moves when every throw's centres
-are pulled toward the nadir, in proportion to the ball's height, by the slowly varying bias
-the fit already allows for (:attr:`annotate.fitconfig.FitConfig.height_bias_px`,
-:func:`_bias_allowance`).
+are pulled toward the nadir, in proportion to the ball's height, by the size of the largest
+centroid bias the fit allows for (:attr:`annotate.fitconfig.FitConfig.detector_bias_px`,
+0.30 px: the size sigma_f's coverage was measured with, ``bench_selfcal.py``, not the
+height-growing pattern's 0.11 px; :func:`_bias_allowance`).
 """
 
 from __future__ import annotations
@@ -200,7 +201,7 @@ def pulled_to_nadir(tracks: Sequence[Track], camera: CameraModel,
 
 def _bias_allowance(prof: _Profile, f_best: float, camera: CameraModel, vif: float) -> float:
     r"""How far the estimate moves, px, when the throws' centres carry a bias the fit cannot
-    see (:attr:`FitConfig.height_bias_px`, the centroid bias growing with height the fit's own
+    see (:attr:`FitConfig.detector_bias_px`, the largest centroid bias the fit's own
     covariance allows for) in the pattern that moves f (:func:`pulled_to_nadir`).
 
     A bias common to all throws is not seen in their spread (:func:`_estimate`) and the
@@ -211,7 +212,7 @@ def _bias_allowance(prof: _Profile, f_best: float, camera: CameraModel, vif: flo
     rect, matched, tracks, cfg, width, height = prof.args
     f, tags, sq, _, scale = prof.scaled()
     k = int(np.clip(np.argmin(np.abs(f - f_best)), 1, len(f) - 2))
-    pulled = pulled_to_nadir(tracks, camera, cfg.height_bias_px)
+    pulled = pulled_to_nadir(tracks, camera, cfg.detector_bias_px)
     fits = [prof.fits[j] for j in np.argsort(prof.f)]
     moved = []
     for j in (k - 1, k, k + 1):
@@ -259,7 +260,7 @@ def focal_from_flights(rect: Rectification, matched: CornerSet, tracks: Sequence
     return out, (f"focal length self-calibrated from the tags and the flights (gravity): "
                  f"{f_best:.0f} +- {sigma_f:.0f} px (the flights' residuals correlated "
                  f"frame to frame: their information divided by {vif:.1f}; {bias:.0f} px of "
-                 f"the sigma for a centroid bias of {fitcfg.height_bias_px:g} px along "
+                 f"the sigma for a centroid bias of {fitcfg.detector_bias_px:g} px along "
                  "the parallax, which no spread of the throws shows)")
 
 

@@ -130,7 +130,7 @@ def test_the_flights_fix_the_focal_length_of_a_straight_down_camera():
     # Its sigma includes the allowance for a centroid bias along the parallax.
     import re
 
-    allowance = float(re.search(r"; (\d+) px of the sigma for a centroid bias of 0.11 px",
+    allowance = float(re.search(r"; (\d+) px of the sigma for a centroid bias of 0.3 px",
                                 note).group(1))
     assert 0 < allowance <= sigma
     assert abs(f - 1000.0) < 2 * sigma and sigma < 20.0
