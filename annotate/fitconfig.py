@@ -44,11 +44,12 @@ class FitConfig:
         0.11 (0.07-0.14, rms over the scenes and axes); ``local_bias_px``, px, each contact's
         own over its frames below ``LOCAL_BIAS_HEIGHT_M``, about its throw's fit: 0.18
         (0.09-0.18, the largest: at the rms, 0.12, consecutive bounces' time differences on
-        hd were within 2 sigma for 85 %); ``radius_bias``, a fraction of the radius growing with height (a
-        constant fraction is the fit's rho): 0.68 % (0.54-0.84 %, rms); ``local_radius_bias``,
-        each contact's own: 1.08 % (0.72-1.08 %, the largest, with ``local_bias_px``); ``detection_lag_s``, s, the detections
-        trailing the ball along its image motion (moves every bounce time of a throw alike, x
-        and y not at all): 0.60 ms (0.41-0.84 ms, rms).
+        hd were within 2 sigma for 85 %); ``radius_bias``, a fraction of the radius growing
+        with height (a constant fraction is the fit's rho): 0.68 % (0.54-0.84 %, rms);
+        ``local_radius_bias``, each contact's own: 1.08 % (0.72-1.08 %, the largest, with
+        ``local_bias_px``); ``detection_lag_s``, s, the detections trailing the ball along its
+        image motion (moves every bounce time of a throw alike, x and y not at all): 0.60 ms
+        (0.41-0.84 ms, rms).
     """
 
     ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
