@@ -21,18 +21,23 @@ Each later keyframe's corners are the first keyframe's tags refined on it
 with; a tag it cannot refine, covered by the ball or the thrower, is missing there). A
 keyframe is pooled only if its tags lie where the first keyframe's do: a :math:`\chi^2` test
 of the tags' mean displacements against the noise measured inside the tags (a camera that
-moved, even below the drift monitor's tolerance, is not averaged across its move).
+moved, even below the drift monitor's tolerance, is not averaged across its move). A grid
+tag the first keyframe did not find at all (the thrower standing on it) is looked for on the
+later keyframes (:func:`missed_tags`, a full detection of only the missing ids, run only
+while one is missing) and added with its corners averaged over the pooled keyframes that
+found it (:func:`add_missed_tags`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hitme.tag_refinement import refine_corners
+from hitme.tags import TagDetections, detect_tags
 
 MAX_KEYFRAMES = 8
 """Keyframes pooled at most (the first included): the random part of the corner noise is
@@ -175,3 +180,51 @@ def pool_corners(ref_corners_px: NDArray[np.float64], t0_s: float,
         noise.append(sigma / np.sqrt(2.0))  # the difference of two keyframes' noise
     return PooledCorners(total / counts[:, None, None], counts, tuple(pooled), tuple(left),
                          float(np.median(noise)) if noise else float("nan"))
+
+
+def missed_tags(y: NDArray[np.uint8], first_ids: NDArray[np.int64], grid_ids: NDArray[np.int64],
+                family: str, backend: str = "apriltag") -> TagDetections:
+    """The grid's tags the first keyframe did not find, detected on keyframe ``y`` (empty
+    when it found them all: no detection is run then).
+
+    A tag hidden on the first keyframe (the thrower standing on it, the ball over it) is
+    still one the calibration can use once it is seen (:func:`add_missed_tags`).
+    """
+    missing = np.setdiff1d(np.asarray(grid_ids), np.asarray(first_ids))
+    if len(missing) == 0:
+        return TagDetections.empty()
+    return detect_tags(y, family, expected_ids=missing, backend=backend, quad_decimate=2.0)
+
+
+def add_missed_tags(first: TagDetections, corners_px: NDArray[np.float64],
+                    later: Sequence[TagDetections]) -> tuple[TagDetections, tuple[int, ...]]:
+    """The first keyframe's tags (their pooled ``corners_px``) and the ones only later
+    keyframes found, each of those averaged over the keyframes that found it; and the ids
+    added, sorted.
+
+    ``later`` are :func:`missed_tags` of the keyframes that were pooled (a camera that moved
+    is not averaged across its move). A tag is added with the first keyframe's conventions:
+    its decision margin the smallest seen, its bits corrected the most.
+    """
+    ids, total, counts, margin, hamming = [], {}, {}, {}, {}
+    for det in later:
+        for i, c, m, h in zip(det.ids, det.corners_px, det.decision_margin, det.hamming,
+                              strict=True):
+            i = int(i)
+            if i in set(first.ids.tolist()):
+                continue
+            if i not in total:
+                ids.append(i)
+                total[i], counts[i], margin[i], hamming[i] = np.zeros((4, 2)), 0, m, h
+            total[i] = total[i] + c
+            counts[i] += 1
+            margin[i], hamming[i] = min(margin[i], m), max(hamming[i], h)
+    added = tuple(sorted(ids))
+    if not added:
+        return replace(first, corners_px=np.asarray(corners_px, np.float64)), ()
+    return TagDetections(
+        np.concatenate([first.ids, np.array(added, dtype=np.int64)]),
+        np.concatenate([corners_px, np.array([total[i] / counts[i] for i in added])]),
+        np.concatenate([first.decision_margin, np.array([margin[i] for i in added])]),
+        np.concatenate([first.hamming, np.array([hamming[i] for i in added], dtype=np.int64)]),
+    ), added

@@ -43,7 +43,7 @@ from annotate.drift import DriftMonitor
 from annotate.errors import BallNotFoundError, RectificationError
 from annotate.fit import BounceFit
 from annotate.flicker import RowProfiles
-from annotate.keyframes import MAX_KEYFRAMES, keyframe_corners, pool_corners
+from annotate.keyframes import MAX_KEYFRAMES, add_missed_tags, keyframe_corners, missed_tags, pool_corners
 from annotate.rectification import (
     Rectification,
     floor_covariance,
@@ -59,7 +59,7 @@ from hitme.errors import VideoError
 from hitme.gridfile import GridSpec, load_grid
 from hitme.limits import check_ball_diameter, check_ball_image, check_exposure
 from hitme.schemas import BOUNCE_CORRELATION_COLUMNS, BOUNCES_COLUMNS
-from hitme.tags import TagDetections, detect_tags
+from hitme.tags import detect_tags
 from hitme.video import timing_report
 
 if TYPE_CHECKING:
@@ -278,9 +278,13 @@ def _rectify(tag_job, inp: _Inputs):
                         grid_source=str(inp.cfg.grid))
 
 
-def _keyframe_corners(tag_job, y: NDArray[np.uint8], inp: _Inputs) -> NDArray[np.float64]:
-    """The first keyframe's tags refined on a later keyframe (annotate.keyframes)."""
-    return keyframe_corners(y, _found_tags(tag_job, inp.video).corners_px, inp.spec.family)
+def _keyframe_corners(tag_job, y: NDArray[np.uint8], inp: _Inputs):
+    """The first keyframe's tags refined on a later keyframe, and the grid tags the first
+    keyframe missed found on it (annotate.keyframes)."""
+    first = _found_tags(tag_job, inp.video)
+    return (keyframe_corners(y, first.corners_px, inp.spec.family),
+            missed_tags(y, first.ids, inp.spec.tag_corners_m()[0], inp.spec.family,
+                        inp.cfg.tag_backend))
 
 
 def _later_keyframe(fp: _FramePass, pool: ThreadPoolExecutor, t_s: float,
@@ -366,13 +370,15 @@ def _pooled(fp: _FramePass, inp: _Inputs, matched, rect: Rectification):
     and the pooling's summary in ``rect.keyframes``; the first keyframe's when no other is
     pooled."""
     tags = fp.tag_job.result()
-    pooled = pool_corners(tags.corners_px, fp.key_t,
-                          [(t, job.result()) for t, job in fp.corner_jobs])
-    if len(pooled.pooled_t_s) > 1:
-        mean = TagDetections(tags.ids, pooled.corners_px, tags.decision_margin, tags.hamming)
+    later = [(t, *job.result()) for t, job in fp.corner_jobs]
+    pooled = pool_corners(tags.corners_px, fp.key_t, [(t, c) for t, c, _ in later])
+    kept = set(pooled.pooled_t_s)
+    mean, added = add_missed_tags(tags, pooled.corners_px,
+                                  [found for t, _, found in later if t in kept])
+    if len(pooled.pooled_t_s) > 1 or added:
         matched, rect = rectify_tags(mean, inp.spec, inp.camera_in, inp.info.width,
                                      inp.info.height, inp.video, grid_source=str(inp.cfg.grid))
-    return matched, replace(rect, keyframes=pooled.summary())
+    return matched, replace(rect, keyframes={**pooled.summary(), "tags_added": list(added)})
 
 
 def _camera(fp: _FramePass, inp: _Inputs, warnings: list[str]):

@@ -9,10 +9,10 @@ import pytest
 from annotate_synth import tilted_camera
 
 from annotate.corners import match_corners
-from annotate.keyframes import keyframe_corners, pool_corners
+from annotate.keyframes import add_missed_tags, keyframe_corners, missed_tags, pool_corners
 from annotate.rectification import _calibrate
 from hitme.gridlayout import layout_grid
-from hitme.tags import detect_tags, tag_image
+from hitme.tags import TagDetections, detect_tags, tag_image
 
 
 def _truth(camera):
@@ -126,3 +126,79 @@ def test_keyframe_corners_refines_the_first_keyframes_tags_and_marks_lost_ones()
     c = keyframe_corners(later, ref.corners_px, "tag36h11")
     assert np.abs(c[0] - ref.corners_px[0]).max() < 0.05
     assert np.all(np.isnan(c[1]))
+
+
+def _tags_image(ids):
+    img = np.full((200, 640), 255, np.uint8)
+    for k, i in enumerate(ids):
+        tag = tag_image("tag36h11", i, border_px_per_bit=8, quiet_bits=1)
+        img[20:20 + tag.shape[0], 30 + 200 * k:30 + 200 * k + tag.shape[1]] = tag
+    return cv2.GaussianBlur(img, (5, 5), 1.0)
+
+
+def test_a_grid_tag_the_first_keyframe_missed_is_detected_later_and_added(monkeypatch):
+    img = _tags_image([3, 4, 5])
+    all_found = detect_tags(img, "tag36h11")
+    assert all_found.ids.tolist() == [3, 4, 5]
+    first = TagDetections(all_found.ids[:2], all_found.corners_px[:2],
+                          all_found.decision_margin[:2], all_found.hamming[:2])
+    later = missed_tags(img, first.ids, np.array([3, 4, 5, 6]), "tag36h11")
+    assert later.ids.tolist() == [5]  # only the missing grid tags are looked for
+    np.testing.assert_allclose(later.corners_px[0], all_found.corners_px[2], atol=1e-9)
+    shifted = TagDetections(later.ids, later.corners_px + 0.2, later.decision_margin - 1.0,
+                            later.hamming + 1)
+    stray = TagDetections(np.array([4]), first.corners_px[1:] + 5.0, np.ones(1),
+                          np.zeros(1, np.int64))  # a tag the first keyframe had: ignored
+    pooled = first.corners_px - 0.01
+    mean, added = add_missed_tags(first, pooled, [later, shifted, stray])
+    assert added == (5,)
+    assert mean.ids.tolist() == [3, 4, 5]
+    np.testing.assert_allclose(mean.corners_px[:2], pooled)
+    np.testing.assert_allclose(mean.corners_px[2], later.corners_px[0] + 0.1)
+    assert mean.decision_margin[2] == later.decision_margin[0] - 1.0
+    assert mean.hamming[2] == 1
+    # Nothing missing: no detection is run at all.
+    monkeypatch.setattr("annotate.keyframes.detect_tags", lambda *a, **k: 1 / 0)
+    assert len(missed_tags(img, all_found.ids, np.array([3, 4, 5]), "tag36h11")) == 0
+    same, none = add_missed_tags(first, first.corners_px, [])
+    assert none == () and same.ids.tolist() == [3, 4]
+
+
+def test_without_a_camera_file_a_tag_hidden_on_the_first_keyframe_is_calibrated_from(
+        tmp_path, monkeypatch):
+    """The sample with one tag taken out of the first keyframe's detections (the thrower
+    standing on it): the later keyframes find it, the calibration uses it."""
+    import contextlib
+    import io
+    import json
+
+    from conftest import SAMPLE
+
+    import annotate.pipeline as pipeline
+    from annotate.cli import cli
+    from hitme.cli import run
+
+    if not (SAMPLE / "overhead.mp4").exists():
+        pytest.skip("no data/sample")
+    real = pipeline.detect_tags
+    hidden = {}
+
+    def first_without_one(y, *args, **kwargs):
+        found = real(y, *args, **kwargs)
+        hidden.setdefault("id", int(found.ids[len(found) // 2]))
+        keep = found.ids != hidden["id"]
+        return TagDetections(found.ids[keep], found.corners_px[keep],
+                             found.decision_margin[keep], found.hamming[keep])
+
+    monkeypatch.setattr(pipeline, "detect_tags", first_without_one)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        rc = run(cli, "annotate", ["bounces", str(SAMPLE / "overhead.mp4"), "--grid",
+                                   str(SAMPLE / "grid.json"), "-o", str(tmp_path / "b.csv"),
+                                   "--json"])
+    assert rc == 0
+    rect = json.loads(out.getvalue())["rectification"]
+    assert rect["keyframes"]["tags_added"] == [hidden["id"]]
+    assert rect["keyframes"]["pooled"] >= 3
+    n_grid = len(json.loads((SAMPLE / "grid.json").read_text())["tags"])
+    assert rect["tags"] == n_grid

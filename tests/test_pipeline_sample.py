@@ -87,6 +87,7 @@ def test_without_a_camera_file_every_keyframes_tags_are_pooled(annotated_sample,
     assert key["pooled_t_s"][0] == 0.0
     assert np.all(np.diff(key["pooled_t_s"]) == pytest.approx(2.0, abs=0.1))
     assert 0 < key["pooled_random_noise_px"] < key["keyframe_noise_px"]
+    assert key["tags_added"] == []  # the first keyframe saw every tag
     assert annotated_sample.summary["rectification"]["keyframes"] is None
     # The tag residual test's corner noise (measured inside the tags, on the corners the
     # camera was calibrated from) against the first keyframe's alone: 0.023 against 0.033 px.
