@@ -24,7 +24,7 @@ of the tags' mean displacements against the noise measured inside the tags (a ca
 moved, even below the drift monitor's tolerance, is not averaged across its move). A grid
 tag the first keyframe did not find at all (the thrower standing on it) is looked for on the
 later keyframes (:func:`missed_tags`, a full detection of only the missing ids, run only
-while one is missing) and added with its corners averaged over the pooled keyframes that
+when the first keyframe missed one) and added with its corners averaged over the pooled keyframes that
 found it (:func:`add_missed_tags`).
 """
 
@@ -206,25 +206,22 @@ def add_missed_tags(first: TagDetections, corners_px: NDArray[np.float64],
     is not averaged across its move). A tag is added with the first keyframe's conventions:
     its decision margin the smallest seen, its bits corrected the most.
     """
-    ids, total, counts, margin, hamming = [], {}, {}, {}, {}
+    have = set(first.ids.tolist())
+    seen: dict[int, list[tuple]] = {}
     for det in later:
-        for i, c, m, h in zip(det.ids, det.corners_px, det.decision_margin, det.hamming,
-                              strict=True):
-            i = int(i)
-            if i in set(first.ids.tolist()):
-                continue
-            if i not in total:
-                ids.append(i)
-                total[i], counts[i], margin[i], hamming[i] = np.zeros((4, 2)), 0, m, h
-            total[i] = total[i] + c
-            counts[i] += 1
-            margin[i], hamming[i] = min(margin[i], m), max(hamming[i], h)
-    added = tuple(sorted(ids))
+        for i, c, m, h in zip(det.ids.tolist(), det.corners_px, det.decision_margin,
+                              det.hamming.tolist(), strict=True):
+            if i not in have:
+                seen.setdefault(i, []).append((c, m, h))
+    added = tuple(sorted(seen))
+    corners_px = np.asarray(corners_px, np.float64)
     if not added:
-        return replace(first, corners_px=np.asarray(corners_px, np.float64)), ()
+        return replace(first, corners_px=corners_px), ()
     return TagDetections(
         np.concatenate([first.ids, np.array(added, dtype=np.int64)]),
-        np.concatenate([corners_px, np.array([total[i] / counts[i] for i in added])]),
-        np.concatenate([first.decision_margin, np.array([margin[i] for i in added])]),
-        np.concatenate([first.hamming, np.array([hamming[i] for i in added], dtype=np.int64)]),
+        np.concatenate([corners_px, [np.mean([c for c, _, _ in seen[i]], axis=0)
+                                     for i in added]]),
+        np.concatenate([first.decision_margin, [min(m for _, m, _ in seen[i]) for i in added]]),
+        np.concatenate([first.hamming, np.array([max(h for _, _, h in seen[i]) for i in added],
+                                                dtype=np.int64)]),
     ), added
