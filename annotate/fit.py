@@ -310,7 +310,8 @@ def _bias_covariance(B: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def white_inflation(J: NDArray[np.float64], patterns: NDArray[np.float64],
-                    e: NDArray[np.float64], n: int) -> tuple[float, float]:
+                    e: NDArray[np.float64], n: int,
+                    shifts: NDArray[np.float64] | None = None) -> tuple[float, float]:
     """:func:`correlation_inflation` of the centre and of the radius residuals, with the bias
     patterns taken out.
 
@@ -321,11 +322,14 @@ def white_inflation(J: NDArray[np.float64], patterns: NDArray[np.float64],
     least-squares component along each pattern's image ``(I - H) b`` is removed first; what is
     left is the correlated noise the inflation is for. Centre and radius get a factor each:
     the matte's radius errors are correlated from frame to frame differently from its
-    centre's (blur, compression of the outline).
+    centre's (blur, compression of the outline). ``shifts`` (P, M), the fit's response
+    ``(J^T J)^-1 J^T b`` to each pattern, when the caller has it already.
     """
     e = np.asarray(e, dtype=float)
     if patterns.shape[1]:
-        R = patterns - J @ np.linalg.lstsq(J, patterns, rcond=None)[0]
+        if shifts is None:
+            shifts = np.linalg.lstsq(J, patterns, rcond=None)[0]
+        R = patterns - J @ shifts
         e = e - R @ np.linalg.lstsq(R, e, rcond=None)[0]
     return correlation_inflation(e[: 2 * n].reshape(n, 2)), correlation_inflation(e[2 * n:, None])
 
@@ -355,7 +359,8 @@ def covariance(problem: FitProblem, params: NDArray[np.float64], res):
     J[2 * n :] *= problem.s_r / s_r_new
     patterns = bias_patterns(problem, params, s_uv_new, s_r_new)
     e = np.concatenate([((uv - track.uv_px) / s_uv_new).ravel(), (r - track.r_px) / s_r_new])
-    infl_uv, infl_r = white_inflation(J, patterns, e, n)
+    shifts = np.linalg.lstsq(J, patterns, rcond=None)[0]  # (P, M): each pattern's shift
+    infl_uv, infl_r = white_inflation(J, patterns, e, n, shifts)
     JTJ = J.T @ J
     try:
         A_inv = np.linalg.inv(JTJ)
@@ -366,7 +371,7 @@ def covariance(problem: FitProblem, params: NDArray[np.float64], res):
     Jc, Jr = J[: 2 * n], J[2 * n :]
     cov = A_inv @ (infl_uv * (Jc.T @ Jc) + infl_r * (Jr.T @ Jr)) @ A_inv
     if patterns.shape[1]:
-        cov = cov + _bias_covariance(np.linalg.lstsq(J, patterns, rcond=None)[0])
+        cov = cov + _bias_covariance(shifts)
     if not problem.cfg.fit_drag:
         i = problem.full.kappa
         cov = np.insert(np.insert(cov, i, 0.0, axis=0), i, 0.0, axis=1)
