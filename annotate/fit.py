@@ -34,13 +34,9 @@ from hitme.camera import CameraModel
 MAX_SPEED_MPS = 15.0
 """Bound on each component of the incoming / outgoing velocity, m/s."""
 
-LAG_STEP_S = 2e-4
-"""Half-step of the central difference of the predicted observations by time (the lag
-pattern of :func:`bias_patterns`)."""
-
 LOCAL_BIAS_HEIGHT_M = 0.25
 """Frames whose centre is less than this above its contact height carry a bounce's own
-centroid bias (:func:`_bias_covariance`)."""
+centroid bias (:func:`bias_patterns`)."""
 
 
 @dataclass(frozen=True)
@@ -244,16 +240,15 @@ def correlation_inflation(e: NDArray[np.float64], m: int = 6) -> float:
 
 def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
                   s_r: float | None = None) -> NDArray[np.float64]:
-    """Whitened detection-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`).
+    """Whitened detection-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`;
+    the detections' delay is not one of them, :func:`lag_covariance`).
 
     Centre patterns (u and v each) of ``detector_bias_px`` (constant over the throw),
     ``height_bias_px`` (growing with height) and ``local_bias_px`` (each contact's low
     frames); radius patterns, a fraction of the predicted radius, of ``radius_bias`` (growing
     with height: a constant ratio is rho) and ``local_radius_bias`` (each contact's low
-    frames); and the detections ``detection_lag_s`` late (centre and radius as the ball was
-    that much earlier: the pattern moves every bounce time of the throw by the lag and
-    nothing else). ``s_r`` whitens the radius rows (default:
-    the problem's). Patterns of size 0 are left out.
+    frames). ``s_r`` whitens the radius rows (default: the problem's). Patterns of size 0
+    are left out.
     """
     track, cfg = problem.track, problem.cfg
     s_r = problem.s_r if s_r is None else s_r
@@ -283,14 +278,21 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
                 b = np.zeros(3 * n)
                 b[2 * n:] = size * shape * r / s_r
                 patterns.append(b)
-    if cfg.detection_lag_s > 0:
-        # The observations as the ball was detection_lag_s earlier: lag times their rate.
-        rate = [(u1 - u0) / (2 * LAG_STEP_S) for u0, u1 in zip(
-            *(problem.on(Track(track.t_s + d, track.uv_px, track.r_px, track.frame))
-              .predict(params) for d in (-LAG_STEP_S, LAG_STEP_S)), strict=True)]
-        patterns.append(-cfg.detection_lag_s * np.concatenate([rate[0].ravel() / s_uv,
-                                                               rate[1] / s_r]))
     return np.array(patterns).reshape(-1, 3 * n).T
+
+
+def lag_covariance(problem: FitProblem) -> NDArray[np.float64]:
+    """Covariance (P, P) of the full parameters from detections ``detection_lag_s`` late.
+
+    Observations that all show the ball a lag late are the track translated in time, which
+    the fit follows exactly by moving every bounce time by the lag and nothing else (as a
+    pattern of :func:`bias_patterns` its image would lie in the Jacobian's span: nothing of
+    it is left in the residuals). So the term is ``lag^2`` on the bounce times' block.
+    """
+    cov = np.zeros((problem.full.size, problem.full.size))
+    t = problem.full.times
+    cov[t, t] = problem.cfg.detection_lag_s**2
+    return cov
 
 
 def _bias_covariance(B: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -335,7 +337,9 @@ def white_inflation(J: NDArray[np.float64], patterns: NDArray[np.float64],
 
 
 def covariance(problem: FitProblem, params: NDArray[np.float64], res):
-    """``(J^T J)^-1`` with each residual type re-whitened by its own RMS at the solution.
+    """The parameters' covariance: the fit's sandwich, each residual type re-whitened by its
+    own RMS at the solution and inflated for its frame-to-frame correlation, plus the
+    detection biases it cannot see (:func:`bias_patterns`, :func:`lag_covariance`).
 
     ``problem`` is the one ``res`` solved (its frames and noise levels). Centre and radius
     residuals get separate noise levels (the radius model is the cruder), so an imperfect
@@ -375,7 +379,7 @@ def covariance(problem: FitProblem, params: NDArray[np.float64], res):
     if not problem.cfg.fit_drag:
         i = problem.full.kappa
         cov = np.insert(np.insert(cov, i, 0.0, axis=0), i, 0.0, axis=1)
-    return cov, s_uv_new, s_r_new
+    return cov + lag_covariance(problem), s_uv_new, s_r_new
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 from annotate_synth import drag_throw, observe, tilted_camera
 
-from annotate.fit import FitProblem, _bias_covariance, bias_patterns, correlation_inflation, white_inflation
+from annotate.fit import (
+    FitProblem,
+    _bias_covariance,
+    bias_patterns,
+    correlation_inflation,
+    lag_covariance,
+    white_inflation,
+)
 from annotate.fitconfig import FitConfig
 from annotate.throws import Track
 
@@ -98,30 +105,27 @@ def test_sizes_zero_leave_no_pattern(exact_fit):
                                         local_bias_px=0.1,
                                         radius_bias=0.01, detection_lag_s=1e-3))
     # 2 x (constant, height, 3 contacts) centre patterns, 1 height + 3 contacts for the
-    # radius, the lag
-    assert bias_patterns(both, p, S_UV, S_R).shape[1] == 10 + 4 + 1
+    # radius; the lag is no pattern (lag_covariance)
+    assert bias_patterns(both, p, S_UV, S_R).shape[1] == 10 + 4
 
 
 def test_detection_lag_moves_every_bounce_time_by_the_lag(exact_fit):
-    """Detections that show the ball 0.5 ms late: the pattern's response is every bounce
-    time 0.5 ms, the floor points unmoved, and a refit on so delayed observations agrees."""
+    """Detections that show the ball 0.5 ms late: observations that late are the track
+    translated in time, which a refit follows exactly (every bounce time 0.5 ms later, the
+    floor points unmoved, nothing left in the residuals), so the covariance's term is
+    lag^2 on the bounce times alone."""
     problem, p = exact_fit
     lag = 5e-4
     prob = replace(problem, cfg=replace(problem.cfg, local_radius_bias=0.0, detection_lag_s=lag))
-    x = prob.free.from_full(p)
-    J = prob.jacobian(x)
-    P = bias_patterns(prob, p, S_UV, S_R)
-    assert P.shape[1] == 1
-    B = np.linalg.lstsq(J, P, rcond=None)[0][:, 0]
     lay = prob.full
-    np.testing.assert_allclose(B[lay.times], lag, rtol=1e-3)
-    xy = np.array([B[lay.event(k)][1:] for k in range(3)])
-    assert np.abs(xy).max() < 1e-6  # m
-    # The same observations as seen lag later (times lag later): the refit's bounces move
-    # by the lag.
     tr = prob.track
-    late = replace(tr, t_s=tr.t_s + lag)
-    q, _ = prob.on(late).solve(p, "linear")
+    q, res = prob.on(replace(tr, t_s=tr.t_s + lag)).solve(p, "linear")
     np.testing.assert_allclose(q[lay.times] - p[lay.times], lag, rtol=1e-3)
-    C = _bias_covariance(B[:, None])
-    np.testing.assert_allclose(np.sqrt(np.diag(C)[lay.times]), lag, rtol=1e-3)
+    xy = np.array([(q - p)[lay.event(k)][1:] for k in range(3)])
+    assert np.abs(xy).max() < 1e-6  # m
+    _, res0 = prob.solve(p, "linear")
+    assert res.cost == pytest.approx(res0.cost, rel=1e-6)  # the fit as good as undelayed
+    C = lag_covariance(prob)
+    np.testing.assert_allclose(C[lay.times, lay.times], lag**2)
+    assert np.count_nonzero(C) == lay.n_bounces**2
+    assert not lag_covariance(replace(prob, cfg=replace(prob.cfg, detection_lag_s=0.0))).any()
