@@ -38,7 +38,7 @@ class FitConfig:
         the rms of the estimates less their own noise; hd, phone, phoneglobal, actioncam and
         actioncamglobal, 10 seeds each; the table in docs/annotate.md, Error bars):
         ``detector_bias_px``, px in u and in v, constant over a throw: 0.30, the largest
-        measured (0.12-0.14 in u everywhere, 0.14 in v on hd, 0.26-0.32 in v on the phone
+        measured but one (0.32 in v on actioncamglobal; 0.12-0.14 in u everywhere, 0.14 in v on hd, 0.26-0.32 in v on the phone
         and action camera scenes: a pull toward the ball's lit side, whose direction the
         lights set, so either axis may get it); ``height_bias_px``, px, growing with height:
         0.11 (0.07-0.14, rms over the scenes and axes); ``local_bias_px``, px, each contact's
