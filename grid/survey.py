@@ -485,6 +485,9 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
 
     Raises
     ------
+    ValueError
+        ``sheet_sigma_m`` with a tag that ``print_groups`` puts on no sheet (the prior would
+        hold all such tags together as one).
     GridError
         No view with 4 tags, a tape naming an unseen tag, a pose that cannot be solved.
     InputError
@@ -493,6 +496,8 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
     _check_views(spec, views, tapes, source, grid_source)
     K, dist, model = camera.camera_matrix, camera.distortion, camera.model
     pb, ids = _problem(spec, views, print_groups)
+    if sheet_sigma_m is not None and not set(ids.tolist()) <= set(print_groups or ()):
+        raise ValueError("sheet_sigma_m needs print_groups naming every seen tag's sheet")
     fit, pb, variance = _solve(pb, K, dist, model, sheet_sigma_m)
     x, res = fit.x, fit.fun[: 2 * len(pb.view)]
     sd = _tag_sigmas(fit, pb, _metres_per_px(x, pb, K), variance)

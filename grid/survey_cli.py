@@ -183,6 +183,10 @@ def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, thre
         parse_paper(paper)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--paper") from None
+    source = click.get_current_context().get_parameter_source("sheet_sigma_mm")
+    if free_tags and source is click.core.ParameterSource.COMMANDLINE:
+        raise click.BadParameter("has no effect with --free-tags (every tag on its own)",
+                                 param_hint="--sheet-sigma-mm")
     with Outputs(force=force, inputs={"VIDEO|IMAGES": inputs, "--grid": grid_path,
                                       "--camera": camera_path}) as outputs:
         outputs.file(output, "-o")
@@ -213,7 +217,7 @@ def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, thre
         echo_json({"output": str(output), "views": result.n_views, "tags": len(result.ids),
                    "rms_px": result.rms_px, "scale": result.scale,
                    "sigma_scale": result.sigma_scale, "threshold_mm": threshold_mm,
-                   "sheet_sigma_mm": laid.extra["survey"]["sheet_sigma_mm"],
+                   "sheet_sigma_mm": held,
                    "sheet_rms_mm": laid.extra["survey"]["sheet_rms_mm"], "warnings": warnings,
                    "tags_off": [t for t in tags if t["mm"] > threshold_mm],
                    "strips": strips, "all_tags": tags})

@@ -140,6 +140,7 @@ def _rolled_grid(folder):
     ("rolled corners", ("rolled.json", "start one corner late")),
     ("bad paper", ("--paper", "is not a4")),
     ("sheet sigma", ("--sheet-sigma-mm", "0")),
+    ("sheet sigma with free tags", ("--sheet-sigma-mm", "--free-tags")),
 ])
 def test_grid_survey_refuses_in_one_line_and_writes_nothing(frames, tmp_path, capsys, case,
                                                             names):
@@ -164,6 +165,8 @@ def test_grid_survey_refuses_in_one_line_and_writes_nothing(frames, tmp_path, ca
         extra = ["--paper", "b5"]
     elif case == "sheet sigma":
         extra = ["--sheet-sigma-mm", "0"]
+    elif case == "sheet sigma with free tags":
+        extra = ["--sheet-sigma-mm", "0.2", "--free-tags"]
     before = snapshot(tmp_path, frames, SAMPLE)
     result = invoke("grid", ["survey", *views, "--grid", grid, "--camera",
                              SAMPLE / "overhead_camera.yaml", "-o", out, *extra], capsys)
@@ -319,7 +322,14 @@ def test_tags_held_to_their_strips_are_surveyed_better_from_one_camera_with_hone
         err = result.displacement_m - true
         rms_mm[sigma] = 1e3 * np.sqrt(np.mean(np.sum(err**2, axis=1)))
     assert rms_mm[1e-4] < 0.9 * rms_mm[None]  # measured 0.055 against 0.068 mm
-    assert 0.9 <= np.mean(np.abs(err / result.sigma_m) < 2) <= 1.0  # measured 0.97
+    z = err / result.sigma_m
+    assert np.mean(np.abs(z) < 2) >= 0.9  # measured 0.97
+    assert 0.5 < np.sqrt(np.mean(z**2)) < 1.2  # neither over-confident nor hugely cautious
+    # A sheet prior needs every tag's sheet: one left out would be held to the others.
+    partial = {i: g for i, g in groups.items() if i != next(iter(groups))}
+    for pg in (None, partial):
+        with pytest.raises(ValueError, match="print_groups"):
+            survey_grid(spec, cam, views, print_groups=pg, sheet_sigma_m=1e-4)
 
 
 def test_tags_held_to_the_wrong_strips_are_flagged():
