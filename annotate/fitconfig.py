@@ -40,8 +40,9 @@ class FitConfig:
         ``detector_bias_px``, px in u and in v, constant over a throw: 0.30, the largest
         measured but one (0.32 in v on actioncamglobal; 0.12-0.14 in u everywhere, 0.14 in
         v on hd, 0.26-0.32 in v on the phone and action camera scenes: a pull toward the
-        ball's lit side, whose direction the lights set, so either axis may get it); ``height_bias_px``, px, growing with height:
-        0.11 (0.07-0.14, rms over the scenes and axes); ``local_bias_px``, px, each contact's
+        ball's lit side, whose direction the lights set, so either axis may get it);
+        ``height_bias_px``, px, growing with height: 0.11 (0.07-0.14, rms over the scenes
+        and axes); ``local_bias_px``, px, each contact's
         own over its frames below ``LOCAL_BIAS_HEIGHT_M``, about its throw's fit: 0.18
         (0.09-0.18, the largest: at the rms, 0.12, consecutive bounces' time differences on
         hd were within 2 sigma for 85 %); ``radius_bias``, a fraction of the radius growing
