@@ -18,6 +18,11 @@ from numpy.typing import NDArray
 
 from annotate.errors import RectificationError
 
+FRAME_QUAD_DECIMATE = 2.0
+"""pupil-apriltags' quad decimation for the tags of a video frame (the quads found on a
+half-size image, the corners refined at full size): the first keyframe, the tags it missed
+looked for on later ones (:mod:`annotate.keyframes`) and the debug panels alike."""
+
 
 @dataclass(frozen=True)
 class CornerSet:

@@ -36,6 +36,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from annotate.corners import FRAME_QUAD_DECIMATE
 from hitme.tag_refinement import refine_corners
 from hitme.tags import TagDetections, detect_tags
 
@@ -193,7 +194,8 @@ def missed_tags(y: NDArray[np.uint8], first_ids: NDArray[np.int64], grid_ids: ND
     missing = np.setdiff1d(np.asarray(grid_ids), np.asarray(first_ids))
     if len(missing) == 0:
         return TagDetections.empty()
-    return detect_tags(y, family, expected_ids=missing, backend=backend, quad_decimate=2.0)
+    return detect_tags(y, family, expected_ids=missing, backend=backend,
+                       quad_decimate=FRAME_QUAD_DECIMATE)
 
 
 def add_missed_tags(first: TagDetections, corners_px: NDArray[np.float64],
@@ -203,16 +205,23 @@ def add_missed_tags(first: TagDetections, corners_px: NDArray[np.float64],
     added, sorted.
 
     ``later`` are :func:`missed_tags` of the keyframes that were pooled (a camera that moved
-    is not averaged across its move). A tag is added with the first keyframe's conventions:
-    its decision margin the smallest seen, its bits corrected the most.
+    is not averaged across its move). As for the pooled tags, a detection more than
+    :data:`GROSS_PX` from the median of that tag's is left out, and so is an id a keyframe
+    found twice. A tag is added with the first keyframe's conventions: its decision margin
+    the smallest seen, its bits corrected the most.
     """
     have = set(first.ids.tolist())
     seen: dict[int, list[tuple]] = {}
     for det in later:
+        ids, counts = np.unique(det.ids, return_counts=True)
+        once = set(ids[counts == 1].tolist())
         for i, c, m, h in zip(det.ids.tolist(), det.corners_px, det.decision_margin,
                               det.hamming.tolist(), strict=True):
-            if i not in have:
+            if i not in have and i in once:
                 seen.setdefault(i, []).append((c, m, h))
+    for i, found in seen.items():
+        median = np.median([c for c, _, _ in found], axis=0)
+        seen[i] = [f for f in found if np.abs(f[0] - median).max() <= GROSS_PX]
     added = tuple(sorted(seen))
     corners_px = np.asarray(corners_px, np.float64)
     if not added:

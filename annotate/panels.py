@@ -272,10 +272,11 @@ def _solve_camera(y: NDArray[np.uint8], spec: GridSpec, camera_in: CameraModel |
                   info: VideoInfo, path: str, tag_backend: str):
     """The camera from one frame's tags, as ``annotate bounces`` solves it:
     (camera, method, warnings)."""
+    from annotate.corners import FRAME_QUAD_DECIMATE
     from annotate.rectification import rectify_tags
     from hitme.tags import detect_tags
 
-    tags = detect_tags(y, spec.family, backend=tag_backend, quad_decimate=2.0)
+    tags = detect_tags(y, spec.family, backend=tag_backend, quad_decimate=FRAME_QUAD_DECIMATE)
     if len(tags) == 0:
         raise RectificationError("no grid tag found on the first frame", path)
     _, rect = rectify_tags(tags, spec, camera_in, info.width, info.height, path,

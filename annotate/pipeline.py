@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from annotate import ball as ballmod
 from annotate import readout as rs
 from annotate.audio import refine_table
+from annotate.corners import FRAME_QUAD_DECIMATE
 from annotate.drift import DriftMonitor
 from annotate.errors import BallNotFoundError, RectificationError
 from annotate.fit import BounceFit
@@ -305,7 +306,7 @@ def _first_keyframe(fp: _FramePass, pool: ThreadPoolExecutor, t_s: float, y: NDA
     cfg = inp.cfg
     fp.key_y, fp.key_t = y.copy(), t_s
     fp.tag_job = pool.submit(detect_tags, fp.key_y, inp.spec.family, backend=cfg.tag_backend,
-                             quad_decimate=2.0)
+                             quad_decimate=FRAME_QUAD_DECIMATE)
     fp.monitor_job = pool.submit(_drift_monitor, fp.tag_job, t_s, fp.key_y, inp)
     fp.rect_job = pool.submit(_rectify, fp.tag_job, inp)
     if cfg.audio is not AudioMode.OFF and inp.info.has_audio:

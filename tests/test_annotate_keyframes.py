@@ -157,6 +157,15 @@ def test_a_grid_tag_the_first_keyframe_missed_is_detected_later_and_added(monkey
     np.testing.assert_allclose(mean.corners_px[2], later.corners_px[0] + 0.1)
     assert mean.decision_margin[2] == later.decision_margin[0] - 1.0
     assert mean.hamming[2] == 1
+    # A detection far from the tag's others (a failed one) and an id found twice on one
+    # keyframe are left out.
+    far = TagDetections(later.ids, later.corners_px + 4.0, later.decision_margin,
+                        later.hamming)
+    twice = TagDetections(np.array([5, 5]), np.concatenate([later.corners_px] * 2) + 0.3,
+                          np.ones(2), np.zeros(2, np.int64))
+    mean, added = add_missed_tags(first, pooled, [later, shifted, far, twice])
+    assert added == (5,)
+    np.testing.assert_allclose(mean.corners_px[2], later.corners_px[0] + 0.1)
     # Nothing missing: no detection is run at all.
     monkeypatch.setattr("annotate.keyframes.detect_tags", lambda *a, **k: 1 / 0)
     assert len(missed_tags(img, all_found.ids, np.array([3, 4, 5]), "tag36h11")) == 0
@@ -165,18 +174,15 @@ def test_a_grid_tag_the_first_keyframe_missed_is_detected_later_and_added(monkey
 
 
 def test_without_a_camera_file_a_tag_hidden_on_the_first_keyframe_is_calibrated_from(
-        tmp_path, monkeypatch):
+        tmp_path, monkeypatch, capsys):
     """The sample with one tag taken out of the first keyframe's detections (the thrower
     standing on it): the later keyframes find it, the calibration uses it."""
-    import contextlib
-    import io
     import json
 
+    from clitools import invoke
     from conftest import SAMPLE
 
     import annotate.pipeline as pipeline
-    from annotate.cli import cli
-    from hitme.cli import run
 
     if not (SAMPLE / "overhead.mp4").exists():
         pytest.skip("no data/sample")
@@ -191,13 +197,11 @@ def test_without_a_camera_file_a_tag_hidden_on_the_first_keyframe_is_calibrated_
                              found.decision_margin[keep], found.hamming[keep])
 
     monkeypatch.setattr(pipeline, "detect_tags", first_without_one)
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        rc = run(cli, "annotate", ["bounces", str(SAMPLE / "overhead.mp4"), "--grid",
-                                   str(SAMPLE / "grid.json"), "-o", str(tmp_path / "b.csv"),
-                                   "--json"])
-    assert rc == 0
-    rect = json.loads(out.getvalue())["rectification"]
+    result = invoke("annotate", ["bounces", SAMPLE / "overhead.mp4", "--grid",
+                                 SAMPLE / "grid.json", "-o", tmp_path / "b.csv", "--json"],
+                    capsys)
+    assert result.code == 0
+    rect = json.loads(result.out)["rectification"]
     assert rect["keyframes"]["tags_added"] == [hidden["id"]]
     assert rect["keyframes"]["pooled"] >= 3
     n_grid = len(json.loads((SAMPLE / "grid.json").read_text())["tags"])
