@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
 
@@ -67,6 +67,12 @@ class FitConfig:
     radius_bias: float = 0.0068
     local_radius_bias: float = 0.0108
     detection_lag_s: float = 0.60e-3
+
+    def without_allowances(self) -> FitConfig:
+        """The same settings with no detection-bias allowance: the covariance of white
+        detection noise alone (what a Monte-Carlo check of the fit compares with)."""
+        return replace(self, detector_bias_px=0.0, height_bias_px=0.0, local_bias_px=0.0,
+                       radius_bias=0.0, local_radius_bias=0.0, detection_lag_s=0.0)
 
     @property
     def contact_height_m(self) -> float:

@@ -43,6 +43,7 @@ from annotate.corners import FRAME_QUAD_DECIMATE
 from annotate.drift import DriftMonitor
 from annotate.errors import BallNotFoundError, RectificationError
 from annotate.fit import BounceFit
+from annotate.fitconfig import FitConfig
 from annotate.flicker import RowProfiles
 from annotate.keyframes import MAX_KEYFRAMES, add_missed_tags, keyframe_corners, missed_tags, pool_corners
 from annotate.rectification import (
@@ -105,8 +106,8 @@ class AnnotateConfig:
     audio : AudioMode
         (Its value as a string is accepted too.)
     detector_bias_px : float
-        Rms slowly varying centroid bias the fit cannot see, px (see
-        :class:`annotate.fitconfig.FitConfig`).
+        The fit's allowance for a centroid bias constant over a throw, px
+        (:attr:`annotate.fitconfig.FitConfig.detector_bias_px`, whose default it keeps).
     readout_s : float or None
         Rolling shutter readout (``--readout``); None takes the camera file's
         ``rolling_shutter_readout_s``, or estimates it from the footage when that is absent.
@@ -130,7 +131,7 @@ class AnnotateConfig:
     fit_drag: bool = True
     ball_cbcr: tuple[float, float] = ballmod.YELLOW_CBCR
     audio: AudioMode = AudioMode.ESTIMATE_OFFSET
-    detector_bias_px: float = 0.3
+    detector_bias_px: float = FitConfig.detector_bias_px
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "audio", AudioMode(self.audio))

@@ -23,10 +23,8 @@ own estimates scatter, which bounds sigma_f from below (:func:`_estimate`). A ce
 common to *all* throws is not seen at all, and the ball detector's centres have one along
 the parallax (on the 1080p benchmark it puts f 0.2-1.6 % long, docs/annotate.md, Limits):
 sigma_f therefore adds in quadrature how far the estimate moves when every throw's centres
-are pulled toward the nadir, in proportion to the ball's height, by the size of the largest
-centroid bias the fit allows for (:attr:`annotate.fitconfig.FitConfig.detector_bias_px`,
-0.30 px: the size sigma_f's coverage was measured with, ``bench_selfcal.py``, not the
-height-growing pattern's 0.11 px; :func:`_bias_allowance`).
+are pulled toward the nadir, in proportion to the ball's height, by :data:`NADIR_BIAS_PX`
+(:func:`_bias_allowance`).
 """
 
 from __future__ import annotations
@@ -55,6 +53,14 @@ FINE = np.exp(np.linspace(-0.12, 0.12, 7))
 
 CAP = 16.0
 """A residual's largest contribution to the flights' chi^2 (4 sigma squared)."""
+
+NADIR_BIAS_PX = 0.30
+"""The centroid bias toward the camera's nadir, growing with the ball's height, that sigma_f
+allows for, px rms over the frames (:func:`pulled_to_nadir`): the size its coverage was
+measured with (``benchmarks/bench_selfcal.py``: the focal length within 2 sigma_f on 9 of 10
+seeds), about the largest constant centre bias measured on the benchmark scenes
+(:attr:`annotate.fitconfig.FitConfig.detector_bias_px`); the fit's own height-growing
+pattern is smaller (0.11 px), but sigma_f was not measured with that."""
 
 
 def _flight_residuals(camera: CameraModel, tracks: Sequence[Track], cfg: FitConfig,
@@ -201,8 +207,7 @@ def pulled_to_nadir(tracks: Sequence[Track], camera: CameraModel,
 
 def _bias_allowance(prof: _Profile, f_best: float, camera: CameraModel, vif: float) -> float:
     r"""How far the estimate moves, px, when the throws' centres carry a bias the fit cannot
-    see (:attr:`FitConfig.detector_bias_px`, the largest centroid bias the fit's own
-    covariance allows for) in the pattern that moves f (:func:`pulled_to_nadir`).
+    see (:data:`NADIR_BIAS_PX`) in the pattern that moves f (:func:`pulled_to_nadir`).
 
     A bias common to all throws is not seen in their spread (:func:`_estimate`) and the
     ball detector's centres have one (docs/annotate.md, Limits): the three profiled focal
@@ -212,7 +217,7 @@ def _bias_allowance(prof: _Profile, f_best: float, camera: CameraModel, vif: flo
     rect, matched, tracks, cfg, width, height = prof.args
     f, tags, sq, _, scale = prof.scaled()
     k = int(np.clip(np.argmin(np.abs(f - f_best)), 1, len(f) - 2))
-    pulled = pulled_to_nadir(tracks, camera, cfg.detector_bias_px)
+    pulled = pulled_to_nadir(tracks, camera, NADIR_BIAS_PX)
     fits = [prof.fits[j] for j in np.argsort(prof.f)]
     moved = []
     for j in (k - 1, k, k + 1):
@@ -260,7 +265,7 @@ def focal_from_flights(rect: Rectification, matched: CornerSet, tracks: Sequence
     return out, (f"focal length self-calibrated from the tags and the flights (gravity): "
                  f"{f_best:.0f} +- {sigma_f:.0f} px (the flights' residuals correlated "
                  f"frame to frame: their information divided by {vif:.1f}; {bias:.0f} px of "
-                 f"the sigma for a centroid bias of {fitcfg.detector_bias_px:g} px along "
+                 f"the sigma for a centroid bias of {NADIR_BIAS_PX:g} px along "
                  "the parallax, which no spread of the throws shows)")
 
 

@@ -153,7 +153,7 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
       trails the ball); its mean and sd over the throws and its rms less its own noise
       (``detection_lag_s``).
     """
-    coefs, cvars, means, mvars, raw, rvars, lags, lvars = [], [], [], [], [], [], [], []
+    coefs, cvars, means, mvars, raw, lags, lvars = [], [], [], [], [], [], []
     for frames, truth in seeds:
         tb = truth.t_s.to_numpy()
         for _, g in frames.groupby("throw"):
@@ -175,12 +175,11 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
                 if m.sum() >= 2:
                     means.append(resid[m].mean(axis=0))
                     raw.append(err[m].mean(axis=0))
-                    mvars.append(sd2 / m.sum())
-                    rvars.append(sd2 / m.sum())
+                    mvars.append(sd2 / m.sum())  # the raw means' noise too
     coefs, cvars = np.asarray(coefs), np.asarray(cvars)
     return {"constant": _excess(list(coefs[:, 0]), list(cvars[:, 0])),
             "height": _excess(list(coefs[:, 1]), list(cvars[:, 1])),
-            "contact": _excess(means, mvars), "contact_raw": _excess(raw, rvars),
+            "contact": _excess(means, mvars), "contact_raw": _excess(raw, mvars),
             "lag": np.array([np.mean(lags), np.std(lags), float(_excess(lags, lvars))]),
             "throws": np.array([len(coefs)]), "contacts": np.array([len(means)])}
 

@@ -90,9 +90,7 @@ def test_covariance_matches_monte_carlo():
     for s in range(24):
         rng = np.random.default_rng(100 + s)
         fit = fit_throw(observe(cam, pos, t_end, rng, exposure=0.0),
-                        cam, FitConfig(exposure_s=0.0, detector_bias_px=0.0, local_bias_px=0.0,
-                                      height_bias_px=0.0, radius_bias=0.0,
-                                      local_radius_bias=0.0, detection_lag_s=0.0))
+                        cam, FitConfig(exposure_s=0.0).without_allowances())
         assert len(fit.t_s) == 2
         errs.append(np.c_[fit.t_s - events[:, 0], fit.xy_m - events[:, 1:]])
         sig.append(np.sqrt(np.array([np.diag(c) for c in fit.covariance])))

@@ -30,8 +30,7 @@ def exact_fit():
     events, pos, t_end = drag_throw(np.random.default_rng(11), n_bounces=3)
     track = observe(cam, pos, t_end, np.random.default_rng(0), sigma_px=0.0, sigma_r=0.0,
                     exposure=0.0)
-    cfg = FitConfig(exposure_s=0.0, detector_bias_px=0.0, height_bias_px=0.0, local_bias_px=0.0,
-                    radius_bias=0.0, local_radius_bias=0.01, detection_lag_s=0.0)
+    cfg = replace(FitConfig(exposure_s=0.0).without_allowances(), local_radius_bias=0.01)
     problem = FitProblem(track, cam, cfg, 3, S_UV, S_R)
     lay = problem.full
     p0 = lay.pack(events, np.zeros(3), np.zeros(3), 0.02, 1.0)

@@ -248,8 +248,7 @@ def test_ballistic_readout_sigma_carries_the_unseen_centroid_bias():
 
     # The allowance for a height-growing bias at the size of the one put in.
     allowed = dataclasses.replace(CFG, height_bias_px=0.3)
-    white = dataclasses.replace(CFG, detector_bias_px=0.0, local_bias_px=0.0, height_bias_px=0.0,
-                                radius_bias=0.0, local_radius_bias=0.0, detection_lag_s=0.0)
+    white = CFG.without_allowances()
     z, z_white = [], []
     for seed in range(10, 18):
         cam, _, track = _throw(seed, 0.028)
