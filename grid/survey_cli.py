@@ -19,17 +19,16 @@ from hitme.outputs import Outputs
 from hitme.video import is_video_path
 
 
-def _strip_rows(spec: GridSpec, result: SurveyResult, paper: str) -> list[dict]:
-    """Per strip (or sheet) of ``paper``: its tags' mean displacement and the largest."""
-    pages = plan_pages(spec, parse_paper(paper))
-    owner = dict(zip((t.id for t in spec.tags), page_of_tags(spec, pages), strict=True))
+def _strip_rows(groups: dict[int, str], result: SurveyResult) -> list[dict]:
+    """Per strip (or sheet) of :func:`_print_groups`, in the order of the grid's tags: its
+    tags' mean displacement and the largest."""
     rows = []
-    for k, page in enumerate(pages):
-        sel = np.array([owner[int(i)] == k for i in result.ids], dtype=bool)
+    for label in dict.fromkeys(groups.values()):
+        sel = np.array([groups[int(i)] == label for i in result.ids], dtype=bool)
         if not sel.any():
             continue
         d = 1e3 * result.displacement_m[sel]
-        rows.append({"strip": page.label, "tags": int(sel.sum()),
+        rows.append({"strip": label, "tags": int(sel.sum()),
                      "mean_mm": d.mean(axis=0).tolist(),
                      "max_mm": float(np.linalg.norm(d, axis=1).max()),
                      "turn_deg": float(np.degrees(result.offsets[sel, 2]).mean())})
@@ -201,13 +200,14 @@ def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, thre
         else:
             views, w, h = views_from_images([str(p) for p in inputs], spec)
         camera.check_image_size(w, h)
+        groups = _print_groups(spec, paper)
         result = survey_grid(spec, camera, views, parsed, tape_sigma, source, str(grid_path),
-                             print_groups=_print_groups(spec, paper),
+                             print_groups=groups,
                              sheet_sigma_m=None if free_tags else 1e-3 * sheet_sigma_mm)
         laid, held = result.laid, None if free_tags else sheet_sigma_mm
         warnings = _sheet_warnings(result, paper, held)
         laid.extra["survey"] = _record(result, grid_path, parsed, paper, held, warnings)
-        tags, strips = _tag_rows(result), _strip_rows(spec, result, paper)
+        tags, strips = _tag_rows(result), _strip_rows(groups, result)
         if plot is not None:
             _plot(outputs.stage(plot), plot.suffix.lstrip(".") or "png", spec, result, magnify)
         save_grid(outputs.stage(output), laid)
