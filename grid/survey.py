@@ -310,7 +310,7 @@ def _gauge_projector(centres: NDArray) -> NDArray[np.float64]:
     return np.eye(3 * T) - modes.T @ fit
 
 
-def _problem(spec: GridSpec, views: SurveyViews, print_groups=None):
+def _problem(spec: GridSpec, views: SurveyViews, print_groups=None, held: bool = False):
     """The flattened problem and the surveyed ids, over the views kept
     (:meth:`SurveyViews.usable`); ``print_groups`` maps a tag id to its print group."""
     grid_ids, grid_corners = spec.tag_corners_m()
@@ -328,6 +328,9 @@ def _problem(spec: GridSpec, views: SurveyViews, print_groups=None):
             rel.append(grid_corners[lookup[int(i)]] - centres[t])
             image.append(c)
     ref = int(np.argmin(np.linalg.norm(centres - centres.mean(axis=0), axis=1)))
+    if held and not set(seen) <= set(print_groups or ()):
+        # A sheet prior over tags on no sheet would hold them all together as one sheet.
+        raise ValueError("sheet_sigma_m needs print_groups naming every seen tag's sheet")
     labels = [print_groups.get(i) if print_groups else None for i in seen]
     _, tag_group = np.unique(np.array([str(g) for g in labels]), return_inverse=True)
     pb = _Problem(np.array(view), np.array(tag), np.concatenate(rel), np.concatenate(image),
@@ -477,17 +480,14 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
         Name the footage and the grid file in errors.
     print_groups : dict, optional
         Tag id to the sheet or strip it is printed on (``grid.tiling.page_of_tags``): each
-        group's print scale is fitted (module docstring). Without, every tag has its printed
-        size.
+        group's print scale is fitted (module docstring); without, the printed size.
     sheet_sigma_m : float, optional
-        With ``print_groups``: how far (sigma, metres) a tag may lie from where its sheet puts
-        it (:mod:`grid.survey_sheets`). None: every tag free.
+        With ``print_groups`` naming every seen tag's sheet (else ValueError): how far
+        (sigma, metres) a tag may lie from where its sheet puts it (:mod:`grid.survey_sheets`).
+        None: every tag free.
 
     Raises
     ------
-    ValueError
-        ``sheet_sigma_m`` with a tag that ``print_groups`` puts on no sheet (the prior would
-        hold all such tags together as one).
     GridError
         No view with 4 tags, a tape naming an unseen tag, a pose that cannot be solved.
     InputError
@@ -495,9 +495,7 @@ def survey_grid(spec: GridSpec, camera: CameraModel, views: SurveyViews,
     """
     _check_views(spec, views, tapes, source, grid_source)
     K, dist, model = camera.camera_matrix, camera.distortion, camera.model
-    pb, ids = _problem(spec, views, print_groups)
-    if sheet_sigma_m is not None and not set(ids.tolist()) <= set(print_groups or ()):
-        raise ValueError("sheet_sigma_m needs print_groups naming every seen tag's sheet")
+    pb, ids = _problem(spec, views, print_groups, sheet_sigma_m is not None)
     fit, pb, variance = _solve(pb, K, dist, model, sheet_sigma_m)
     x, res = fit.x, fit.fun[: 2 * len(pb.view)]
     sd = _tag_sigmas(fit, pb, _metres_per_px(x, pb, K), variance)

@@ -35,6 +35,19 @@ def _strip_rows(groups: dict[int, str], result: SurveyResult) -> list[dict]:
     return rows
 
 
+def _check_sheet_options(paper: str, free_tags: bool) -> None:
+    """Refuse a ``--paper`` that is no paper, and ``--sheet-sigma-mm`` given with
+    ``--free-tags`` (it would be dropped without a word)."""
+    try:
+        parse_paper(paper)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--paper") from None
+    source = click.get_current_context().get_parameter_source("sheet_sigma_mm")
+    if free_tags and source is click.core.ParameterSource.COMMANDLINE:
+        raise click.BadParameter("has no effect with --free-tags (every tag on its own)",
+                                 param_hint="--sheet-sigma-mm")
+
+
 def _print_groups(spec: GridSpec, paper: str) -> dict[int, str]:
     """Tag id to the strip or page of ``paper`` it is printed on."""
     pages = plan_pages(spec, parse_paper(paper))
@@ -178,14 +191,7 @@ def survey(inputs, grid_path, camera_path, tapes, tape_sigma, output, plot, thre
         parsed = tuple(parse_tape(t) for t in tapes)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--tape") from None
-    try:
-        parse_paper(paper)
-    except ValueError as exc:
-        raise click.BadParameter(str(exc), param_hint="--paper") from None
-    source = click.get_current_context().get_parameter_source("sheet_sigma_mm")
-    if free_tags and source is click.core.ParameterSource.COMMANDLINE:
-        raise click.BadParameter("has no effect with --free-tags (every tag on its own)",
-                                 param_hint="--sheet-sigma-mm")
+    _check_sheet_options(paper, free_tags)
     with Outputs(force=force, inputs={"VIDEO|IMAGES": inputs, "--grid": grid_path,
                                       "--camera": camera_path}) as outputs:
         outputs.file(output, "-o")
