@@ -91,26 +91,26 @@ def drop_held(track: Track, min_step_px: float = 2.0, min_run: int = 3) -> tuple
     A ball in flight moves several pixels per frame; a held one moves by its detection
     noise. A run of at least ``min_run`` still steps that begins within the track's first
     frames (the ball may appear, part-transparent, half-way through an exposure) is the
-    hold; it and everything before it are removed. A hand that moves the ball before release
-    is left to the fit's outlier rejection (:func:`annotate.fit.release_cut`).
+    hold; it and everything before it are removed. A step is still when the ball moved less
+    than ``min_step_px`` (the hand drifting) or stays within ``2 min_step_px`` of the run's
+    median place: a held ball's detection can jump by a few pixels from frame to frame and
+    back (the hand covering part of it, an auto-exposure's gain step), which a flight,
+    moving on, never does. A hand that moves the ball before release is left to the fit's
+    outlier rejection (:func:`annotate.fit.release_cut`).
     """
-    step = np.linalg.norm(np.diff(track.uv_px, axis=0), axis=1)
-    still = step < min_step_px
+    uv = track.uv_px
+    n = len(uv)
     end = -1
-    i = 0
-    while i < len(still):
-        if still[i]:
-            j = i
-            while j < len(still) and still[j]:
-                j += 1
-            if j - i >= min_run and i <= 5:
-                end = j  # frames 0..j are held (step j - 1 joins frame j - 1 to j)
-            i = j
-        else:
-            i += 1
+    for i in range(min(6, n)):
+        j = i + 1
+        while j < n and (np.linalg.norm(uv[j] - uv[j - 1]) < min_step_px or np.linalg.norm(
+                uv[j] - np.median(uv[i:j], axis=0)) < 2 * min_step_px):
+            j += 1
+        if j - 1 - i >= min_run:
+            end = max(end, j - 1)  # frames 0 .. j - 1 are held
     if end < 0:
         return track, 0
-    keep = np.arange(len(track.t_s)) > end
+    keep = np.arange(n) > end
     return track.subset(keep), int(end + 1)
 
 

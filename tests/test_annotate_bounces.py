@@ -82,6 +82,30 @@ def test_release_from_hand_is_not_a_bounce():
     assert abs(fit.release_t_s - 0.02) < 0.1
 
 
+def test_a_held_ball_whose_detection_jumps_back_and_forth_is_dropped():
+    """The hold of the phone preset's seed 15: the held ball's detection jumps ~3 px and back
+    every other pair of frames (more than a still step), so no run of still steps formed,
+    the hold stayed in the throw, and its fit collapsed to one bounce 0.24 s off. Frames
+    that stay within 4 px of the hold's median place are held too."""
+    rng = np.random.default_rng(5)
+    cam = tilted_camera()
+    events, pos, t_end = drag_throw(rng)
+    track = observe(cam, pos, t_end, rng)
+    held_t = 0.02 - np.arange(9, 0, -1) / 30
+    jump = np.array([[0, 0], [0, 0], [-2.5, 1.5], [-2.5, 1.5]] * 2 + [[0, 0]], dtype=float)
+    held_uv = cam.sphere_image(pos([0.0]), 0.085)[0] + jump + rng.normal(0, 0.2, (9, 2))
+    tr = Track(np.r_[held_t, track.t_s], np.r_[held_uv, track.uv_px],
+               np.r_[np.full(9, track.r_px[0]), track.r_px], np.arange(len(track.t_s) + 9))
+    steps = np.linalg.norm(np.diff(held_uv, axis=0), axis=1)
+    assert (steps > 2.0).sum() >= 3  # no three still steps in a row
+    sub, n_held, kept = usable_frames(tr)
+    assert n_held == 9
+    assert not kept[:9].any() and kept[9:].all()
+    fit = fit_throw(tr, cam, FitConfig(exposure_s=1 / 60))
+    assert len(fit.t_s) == 3
+    assert np.abs(fit.t_s - events[:, 0]).max() < 2e-3
+
+
 def test_covariance_matches_monte_carlo():
     """The reported sigmas match the scatter of repeated noisy fits of one flight."""
     cam = tilted_camera()
