@@ -282,15 +282,24 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
 
 
 def lag_covariance(problem: FitProblem) -> NDArray[np.float64]:
-    """Covariance (P, P) of the full parameters from detections ``detection_lag_s`` late.
+    """Covariance (P, P) of the full parameters from the detections' delay,
+    ``detection_lag_s`` on each bounce time, independent from bounce to bounce.
 
     Observations that all show the ball a lag late are the track translated in time, which
-    the fit follows exactly by moving every bounce time by the lag and nothing else (as a
-    pattern of :func:`bias_patterns` its image would lie in the Jacobian's span: nothing of
-    it is left in the residuals). So the term is ``lag^2`` on the bounce times' block.
+    the fit follows by moving every bounce time by the lag and nothing else (so it is no
+    pattern of :func:`bias_patterns`: its image lies in the Jacobian's span). Measured, the
+    delay does not move a throw's bounces alike, though: on the hd benchmark footage the
+    detections trail the ball by 0.36 ms per throw on average (sd 0.28 ms), yet the video
+    bounce times are late by only 0.11 ms and their errors are uncorrelated between the
+    bounces of a throw (mean product of pairs over the mean square: -0.13, 150 pairs), while
+    a throw-wide term made them fully correlated: the delay mixes with each contact's own
+    pulls, which move each bounce differently. So the term is ``lag^2`` on each bounce time
+    alone. As one block per throw it made the consecutive bounces' time differences too
+    sure (88 % within 2 sigma) and the audio offset, averaged over the throws as if their
+    bounces were one, too unsure (refined times' rms z 0.79 on hd, 0.58 on the phone).
     """
     cov = np.zeros((problem.full.size, problem.full.size))
-    t = problem.full.times
+    t = np.arange(problem.full.size)[problem.full.times]
     cov[t, t] = problem.cfg.detection_lag_s**2
     return cov
 

@@ -112,7 +112,8 @@ def test_detection_lag_moves_every_bounce_time_by_the_lag(exact_fit):
     """Detections that show the ball 0.5 ms late: observations that late are the track
     translated in time, which a refit follows exactly (every bounce time 0.5 ms later, the
     floor points unmoved, nothing left in the residuals), so the covariance's term is
-    lag^2 on the bounce times alone."""
+    lag^2 on the bounce times alone; on each one's own (the measured errors of a throw's
+    bounce times are uncorrelated, :func:`annotate.fit.lag_covariance`), not shared."""
     problem, p = exact_fit
     lag = 5e-4
     prob = replace(problem, cfg=replace(problem.cfg, local_radius_bias=0.0, detection_lag_s=lag))
@@ -125,6 +126,7 @@ def test_detection_lag_moves_every_bounce_time_by_the_lag(exact_fit):
     _, res0 = prob.solve(p, "linear")
     assert res.cost == pytest.approx(res0.cost, rel=1e-6)  # the fit as good as undelayed
     C = lag_covariance(prob)
-    np.testing.assert_allclose(C[lay.times, lay.times], lag**2)
-    assert np.count_nonzero(C) == lay.n_bounces**2
+    t = np.arange(lay.size)[lay.times]
+    np.testing.assert_allclose(np.diag(C)[t], lag**2)
+    assert np.count_nonzero(C) == lay.n_bounces  # no covariance between the bounces
     assert not lag_covariance(replace(prob, cfg=replace(prob.cfg, detection_lag_s=0.0))).any()
