@@ -66,7 +66,7 @@ class FitConfig:
     local_bias_px: float = 0.18
     radius_bias: float = 0.0068
     local_radius_bias: float = 0.0108
-    detection_lag_s: float = 0.60e-3
+    detection_lag_s: float = 0.50e-3
 
     def without_allowances(self) -> FitConfig:
         """The same settings with no detection-bias allowance: the covariance of white
