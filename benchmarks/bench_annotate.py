@@ -8,7 +8,8 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
 
 - bounce floor-point RMS error (mm) and time RMS error (ms), missed and spurious bounces; the
   time error also before the audio refinement (the hd preset has impact sounds);
-- the fraction of errors within 2 sigma of the reported sigmas, per component;
+- the fraction of errors within 2 sigma of the reported sigmas, per component, and the
+  RMS of their z-scores;
 - speed: the whole command (a subprocess, as a user runs it) against merely decoding the
   same file with PyAV to numpy (a subprocess too), measured side by side, alternating,
   ``--repeats`` times each; per seed the ratio of the medians, then the median over seeds;
@@ -84,6 +85,16 @@ def match(bounces: pd.DataFrame, truth: pd.DataFrame, tol_s: float = 0.05):
     return (np.array(errs).reshape(-1, 3), np.array(zs).reshape(-1, 3),
             np.array(video_only).reshape(-1, 2),
             len(tt) - len(used), spurious)
+
+
+def rms_z(z: np.ndarray, tv: np.ndarray, sessions: int) -> str:
+    """The RMS of the z-scores (1 for honest sigmas) of t, the video-only t, x and y: the finer
+    check beside the within-2-sigma fractions. With audio every bounce of a session shares the
+    estimated offset's error, so its times are about one draw per session: ``sessions``."""
+    def r(a: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.square(a)))) if len(a) else float("nan")
+    return (f"rms z: t {r(z[:, 0]):.2f} ({sessions} sessions), video only {r(tv[:, 1]):.2f}, "
+            f"x {r(z[:, 1]):.2f}, y {r(z[:, 2]):.2f}")
 
 
 def ensure_seed(root: Path, seed: int, throws: int | None = None) -> Path:
@@ -315,6 +326,7 @@ def main() -> None:
               f"within 2 sigma {np.mean(np.abs(tv[:, 1]) < 2):.1%}")
         print(f"  within 2 sigma: t {np.mean(z[:, 0] < 2):.1%}, x {np.mean(z[:, 1] < 2):.1%}, "
               f"y {np.mean(z[:, 2] < 2):.1%}, all {np.mean(z < 2):.1%}")
+        print(f"  {rms_z(z, tv, len(seeds))}")
     if "ratio" in table:
         t = table.dropna(subset=["ratio"])
         print(f"speed: command {t.command_s.median():.2f} s vs decode only {t.decode_s.median():.2f} s "

@@ -13,9 +13,9 @@ Printed per preset and mode: bounces found, missed and spurious; bounce-time RMS
 time, and the video-only time before the audio refinement) absolute and row-dependent (after
 removing each session's constant offset); the slope of the time error against the bounce's
 image row (ms per image height: minus the readout a method leaves uncorrected); floor-point
-RMS; the fraction of errors within 2 sigma for t, x, y; the readout annotate reports (with
-its sigma and source) against the truth; the speed of the command against a pure decode of
-the same file on the first seed (``bench_annotate.speed``).
+RMS; the fraction of errors within 2 sigma for t, x, y and the RMS of their z-scores; the
+readout annotate reports (with its sigma and source) against the truth; the speed of the
+command against a pure decode of the same file on the first seed (``bench_annotate.speed``).
 
 Presets: ``phone`` and ``actioncam`` (docs/simulate.md), and two cases beside them:
 ``hdflicker``, the hd preset (global shutter) under 100 Hz light of 10 % depth with three
@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import match, speed
+from bench_annotate import match, rms_z, speed
 from clirun import ensure_experiment, parse_seeds
 
 from hitme.camerafile import load_camera, save_camera
@@ -205,6 +205,7 @@ def report(name: str, mode: str, sessions: list[dict]) -> None:
     print(f"  floor-point RMS {1e3 * _rms(np.hypot(e[:, 1], e[:, 2])):.2f} mm; within 2 sigma: "
           f"t {np.mean(z[:, 0] < 2):.1%} (video only {np.mean(np.abs(tv[:, 1]) < 2):.1%}), "
           f"x {np.mean(z[:, 1] < 2):.1%}, y {np.mean(z[:, 2] < 2):.1%}")
+    print(f"  {rms_z(z, tv, len(sessions))}")
     rec = np.array([s["readout"][:2] for s in sessions])
     true = np.array([s["true_readout"] for s in sessions])
     sources = sorted({s["readout"][2] for s in sessions})
