@@ -196,6 +196,7 @@ def test_grid_survey_of_the_laid_footage_finds_where_the_tags_lie(laid_experimen
         e = after_gauge(centres(spec), centres(truth)) - centres(truth)
         return 1e3 * np.sqrt(np.mean(np.sum(e**2, axis=1)))
 
-    # measured: 0.90 mm RMS surveyed, 2.10 mm for the nominal grid.json (320x240 at 10 mm/px,
-    # the far tags 15 px wide; 0.14 against 2.16 mm on the small preset's 640x480)
-    assert rms_mm(surveyed) < 1.2 < 1.8 < rms_mm(nominal)
+    # measured: 0.28 mm RMS surveyed (0.90 mm before the tags were held to their strips,
+    # grid/survey_sheets.py), 2.10 mm for the nominal grid.json (320x240 at 10 mm/px, the far
+    # tags 15 px wide; 0.14 against 2.16 mm on the small preset's 640x480)
+    assert rms_mm(surveyed) < 0.5 < 1.8 < rms_mm(nominal)
