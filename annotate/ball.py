@@ -178,6 +178,10 @@ class BallObservation:
     cov_uu_px2, cov_uv_px2, cov_vv_px2 : float
         Second moments of the raw (unclipped) matte, luma px^2: the disc's r^2/4 plus the
         motion blur's l^2/12 along the motion (used to measure the exposure).
+    shade_u, shade_v : float
+        The fitted shading's gradient over its level at the centre (:class:`annotate.ballfit.
+        DiscFit`): points to the ball's lit side in the image, where the detected centre is
+        pulled (:func:`annotate.fit.bias_patterns`); NaN without the model fit.
     """
 
     frame: int
@@ -192,6 +196,8 @@ class BallObservation:
     cov_uu_px2: float = float("nan")
     cov_uv_px2: float = float("nan")
     cov_vv_px2: float = float("nan")
+    shade_u: float = float("nan")
+    shade_v: float = float("nan")
 
 
 def _percentile90(x: NDArray) -> float:
@@ -280,7 +286,7 @@ def _model_fitted(obs: BallObservation, score: NDArray, window) -> BallObservati
     fit = ballfit.fit_disc(score, origin, start)
     if not fit.ok:
         return obs
-    return replace(obs, u_px=fit.u_px, v_px=fit.v_px)
+    return replace(obs, u_px=fit.u_px, v_px=fit.v_px, shade_u=fit.shade_u, shade_v=fit.shade_v)
 
 
 class BallDetector:

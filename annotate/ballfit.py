@@ -75,7 +75,12 @@ Lambertian's clipped crescent is what further steps converge to); a third of the
 @dataclass(frozen=True)
 class DiscFit:
     """A fitted ball image: centre, radius and blur vector (luma px), residual rms (score
-    units) and whether the fit stayed near its start (else the moments are kept)."""
+    units) and whether the fit stayed near its start (else the moments are kept).
+
+    ``shade_u``, ``shade_v``: the shading's gradient at the disc's centre over its value
+    there, ``(a1, a2) / a0`` (per radius: the score's relative rise from the centre to the
+    outline along u and v), which points to the ball's lit side in the image; NaN where the
+    fit failed."""
 
     u_px: float
     v_px: float
@@ -84,6 +89,8 @@ class DiscFit:
     blur_v_px: float
     rms: float
     ok: bool
+    shade_u: float = float("nan")
+    shade_v: float = float("nan")
 
 
 def _edge(z: NDArray) -> tuple[NDArray, NDArray]:
@@ -288,4 +295,9 @@ def fit_disc(score: NDArray, origin_px: tuple[float, float], start: tuple[float,
         q[2] = max(q[2], 1.0)
     ok = bool(all(map(math.isfinite, q)) and abs(q[0] - start[0]) < 0.5 * start[2]
               and abs(q[1] - start[1]) < 0.5 * start[2] and 0.5 < q[2] / start[2] < 2.0)
-    return DiscFit(float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(q[4]), rms, ok)
+    # The lit side: the shading's slope at the centre, relative to its level there (a ball
+    # scoring zero or less at its centre has no meaningful level: no direction).
+    a0 = float(lin[1])
+    shade = (float(lin[2]) / a0, float(lin[3]) / a0) if a0 > 0 else (math.nan, math.nan)
+    return DiscFit(float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(q[4]), rms, ok,
+                   *shade)

@@ -243,11 +243,13 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
     """Whitened detection-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`;
     the detections' delay is not one of them, :func:`lag_covariance`).
 
-    Centre patterns (u and v each) of ``detector_bias_px`` (constant over the throw),
-    ``height_bias_px`` (growing with height) and ``local_bias_px`` (each contact's low
-    frames); radius patterns, a fraction of the predicted radius, of ``radius_bias`` (growing
-    with height: a constant ratio is rho) and ``local_radius_bias`` (each contact's low
-    frames). ``s_r`` whitens the radius rows (default: the problem's). Patterns of size 0
+    Centre patterns of a constant over the throw: along the ball's lit side
+    (:meth:`annotate.throws.Track.lit_direction`, the detections' mean shading gradient)
+    ``lit_bias_px`` and across it ``across_lit_bias_px``, or, for a track without shading
+    gradients, ``detector_bias_px`` in u and in v; of ``height_bias_px`` (growing with height)
+    and ``local_bias_px`` (each contact's low frames), u and v each; radius patterns, a
+    fraction of the predicted radius, of ``radius_bias`` (growing with height: a constant
+    ratio is rho) and ``local_radius_bias`` (each contact's low frames). ``s_r`` whitens the radius rows (default: the problem's). Patterns of size 0
     are left out.
     """
     track, cfg = problem.track, problem.cfg
@@ -261,15 +263,24 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
     low = z - cfg.contact_height_m < LOCAL_BIAS_HEIGHT_M
     # Each contact's own: the frames low over the floor nearest to it.
     contacts = [(low & (nearest == k)).astype(float) for k in range(len(tb))]
-    centre = [(cfg.detector_bias_px, np.ones(n)), (cfg.height_bias_px, grow)]
-    centre += [(cfg.local_bias_px, c) for c in contacts]
+    # Each centre pattern: its size, its shape over the frames and its image direction.
+    axes = (np.array([1.0, 0.0]), np.array([0.0, 1.0]))
+    lit = track.lit_direction()
+    if lit is None:
+        centre = [(cfg.detector_bias_px, np.ones(n), e) for e in axes]
+    else:
+        across = np.array([-lit[1], lit[0]])
+        centre = [(cfg.lit_bias_px, np.ones(n), lit),
+                  (cfg.across_lit_bias_px, np.ones(n), across)]
+    centre += [(cfg.height_bias_px, grow, e) for e in axes]
+    centre += [(cfg.local_bias_px, c, e) for c in contacts for e in axes]
     patterns = []
-    for size, shape in centre:
+    for size, shape, e in centre:
         if size > 0:
-            for comp in range(2):
-                b = np.zeros(3 * n)
-                b[comp:2 * n:2] = size * shape / s_uv
-                patterns.append(b)
+            b = np.zeros(3 * n)
+            b[0:2 * n:2] = size * e[0] * shape / s_uv
+            b[1:2 * n:2] = size * e[1] * shape / s_uv
+            patterns.append(b)
     radius = [(cfg.radius_bias, grow)] + [(cfg.local_radius_bias, c) for c in contacts]
     if cfg.radius_bias > 0 or cfg.local_radius_bias > 0:
         _, r = problem.predict(params)

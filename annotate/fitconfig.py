@@ -62,6 +62,8 @@ class FitConfig:
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
     detector_bias_px: float = 0.30
+    lit_bias_px: float = 0.30
+    across_lit_bias_px: float = 0.14
     height_bias_px: float = 0.11
     local_bias_px: float = 0.18
     radius_bias: float = 0.0068
@@ -71,7 +73,8 @@ class FitConfig:
     def without_allowances(self) -> FitConfig:
         """The same settings with no detection-bias allowance: the covariance of white
         detection noise alone (what a Monte-Carlo check of the fit compares with)."""
-        return replace(self, detector_bias_px=0.0, height_bias_px=0.0, local_bias_px=0.0,
+        return replace(self, detector_bias_px=0.0, lit_bias_px=0.0, across_lit_bias_px=0.0,
+                       height_bias_px=0.0, local_bias_px=0.0,
                        radius_bias=0.0, local_radius_bias=0.0, detection_lag_s=0.0)
 
     @property

@@ -23,29 +23,52 @@ if TYPE_CHECKING:
     from hitme.camera import CameraModel
 
 
+MIN_LIT_GRADIENT = 1e-3
+"""A throw's mean shading gradient (relative to its level, per radius) below this has no
+direction (:meth:`Track.lit_direction`)."""
+
+
 @dataclass(frozen=True)
 class Track:
-    """Image observations of one throw: times (N,), centres (N, 2) px, radii (N,) px, frames (N,)."""
+    """Image observations of one throw: times (N,), centres (N, 2) px, radii (N,) px, frames
+    (N,); optionally each detection's shading gradient (N, 2) (``BallObservation.shade_u``,
+    ``shade_v``: toward the ball's lit side; NaN where unknown, None for none at all)."""
 
     t_s: NDArray[np.float64]
     uv_px: NDArray[np.float64]
     r_px: NDArray[np.float64]
     frame: NDArray[np.int64]
+    shade: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
         if self.uv_px.shape != (n, 2) or self.r_px.shape != (n,) or self.frame.shape != (n,):
             raise ValueError("Track arrays must have shapes (N,), (N, 2), (N,), (N,)")
+        if self.shade is not None and self.shade.shape != (n, 2):
+            raise ValueError("Track.shade must have shape (N, 2)")
 
     def subset(self, keep) -> Track:
-        return Track(self.t_s[keep], self.uv_px[keep], self.r_px[keep], self.frame[keep])
+        return Track(self.t_s[keep], self.uv_px[keep], self.r_px[keep], self.frame[keep],
+                     None if self.shade is None else self.shade[keep])
+
+    def lit_direction(self) -> NDArray[np.float64] | None:
+        """Unit vector (2,) toward the ball's lit side in the image, from the mean shading
+        gradient of the detections that have one; None without any (or a mean of zero)."""
+        if self.shade is None:
+            return None
+        ok = np.isfinite(self.shade).all(axis=1)
+        if not ok.any():
+            return None
+        g = self.shade[ok].mean(axis=0)
+        n = float(np.hypot(*g))
+        return g / n if n > MIN_LIT_GRADIENT else None
 
     def shifted_rows(self, readout_s: float, height: int) -> Track:
         """Each observation moved to its row's time: ``t + readout v / H`` (v its centre's
         row; ``hitme.camera.row_time_s``). From frame times, ``readout_s`` is the readout; from
         row times at one readout, the change of readout."""
         return Track(row_time_s(self.t_s, self.uv_px[:, 1], readout_s, height), self.uv_px,
-                     self.r_px, self.frame)
+                     self.r_px, self.frame, self.shade)
 
 
 def split_throws(obs: Sequence[BallObservation], gap_s: float,
@@ -65,6 +88,7 @@ def split_throws(obs: Sequence[BallObservation], gap_s: float,
             np.array([[o.u_px, o.v_px] for o in sel]),
             np.array([o.radius_px for o in sel]),
             np.array([o.frame for o in sel], dtype=np.int64),
+            np.array([[o.shade_u, o.shade_v] for o in sel], dtype=np.float64),
         ))
     return out
 

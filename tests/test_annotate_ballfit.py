@@ -116,6 +116,19 @@ def test_one_step_fit_equals_the_reference_step():
     assert abs(fit.rms - np.sqrt(np.mean(res ** 2))) < 1e-9
 
 
+def test_shading_gradient_is_the_fitted_a1_a2_over_a0():
+    """On the model's own image the fitted shading's gradient is the image's (a1, a2) / a0;
+    a failed fit has none."""
+    pu, pv = _grid()
+    n = ballfit.n_instants(float(np.hypot(Q[3], Q[4])))
+    image = ballfit.model_and_jacobian(pu, pv, Q, LIN, ballfit.EDGE_SIGMA_PX, n)[0]
+    start = (Q[0] + 0.4, Q[1] - 0.45, Q[2] * 0.96, Q[3] * 0.8, Q[4] * 1.2)
+    fit = ballfit.fit_disc(image.reshape(30, 32), (0.5, 0.5), start, iters=6)
+    np.testing.assert_allclose([fit.shade_u, fit.shade_v], LIN[2:4] / LIN[1], atol=1e-4)
+    empty = ballfit.fit_disc(np.zeros((3, 3)), (0.5, 0.5), start)
+    assert not empty.ok and np.isnan(empty.shade_u) and np.isnan(empty.shade_v)
+
+
 def test_recovers_the_model_image_from_the_moments_start():
     """On the model's own image the fit lands on the truth from a start 0.6 px and 4 % off."""
     pu, pv = _grid()
@@ -128,11 +141,12 @@ def test_recovers_the_model_image_from_the_moments_start():
     assert abs(fit.radius_px - Q[2]) < 2e-3
 
 
-def _shaded_blurred(cx, cy, r, length, angle, n=9, ss=4):
-    """A ball lit from one side (Lambertian with ambient, as the simulator draws it) blurred over
-    ``length`` px, on the module's paper (BGR uint8)."""
+def _shaded_blurred(cx, cy, r, length, angle, n=9, ss=4, light=(0.3, -0.4, 1.0)):
+    """A ball lit from one side (Lambertian with ambient, as the simulator draws it; ``light``
+    toward the light in image u, v and toward the camera) blurred over ``length`` px, on the
+    module's paper (BGR uint8)."""
     d = np.array([np.cos(angle), np.sin(angle)])
-    light = np.array([0.3, -0.4, 1.0]) / np.linalg.norm([0.3, -0.4, 1.0])
+    light = np.asarray(light, float) / np.linalg.norm(light)
     yy, xx = (np.mgrid[0:H * ss, 0:W * ss] + 0.5) / ss - 0.5
     col = np.zeros((H * ss, W * ss, 3))
     a = np.zeros((H * ss, W * ss))
@@ -177,6 +191,27 @@ def test_shaded_blurred_ball_through_h264():
     rms_f = float(np.sqrt(np.mean(fitted[:, :2] ** 2)))
     assert rms_m > 0.55 and rms_f < 0.32, (rms_m, rms_f)
     np.testing.assert_allclose(fitted[:, 2], moments[:, 2])
+
+
+def test_shading_gradient_points_to_the_lit_side_through_h264():
+    """A blurred ball lit from +u, then from +v (90 degrees on), through H.264: the detection's
+    shading gradient points within 15 degrees of the light's image direction (measured: -9.9
+    and +7.9 degrees off, turned away from the blur's 46 degrees) and is carried by the
+    detection."""
+    import tempfile
+    from pathlib import Path
+
+    floor = np.full((H, W, 3), PAPER, np.uint8)
+    for light, want in (((0.6, 0.0, 1.0), 0.0), ((0.0, 0.6, 1.0), 90.0)):
+        img = _shaded_blurred(84.3, 62.7, 10.5, 12.0, 0.8, light=light)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "lit.mp4"
+            write_video(path, [floor, img], np.arange(2) / 30, crf=23)
+            det = BallDetector(BallConfig())
+            obs = [det.detect(f) for f in read_frames(path)][-1]
+        angle = np.degrees(np.arctan2(obs.shade_v, obs.shade_u))
+        assert abs(angle - want) < 15.0 and np.hypot(obs.shade_u, obs.shade_v) > 0.1, (
+            light, obs.shade_u, obs.shade_v)
 
 
 def test_blurred_ball_over_grid_lines_fitted():

@@ -128,3 +128,97 @@ def test_detection_lag_moves_every_bounce_time_by_the_lag(exact_fit):
     np.testing.assert_allclose(C[lay.times, lay.times], lag**2)
     assert np.count_nonzero(C) == lay.n_bounces**2
     assert not lag_covariance(replace(prob, cfg=replace(prob.cfg, detection_lag_s=0.0))).any()
+
+
+def _lit(problem, shade):
+    """``problem`` on its track with every detection's shading gradient ``shade`` (2,) (None:
+    a track without them), only the throw-wide constant allowances on."""
+    tr = problem.track
+    grad = None if shade is None else np.tile(np.asarray(shade, float), (len(tr.t_s), 1))
+    cfg = replace(problem.cfg, local_radius_bias=0.0, detector_bias_px=0.3, lit_bias_px=0.3,
+                  across_lit_bias_px=0.14)
+    return replace(problem, track=Track(tr.t_s, tr.uv_px, tr.r_px, tr.frame, grad), cfg=cfg)
+
+
+def test_constant_allowance_lies_along_the_lit_side(exact_fit):
+    """With shading gradients the throw-wide constant is two patterns, lit_bias_px along the
+    throw's lit direction and across_lit_bias_px across it, so its covariance is
+    ``a^2 b_L b_L^T + c^2 b_P b_P^T`` with b_L, b_P the fit's responses to a unit constant
+    along those directions; lit from +u that is a^2 on u's response and c^2 on v's, lit
+    from +v (90 degrees on) the two swap, and a direction between them mixes them."""
+    problem, p = exact_fit
+    x = problem.free.from_full(p)
+    J = problem.jacobian(x)
+    n = len(problem.track.t_s)
+    unit = np.zeros((3 * n, 2))
+    unit[0:2 * n:2, 0] = 1.0 / S_UV
+    unit[1:2 * n:2, 1] = 1.0 / S_UV
+    Bu, Bv = np.linalg.lstsq(J, unit, rcond=None)[0].T
+    a, c = 0.3, 0.14
+
+    def cov(shade):
+        prob = _lit(problem, shade)
+        P = bias_patterns(prob, p, S_UV, S_R)
+        assert P.shape[1] == 2
+        return _bias_covariance(np.linalg.lstsq(J, P, rcond=None)[0])
+
+    scale = np.abs(np.outer(Bu, Bu)).max()
+    lit_u = cov([0.4, 0.0])
+    np.testing.assert_allclose(lit_u, a**2 * np.outer(Bu, Bu) + c**2 * np.outer(Bv, Bv),
+                               atol=1e-9 * scale)
+    np.testing.assert_allclose(cov([0.0, 0.25]), a**2 * np.outer(Bv, Bv) + c**2 * np.outer(Bu, Bu),
+                               atol=1e-9 * scale)
+    # Lit from -u: the same allowance (a bias's sign does not enter its covariance).
+    np.testing.assert_allclose(cov([-0.1, 0.0]), lit_u, atol=1e-9 * scale)
+    th = np.deg2rad(30.0)
+    bl = np.cos(th) * Bu + np.sin(th) * Bv
+    bp = -np.sin(th) * Bu + np.cos(th) * Bv
+    np.testing.assert_allclose(cov([0.2 * np.cos(th), 0.2 * np.sin(th)]),
+                               a**2 * np.outer(bl, bl) + c**2 * np.outer(bp, bp),
+                               atol=1e-9 * scale)
+    # The events' x and y: lit from +u, sigma_x takes a's share and sigma_y c's.
+    ev = problem.full.event(0)
+    iso = 0.3**2 * (np.outer(Bu, Bu) + np.outer(Bv, Bv))
+    assert lit_u[ev, ev][1, 1] < iso[ev, ev][1, 1] and lit_u[ev, ev][2, 2] < iso[ev, ev][2, 2]
+
+
+def test_track_without_shading_keeps_the_isotropic_allowance(exact_fit):
+    """A track without shading gradients (None, or NaN for every detection: no model fit)
+    gets detector_bias_px in u and in v, as before the gradients were carried."""
+    problem, p = exact_fit
+    n = len(problem.track.t_s)
+    for prob in (_lit(problem, None), _lit(problem, [np.nan, np.nan])):
+        assert prob.track.lit_direction() is None
+        P = bias_patterns(prob, p, S_UV, S_R)
+        expected = np.zeros((3 * n, 2))
+        expected[0:2 * n:2, 0] = expected[1:2 * n:2, 1] = 0.3 / S_UV
+        np.testing.assert_array_equal(P, expected)
+
+
+def test_track_lit_direction_and_its_shading_carried():
+    """The mean of the detections' finite gradients, normalised; subset and shifted_rows
+    carry the gradients; a mean of zero has no direction."""
+    t = np.arange(4) / 30.0
+    uv = np.column_stack([np.full(4, 10.0), np.linspace(0, 1080, 4)])
+    shade = np.array([[0.3, 0.4], [np.nan, np.nan], [0.3, 0.4], [0.0, 0.0]])
+    tr = Track(t, uv, np.full(4, 9.0), np.arange(4), shade)
+    np.testing.assert_allclose(tr.lit_direction(), [0.6, 0.8])
+    np.testing.assert_array_equal(tr.subset([0, 3]).shade, shade[[0, 3]])
+    np.testing.assert_array_equal(tr.shifted_rows(0.02, 1080).shade, shade)
+    assert tr.subset([3]).lit_direction() is None
+    assert Track(t, uv, np.full(4, 9.0), np.arange(4)).shifted_rows(0.02, 1080).shade is None
+    with pytest.raises(ValueError, match="shade"):
+        Track(t, uv, np.full(4, 9.0), np.arange(4), shade[:3])
+
+
+def test_split_throws_carries_the_detections_shading():
+    from annotate.ball import BallObservation
+    from annotate.throws import split_throws
+
+    obs = [BallObservation(i, i / 30.0, 5.0 * i, 100.0, 9.0, 0.0, 250.0, 1.0, 50.0,
+                           shade_u=0.1 * i, shade_v=-0.2) for i in range(12)]
+    obs[3] = replace(obs[3], shade_u=float("nan"), shade_v=float("nan"))
+    (tr,) = split_throws(obs, 0.2)
+    assert tr.shade.shape == (12, 2)
+    np.testing.assert_allclose(tr.shade[0], [0.0, -0.2])
+    assert np.isnan(tr.shade[3]).all()
