@@ -62,7 +62,7 @@ class FitConfig:
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
     detector_bias_px: float = 0.30
-    lit_bias_px: float = 0.30
+    lit_bias_px: float = 0.45
     across_lit_bias_px: float = 0.14
     height_bias_px: float = 0.11
     local_bias_px: float = 0.18

@@ -32,13 +32,16 @@ direction (:meth:`Track.lit_direction`)."""
 class Track:
     """Image observations of one throw: times (N,), centres (N, 2) px, radii (N,) px, frames
     (N,); optionally each detection's shading gradient (N, 2) (``BallObservation.shade_u``,
-    ``shade_v``: toward the ball's lit side; NaN where unknown, None for none at all)."""
+    ``shade_v``: toward the ball's lit side; NaN where unknown, None for none at all) and the
+    session's lit direction ``lit_uv`` (2,) (:func:`lit_direction`, over every throw's
+    detections: the lights do not move, and one throw's gradients can be too weak to say)."""
 
     t_s: NDArray[np.float64]
     uv_px: NDArray[np.float64]
     r_px: NDArray[np.float64]
     frame: NDArray[np.int64]
     shade: NDArray[np.float64] | None = None
+    lit_uv: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
@@ -46,38 +49,53 @@ class Track:
             raise ValueError("Track arrays must have shapes (N,), (N, 2), (N,), (N,)")
         if self.shade is not None and self.shade.shape != (n, 2):
             raise ValueError("Track.shade must have shape (N, 2)")
+        if self.lit_uv is not None and np.shape(self.lit_uv) != (2,):
+            raise ValueError("Track.lit_uv must have shape (2,)")
 
     def subset(self, keep) -> Track:
         return Track(self.t_s[keep], self.uv_px[keep], self.r_px[keep], self.frame[keep],
-                     None if self.shade is None else self.shade[keep])
+                     None if self.shade is None else self.shade[keep], self.lit_uv)
 
     def lit_direction(self) -> NDArray[np.float64] | None:
-        """Unit vector (2,) toward the ball's lit side in the image, from the mean shading
-        gradient of the detections that have one; None without any (or a mean of zero)."""
-        if self.shade is None:
-            return None
-        ok = np.isfinite(self.shade).all(axis=1)
-        if not ok.any():
-            return None
-        g = self.shade[ok].mean(axis=0)
-        n = float(np.hypot(*g))
-        return g / n if n > MIN_LIT_GRADIENT else None
+        """Unit vector (2,) toward the ball's lit side in the image: the session's
+        (``lit_uv``), else from this track's own shading gradients (:func:`lit_direction`);
+        None without either."""
+        if self.lit_uv is not None:
+            return self.lit_uv
+        return None if self.shade is None else lit_direction(self.shade)
 
     def shifted_rows(self, readout_s: float, height: int) -> Track:
         """Each observation moved to its row's time: ``t + readout v / H`` (v its centre's
         row; ``hitme.camera.row_time_s``). From frame times, ``readout_s`` is the readout; from
         row times at one readout, the change of readout."""
         return Track(row_time_s(self.t_s, self.uv_px[:, 1], readout_s, height), self.uv_px,
-                     self.r_px, self.frame, self.shade)
+                     self.r_px, self.frame, self.shade, self.lit_uv)
+
+
+def lit_direction(shade: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Unit vector (2,) toward the ball's lit side in the image: the mean of the finite rows
+    of the detections' shading gradients ``shade`` (N, 2); None without any, or when the
+    mean is below ``MIN_LIT_GRADIENT``."""
+    ok = np.isfinite(shade).all(axis=1)
+    if not ok.any():
+        return None
+    g = shade[ok].mean(axis=0)
+    n = float(np.hypot(*g))
+    return g / n if n > MIN_LIT_GRADIENT else None
 
 
 def split_throws(obs: Sequence[BallObservation], gap_s: float,
                  min_frames: int = 12) -> list[Track]:
-    """Cut the detections into throws at gaps of ``gap_s`` or more (shorter runs are dropped)."""
+    """Cut the detections into throws at gaps of ``gap_s`` or more (shorter runs are dropped).
+
+    Each throw carries its detections' shading gradients and the session's lit direction,
+    from all of them (:func:`lit_direction`)."""
     if not obs:
         return []
     t = np.array([o.t_s for o in obs])
     cuts = np.flatnonzero(np.diff(t) >= gap_s) + 1
+    shade = np.array([[o.shade_u, o.shade_v] for o in obs], dtype=np.float64)
+    lit = lit_direction(shade)
     out = []
     for part in np.split(np.arange(len(obs)), cuts):
         if len(part) < min_frames:
@@ -88,7 +106,7 @@ def split_throws(obs: Sequence[BallObservation], gap_s: float,
             np.array([[o.u_px, o.v_px] for o in sel]),
             np.array([o.radius_px for o in sel]),
             np.array([o.frame for o in sel], dtype=np.int64),
-            np.array([[o.shade_u, o.shade_v] for o in sel], dtype=np.float64),
+            shade[part], lit,
         ))
     return out
 

@@ -196,8 +196,8 @@ def test_track_without_shading_keeps_the_isotropic_allowance(exact_fit):
 
 
 def test_track_lit_direction_and_its_shading_carried():
-    """The mean of the detections' finite gradients, normalised; subset and shifted_rows
-    carry the gradients; a mean of zero has no direction."""
+    """The mean of the detections' finite gradients, normalised, unless the track carries the
+    session's; subset and shifted_rows carry both; a mean of zero has no direction."""
     t = np.arange(4) / 30.0
     uv = np.column_stack([np.full(4, 10.0), np.linspace(0, 1080, 4)])
     shade = np.array([[0.3, 0.4], [np.nan, np.nan], [0.3, 0.4], [0.0, 0.0]])
@@ -206,19 +206,35 @@ def test_track_lit_direction_and_its_shading_carried():
     np.testing.assert_array_equal(tr.subset([0, 3]).shade, shade[[0, 3]])
     np.testing.assert_array_equal(tr.shifted_rows(0.02, 1080).shade, shade)
     assert tr.subset([3]).lit_direction() is None
+    session = replace(tr, lit_uv=np.array([0.0, -1.0]))
+    for t2 in (session, session.subset([3]), session.shifted_rows(0.02, 1080)):
+        np.testing.assert_array_equal(t2.lit_direction(), [0.0, -1.0])
     assert Track(t, uv, np.full(4, 9.0), np.arange(4)).shifted_rows(0.02, 1080).shade is None
     with pytest.raises(ValueError, match="shade"):
         Track(t, uv, np.full(4, 9.0), np.arange(4), shade[:3])
+    with pytest.raises(ValueError, match="lit_uv"):
+        Track(t, uv, np.full(4, 9.0), np.arange(4), shade, np.ones(3))
 
 
-def test_split_throws_carries_the_detections_shading():
+def test_split_throws_carries_the_shading_and_the_sessions_lit_direction():
+    """Each throw gets its detections' gradients and the lit direction of all of them: a
+    throw whose own gradients are weak and point elsewhere takes the session's."""
     from annotate.ball import BallObservation
     from annotate.throws import split_throws
 
-    obs = [BallObservation(i, i / 30.0, 5.0 * i, 100.0, 9.0, 0.0, 250.0, 1.0, 50.0,
-                           shade_u=0.1 * i, shade_v=-0.2) for i in range(12)]
+    def throw(t0, su, sv):
+        return [BallObservation(i, t0 + i / 30.0, 5.0 * i, 100.0, 9.0, 0.0, 250.0, 1.0, 50.0,
+                                shade_u=su, shade_v=sv) for i in range(12)]
+
+    obs = throw(0.0, 0.0, 0.3) + throw(2.0, 0.02, -0.01)
     obs[3] = replace(obs[3], shade_u=float("nan"), shade_v=float("nan"))
-    (tr,) = split_throws(obs, 0.2)
-    assert tr.shade.shape == (12, 2)
-    np.testing.assert_allclose(tr.shade[0], [0.0, -0.2])
-    assert np.isnan(tr.shade[3]).all()
+    strong, weak = split_throws(obs, 0.2)
+    assert strong.shade.shape == (12, 2)
+    np.testing.assert_allclose(weak.shade[0], [0.02, -0.01])
+    assert np.isnan(strong.shade[3]).all()
+    # The session's mean over its 23 finite gradients, normalised.
+    mean = np.array([12 * 0.02, 11 * 0.3 - 12 * 0.01]) / 23
+    np.testing.assert_allclose(strong.lit_direction(), mean / np.hypot(*mean), rtol=1e-12)
+    np.testing.assert_array_equal(weak.lit_direction(), strong.lit_direction())
+    np.testing.assert_allclose(replace(weak, lit_uv=None).lit_direction(),
+                               np.array([2, -1]) / np.sqrt(5))
