@@ -243,14 +243,15 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
     """Whitened detection-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`;
     the detections' delay is not one of them, :func:`lag_covariance`).
 
-    Centre patterns of a constant over the throw: along the ball's lit side
-    (:meth:`annotate.throws.Track.lit_direction`, the detections' mean shading gradient)
-    ``lit_bias_px`` and across it ``across_lit_bias_px``, or, for a track without shading
-    gradients, ``detector_bias_px`` in u and in v; of ``height_bias_px`` (growing with height)
-    and ``local_bias_px`` (each contact's low frames), u and v each; radius patterns, a
-    fraction of the predicted radius, of ``radius_bias`` (growing with height: a constant
-    ratio is rho) and ``local_radius_bias`` (each contact's low frames). ``s_r`` whitens the radius rows (default: the problem's). Patterns of size 0
-    are left out.
+    Centre patterns of a constant over the throw: along the ball's lit side in the image
+    (:meth:`annotate.throws.Track.lit_direction`, the session's mean shading gradient; the
+    pull follows the lights) ``lit_bias_px`` and across it ``across_lit_bias_px``, or, for a
+    track without shading gradients, ``detector_bias_px`` in u and in v; of
+    ``height_bias_px`` (growing with height) and ``local_bias_px`` (each contact's low
+    frames), u and v each; radius patterns, a fraction of the predicted radius, of
+    ``radius_bias`` (growing with height: a constant ratio is rho) and ``local_radius_bias``
+    (each contact's low frames). ``s_r`` whitens the radius rows (default: the problem's).
+    Patterns of size 0 are left out.
     """
     track, cfg = problem.track, problem.cfg
     s_r = problem.s_r if s_r is None else s_r

@@ -30,17 +30,25 @@ class FitConfig:
     min_removal_chi2 : float
         A bounce whose removal (merging its two flights) raises chi^2 by less is spurious;
         an inserted one must lower it by more.
-    detector_bias_px, height_bias_px, local_bias_px, radius_bias, local_radius_bias,
-    detection_lag_s : float
+    detector_bias_px, lit_bias_px, across_lit_bias_px, height_bias_px, local_bias_px,
+    radius_bias, local_radius_bias, detection_lag_s : float
         The detection biases the fit cannot see (:func:`annotate.fit.bias_patterns`), GUM
         type B allowances, each measured on the simulated benchmark footage against the
         exact image of the ball (``benchmarks/detection_truth.py``: per throw or per contact,
         the rms of the estimates less their own noise; hd, phone, phoneglobal, actioncam and
-        actioncamglobal, 10 seeds each; the table in docs/annotate.md, Error bars):
-        ``detector_bias_px``, px in u and in v, constant over a throw: 0.30, the largest
-        measured but one (0.32 in v on actioncamglobal; 0.12-0.14 in u everywhere, 0.14 in
-        v on hd, 0.26-0.32 in v on the phone and action camera scenes: a pull toward the
-        ball's lit side, whose direction the lights set, so either axis may get it);
+        actioncamglobal, 10 seeds each, and hd and phone under a light turned 90 degrees
+        about the vertical, 4 seeds each; the table in docs/annotate.md, Error bars):
+        the centre's pull constant over a throw lies along the ball's lit side in the image
+        (:meth:`annotate.throws.Track.lit_direction`, the session's mean shading gradient):
+        turning the light turns it (on phone from +0.17 px mean in v to +0.32 in u and -0.34
+        in v). ``lit_bias_px``, px along that direction: 0.40, the largest measured but one
+        (0.14 hd, 0.26 phone, 0.27 phoneglobal, 0.30 actioncam, 0.32 actioncamglobal, 0.40 hd
+        and 0.48 phone under the turned light: its size follows the lights and the camera,
+        which annotate does not know); ``across_lit_bias_px``, px across it: 0.14, the
+        largest (0.12-0.14 on every scene, the turned light's too);
+        ``detector_bias_px``, px in u and in v for a track without shading gradients (the
+        moments alone, older callers): 0.30, the largest per-axis size under the benchmark's
+        light but one (0.12-0.14 in u, 0.14-0.32 in v);
         ``height_bias_px``, px, growing with height: 0.11 (0.07-0.14, rms over the scenes
         and axes); ``local_bias_px``, px, each contact's
         own over its frames below ``LOCAL_BIAS_HEIGHT_M``, about its throw's fit: 0.18
@@ -62,7 +70,7 @@ class FitConfig:
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
     detector_bias_px: float = 0.30
-    lit_bias_px: float = 0.45
+    lit_bias_px: float = 0.40
     across_lit_bias_px: float = 0.14
     height_bias_px: float = 0.11
     local_bias_px: float = 0.18
