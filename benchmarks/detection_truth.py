@@ -88,10 +88,14 @@ def exact_observations(d: Path, seed: int, res, preset_name: str = "hd",
 
 def frame_residuals(throws, res) -> pd.DataFrame:
     """One row per kept (inlier) frame: du, dv (px), radius ratio, true height, time, throw,
-    the error along the exact image's motion (px) and that motion's speed (px/s)."""
+    the error along the exact image's motion (px), that motion's speed (px/s) and the
+    throw's lit direction (``lit_u``, ``lit_v``: :meth:`annotate.throws.Track.lit_direction`,
+    NaN without one)."""
     rows = []
     for i, ((tr, exact, z), (full, fit)) in enumerate(zip(throws, res.fits, strict=True)):
         keep = np.isin(tr.frame, full.frame[fit.inliers])
+        lit = tr.lit_direction()
+        lit = np.full(2, np.nan) if lit is None else lit
         e = tr.uv_px - exact.uv_px
         # The exact image's motion: the error along it over its speed is a delay.
         vel = np.gradient(exact.uv_px, exact.t_s, axis=0)
@@ -100,7 +104,7 @@ def frame_residuals(throws, res) -> pd.DataFrame:
         rows.append(pd.DataFrame({"du": e[keep, 0], "dv": e[keep, 1],
                                   "ratio": (tr.r_px / exact.r_px)[keep], "z": z[keep],
                                   "t": tr.t_s[keep], "throw": i, "along": along[keep],
-                                  "speed": speed[keep]}))
+                                  "speed": speed[keep], "lit_u": lit[0], "lit_v": lit[1]}))
     return pd.concat(rows, ignore_index=True)
 
 
@@ -148,12 +152,16 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
       ``local_radius_bias``);
     - ``contact_raw``: the same means without the throw's fit removed (how it was measured
       before);
+    - ``lit`` (2,): the throw-wide constant's centre coefficient along the throw's lit
+      direction and across it (the frames' ``lit_u``, ``lit_v``), rms less noise over the
+      throws that have one (``lit_bias_px``, ``across_lit_bias_px``);
     - ``lag`` (3,): the detections' delay, s: per throw, the least-squares ``lag`` of
       ``along = -lag * speed`` (the error along the exact image's motion, a detection that
       trails the ball); its mean and sd over the throws and its rms less its own noise
       (``detection_lag_s``).
     """
     coefs, cvars, means, mvars, raw, lags, lvars = [], [], [], [], [], [], []
+    lit, lvar = [], []
     for frames, truth in seeds:
         tb = truth.t_s.to_numpy()
         for _, g in frames.groupby("throw"):
@@ -166,6 +174,11 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
             coef, var, resid = _throw_fit(g)
             coefs.append(coef)
             cvars.append(var)
+            L = g[["lit_u", "lit_v"]].to_numpy()[0] if "lit_u" in g else np.full(2, np.nan)
+            if np.isfinite(L).all():
+                rot = np.array([L, [-L[1], L[0]]])  # along, across
+                lit.append(rot @ coef[0, :2])
+                lvar.append(rot**2 @ var[0, :2])
             low = (g.z < CONTACT_M).to_numpy()
             k = np.argmin(np.abs(g.t.to_numpy()[:, None] - tb[None, :]), axis=1)
             err = g[list(COLUMNS)].to_numpy() - np.array([0.0, 0.0, 1.0])
@@ -180,6 +193,7 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
     return {"constant": _excess(list(coefs[:, 0]), list(cvars[:, 0])),
             "height": _excess(list(coefs[:, 1]), list(cvars[:, 1])),
             "contact": _excess(means, mvars), "contact_raw": _excess(raw, mvars),
+            "lit": _excess(lit, lvar) if lit else np.full(2, np.nan),
             "lag": np.array([np.mean(lags), np.std(lags), float(_excess(lags, lvars))]),
             "throws": np.array([len(coefs)]), "contacts": np.array([len(means)])}
 
@@ -228,6 +242,9 @@ def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
                           ("contact_raw", "each contact's own, raw mean")):
             u, v, q = contact[key]
             lines.append(f"    {what}: {u:.3f} {v:.3f} px, {100 * q:.2f} %")
+        along, across = contact["lit"]
+        lines.append(f"    throw-wide constant along / across the throw's lit direction: "
+                     f"{along:.3f} {across:.3f} px")
         m, sd, rms = 1e3 * contact["lag"]
         lines.append(f"    delay (error along the motion / image speed, per throw): mean "
                      f"{m:.2f} ms, sd {sd:.2f} ms, rms less noise {rms:.2f} ms")
