@@ -130,3 +130,113 @@ def test_detection_lag_moves_every_bounce_time_by_the_lag(exact_fit):
     np.testing.assert_allclose(np.diag(C)[t], lag**2)
     assert np.count_nonzero(C) == lay.n_bounces  # no covariance between the bounces
     assert not lag_covariance(replace(prob, cfg=replace(prob.cfg, detection_lag_s=0.0))).any()
+
+
+def _lit(problem, shade):
+    """``problem`` on its track with every detection's shading gradient ``shade`` (2,) (None:
+    a track without them), only the throw-wide constant allowances on."""
+    tr = problem.track
+    grad = None if shade is None else np.tile(np.asarray(shade, float), (len(tr.t_s), 1))
+    cfg = replace(problem.cfg, local_radius_bias=0.0, detector_bias_px=0.3, lit_bias_px=0.3,
+                  across_lit_bias_px=0.14)
+    return replace(problem, track=Track(tr.t_s, tr.uv_px, tr.r_px, tr.frame, grad), cfg=cfg)
+
+
+def test_constant_allowance_lies_along_the_lit_side(exact_fit):
+    """With shading gradients the throw-wide constant is two patterns, lit_bias_px along the
+    throw's lit direction and across_lit_bias_px across it, so its covariance is
+    ``a^2 b_L b_L^T + c^2 b_P b_P^T`` with b_L, b_P the fit's responses to a unit constant
+    along those directions; lit from +u that is a^2 on u's response and c^2 on v's, lit
+    from +v (90 degrees on) the two swap, and a direction between them mixes them."""
+    problem, p = exact_fit
+    x = problem.free.from_full(p)
+    J = problem.jacobian(x)
+    n = len(problem.track.t_s)
+    unit = np.zeros((3 * n, 2))
+    unit[0:2 * n:2, 0] = 1.0 / S_UV
+    unit[1:2 * n:2, 1] = 1.0 / S_UV
+    Bu, Bv = np.linalg.lstsq(J, unit, rcond=None)[0].T
+    a, c = 0.3, 0.14
+
+    def cov(shade):
+        prob = _lit(problem, shade)
+        P = bias_patterns(prob, p, S_UV, S_R)
+        assert P.shape[1] == 2
+        return _bias_covariance(np.linalg.lstsq(J, P, rcond=None)[0])
+
+    scale = np.abs(np.outer(Bu, Bu)).max()
+    lit_u = cov([0.4, 0.0])
+    np.testing.assert_allclose(lit_u, a**2 * np.outer(Bu, Bu) + c**2 * np.outer(Bv, Bv),
+                               atol=1e-9 * scale)
+    np.testing.assert_allclose(cov([0.0, 0.25]), a**2 * np.outer(Bv, Bv) + c**2 * np.outer(Bu, Bu),
+                               atol=1e-9 * scale)
+    # Lit from -u: the same allowance (a bias's sign does not enter its covariance).
+    np.testing.assert_allclose(cov([-0.1, 0.0]), lit_u, atol=1e-9 * scale)
+    th = np.deg2rad(30.0)
+    bl = np.cos(th) * Bu + np.sin(th) * Bv
+    bp = -np.sin(th) * Bu + np.cos(th) * Bv
+    np.testing.assert_allclose(cov([0.2 * np.cos(th), 0.2 * np.sin(th)]),
+                               a**2 * np.outer(bl, bl) + c**2 * np.outer(bp, bp),
+                               atol=1e-9 * scale)
+    # The events' x and y: lit from +u, sigma_x takes a's share and sigma_y c's.
+    ev = problem.full.event(0)
+    iso = 0.3**2 * (np.outer(Bu, Bu) + np.outer(Bv, Bv))
+    assert lit_u[ev, ev][1, 1] < iso[ev, ev][1, 1] and lit_u[ev, ev][2, 2] < iso[ev, ev][2, 2]
+
+
+def test_track_without_shading_keeps_the_isotropic_allowance(exact_fit):
+    """A track without shading gradients (None, or NaN for every detection: no model fit)
+    gets detector_bias_px in u and in v, as before the gradients were carried."""
+    problem, p = exact_fit
+    n = len(problem.track.t_s)
+    for prob in (_lit(problem, None), _lit(problem, [np.nan, np.nan])):
+        assert prob.track.lit_direction() is None
+        P = bias_patterns(prob, p, S_UV, S_R)
+        expected = np.zeros((3 * n, 2))
+        expected[0:2 * n:2, 0] = expected[1:2 * n:2, 1] = 0.3 / S_UV
+        np.testing.assert_array_equal(P, expected)
+
+
+def test_track_lit_direction_and_its_shading_carried():
+    """The mean of the detections' finite gradients, normalised, unless the track carries the
+    session's; subset and shifted_rows carry both; a mean of zero has no direction."""
+    t = np.arange(4) / 30.0
+    uv = np.column_stack([np.full(4, 10.0), np.linspace(0, 1080, 4)])
+    shade = np.array([[0.3, 0.4], [np.nan, np.nan], [0.3, 0.4], [0.0, 0.0]])
+    tr = Track(t, uv, np.full(4, 9.0), np.arange(4), shade)
+    np.testing.assert_allclose(tr.lit_direction(), [0.6, 0.8])
+    np.testing.assert_array_equal(tr.subset([0, 3]).shade, shade[[0, 3]])
+    np.testing.assert_array_equal(tr.shifted_rows(0.02, 1080).shade, shade)
+    assert tr.subset([3]).lit_direction() is None
+    session = replace(tr, lit_uv=np.array([0.0, -1.0]))
+    for t2 in (session, session.subset([3]), session.shifted_rows(0.02, 1080)):
+        np.testing.assert_array_equal(t2.lit_direction(), [0.0, -1.0])
+    assert Track(t, uv, np.full(4, 9.0), np.arange(4)).shifted_rows(0.02, 1080).shade is None
+    with pytest.raises(ValueError, match="shade"):
+        Track(t, uv, np.full(4, 9.0), np.arange(4), shade[:3])
+    with pytest.raises(ValueError, match="lit_uv"):
+        Track(t, uv, np.full(4, 9.0), np.arange(4), shade, np.ones(3))
+
+
+def test_split_throws_carries_the_shading_and_the_sessions_lit_direction():
+    """Each throw gets its detections' gradients and the lit direction of all of them: a
+    throw whose own gradients are weak and point elsewhere takes the session's."""
+    from annotate.ball import BallObservation
+    from annotate.throws import split_throws
+
+    def throw(t0, su, sv):
+        return [BallObservation(i, t0 + i / 30.0, 5.0 * i, 100.0, 9.0, 0.0, 250.0, 1.0, 50.0,
+                                shade_u=su, shade_v=sv) for i in range(12)]
+
+    obs = throw(0.0, 0.0, 0.3) + throw(2.0, 0.02, -0.01)
+    obs[3] = replace(obs[3], shade_u=float("nan"), shade_v=float("nan"))
+    strong, weak = split_throws(obs, 0.2)
+    assert strong.shade.shape == (12, 2)
+    np.testing.assert_allclose(weak.shade[0], [0.02, -0.01])
+    assert np.isnan(strong.shade[3]).all()
+    # The session's mean over its 23 finite gradients, normalised.
+    mean = np.array([12 * 0.02, 11 * 0.3 - 12 * 0.01]) / 23
+    np.testing.assert_allclose(strong.lit_direction(), mean / np.hypot(*mean), rtol=1e-12)
+    np.testing.assert_array_equal(weak.lit_direction(), strong.lit_direction())
+    np.testing.assert_allclose(replace(weak, lit_uv=None).lit_direction(),
+                               np.array([2, -1]) / np.sqrt(5))
