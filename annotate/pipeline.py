@@ -106,7 +106,8 @@ class AnnotateConfig:
     audio : AudioMode
         (Its value as a string is accepted too.)
     detector_bias_px : float
-        The fit's allowance for a centroid bias constant over a throw, px
+        The fit's allowance for a centroid bias constant over a throw, px, for a track without
+        the ball's shading gradients (with them: ``FitConfig.lit_bias_px`` along the lit side)
         (:attr:`annotate.fitconfig.FitConfig.detector_bias_px`, whose default it keeps).
     readout_s : float or None
         Rolling shutter readout (``--readout``); None takes the camera file's

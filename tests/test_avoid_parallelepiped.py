@@ -130,6 +130,21 @@ def test_a_direction_from_vanishingly_small_weights_is_still_unit():
     np.testing.assert_allclose(n, [np.sqrt(2) * 1e-161, 3e-170], rtol=1e-12)
 
 
+@pytest.mark.parametrize("reading", READINGS)
+def test_a_plane_crossed_only_after_1e308_s_is_never_crossed(reading):
+    """Found by hypothesis: v_y = 1.9e-308 m/s crosses y = 1 at t ~ 5e307 s, where the
+    height overflows (inf - inf: NaN); that crossing is never, and the direction stays unit
+    or zero, and mirrors with the throw."""
+    v = np.array([0.0, 1.9413232126645965e-308, 4.0])
+    d = decide_parallelepiped([0.0, 0.0, 0.0], v, 1.0, reading=reading)[0]
+    assert np.all(np.isfinite(d))
+    n = np.linalg.norm(d)
+    assert n == pytest.approx(1.0, abs=1e-12) or n == 0.0
+    m = np.array([1.0, -1.0, 1.0])
+    d_m = decide_parallelepiped([0.0, 0.0, 0.0], v * m, 1.0, reading=reading)[0]
+    np.testing.assert_allclose(d_m, d * m, atol=1e-12)
+
+
 def test_vectorised_equals_one_at_a_time():
     p0, v0 = draw_throws(30, np.random.default_rng(2))
     batch = decide_parallelepiped(p0, v0, (0.2, 0.3, 0.1))

@@ -192,8 +192,11 @@ def _cross_planes_values(p0: NDArray, v0: NDArray, g: float, crossings: _Crossin
         others = np.concatenate([crossings[j][0] for j in range(3) if j != k], axis=1)
         t, _ = _first(others)
         finite = np.isfinite(t)
-        xk = position_at(p0, v0, np.where(finite, t, 0.0), g)[:, k]
-        values[:, k] = np.where(finite, xk, np.inf)
+        with np.errstate(over="ignore", invalid="ignore"):
+            xk = position_at(p0, v0, np.where(finite, t, 0.0), g)[:, k]
+        # A crossing so late that the position overflows (a speed of 1e-308 m/s toward the
+        # plane: t ~ 1e308 s) is never.
+        values[:, k] = np.where(finite & np.isfinite(xk), xk, np.inf)
     return values
 
 
@@ -203,7 +206,9 @@ def _first_contact_values(p0: NDArray, v0: NDArray, g: float, crossings: _Crossi
     planes = np.concatenate([c[1] for c in crossings])
     t, col = _first_plane(np.concatenate([c[0] for c in crossings], axis=1), planes, axes, p0)
     finite = np.isfinite(t)
-    p = position_at(p0, v0, np.where(finite, t, 0.0), g)
+    with np.errstate(over="ignore", invalid="ignore"):
+        p = position_at(p0, v0, np.where(finite, t, 0.0), g)
+    finite &= np.isfinite(p).all(axis=1)  # as in _cross_planes_values: never
     # On the crossed plane the coordinate is the plane's, exactly: computing it would
     # leave rounding noise whose sign decides w(0) for R = 0.
     p[np.arange(len(p0)), axes[col]] = planes[col]
