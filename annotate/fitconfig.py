@@ -57,8 +57,19 @@ class FitConfig:
         with height (a constant fraction is the fit's rho): 0.68 % (0.54-0.84 %, rms);
         ``local_radius_bias``, each contact's own: 1.08 % (0.72-1.08 %, the largest, with
         ``local_bias_px``); ``detection_lag_s``, s, the detections trailing the ball along its
-        image motion (moves every bounce time of a throw alike, x and y not at all): 0.60 ms
-        (0.41-0.84 ms, rms).
+        image motion (0.41-0.84 ms per throw, rms), as it reaches each bounce time, on its own
+        (:func:`annotate.fit.lag_covariance`: a throw's bounce-time errors are uncorrelated):
+        0.50 ms, the value that makes the video-only times' rms z 1 on the worst scenes
+        (actioncam 0.53, actioncamglobal 0.50; hd 0.42, phoneglobal 0.33, phone 0.30 ms).
+    common_lag_s : float
+        The part of the delay every bounce of the session shares, s: 0.20 ms. The video
+        bounce times come out late on average on every benchmark scene, by 0.16 +- 0.04 ms
+        pooled (the sessions' mean error, 3-sigma outliers left out: hd 0.11, phone 0.14,
+        phoneglobal 0.38, actioncam 0.21, actioncamglobal 0.15, the near-overhead self-
+        calibration scenes 0.23 ms), beyond what their spread from session to session says
+        of each. It is inside ``detection_lag_s`` for each bounce alone; what it adds is that
+        it does not average out of anything fitted to all of them: the audio offset carries
+        it into every refined time (:meth:`annotate.throwfits.Timed.shared_time_errors`).
     """
 
     ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
@@ -77,13 +88,15 @@ class FitConfig:
     radius_bias: float = 0.0068
     local_radius_bias: float = 0.0108
     detection_lag_s: float = 0.50e-3
+    common_lag_s: float = 0.20e-3
 
     def without_allowances(self) -> FitConfig:
         """The same settings with no detection-bias allowance: the covariance of white
         detection noise alone (what a Monte-Carlo check of the fit compares with)."""
         return replace(self, detector_bias_px=0.0, lit_bias_px=0.0, across_lit_bias_px=0.0,
                        height_bias_px=0.0, local_bias_px=0.0,
-                       radius_bias=0.0, local_radius_bias=0.0, detection_lag_s=0.0)
+                       radius_bias=0.0, local_radius_bias=0.0, detection_lag_s=0.0,
+                       common_lag_s=0.0)
 
     @property
     def contact_height_m(self) -> float:

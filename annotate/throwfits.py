@@ -111,14 +111,16 @@ class Timed:
     audio_track: object
     drag_t: np.ndarray
     """Each bounce time's share of the pooled drag constant's sigma (K,)."""
+    common_lag_s: float = 0.0
+    """The detections' delay that every bounce shares (``FitConfig.common_lag_s``)."""
 
     def shared_time_errors(self) -> np.ndarray:
-        """The parts (K, 2) of the bounce times' sigmas that all bounces share, one column
+        """The parts (K, 3) of the bounce times' sigmas that all bounces share, one column
         per shared unknown: the readout's (each bounce's time per second of readout times
-        the readout's sigma) and the pooled drag constant's."""
+        the readout's sigma), the pooled drag constant's and the detections' common delay."""
         # fit_at_readout refuses footage without a fitted throw: per_throw is never empty.
         readout = np.concatenate([p.slope[:, 0] for p in self.per_throw]) * self.choice.readout.sigma_s
-        return np.column_stack([readout, self.drag_t])
+        return np.column_stack([readout, self.drag_t, np.full(len(readout), self.common_lag_s)])
 
 
 def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
@@ -160,4 +162,5 @@ def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
     # The camera the bounces were measured with (--save-camera) has the readout used.
     rect = replace(rect, camera=replace(rect.camera,
                                         rolling_shutter_readout_s=choice.readout.readout_s))
-    return Timed(rect, fits, drag, exposure, choice, per_throw, flicker, audio_track, drag_t)
+    return Timed(rect, fits, drag, exposure, choice, per_throw, flicker, audio_track, drag_t,
+                 fitcfg.common_lag_s)

@@ -176,3 +176,35 @@ def test_the_onsets_own_scatter_is_measured():
         got.append(refine_times(tr, t_true + rng.normal(0, 0.0005, k), s_v, contact, cam,
                                 offset_s=0.0).sigma_audio_s)
     assert 0.0008 < np.median(got) < 0.0012
+
+
+def test_the_detections_common_delay_is_a_shared_column_carried_whole():
+    """Every bounce's video time shares the detections' common delay
+    (``FitConfig.common_lag_s``: the benchmark scenes' video times are 0.16 ms late on average):
+    a column of :meth:`annotate.throwfits.Timed.shared_time_errors` beside the readout's and
+    the drag's, which the estimated audio offset carries into every refined time whole, however
+    many bounces it is estimated from."""
+    from types import SimpleNamespace
+
+    from annotate.fitconfig import FitConfig
+    from annotate.throwfits import Timed
+
+    lag = FitConfig().common_lag_s
+    assert abs(lag - 0.20e-3) < 1e-12
+    per_throw = [SimpleNamespace(slope=np.array([[0.3, 0, 0], [0.6, 0, 0]])),
+                 SimpleNamespace(slope=np.array([[0.9, 0, 0]]))]
+    choice = SimpleNamespace(readout=SimpleNamespace(sigma_s=1e-3))
+    timed = Timed(None, [], {}, 0.0, choice, per_throw, None, None, np.full(3, 5e-5), lag)
+    np.testing.assert_allclose(timed.shared_time_errors(),
+                               [[3e-4, 5e-5, lag], [6e-4, 5e-5, lag], [9e-4, 5e-5, lag]])
+    # Refined from 40 bounces of 0.6 ms video sigma: the common delay is not averaged down.
+    t_true = np.arange(40) * 0.09 + 0.2
+    contact = np.column_stack([np.full(40, 1.0), np.full(40, 2.0), np.zeros(40)])
+    cam = np.array([1.5, 2.0, 4.0])
+    delay = np.linalg.norm(contact - cam, axis=1) / SPEED_OF_SOUND_MPS
+    tr = _track(t_true + delay)
+    s_v = np.full(40, 0.6e-3)
+    ref = refine_times(tr, t_true, s_v, contact, cam, common_s=np.full((40, 1), lag))
+    plain = refine_times(tr, t_true, s_v, contact, cam)
+    assert ref.sigma_refined_s.min() >= lag
+    assert plain.sigma_refined_s.max() < 0.8 * lag
