@@ -262,7 +262,8 @@ class SceneConfig:
     webcam: WebcamConfig = field(default_factory=WebcamConfig)
     audio: AudioConfig = field(default_factory=AudioConfig)
     light_direction: tuple[float, float, float] = (0.3, -0.4, 1.0)
-    """Direction toward the (distant) light in G, for shading; shadows fall straight down."""
+    """Direction toward the (distant) light in G: the ball's shading, and its shadow on the floor
+    along it (:mod:`simulate.render`, Shadow)."""
 
 
 # --- TOML overrides ------------------------------------------------------------------------
