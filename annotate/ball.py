@@ -29,9 +29,14 @@ compressed chroma edge at heights that depend on its shading, the floor and the 
 model follows that edge). The radius, the blur and the raw matte's covariance stay the
 mask's.
 
-Chroma sample (i, j) of an H.264 / swscale 4:2:0 frame covers luma pixels 2i..2i+1,
-2j..2j+1; its centre is at luma (2i + 0.5, 2j + 0.5) (``CHROMA_SITING_PX``, pinned by a
-test that encodes a known disc through PyAV).
+Chroma sample (i, j) of a 4:2:0 frame (i the column) lies at luma (2i + 0.5, 2j + 0.5) when
+the chroma is sited at the centre of its 2 x 2 luma block, as swscale writes it and the
+simulator's footage has it (``CHROMA_SITING_PX``, pinned by a test that encodes a known disc
+through PyAV), and at luma (2i, 2j + 0.5) when it is sited left, horizontally co-sited with
+the even luma columns (MPEG-2, and H.264's and HEVC's default, ``chroma_sample_loc_type``
+0: what most camera encoders write). Read the one way, footage of the other puts every
+centre half a luma pixel off in u (``BallConfig.chroma_siting``, ``annotate bounces
+--chroma-siting``).
 """
 
 from __future__ import annotations
@@ -46,8 +51,12 @@ from numpy.typing import NDArray
 from annotate import ballfit
 from hitme.video import Frame
 
-CHROMA_SITING_PX = (0.5, 0.5)
-"""Luma position of chroma sample (0, 0): chroma (i, j) is at luma (2i + 0.5, 2j + 0.5)."""
+CHROMA_SITINGS: dict[str, tuple[float, float]] = {"center": (0.5, 0.5), "left": (0.0, 0.5)}
+"""Luma position (u, v) of chroma sample (0, 0) for each siting: chroma (i, j) is at luma
+``(2i, 2j) +`` it."""
+
+CHROMA_SITING_PX = CHROMA_SITINGS["center"]
+"""The default siting's: chroma (i, j) at luma (2i + 0.5, 2j + 0.5)."""
 
 LUMA_MATCH_SIGMA = 0.75
 """Gaussian blur, in chroma samples, that gives the luma of the chromaticity ratio the chroma
@@ -144,6 +153,14 @@ class BallConfig:
     fit_model : bool
         Refine the soft mask's centre by fitting the image model of the blurred, shaded ball
         to the chroma score (:mod:`annotate.ballfit`); False: the moments alone.
+    chroma_siting : str
+        Where the video's chroma samples lie, a key of ``CHROMA_SITINGS``: ``"center"`` (of
+        each 2 x 2 luma block) or ``"left"`` (co-sited with the even luma columns).
+
+    Raises
+    ------
+    ValueError
+        ``chroma_siting`` is not one of them.
     """
 
     ball_cbcr: tuple[float, float] = YELLOW_CBCR
@@ -153,6 +170,17 @@ class BallConfig:
     background_rate: float = 0.2
     min_area_px: float = 12.0
     fit_model: bool = True
+    chroma_siting: str = "center"
+
+    def __post_init__(self) -> None:
+        if self.chroma_siting not in CHROMA_SITINGS:
+            raise ValueError(f"chroma_siting must be one of {', '.join(CHROMA_SITINGS)}, "
+                             f"got {self.chroma_siting!r}")
+
+    @property
+    def siting_px(self) -> tuple[float, float]:
+        """Luma position of chroma sample (0, 0) (``CHROMA_SITINGS``)."""
+        return CHROMA_SITINGS[self.chroma_siting]
 
 
 @dataclass(frozen=True)
@@ -217,9 +245,10 @@ def _covers(score, xa: int, ya: int, xb: int, yb: int) -> bool:
     return sx <= xa and sy <= ya and xb <= sx + s.shape[1] and yb <= sy + s.shape[0]
 
 
-def _observation(frame: Frame, window, wgt, raw, m00: float, peak: float) -> BallObservation:
+def _observation(frame: Frame, window, wgt, raw, m00: float, peak: float,
+                 siting: tuple[float, float] = CHROMA_SITING_PX) -> BallObservation:
     """The detection from the soft mask's moments (centre, radius, blur) and the raw
-    matte's covariance, in luma pixels."""
+    matte's covariance, in luma pixels (chroma sample (0, 0) at luma ``siting``)."""
     xa, ya, xb, yb = window
     ii = np.arange(xa, xb, dtype=np.float64)[None, :]
     jj = np.arange(ya, yb, dtype=np.float64)[:, None]
@@ -245,7 +274,7 @@ def _observation(frame: Frame, window, wgt, raw, m00: float, peak: float) -> Bal
     area = 4.0 * m00
     expected = np.pi * r * r + 2.0 * r * blur
     return BallObservation(
-        frame.index, frame.t_s, 2.0 * ci + CHROMA_SITING_PX[0], 2.0 * cj + CHROMA_SITING_PX[1],
+        frame.index, frame.t_s, 2.0 * ci + siting[0], 2.0 * cj + siting[1],
         float(r), float(blur), area, float(area / expected) if expected > 0 else 0.0, peak,
         *map(float, raw_cov),
     )
@@ -264,7 +293,8 @@ def _major_axis(uu: float, uv: float, vv: float) -> tuple[float, float]:
     return (x / norm, y / norm) if norm > 0 else (0.0, 1.0)
 
 
-def _model_fitted(obs: BallObservation, score: NDArray, window) -> BallObservation:
+def _model_fitted(obs: BallObservation, score: NDArray, window,
+                  siting: tuple[float, float] = CHROMA_SITING_PX) -> BallObservation:
     """``obs`` with the centre of the image model fitted to the chroma score
     (:func:`annotate.ballfit.fit_disc`), started from the moments; ``obs`` unchanged when
     the fit fails.
@@ -282,7 +312,7 @@ def _model_fitted(obs: BallObservation, score: NDArray, window) -> BallObservati
     du, dv = _major_axis(obs.cov_uu_px2, obs.cov_uv_px2, obs.cov_vv_px2)
     blur = max(obs.blur_px, 0.5)
     start = (obs.u_px, obs.v_px, obs.radius_px, blur * du, blur * dv)
-    origin = (2.0 * window[0] + CHROMA_SITING_PX[0], 2.0 * window[1] + CHROMA_SITING_PX[1])
+    origin = (2.0 * window[0] + siting[0], 2.0 * window[1] + siting[1])
     fit = ballfit.fit_disc(score, origin, start)
     if not fit.ok:
         return obs
@@ -383,7 +413,8 @@ class BallDetector:
         hc, wc = frame.cb.shape
         r = max(last.radius_px, 4.0) / 2 + last.blur_px / 2
         half = int(2 * r + 16)
-        ci, cj = int(round((last.u_px - 0.5) / 2)), int(round((last.v_px - 0.5) / 2))
+        su, sv = self.config.siting_px
+        ci, cj = int(round((last.u_px - su) / 2)), int(round((last.v_px - sv) / 2))
         xa, xb = max(ci - half, 0), min(ci + half, wc)
         ya, yb = max(cj - half, 0), min(cj + half, hc)
         if xb - xa < 4 or yb - ya < 4:
@@ -432,9 +463,9 @@ class BallDetector:
         m00 = float(wgt.sum())
         if m00 < 2.0:
             return None, window
-        obs = _observation(frame, window, wgt, raw, m00, _percentile90(s[core]))
+        obs = _observation(frame, window, wgt, raw, m00, _percentile90(s[core]), cfg.siting_px)
         if cfg.fit_model:
-            obs = _model_fitted(obs, s, window)
+            obs = _model_fitted(obs, s, window, cfg.siting_px)
         return obs, window
 
     def _mattes(self, frame: Frame, window, bg, core):

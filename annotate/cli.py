@@ -73,9 +73,15 @@ def cli() -> None:
 @click.option("--audio", type=click.Choice(["estimate-offset", "trust-sync", "off"]),
               default="estimate-offset", show_default=True,
               help="Refine bounce times by the impact sounds of the video's audio track, if any.")
+@click.option("--chroma-siting", type=click.Choice(["center", "left"]), default="center",
+              show_default=True,
+              help="Where the video's 4:2:0 chroma samples lie: at the centre of each 2x2 luma "
+              "block (swscale, the simulator) or co-sited with the even luma columns (MPEG-2, "
+              "H.264's default: ffprobe's chroma_location=left). Wrong, every ball centre is "
+              "half a pixel off in u.")
 def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, debug_dir,
                 save_camera, force, merge, exposure, keyframe_every, max_drift, no_drag,
-                ball_colour, readout, audio) -> None:
+                ball_colour, readout, audio, chroma_siting) -> None:
     """Find every bounce of the ball in VIDEO: time, floor point and their error bars.
 
     \b
@@ -121,7 +127,8 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
         cfg = AnnotateConfig(video=video, grid=grid_path, camera=camera_path,
                              ball_diameter_m=ball_diameter, keyframe_every_s=keyframe_every,
                              max_drift_px=max_drift, exposure_s=exposure, fit_drag=not no_drag,
-                             audio=audio, ball_cbcr=cbcr, readout_s=readout)
+                             audio=audio, ball_cbcr=cbcr, readout_s=readout,
+                             chroma_siting=chroma_siting)
         result = annotate_bounces(cfg, progress=progress_wrapper("frames", "frame"))
         if merge:
             from annotate.review import merge_automatic, rejections_path

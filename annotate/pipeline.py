@@ -103,6 +103,9 @@ class AnnotateConfig:
     fit_drag : bool
     ball_cbcr : (float, float)
         The ball's colour (Cb, Cr).
+    chroma_siting : str
+        Where the video's chroma samples lie (``--chroma-siting``;
+        :attr:`annotate.ball.BallConfig.chroma_siting`).
     audio : AudioMode
         (Its value as a string is accepted too.)
     detector_bias_px : float
@@ -131,6 +134,7 @@ class AnnotateConfig:
     tag_backend: str = "apriltag"
     fit_drag: bool = True
     ball_cbcr: tuple[float, float] = ballmod.YELLOW_CBCR
+    chroma_siting: str = "center"
     audio: AudioMode = AudioMode.ESTIMATE_OFFSET
     detector_bias_px: float = FitConfig.detector_bias_px
 
@@ -320,7 +324,8 @@ def _first_keyframe(fp: _FramePass, pool: ThreadPoolExecutor, t_s: float, y: NDA
 def _decode_pass(inp: _Inputs, progress: Callable | None = None) -> _FramePass:
     """Decode every frame once: the ball detector on each, the keyframes to the worker."""
     cfg = inp.cfg
-    detector = ballmod.BallDetector(ballmod.BallConfig(ball_cbcr=cfg.ball_cbcr))
+    detector = ballmod.BallDetector(ballmod.BallConfig(ball_cbcr=cfg.ball_cbcr,
+                                                       chroma_siting=cfg.chroma_siting))
     # One worker, jobs run in the order submitted: the first keyframe's tags, the camera
     # from them, the audio track, then each later keyframe's drift. All of it runs beside
     # the decoding and the ball detector (the tag detector, OpenCV and FFmpeg release the
@@ -441,7 +446,8 @@ def _summary(inp: _Inputs, fp: _FramePass, *, timing, rect: Rectification, drift
     } for n, (tr, fit) in enumerate(fits, start=1)]
     return {
         "video": {"path": inp.video, "width": inp.info.width, "height": inp.info.height,
-                  "codec": inp.info.codec, "container_fps": inp.info.average_fps},
+                  "codec": inp.info.codec, "container_fps": inp.info.average_fps,
+                  "chroma_siting": inp.cfg.chroma_siting},
         "timing": timing.as_dict(),
         "rectification": rect.summary(),
         "drift": {k: v for k, v in drift.items() if k != "per_keyframe"}

@@ -109,3 +109,56 @@ def test_blurred_ball_over_grid_lines_keeps_its_centre(tmp_path):
         err.append([obs.u_px - cx, obs.v_px - cy])
     rms = float(np.sqrt(np.mean(np.square(err))))
     assert rms < 0.33, rms
+
+
+def _sited_disc_frames(cx: float, cy: float, r: float, siting: str, h: int = 120, w: int = 160):
+    """A background frame and one of a yellow disc at luma (cx, cy), radius r, whose chroma is
+    sampled at ``siting`` (each chroma sample the disc's exact coverage of its 2 x 2 luma box
+    around its site, by 8 x 8 supersampling of each luma pixel): what an encoder's 4:2:0
+    downsampling writes before compression."""
+    from annotate.ball import CHROMA_SITINGS, YELLOW_CBCR
+    from hitme.video import Frame
+
+    ss = 8
+    yy, xx = np.mgrid[0:h * ss, 0:w * ss]
+    # Supersample k covers luma coordinate (k + 0.5) / ss - 0.5 (pixel centres at integers).
+    inside = (((xx + 0.5) / ss - 0.5 - cx) ** 2 + ((yy + 0.5) / ss - 0.5 - cy) ** 2 < r * r)
+    inside = inside.astype(np.float64)
+    luma_cov = inside.reshape(h, ss, w, ss).mean(axis=(1, 3))
+    # Chroma (i, j) at luma (2i + su, 2j + sv): its box [2i + su - 1, 2i + su + 1) starts at
+    # supersample (2i + su - 0.5) ss; shift the grid so that boxes are aligned blocks.
+    su, sv = CHROMA_SITINGS[siting]
+    dx, dy = int(round((su - 0.5) * ss)), int(round((sv - 0.5) * ss))
+    shifted = np.pad(inside, ((max(-dy, 0), 0), (max(-dx, 0), 0)))[:h * ss, :w * ss]
+    chroma_cov = shifted.reshape(h // 2, 2 * ss, w // 2, 2 * ss).mean(axis=(1, 3))
+    y0 = np.full((h, w), 120, np.uint8)
+    c0 = np.full((h // 2, w // 2), 128, np.uint8)
+    y1 = np.round(120 + 50 * luma_cov).astype(np.uint8)
+    cb1 = np.round(128 + (YELLOW_CBCR[0] - 128) * chroma_cov).astype(np.uint8)
+    cr1 = np.round(128 + (YELLOW_CBCR[1] - 128) * chroma_cov).astype(np.uint8)
+    return [Frame.from_planes(0, 0.0, y0, c0, c0), Frame.from_planes(1, 1 / 30, y1, cb1, cr1)]
+
+
+@pytest.mark.parametrize("siting", ["center", "left"])
+def test_the_chroma_siting_puts_the_centre_where_the_disc_is(siting):
+    """A disc whose chroma is sited left (MPEG-2, H.264's default: co-sited with the even luma
+    columns) read as sited at the centre (swscale's, the simulator's) comes out half a luma
+    pixel too far right; read with its own siting, where it is. The v axis is sited alike."""
+    cx, cy = 80.3, 60.7
+    frames = _sited_disc_frames(cx, cy, 12.0, siting)
+    for fit_model in (False, True):
+        found = {}
+        for read_as in ("center", "left"):
+            det = BallDetector(BallConfig(chroma_siting=read_as, fit_model=fit_model))
+            found[read_as] = [det.detect(f) for f in frames][-1]
+        own = found[siting]
+        assert abs(own.u_px - cx) < 0.1 and abs(own.v_px - cy) < 0.1  # as through H.264
+        other = found["left" if siting == "center" else "center"]
+        np.testing.assert_allclose(other.u_px - own.u_px, 0.5 if siting == "left" else -0.5,
+                                   atol=1e-9)
+        assert other.v_px == pytest.approx(own.v_px, abs=1e-9)
+
+
+def test_an_unknown_chroma_siting_is_refused():
+    with pytest.raises(ValueError, match="chroma_siting"):
+        BallConfig(chroma_siting="topleft")

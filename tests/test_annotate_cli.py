@@ -193,3 +193,26 @@ def test_camera_file_readout_longer_than_a_frame_names_the_file(tmp_path, capsys
     assert "0.05" in cam.read_text()
     _fails(capsys, tmp_path / "b.csv", SAMPLE / "overhead.mp4", "--grid", SAMPLE / "grid.json",
            "--camera", cam, match=f"{cam}: rolling_shutter_readout_s 0.05 s is longer than a frame")
+
+
+def test_bad_chroma_siting_option_one_line_exit_2(tmp_path, capsys):
+    _fails(capsys, tmp_path / "b.csv", SAMPLE / "overhead.mp4", "--grid", SAMPLE / "grid.json",
+           "--chroma-siting", "topleft", match="--chroma-siting")
+
+
+def test_chroma_siting_option_reaches_the_detector_and_the_summary(monkeypatch, tmp_path):
+    """``--chroma-siting left`` is the detector's siting and the summary's ``video.chroma_siting``
+    (the pipeline's run itself replaced: only the option's path is checked here)."""
+    import annotate.pipeline as pipeline
+
+    seen = {}
+
+    def fake(cfg, progress=None):
+        seen["cfg"] = cfg
+        raise SystemExit(0)
+
+    monkeypatch.setattr(pipeline, "annotate_bounces", fake)
+    with pytest.raises(SystemExit):
+        cli.main(["bounces", str(SAMPLE / "overhead.mp4"), "--grid", str(SAMPLE / "grid.json"),
+                  "-o", str(tmp_path / "b.csv"), "--chroma-siting", "left"], standalone_mode=False)
+    assert seen["cfg"].chroma_siting == "left"

@@ -127,3 +127,7 @@ def test_the_pooled_camera_is_solved_beside_the_decoding_once_the_last_keyframe_
     assert rect_early.keyframes == rect_late.keyframes
     assert rect_early.keyframes["pooled"] == 3
     np.testing.assert_allclose(rect_early.camera.camera_matrix, rect_late.camera.camera_matrix)
+
+
+def test_the_summary_says_which_chroma_siting_the_ball_was_read_with(annotated_sample):
+    assert annotated_sample.summary["video"]["chroma_siting"] == "center"
