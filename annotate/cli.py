@@ -28,6 +28,34 @@ from hitme.cli import (
 from hitme.fileio import write_csv_atomic
 from hitme.outputs import Outputs
 
+BALL_COLOUR = click.option("--ball-colour", default="#e6c828", show_default=True,
+                           help="The ball's colour as #rrggbb (sRGB).")
+CHROMA_SITING = click.option(
+    "--chroma-siting", type=click.Choice(["center", "left"]), default="center",
+    show_default=True,
+    help="Where the video's 4:2:0 chroma samples lie: at the centre of each 2x2 luma block "
+    "(swscale, the simulator) or co-sited with the even luma columns (MPEG-2, H.264's "
+    "default: ffprobe's chroma_location=left). Wrong, every ball centre is half a pixel off "
+    "in u.")
+
+
+def ball_cbcr(ball_colour: str) -> tuple[float, float]:
+    """The (Cb, Cr) of ``--ball-colour`` (#rrggbb); a bad or grey colour is refused."""
+    from annotate.ball import cbcr_from_rgb
+
+    text = ball_colour.lstrip("#")
+    try:
+        rgb = tuple(int(text[i:i + 2], 16) for i in (0, 2, 4)) if len(text) == 6 else None
+    except ValueError:
+        rgb = None
+    if rgb is None:
+        raise click.BadParameter(f"{ball_colour!r} is not a #rrggbb colour", param_hint="--ball-colour")
+    cbcr = cbcr_from_rgb(*rgb)
+    if np.hypot(cbcr[0] - 128, cbcr[1] - 128) < 10:
+        raise click.BadParameter("a grey ball cannot be told from the floor by its colour",
+                                 param_hint="--ball-colour")
+    return cbcr
+
 
 @click.group()
 def cli() -> None:
@@ -64,8 +92,7 @@ def cli() -> None:
               default=1.5, show_default=True,
               help="Tag drift between keyframes, px, that means the camera moved.")
 @click.option("--no-drag", is_flag=True, help="Drag-free flights (eq. 10 exactly).")
-@click.option("--ball-colour", default="#e6c828", show_default=True,
-              help="The ball's colour as #rrggbb (sRGB).")
+@BALL_COLOUR
 @click.option("--readout", type=float, default=None, callback=readout_option,
               help="Rolling shutter readout, s: row v of a frame is exposed readout * v / H "
               "after its PTS (0: global shutter; default: the camera file's "
@@ -73,12 +100,7 @@ def cli() -> None:
 @click.option("--audio", type=click.Choice(["estimate-offset", "trust-sync", "off"]),
               default="estimate-offset", show_default=True,
               help="Refine bounce times by the impact sounds of the video's audio track, if any.")
-@click.option("--chroma-siting", type=click.Choice(["center", "left"]), default="center",
-              show_default=True,
-              help="Where the video's 4:2:0 chroma samples lie: at the centre of each 2x2 luma "
-              "block (swscale, the simulator) or co-sited with the even luma columns (MPEG-2, "
-              "H.264's default: ffprobe's chroma_location=left). Wrong, every ball centre is "
-              "half a pixel off in u.")
+@CHROMA_SITING
 def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, debug_dir,
                 save_camera, force, merge, exposure, keyframe_every, max_drift, no_drag,
                 ball_colour, readout, audio, chroma_siting) -> None:
@@ -88,20 +110,9 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
     Example:
       annotate bounces overhead.mp4 --grid grid.json --camera overhead_camera.yaml -o bounces.csv
     """
-    from annotate.ball import cbcr_from_rgb
     from annotate.pipeline import AnnotateConfig, annotate_bounces
 
-    text = ball_colour.lstrip("#")
-    try:
-        rgb = tuple(int(text[i:i + 2], 16) for i in (0, 2, 4)) if len(text) == 6 else None
-    except ValueError:
-        rgb = None
-    if rgb is None:
-        raise click.BadParameter(f"{ball_colour!r} is not a #rrggbb colour", param_hint="--ball-colour")
-    cbcr = cbcr_from_rgb(*rgb)
-    if np.hypot(cbcr[0] - 128, cbcr[1] - 128) < 10:
-        raise click.BadParameter("a grey ball cannot be told from the floor by its colour",
-                                 param_hint="--ball-colour")
+    cbcr = ball_cbcr(ball_colour)
 
     if force and merge:
         raise click.UsageError("--force and --merge exclude each other")
@@ -219,9 +230,11 @@ def bounces_cmd(video, grid_path, camera_path, ball_diameter, output, as_json, d
               "can reach (the token still guards the page; prefer ssh -L).")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@BALL_COLOUR
+@CHROMA_SITING
 def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decisions_path,
                save_decisions, only_flagged, ball_diameter, click_sigma, serve, port, host,
-               allow_remote, force, as_json) -> None:
+               allow_remote, force, as_json, ball_colour, chroma_siting) -> None:
     """Review the bounces of BOUNCES by eye: keep, reject, move or add them.
 
     The second, semi-automatic half of the annotation. Four ways: a window (the default;
@@ -259,12 +272,16 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
             raise click.UsageError(f"{name} does not apply with --{mode.value}")
     if not serve and (port != 8765 or host != "127.0.0.1" or allow_remote):
         raise click.UsageError("--port, --host and --allow-remote apply only with --serve")
+    if not serve and (ball_colour != "#e6c828" or chroma_siting != "center"):
+        # Only the served page detects the ball (its track: where an added bounce lies).
+        raise click.UsageError("--ball-colour and --chroma-siting apply only with --serve")
     if mode is not ReviewMode.DECISIONS and (video is None or grid_path is None):
         raise click.UsageError("the window, --serve and --sheet need --video and --grid")
     if mode is not ReviewMode.SHEET and output is None:
         raise click.UsageError("missing -o (the reviewed bounces.csv)")
     if sheet is not None and sheet.suffix.lower() != ".pdf":
         raise click.BadParameter(f"{sheet} must end in .pdf", param_hint="--sheet")
+    cbcr = ball_cbcr(ball_colour)
     serve_options = None
     if serve:
         try:
@@ -286,7 +303,8 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
             bounces_path, mode, video=video, grid=grid_path, camera=camera_path,
             decisions=decisions_path, only_flagged=only_flagged, ball_diameter_m=ball_diameter,
             click_sigma_m=click_sigma, serve=serve_options, log=log,
-            progress=progress_wrapper("frames", "frame")),
+            progress=progress_wrapper("frames", "frame"), ball_cbcr=cbcr,
+            chroma_siting=chroma_siting),
             output, rejections_out, sheet, save_decisions, host, as_json)
 
 

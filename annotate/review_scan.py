@@ -38,6 +38,7 @@ from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 if TYPE_CHECKING:
     import pandas as pd
 
+    from annotate.ball import BallConfig
     from annotate.panels import PanelCollector, ReviewData
     from hitme.camera import CameraModel
     from hitme.gridfile import GridSpec
@@ -81,7 +82,8 @@ class Scan:
 def scan_video(video: str | os.PathLike, table: pd.DataFrame, order: Sequence[int],
                spec: GridSpec, camera_in: CameraModel | None,
                ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M,
-               store: FrameStore | None = None, progress: Callable | None = None) -> Scan:
+               store: FrameStore | None = None, progress: Callable | None = None,
+               ball: BallConfig | None = None) -> Scan:
     """Decode ``video`` once and build everything a served review needs (module notes).
 
     Parameters
@@ -93,6 +95,9 @@ def scan_video(video: str | os.PathLike, table: pd.DataFrame, order: Sequence[in
         Where the frames go (default: 512 MB in memory, 16 GB on disk); closed on an error.
     progress : callable, optional
         ``progress(frames, total)`` wraps the decode (a progress bar).
+    ball : BallConfig, optional
+        The ball detector's settings for the track (the ball's colour, the chroma's siting);
+        default: the detector's defaults.
 
     Raises
     ------
@@ -120,7 +125,7 @@ def scan_video(video: str | os.PathLike, table: pd.DataFrame, order: Sequence[in
                 collector.see(frame)
                 if packer is None:
                     packer = FramePacker(_crop(collector, spec))
-                    builder = TrackBuilder(collector.camera, ball_diameter_m / 2)
+                    builder = TrackBuilder(collector.camera, ball_diameter_m / 2, ball)
                 pending.append(pack.submit(_put, store, packer, frame))
                 pending.append(track.submit(builder.see, frame))
                 while len(pending) > 2 * IN_FLIGHT or (pending and pending[0].done()):

@@ -29,6 +29,7 @@ from annotate.floorview import FloorView, view_bgr
 from annotate.review_frames import Crop, floor_crop
 
 if TYPE_CHECKING:
+    from annotate.ball import BallConfig
     from hitme.camera import CameraModel
     from hitme.video import Frame
 
@@ -134,14 +135,15 @@ class Track:
 
 
 class TrackBuilder:
-    """The ball detector run on every frame in order (:meth:`see`), then the track."""
+    """The ball detector run on every frame in order (:meth:`see`), then the track; ``ball``
+    its settings (default: the detector's, a yellow ball and centred chroma)."""
 
-    def __init__(self, camera: CameraModel, radius_m: float) -> None:
+    def __init__(self, camera: CameraModel, radius_m: float, ball: BallConfig | None = None) -> None:
         from annotate.ball import BallConfig, BallDetector
 
         self.camera = camera
         self.radius_m = radius_m
-        self._det = BallDetector(BallConfig())
+        self._det = BallDetector(ball if ball is not None else BallConfig())
         self._t: list[float] = []
         self._uv: list[tuple[float, float]] = []
 

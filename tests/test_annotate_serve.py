@@ -375,6 +375,12 @@ def test_cli_serve_bad_input_is_one_line_before_any_server(tmp_path, capsys):
            tmp_path / "s.csv", match="--save-decisions does not apply with --serve")
     _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--port", "9000",
            match="apply only with --serve")
+    _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--ball-colour", "#e05020",
+           match="--ball-colour and --chroma-siting apply only with --serve")
+    _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--serve", "--ball-colour",
+           "#808080", match="--ball-colour")
+    _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--serve", "--chroma-siting",
+           "topleft", match="--chroma-siting")
     _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--serve", "--host", "0.0.0.0",
            match="is not a loopback address")
     _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--serve", "--port", "70000",
@@ -433,3 +439,52 @@ def test_review_config_serve_needs_its_options(tmp_path):
     cfg = review.ReviewConfig(b, "serve", video=b, grid=b, serve=ServeOptions(port=0),
                               log=tmp_path / "b.decisions.csv")
     assert cfg.mode is review.ReviewMode.SERVE
+
+
+def test_the_served_track_uses_the_ball_colour_and_chroma_siting_it_is_given(monkeypatch,
+                                                                           tmp_path):
+    """``annotate review --serve --ball-colour --chroma-siting`` reach the detector of the
+    ball's track (where a bounce a person adds lies); the track of a blue ball is found with
+    its colour and not with the default yellow."""
+    from annotate.ball import BallConfig, cbcr_from_rgb
+    from annotate.review_views import TrackBuilder
+    from hitme.camera import CameraModel
+    from hitme.video import Frame
+
+    seen = {}
+
+    def fake(outputs, config, *args):
+        seen["config"] = config
+
+    import annotate.cli as annotate_cli
+
+    monkeypatch.setattr(annotate_cli, "_review", fake)
+    b = tmp_path / "b.csv"
+    b.write_text("throw,bounce,t_s\n")
+    (tmp_path / "v.mp4").write_bytes(b"")  # never opened: the review itself is replaced
+    (tmp_path / "g.json").write_text("{}")
+    code = run(cli, "annotate", ["review", str(b), "--video", str(tmp_path / "v.mp4"), "--grid",
+                                 str(tmp_path / "g.json"), "-o", str(tmp_path / "o.csv"),
+                                 "--serve", "--ball-colour", "#e05020", "--chroma-siting", "left"])
+    assert code == 0
+    assert seen["config"].ball_cbcr == cbcr_from_rgb(0xE0, 0x50, 0x20)
+    assert seen["config"].chroma_siting == "left"
+
+    blue = cbcr_from_rgb(0x20, 0x50, 0xE0)
+    h, w = 120, 160
+    jj, ii = np.mgrid[0:h // 2, 0:w // 2]
+    disc = (ii - 40.0) ** 2 + (jj - 30.0) ** 2 < 8.0 ** 2
+    y = np.full((h, w), 120, np.uint8)
+    grey = np.full((h // 2, w // 2), 128, np.uint8)
+    cb, cr = grey.copy(), grey.copy()
+    cb[disc], cr[disc] = round(blue[0]), round(blue[1])
+    frames = [Frame.from_planes(0, 0.0, y, grey, grey), Frame.from_planes(1, 0.033, y, cb, cr)]
+    camera = CameraModel(np.array([[100.0, 0, 80], [0, 100.0, 60], [0, 0, 1]]), np.zeros(5),
+                         w, h, rvec=np.array([np.pi, 0.0, 0.0]), tvec=np.array([0.0, 0.0, 3.0]))
+    found = {}
+    for name, ball in (("yellow", None), ("blue", BallConfig(ball_cbcr=blue))):
+        builder = TrackBuilder(camera, 0.085, ball)
+        for f in frames:
+            builder.see(f)
+        found[name] = len(builder.track().t_s)
+    assert found == {"yellow": 0, "blue": 1}
