@@ -43,7 +43,6 @@ from annotate.corners import FRAME_QUAD_DECIMATE
 from annotate.drift import DriftMonitor
 from annotate.errors import BallNotFoundError, RectificationError
 from annotate.fit import BounceFit
-from annotate.fitconfig import FitConfig
 from annotate.flicker import RowProfiles
 from annotate.keyframes import MAX_KEYFRAMES, add_missed_tags, keyframe_corners, missed_tags, pool_corners
 from annotate.rectification import (
@@ -108,10 +107,6 @@ class AnnotateConfig:
         :attr:`annotate.ball.BallConfig.chroma_siting`).
     audio : AudioMode
         (Its value as a string is accepted too.)
-    detector_bias_px : float
-        The fit's allowance for a centroid bias constant over a throw, px, for a track without
-        the ball's shading gradients (with them: ``FitConfig.lit_bias_px`` along the lit side)
-        (:attr:`annotate.fitconfig.FitConfig.detector_bias_px`, whose default it keeps).
     readout_s : float or None
         Rolling shutter readout (``--readout``); None takes the camera file's
         ``rolling_shutter_readout_s``, or estimates it from the footage when that is absent.
@@ -136,7 +131,6 @@ class AnnotateConfig:
     ball_cbcr: tuple[float, float] = ballmod.YELLOW_CBCR
     chroma_siting: str = "center"
     audio: AudioMode = AudioMode.ESTIMATE_OFFSET
-    detector_bias_px: float = FitConfig.detector_bias_px
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "audio", AudioMode(self.audio))

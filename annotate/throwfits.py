@@ -135,7 +135,7 @@ def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
     if exposure is None:
         exposure = exposure_from_blur(tracks, rect.camera, {o.frame: o for o in fp.obs}, fps)
     fitcfg = FitConfig(ball_diameter_m=cfg.ball_diameter_m, exposure_s=exposure,
-                       fit_drag=cfg.fit_drag, detector_bias_px=cfg.detector_bias_px)
+                       fit_drag=cfg.fit_drag)
     rect, fits = fit_throws(tracks, rect, matched, fitcfg, inp.info.width, height, warnings)
     if not fits:
         raise BallNotFoundError(f"the ball was seen in {len(fp.obs)} frame(s) but no bounce "
