@@ -250,6 +250,7 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
       annotate review bounces.csv --video overhead.mp4 --grid grid.json --sheet review.pdf
       annotate review bounces.csv --decisions decisions.csv --video overhead.mp4 -o reviewed.csv
     """
+    from annotate.ball import BallConfig
     from annotate.review import ReviewConfig, ReviewMode, rejections_path
     from annotate.review_server import ServeOptions
     from annotate.review_state import log_path
@@ -272,16 +273,21 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
             raise click.UsageError(f"{name} does not apply with --{mode.value}")
     if not serve and (port != 8765 or host != "127.0.0.1" or allow_remote):
         raise click.UsageError("--port, --host and --allow-remote apply only with --serve")
-    if not serve and (ball_colour != "#e6c828" or chroma_siting != "center"):
+    ctx = click.get_current_context()
+    given = [name for name, key in (("--ball-colour", "ball_colour"),
+                                    ("--chroma-siting", "chroma_siting"))
+             if ctx.get_parameter_source(key) is click.core.ParameterSource.COMMANDLINE]
+    if not serve and given:
         # Only the served page detects the ball (its track: where an added bounce lies).
-        raise click.UsageError("--ball-colour and --chroma-siting apply only with --serve")
+        verb = "apply" if len(given) > 1 else "applies"
+        raise click.UsageError(f"{' and '.join(given)} {verb} only with --serve")
     if mode is not ReviewMode.DECISIONS and (video is None or grid_path is None):
         raise click.UsageError("the window, --serve and --sheet need --video and --grid")
     if mode is not ReviewMode.SHEET and output is None:
         raise click.UsageError("missing -o (the reviewed bounces.csv)")
     if sheet is not None and sheet.suffix.lower() != ".pdf":
         raise click.BadParameter(f"{sheet} must end in .pdf", param_hint="--sheet")
-    cbcr = ball_cbcr(ball_colour)
+    ball = BallConfig(ball_cbcr=ball_cbcr(ball_colour), chroma_siting=chroma_siting)
     serve_options = None
     if serve:
         try:
@@ -303,8 +309,7 @@ def review_cmd(bounces_path, video, grid_path, camera_path, output, sheet, decis
             bounces_path, mode, video=video, grid=grid_path, camera=camera_path,
             decisions=decisions_path, only_flagged=only_flagged, ball_diameter_m=ball_diameter,
             click_sigma_m=click_sigma, serve=serve_options, log=log,
-            progress=progress_wrapper("frames", "frame"), ball_cbcr=cbcr,
-            chroma_siting=chroma_siting),
+            progress=progress_wrapper("frames", "frame"), ball=ball),
             output, rejections_out, sheet, save_decisions, host, as_json)
 
 

@@ -48,6 +48,7 @@ from hitme.ballistics import DEFAULT_BALL_DIAMETER_M
 if TYPE_CHECKING:
     import pandas as pd
 
+    from annotate.ball import BallConfig
     from annotate.panels import ReviewData
     from annotate.review_server import ServeOptions
     from annotate.review_state import ReviewLog
@@ -240,13 +241,10 @@ class ReviewConfig:
         ``SERVE``: the decisions CSV every decision is written to as it is made (read first
         if it exists: the review resumes), :func:`annotate.review_state.log_path` of the
         output.
-    ball_cbcr : (float, float), optional
-        ``SERVE``: the ball's colour (Cb, Cr) for the ball's track on the floor view, whose
-        detection at a frame is where a bounce added there lies (``--ball-colour``; None:
-        the detector's default, yellow).
-    chroma_siting : str
-        ``SERVE``: where the video's chroma lies for that track (``--chroma-siting``;
-        :attr:`annotate.ball.BallConfig.chroma_siting`).
+    ball : BallConfig, optional
+        ``SERVE``: the ball detector's settings for the ball's track on the floor view, whose
+        detection at a frame is where a bounce added there lies (``--ball-colour``,
+        ``--chroma-siting``; None: the detector's defaults, a yellow ball, centred chroma).
 
     Raises
     ------
@@ -266,8 +264,7 @@ class ReviewConfig:
     serve: ServeOptions | None = None
     log: Path | None = None
     progress: Callable | None = None  # wraps the decode of the video: progress(frames, total)
-    ball_cbcr: tuple[float, float] | None = None
-    chroma_siting: str = "center"
+    ball: BallConfig | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mode", ReviewMode(self.mode))
@@ -421,15 +418,12 @@ def _served(config: ReviewConfig, table: pd.DataFrame, spec: GridSpec,
     """Decode the video once (:func:`annotate.review_scan.scan_video`: the panels, the frame
     clock, the stored frames, the track), then serve the review page until the person
     finishes; the result as the window's."""
-    from annotate.ball import YELLOW_CBCR, BallConfig
     from annotate.review_scan import scan_video
     from annotate.review_server import ReviewServer
     from annotate.review_session import BrowserReview
 
-    ball = BallConfig(ball_cbcr=config.ball_cbcr or YELLOW_CBCR,
-                      chroma_siting=config.chroma_siting)
     scan = scan_video(config.video, table, order, spec, camera_in, config.ball_diameter_m,
-                      progress=config.progress, ball=ball)
+                      progress=config.progress, ball=config.ball)
     data, times = scan.data, scan.frame_times_s
     _warn(data, on_warning)
     review = BrowserReview(scan, table, spec, config.video, log, config.ball_diameter_m / 2,

@@ -376,7 +376,9 @@ def test_cli_serve_bad_input_is_one_line_before_any_server(tmp_path, capsys):
     _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--port", "9000",
            match="apply only with --serve")
     _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--ball-colour", "#e05020",
-           match="--ball-colour and --chroma-siting apply only with --serve")
+           match="--ball-colour applies only with --serve")
+    _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--chroma-siting", "center",
+           match="--chroma-siting applies only with --serve")  # given, though the default
     _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--serve", "--ball-colour",
            "#808080", match="--ball-colour")
     _fails(capsys, b, "--video", v, "--grid", g, "-o", out, "--serve", "--chroma-siting",
@@ -467,8 +469,8 @@ def test_the_served_track_uses_the_ball_colour_and_chroma_siting_it_is_given(mon
                                  str(tmp_path / "g.json"), "-o", str(tmp_path / "o.csv"),
                                  "--serve", "--ball-colour", "#e05020", "--chroma-siting", "left"])
     assert code == 0
-    assert seen["config"].ball_cbcr == cbcr_from_rgb(0xE0, 0x50, 0x20)
-    assert seen["config"].chroma_siting == "left"
+    assert seen["config"].ball == BallConfig(ball_cbcr=cbcr_from_rgb(0xE0, 0x50, 0x20),
+                                             chroma_siting="left")
 
     blue = cbcr_from_rgb(0x20, 0x50, 0xE0)
     h, w = 120, 160
