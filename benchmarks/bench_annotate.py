@@ -63,9 +63,9 @@ BIN = Path(sys.executable).parent
 def match(bounces: pd.DataFrame, truth: pd.DataFrame, tol_s: float = 0.05):
     """Pair each annotated bounce with the nearest true one.
 
-    Returns errors (M, 3) of (t, x, y), their z-scores (M, 3), the video-only time errors and
-    z-scores (M, 2) (the same as the first columns when the video has no audio), missed and
-    spurious counts.
+    Returns errors (M, 3) of (t, x, y), their z-scores (M, 3), the video-only time errors,
+    z-scores and sigmas (M, 3) (the same as the first columns when the video has no audio),
+    missed and spurious counts.
     """
     used: set[int] = set()
     errs, zs, spurious, video_only = [], [], 0, []
@@ -81,9 +81,10 @@ def match(bounces: pd.DataFrame, truth: pd.DataFrame, tol_s: float = 0.05):
         zs.append(e / np.array([r.sigma_t_s, r.sigma_x_m, r.sigma_y_m]))
         audio = "t_video_s" in bounces
         dt = (r.t_video_s if audio else r.t_s) - tt[j]
-        video_only.append([dt, dt / (r.sigma_t_video_s if audio else r.sigma_t_s)])
+        s_v = r.sigma_t_video_s if audio else r.sigma_t_s
+        video_only.append([dt, dt / s_v, s_v])
     return (np.array(errs).reshape(-1, 3), np.array(zs).reshape(-1, 3),
-            np.array(video_only).reshape(-1, 2),
+            np.array(video_only).reshape(-1, 3),
             len(tt) - len(used), spurious)
 
 
@@ -95,6 +96,34 @@ def rms_z(z: np.ndarray, tv: np.ndarray, sessions: int) -> str:
         return float(np.sqrt(np.mean(np.square(a)))) if len(a) else float("nan")
     return (f"rms z: t {r(z[:, 0]):.2f} ({sessions} sessions), video only {r(tv[:, 1]):.2f}, "
             f"x {r(z[:, 1]):.2f}, y {r(z[:, 2]):.2f}")
+
+
+def delay_allowances(tv: np.ndarray) -> str:
+    """What the video-only times say of ``FitConfig``'s delay allowances (``tv`` as
+    :func:`match` returns it, pooled over sessions): the per-bounce allowance that would make
+    their rms z 1, each sigma with ``detection_lag_s`` taken out and the allowance put in
+    (method of moments; 0 when the rest already covers them: ``detection_lag_s`` is sized
+    for the worst scenes), and their mean error with its standard error, 3-sigma outliers
+    left out (``common_lag_s``: the part every bounce shares)."""
+    from scipy.optimize import brentq
+
+    from annotate.fitconfig import FitConfig
+
+    cfg = FitConfig()
+    dt, s_v = tv[:, 0], tv[:, 2]
+    s0 = np.sqrt(np.maximum(s_v**2 - cfg.detection_lag_s**2, 0.0))
+
+    def excess(a: float) -> float:
+        return float(np.mean(dt**2 / (s0**2 + a**2))) - 1.0
+
+    need = brentq(excess, 0.0, 0.05) if len(dt) and excess(0.0) > 0 else 0.0
+    ok = np.abs(dt) < 3 * s_v
+    late, se = ((float(np.mean(dt[ok])), float(np.std(dt[ok]) / np.sqrt(ok.sum())))
+                if ok.any() else (float("nan"), float("nan")))
+    return (f"video-only times: the per-bounce delay allowance for rms z 1 {1e3 * need:.2f} ms "
+            f"(detection_lag_s {1e3 * cfg.detection_lag_s:.2f}); mean error "
+            f"{1e3 * late:+.2f} +- {1e3 * se:.2f} ms, {ok.sum()} of {len(dt)} within 3 sigma "
+            f"(common_lag_s {1e3 * cfg.common_lag_s:.2f})")
 
 
 def ensure_seed(root: Path, seed: int, throws: int | None = None) -> Path:
@@ -197,6 +226,19 @@ def flight_differences(res, truth: pd.DataFrame) -> dict[str, list]:
     return out
 
 
+def throw_time_pairs(res, truth: pd.DataFrame) -> tuple[list[float], list[float]]:
+    """The video-only bounce times' errors of each fitted throw: the products of every pair of
+    its bounces' errors, and the squares (their means' ratio is the errors' correlation
+    between the bounces of a throw, what ``annotate.fit.lag_covariance`` rests on)."""
+    tt = truth["t_s"].to_numpy()
+    pairs, squares = [], []
+    for _, fit in res.fits:
+        e = np.array([t - tt[int(np.argmin(np.abs(tt - t)))] for t in fit.t_s])
+        squares.extend(e**2)
+        pairs.extend(e[i] * e[j] for i in range(len(e)) for j in range(i + 1, len(e)))
+    return pairs, squares
+
+
 def truth_z_scores(res, d: Path) -> np.ndarray:
     """z-scores (M, 6) of estimate's truth from ``res``'s bounces at the true overhead frames."""
     from estimate.truth import TruthConfig, estimate_truth
@@ -267,6 +309,7 @@ def main() -> None:
     all_z = {True: [], False: []}
     all_tv = {True: [], False: []}
     flight_z: dict[str, list] = {"with the fit's cross-covariance": [], "bounces independent": []}
+    time_pairs: tuple[list, list] = ([], [])
     truth_z: list[np.ndarray] = []
     resid_frames: list[pd.DataFrame] = []
     resid_contacts: list[tuple[pd.DataFrame, pd.DataFrame]] = []
@@ -284,6 +327,8 @@ def main() -> None:
             if with_cam and args.flights:
                 for key, zz in flight_differences(res, truth).items():
                     flight_z[key].extend(zz)
+                for acc, new in zip(time_pairs, throw_time_pairs(res, truth), strict=True):
+                    acc.extend(new)
                 truth_z.append(truth_z_scores(res, d))
             if with_cam and args.residuals:
                 frames, bounces = residuals(res, d, seed, truth, rng)
@@ -327,6 +372,7 @@ def main() -> None:
         print(f"  within 2 sigma: t {np.mean(z[:, 0] < 2):.1%}, x {np.mean(z[:, 1] < 2):.1%}, "
               f"y {np.mean(z[:, 2] < 2):.1%}, all {np.mean(z < 2):.1%}")
         print(f"  {rms_z(z, tv, len(seeds))}")
+        print(f"  {delay_allowances(tv)}")
     if "ratio" in table:
         t = table.dropna(subset=["ratio"])
         print(f"speed: command {t.command_s.median():.2f} s vs decode only {t.decode_s.median():.2f} s "
@@ -342,6 +388,10 @@ def main() -> None:
             print(f"consecutive-bounce differences, {key}: {len(a)} pairs, within 2 sigma "
                   f"(dt, dx, dy) {np.mean(a < 2, axis=0).round(3).tolist()}, rms z "
                   f"{np.sqrt(np.mean(a**2, axis=0)).round(2).tolist()}")
+    if args.flights and time_pairs[0]:
+        print(f"video-only bounce times within a throw: mean product of the errors of "
+              f"{len(time_pairs[0])} pairs over their mean square "
+              f"{np.mean(time_pairs[0]) / np.mean(time_pairs[1]):+.2f}")
     if args.flights and truth_z:
         a = np.abs(np.concatenate(truth_z))
         print(f"estimate truth from the annotated bounces vs the true trajectory: {len(a)} "

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import match, rms_z, speed
+from bench_annotate import delay_allowances, match, rms_z, speed
 from clirun import ensure_experiment, parse_seeds
 
 from hitme.camerafile import load_camera, save_camera
@@ -206,6 +206,7 @@ def report(name: str, mode: str, sessions: list[dict]) -> None:
           f"t {np.mean(z[:, 0] < 2):.1%} (video only {np.mean(np.abs(tv[:, 1]) < 2):.1%}), "
           f"x {np.mean(z[:, 1] < 2):.1%}, y {np.mean(z[:, 2] < 2):.1%}")
     print(f"  {rms_z(z, tv, len(sessions))}")
+    print(f"  {delay_allowances(tv)}")
     rec = np.array([s["readout"][:2] for s in sessions])
     true = np.array([s["true_readout"] for s in sessions])
     sources = sorted({s["readout"][2] for s in sessions})

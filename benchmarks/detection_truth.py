@@ -158,7 +158,9 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
     - ``lag`` (3,): the detections' delay, s: per throw, the least-squares ``lag`` of
       ``along = -lag * speed`` (the error along the exact image's motion, a detection that
       trails the ball); its mean and sd over the throws and its rms less its own noise
-      (``detection_lag_s``).
+      (the delay is real, but it does not reach the bounce times throw by throw:
+      ``detection_lag_s`` and ``common_lag_s`` are sized from the video-only times'
+      errors instead, ``bench_annotate.delay_allowances``).
     """
     coefs, cvars, means, mvars, raw, lags, lvars = [], [], [], [], [], [], []
     lit, lvar = [], []
