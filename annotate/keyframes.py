@@ -207,7 +207,8 @@ def add_missed_tags(first: TagDetections, corners_px: NDArray[np.float64],
     ``later`` are :func:`missed_tags` of the keyframes that were pooled (a camera that moved
     is not averaged across its move). As for the pooled tags, a detection more than
     :data:`GROSS_PX` from the median of that tag's is left out, and so is an id a keyframe
-    found twice. A tag is added with the first keyframe's conventions: its decision margin
+    found twice, and a tag none of whose detections is within it of their median is not
+    added. A tag is added with the first keyframe's conventions: its decision margin
     the smallest seen, its bits corrected the most.
     """
     have = set(first.ids.tolist())
@@ -222,6 +223,9 @@ def add_missed_tags(first: TagDetections, corners_px: NDArray[np.float64],
     for i, found in seen.items():
         median = np.median([c for c, _, _ in found], axis=0)
         seen[i] = [f for f in found if np.abs(f[0] - median).max() <= GROSS_PX]
+    # Two keyframes that disagree by more than 2 GROSS_PX leave none near their median:
+    # such a tag has no consistent place and is not added.
+    seen = {i: found for i, found in seen.items() if found}
     added = tuple(sorted(seen))
     corners_px = np.asarray(corners_px, np.float64)
     if not added:

@@ -166,6 +166,11 @@ def test_a_grid_tag_the_first_keyframe_missed_is_detected_later_and_added(monkey
     mean, added = add_missed_tags(first, pooled, [later, shifted, far, twice])
     assert added == (5,)
     np.testing.assert_allclose(mean.corners_px[2], later.corners_px[0] + 0.1)
+    # Two keyframes 3 px apart (more than 2 GROSS_PX): neither is near their median, so the
+    # tag has no consistent place and is not added (this raised a ValueError before).
+    mean, added = add_missed_tags(first, pooled, [later, TagDetections(
+        later.ids, later.corners_px + 3.0, later.decision_margin, later.hamming)])
+    assert added == () and mean.ids.tolist() == [3, 4]
     # Nothing missing: no detection is run at all.
     monkeypatch.setattr("annotate.keyframes.detect_tags", lambda *a, **k: 1 / 0)
     assert len(missed_tags(img, all_found.ids, np.array([3, 4, 5]), "tag36h11")) == 0
