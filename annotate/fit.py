@@ -238,6 +238,14 @@ def correlation_inflation(e: NDArray[np.float64], m: int = 6) -> float:
     return float(np.clip(np.mean(out), 1.0, 10.0)) if out else 1.0
 
 
+def height_pattern(z: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The shape (N,) of a bias growing with the ball's height ``z`` over a throw: 0 at its
+    lowest frame, rms 1 (:func:`bias_patterns`; ``benchmarks/detection_truth.py`` measures
+    the sizes of the same shape)."""
+    hgt = (z - z.min()) / max(np.ptp(z), 1e-6)
+    return hgt / max(np.sqrt(np.mean(hgt**2)), 1e-6)
+
+
 def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
                   s_r: float | None = None) -> NDArray[np.float64]:
     """Whitened detection-bias patterns (3N, M) the fit cannot see (:func:`_bias_covariance`;
@@ -257,8 +265,7 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
     s_r = problem.s_r if s_r is None else s_r
     n = len(track.t_s)
     z = trajectory(params, problem.full, track.t_s, cfg)[:, 2]
-    hgt = (z - z.min()) / max(np.ptp(z), 1e-6)
-    grow = hgt / max(np.sqrt(np.mean(hgt**2)), 1e-6)
+    grow = height_pattern(z)
     tb = params[problem.full.times]
     nearest = np.argmin(np.abs(track.t_s[:, None] - tb[None, :]), axis=1)
     low = z - cfg.contact_height_m < LOCAL_BIAS_HEIGHT_M

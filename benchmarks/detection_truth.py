@@ -24,6 +24,7 @@ import pandas as pd
 
 from annotate import selection
 from annotate.errors import BallNotFoundError
+from annotate.fit import LOCAL_BIAS_HEIGHT_M, height_pattern
 from annotate.fitconfig import FitConfig
 from annotate.throws import Track
 
@@ -87,11 +88,13 @@ def exact_observations(d: Path, seed: int, res, preset_name: str = "hd",
 
 
 def frame_residuals(throws, res) -> pd.DataFrame:
-    """One row per kept (inlier) frame: du, dv (px), radius ratio, true height, time, throw,
+    """One row per kept (inlier) frame: du, dv (px), radius ratio, true height ``z`` and
+    ``above``, its height above the contact height (``z - D/2``), time, throw,
     the error along the exact image's motion (px), that motion's speed (px/s) and the
     throw's lit direction (``lit_u``, ``lit_v``: :meth:`annotate.throws.Track.lit_direction`,
     NaN without one)."""
     rows = []
+    radius = res.summary["diameter_m"] / 2
     for i, ((tr, exact, z), (full, fit)) in enumerate(zip(throws, res.fits, strict=True)):
         keep = np.isin(tr.frame, full.frame[fit.inliers])
         lit = tr.lit_direction()
@@ -103,14 +106,12 @@ def frame_residuals(throws, res) -> pd.DataFrame:
         along = np.sum(e * vel, axis=1) / np.maximum(speed, 1e-9)
         rows.append(pd.DataFrame({"du": e[keep, 0], "dv": e[keep, 1],
                                   "ratio": (tr.r_px / exact.r_px)[keep], "z": z[keep],
-                                  "t": tr.t_s[keep], "throw": i, "along": along[keep],
-                                  "speed": speed[keep], "lit_u": lit[0], "lit_v": lit[1]}))
+                                  "above": z[keep] - radius, "t": tr.t_s[keep], "throw": i,
+                                  "along": along[keep], "speed": speed[keep],
+                                  "lit_u": lit[0], "lit_v": lit[1]}))
     return pd.concat(rows, ignore_index=True)
 
 
-CONTACT_M = 0.25
-"""Centre heights below this, nearest a true bounce, are that contact's frames (as
-``annotate.fit.LOCAL_BIAS_HEIGHT_M`` above the contact height)."""
 
 COLUMNS = ("du", "dv", "ratio")
 """The detection errors: centre u, v (px) and radius ratio - 1 (the fit's patterns)."""
@@ -127,8 +128,7 @@ def _throw_fit(g: pd.DataFrame):
     coefficients (2, 3) of a constant and of the height pattern (0 at the lowest frame, rms
     1), their white-noise variances (2, 3) and the frames' residuals about the fit (n, 3)."""
     z = g.z.to_numpy()
-    hgt = (z - z.min()) / max(np.ptp(z), 1e-6)
-    X = np.column_stack([np.ones(len(z)), hgt / max(np.sqrt(np.mean(hgt**2)), 1e-6)])
+    X = np.column_stack([np.ones(len(z)), height_pattern(z)])
     Y = g[list(COLUMNS)].to_numpy() - np.array([0.0, 0.0, 1.0])
     coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
     resid = Y - X @ coef
@@ -146,8 +146,9 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
       of the height pattern in its frames' errors; their rms over the throws less their own
       (white) noise (``detector_bias_px``; ``radius_bias`` for the radius's height pattern:
       a constant ratio is the fit's rho);
-    - ``contact``: per true bounce, the mean of its frames below ``CONTACT_M`` (nearest that
-      bounce in time) about its throw's constant + height fit; rms less the low frames'
+    - ``contact``: per true bounce, the mean of its frames whose centre is less than
+      ``annotate.fit.LOCAL_BIAS_HEIGHT_M`` above its contact height (the fit's window; nearest
+      that bounce in time) about its throw's constant + height fit; rms less the low frames'
       scatter over the square root of their number (``local_bias_px``,
       ``local_radius_bias``);
     - ``contact_raw``: the same means without the throw's fit removed (how it was measured
@@ -181,7 +182,7 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
                 rot = np.array([L, [-L[1], L[0]]])  # along, across
                 lit.append(rot @ coef[0, :2])
                 lvar.append(rot**2 @ var[0, :2])
-            low = (g.z < CONTACT_M).to_numpy()
+            low = (g.above < LOCAL_BIAS_HEIGHT_M).to_numpy()
             k = np.argmin(np.abs(g.t.to_numpy()[:, None] - tb[None, :]), axis=1)
             err = g[list(COLUMNS)].to_numpy() - np.array([0.0, 0.0, 1.0])
             sd2 = np.var(resid[low], axis=0, ddof=1) if low.sum() > 2 else np.zeros(3)
@@ -239,8 +240,9 @@ def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
                      "contacts):")
         for key, what in (("constant", "throw-wide constant"),
                           ("height", "throw-wide, growing with height"),
-                          ("contact", f"each contact's own (frames below {CONTACT_M} m, "
-                                      "about the throw's fit)"),
+                          ("contact", f"each contact's own (frames less than "
+                                      f"{LOCAL_BIAS_HEIGHT_M} m above the contact, about the "
+                                      "throw's fit)"),
                           ("contact_raw", "each contact's own, raw mean")):
             u, v, q = contact[key]
             lines.append(f"    {what}: {u:.3f} {v:.3f} px, {100 * q:.2f} %")

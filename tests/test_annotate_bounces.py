@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from annotate_synth import drag_throw, limb_image, observe, tilted_camera
 
-from annotate.fit import FitProblem, fit_robust
+from annotate.fit import LOCAL_BIAS_HEIGHT_M, FitProblem, fit_robust
 from annotate.fitconfig import FitConfig
 from annotate.initial import initial_params
 from annotate.layout import ParamLayout
@@ -212,7 +212,7 @@ def _locally_biased(track: Track, pos, events, rng, size_px: float) -> Track:
     nearest = np.argmin(np.abs(track.t_s[:, None] - events[None, :, 0]), axis=1)
     uv = track.uv_px.copy()
     for k in range(len(events)):
-        low = (nearest == k) & (z < 0.085 + 0.25)
+        low = (nearest == k) & (z - 0.085 < LOCAL_BIAS_HEIGHT_M)
         uv[low] += rng.normal(0.0, size_px, 2)
     return Track(track.t_s, uv, track.r_px, track.frame)
 
