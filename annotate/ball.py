@@ -246,7 +246,7 @@ def _covers(score, xa: int, ya: int, xb: int, yb: int) -> bool:
 
 
 def _observation(frame: Frame, window, wgt, raw, m00: float, peak: float,
-                 siting: tuple[float, float] = CHROMA_SITING_PX) -> BallObservation:
+                 siting: tuple[float, float]) -> BallObservation:
     """The detection from the soft mask's moments (centre, radius, blur) and the raw
     matte's covariance, in luma pixels (chroma sample (0, 0) at luma ``siting``)."""
     xa, ya, xb, yb = window
@@ -294,7 +294,7 @@ def _major_axis(uu: float, uv: float, vv: float) -> tuple[float, float]:
 
 
 def _model_fitted(obs: BallObservation, score: NDArray, window,
-                  siting: tuple[float, float] = CHROMA_SITING_PX) -> BallObservation:
+                  siting: tuple[float, float]) -> BallObservation:
     """``obs`` with the centre of the image model fitted to the chroma score
     (:func:`annotate.ballfit.fit_disc`), started from the moments; ``obs`` unchanged when
     the fit fails.

@@ -93,10 +93,10 @@ class DiscFit:
     shade_v: float = float("nan")
 
 
-def _edge(z: NDArray) -> tuple[NDArray, NDArray]:
-    """The edge profile at ``z`` edge widths inside the outline, and its derivative."""
-    m = 1.0 / (1.0 + np.exp(-EDGE_LOGISTIC * z))
-    return m, EDGE_LOGISTIC * m * (1.0 - m)
+def _edge(z: NDArray) -> NDArray:
+    """The edge profile at ``z`` edge widths inside the outline (its derivative,
+    ``EDGE_LOGISTIC m (1 - m)``, is :func:`_jacobian`'s)."""
+    return 1.0 / (1.0 + np.exp(-EDGE_LOGISTIC * z))
 
 
 def n_instants(blur_px: float, sigma_px: float = EDGE_SIGMA_PX) -> int:
@@ -135,7 +135,7 @@ def _terms(pu: NDArray, pv: NDArray, q: NDArray, sigma: float, n: int) -> _Terms
     rho = np.sqrt(dx * dx + dy * dy)
     rho += 1e-9
     mono = np.empty((6, n, pu.size))
-    mono[0] = _edge((r - rho) / sigma)[0]
+    mono[0] = _edge((r - rho) / sigma)
     X, Y = dx / r, dy / r
     np.multiply(mono[0], X, out=mono[1])
     np.multiply(mono[0], Y, out=mono[2])
@@ -298,6 +298,7 @@ def fit_disc(score: NDArray, origin_px: tuple[float, float], start: tuple[float,
     # The lit side: the shading's slope at the centre, relative to its level there (a ball
     # scoring zero or less at its centre has no meaningful level: no direction).
     a0 = float(lin[1])
-    shade = (float(lin[2]) / a0, float(lin[3]) / a0) if a0 > 0 else (math.nan, math.nan)
+    shade = ((float(lin[2]) / a0, float(lin[3]) / a0) if ok and a0 > 0
+             else (math.nan, math.nan))
     return DiscFit(float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(q[4]), rms, ok,
                    *shade)

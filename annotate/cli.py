@@ -30,6 +30,8 @@ from hitme.outputs import Outputs
 
 BALL_COLOUR = click.option("--ball-colour", default="#e6c828", show_default=True,
                            help="The ball's colour as #rrggbb (sRGB).")
+# The names of annotate.ball.CHROMA_SITINGS, spelled out: importing the detector (OpenCV,
+# the ball model) would cost every command ~70 ms of start-up (a test holds them equal).
 CHROMA_SITING = click.option(
     "--chroma-siting", type=click.Choice(["center", "left"]), default="center",
     show_default=True,

@@ -6,6 +6,13 @@ from dataclasses import dataclass, replace
 
 from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
 
+ALLOWANCES = ("detector_bias_px", "lit_bias_px", "across_lit_bias_px", "height_bias_px",
+              "local_bias_px", "radius_bias", "local_radius_bias", "detection_lag_s",
+              "common_lag_s")
+"""The fields of :class:`FitConfig` that are detection-bias allowances (GUM type B), in one
+list: :meth:`FitConfig.without_allowances` sets them all to 0 (a test holds that no bias
+pattern and no delay term is left then: a new allowance belongs here)."""
+
 
 @dataclass(frozen=True)
 class FitConfig:
@@ -91,12 +98,10 @@ class FitConfig:
     common_lag_s: float = 0.20e-3
 
     def without_allowances(self) -> FitConfig:
-        """The same settings with no detection-bias allowance: the covariance of white
-        detection noise alone (what a Monte-Carlo check of the fit compares with)."""
-        return replace(self, detector_bias_px=0.0, lit_bias_px=0.0, across_lit_bias_px=0.0,
-                       height_bias_px=0.0, local_bias_px=0.0,
-                       radius_bias=0.0, local_radius_bias=0.0, detection_lag_s=0.0,
-                       common_lag_s=0.0)
+        """The same settings with no detection-bias allowance (every field of ``ALLOWANCES``
+        0): the covariance of white detection noise alone (what a Monte-Carlo check of the
+        fit compares with)."""
+        return replace(self, **dict.fromkeys(ALLOWANCES, 0.0))
 
     @property
     def contact_height_m(self) -> float:

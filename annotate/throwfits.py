@@ -111,7 +111,7 @@ class Timed:
     audio_track: object
     drag_t: np.ndarray
     """Each bounce time's share of the pooled drag constant's sigma (K,)."""
-    common_lag_s: float = 0.0
+    common_lag_s: float
     """The detections' delay that every bounce shares (``FitConfig.common_lag_s``)."""
 
     def shared_time_errors(self) -> np.ndarray:

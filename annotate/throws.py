@@ -10,7 +10,7 @@ The exposure time, when not given, is read from the blur of the throws' fast fra
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -49,12 +49,16 @@ class Track:
             raise ValueError("Track arrays must have shapes (N,), (N, 2), (N,), (N,)")
         if self.shade is not None and self.shade.shape != (n, 2):
             raise ValueError("Track.shade must have shape (N, 2)")
-        if self.lit_uv is not None and np.shape(self.lit_uv) != (2,):
-            raise ValueError("Track.lit_uv must have shape (2,)")
+        if self.lit_uv is not None and (np.shape(self.lit_uv) != (2,)
+                                        or abs(float(np.hypot(*self.lit_uv)) - 1.0) > 1e-9):
+            # bias_patterns scales the lit allowance by it: a unit vector, or it resizes it.
+            raise ValueError("Track.lit_uv must be a unit vector of shape (2,)")
 
     def subset(self, keep) -> Track:
-        return Track(self.t_s[keep], self.uv_px[keep], self.r_px[keep], self.frame[keep],
-                     None if self.shade is None else self.shade[keep], self.lit_uv)
+        # replace(), not the constructor: a field added later is carried without an edit here.
+        return replace(self, t_s=self.t_s[keep], uv_px=self.uv_px[keep], r_px=self.r_px[keep],
+                       frame=self.frame[keep],
+                       shade=None if self.shade is None else self.shade[keep])
 
     def lit_direction(self) -> NDArray[np.float64] | None:
         """Unit vector (2,) toward the ball's lit side in the image: the session's
@@ -68,8 +72,7 @@ class Track:
         """Each observation moved to its row's time: ``t + readout v / H`` (v its centre's
         row; ``hitme.camera.row_time_s``). From frame times, ``readout_s`` is the readout; from
         row times at one readout, the change of readout."""
-        return Track(row_time_s(self.t_s, self.uv_px[:, 1], readout_s, height), self.uv_px,
-                     self.r_px, self.frame, self.shade, self.lit_uv)
+        return replace(self, t_s=row_time_s(self.t_s, self.uv_px[:, 1], readout_s, height))
 
 
 def lit_direction(shade: NDArray[np.float64]) -> NDArray[np.float64] | None:

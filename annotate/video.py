@@ -7,8 +7,9 @@ duplicated frames are timed correctly. :func:`timing_report` summarises what the
 Frames are handed over as :class:`hitme.video.Frame` in YUV 4:2:0 planes, which is what H.264
 decodes to: the luma plane for tag detection and the two half-resolution chroma planes for the
 ball, with no colour conversion at all (the ball detector works in chroma, see
-:mod:`annotate.ball`). Chroma sample (i, j) is centred at luma pixel (2i + 0.5, 2j + 0.5)
-(MPEG-2/H.264 "left" siting is ignored: 0.5 px). A video that cannot be read raises
+:mod:`annotate.ball`), where chroma sample (i, j) lies at luma (2i + 0.5, 2j + 0.5), or at
+(2i, 2j + 0.5) for MPEG-2 / H.264 "left" siting (``annotate.ball.CHROMA_SITINGS``,
+``--chroma-siting``). A video that cannot be read raises
 :class:`hitme.errors.VideoError`.
 """
 

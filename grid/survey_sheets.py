@@ -44,16 +44,20 @@ def sheet_offsets(x: NDArray, pb) -> NDArray[np.float64]:
                  m[:, 1] + m[:, 2] * r[:, 0] + s * r[:, 1], m[:, 2]]
 
 
+def _off_sheet(x: NDArray, pb) -> NDArray[np.float64]:
+    """(T, 3) each tag's offset (dx, dy m, turn rad) from where its sheet puts it."""
+    return pb.offsets(x) - sheet_offsets(x, pb)
+
+
 def sheet_residuals(x: NDArray, pb) -> NDArray[np.float64]:
     """(3T,) the weighted offsets of the tags from where their sheets put them."""
     w_m, w_rad = pb.sheet_weight
-    return ((pb.offsets(x) - sheet_offsets(x, pb)) * np.array([w_m, w_m, w_rad])).ravel()
+    return (_off_sheet(x, pb) * np.array([w_m, w_m, w_rad])).ravel()
 
 
 def sheet_rms(x: NDArray, pb) -> float:
     """RMS (metres) of the tag centres' distances from where their sheets put them."""
-    dev = pb.offsets(x)[:, :2] - sheet_offsets(x, pb)[:, :2]
-    return float(np.sqrt(np.mean(np.sum(dev**2, axis=1))))
+    return float(np.sqrt(np.mean(np.sum(_off_sheet(x, pb)[:, :2] ** 2, axis=1))))
 
 
 def sheet_sparsity(pb) -> tuple[NDArray[np.int64], NDArray[np.int64]]:

@@ -197,7 +197,8 @@ def test_the_detections_common_delay_is_a_shared_column_carried_whole():
     timed = Timed(None, [], {}, 0.0, choice, per_throw, None, None, np.full(3, 5e-5), lag)
     np.testing.assert_allclose(timed.shared_time_errors(),
                                [[3e-4, 5e-5, lag], [6e-4, 5e-5, lag], [9e-4, 5e-5, lag]])
-    # Refined from 40 bounces of 0.6 ms video sigma: the common delay is not averaged down.
+    # What the column relies on (refine_times' common_s, older than the column): refined
+    # from 40 bounces of 0.6 ms video sigma, the common delay is not averaged down.
     t_true = np.arange(40) * 0.09 + 0.2
     contact = np.column_stack([np.full(40, 1.0), np.full(40, 2.0), np.zeros(40)])
     cam = np.array([1.5, 2.0, 4.0])

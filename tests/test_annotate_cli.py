@@ -195,6 +195,14 @@ def test_camera_file_readout_longer_than_a_frame_names_the_file(tmp_path, capsys
            "--camera", cam, match=f"{cam}: rolling_shutter_readout_s 0.05 s is longer than a frame")
 
 
+def test_chroma_siting_choices_are_the_detectors():
+    from annotate.ball import CHROMA_SITINGS
+
+    for name in ("bounces", "review"):
+        option = next(p for p in cli.commands[name].params if p.name == "chroma_siting")
+        assert list(option.type.choices) == list(CHROMA_SITINGS)
+
+
 def test_bad_chroma_siting_option_one_line_exit_2(tmp_path, capsys):
     _fails(capsys, tmp_path / "b.csv", SAMPLE / "overhead.mp4", "--grid", SAMPLE / "grid.json",
            "--chroma-siting", "topleft", match="--chroma-siting")

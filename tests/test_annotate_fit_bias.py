@@ -216,6 +216,8 @@ def test_track_lit_direction_and_its_shading_carried():
         Track(t, uv, np.full(4, 9.0), np.arange(4), shade[:3])
     with pytest.raises(ValueError, match="lit_uv"):
         Track(t, uv, np.full(4, 9.0), np.arange(4), shade, np.ones(3))
+    with pytest.raises(ValueError, match="unit"):  # it would resize the lit allowance
+        Track(t, uv, np.full(4, 9.0), np.arange(4), shade, np.array([0.6, 0.6]))
 
 
 def test_split_throws_carries_the_shading_and_the_sessions_lit_direction():
@@ -240,3 +242,17 @@ def test_split_throws_carries_the_shading_and_the_sessions_lit_direction():
     np.testing.assert_array_equal(weak.lit_direction(), strong.lit_direction())
     np.testing.assert_allclose(replace(weak, lit_uv=None).lit_direction(),
                                np.array([2, -1]) / np.sqrt(5))
+
+
+def test_without_allowances_leaves_no_bias_pattern_and_no_delay(exact_fit):
+    """Every allowance is in ``ALLOWANCES``: with them all 0 the fit's covariance has no bias
+    pattern and no delay term left (an allowance added to the fit but not to the list would
+    stay on in every white-noise Monte-Carlo check)."""
+    from annotate.fitconfig import ALLOWANCES
+
+    problem, p = exact_fit
+    white = replace(problem, cfg=problem.cfg.without_allowances())
+    assert bias_patterns(white, p, S_UV, S_R).shape[1] == 0
+    assert not lag_covariance(white).any()
+    assert all(getattr(white.cfg, name) == 0.0 for name in ALLOWANCES)
+    assert all(getattr(FitConfig(), name) > 0.0 for name in ALLOWANCES)

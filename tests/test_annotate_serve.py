@@ -490,3 +490,43 @@ def test_the_served_track_uses_the_ball_colour_and_chroma_siting_it_is_given(mon
             builder.see(f)
         found[name] = len(builder.track().t_s)
     assert found == {"yellow": 0, "blue": 1}
+
+
+@needs_sample
+def test_the_review_config_s_ball_reaches_the_track_builder(monkeypatch, tmp_path):
+    """``ReviewConfig.ball`` goes through ``_served`` to ``scan_video`` and from there to the
+    ``TrackBuilder`` that detects the ball in every frame (each link stubbed where it is
+    called: dropping ``ball=`` at either one fails here)."""
+    import annotate.review_scan as review_scan
+    from annotate.ball import BallConfig
+
+    class ReachedError(Exception):
+        pass
+
+    ball = BallConfig(ball_cbcr=(160.0, 100.0), chroma_siting="left")
+    got = {}
+
+    def builder(camera, radius_m, ball_config=None):
+        got["builder"] = ball_config
+        raise ReachedError
+
+    monkeypatch.setattr(review_scan, "TrackBuilder", builder)
+    table = sample_table()
+    with pytest.raises(ReachedError):
+        review_scan.scan_video(SAMPLE / "overhead.mp4", table, review.review_order(table),
+                               load_grid(SAMPLE / "grid.json"),
+                               load_camera(SAMPLE / "overhead_camera.yaml"), ball=ball)
+    assert got["builder"] is ball
+
+    def scan(*args, **kwargs):
+        got["scan"] = kwargs.get("ball")
+        raise ReachedError
+
+    monkeypatch.setattr(review_scan, "scan_video", scan)
+    config = review.ReviewConfig(tmp_path / "b.csv", review.ReviewMode.SERVE,
+                                 video=SAMPLE / "overhead.mp4", grid=SAMPLE / "grid.json",
+                                 serve=ServeOptions(port=0), log=tmp_path / "d.csv", ball=ball)
+    with pytest.raises(ReachedError):
+        review._served(config, table, load_grid(SAMPLE / "grid.json"), None, [], None,
+                       ReviewLog(tmp_path / "d.csv"), None, None)
+    assert got["scan"] is ball
