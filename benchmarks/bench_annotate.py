@@ -268,14 +268,28 @@ def _white_px(frames: pd.DataFrame) -> float:
     return float(np.sqrt(0.5 * (frames.du.var() + frames.dv.var())))
 
 
-def residuals(res, d: Path, seed: int, truth: pd.DataFrame, rng: np.random.Generator):
-    """``detection_truth``'s per-frame table and refit errors for one seed."""
-    throws = detection_truth.exact_observations(d, seed, res)
-    frames = detection_truth.frame_residuals(throws, res)
-    r0 = float(np.median(np.concatenate([ex.r_px for _, ex, _ in throws])))
-    bounces = detection_truth.bounce_errors(throws, res, truth, _white_px(frames),
+def residuals(res, d: Path, seed: int, truth: pd.DataFrame, rng: np.random.Generator,
+              preset: str = "hd", throws: int | None = None):
+    """``detection_truth``'s per-frame table and refit errors for one seed (the experiment
+    folder ``d`` made with ``preset`` and ``throws``: :func:`clirun.scene_config`)."""
+    obs = detection_truth.exact_observations(d, seed, res, preset, throws)
+    frames = detection_truth.frame_residuals(obs, res)
+    r0 = float(np.median(np.concatenate([ex.r_px for _, ex, _ in obs])))
+    bounces = detection_truth.bounce_errors(obs, res, truth, _white_px(frames),
                                             float(frames.ratio.std()) * r0, rng)
     return frames, bounces
+
+
+def residual_summary(per_seed: list[tuple[pd.DataFrame, dict, pd.DataFrame]]) -> str:
+    """``detection_truth.report`` over the seeds' ``(frames, refit errors, truth bounces)``
+    (:func:`residuals`): the detection biases' sizes ``FitConfig`` allows for."""
+    frames = pd.concat([f for f, _, _ in per_seed], ignore_index=True)
+    bounces: dict[str, list] = {}
+    for _, b, _ in per_seed:
+        for key, errs in b.items():
+            bounces.setdefault(key, []).extend(errs)
+    return detection_truth.report(frames, bounces, _white_px(frames),
+                                  detection_truth.contact_bias([(f, t) for f, _, t in per_seed]))
 
 
 def main() -> None:
@@ -311,9 +325,7 @@ def main() -> None:
     flight_z: dict[str, list] = {"with the fit's cross-covariance": [], "bounces independent": []}
     time_pairs: tuple[list, list] = ([], [])
     truth_z: list[np.ndarray] = []
-    resid_frames: list[pd.DataFrame] = []
-    resid_contacts: list[tuple[pd.DataFrame, pd.DataFrame]] = []
-    resid_bounces: dict[str, list] = {}
+    resid: list[tuple[pd.DataFrame, dict, pd.DataFrame]] = []
     rng = np.random.default_rng(0)
     for seed in seeds:
         d = ensure_seed(root, seed)
@@ -331,11 +343,7 @@ def main() -> None:
                     acc.extend(new)
                 truth_z.append(truth_z_scores(res, d))
             if with_cam and args.residuals:
-                frames, bounces = residuals(res, d, seed, truth, rng)
-                resid_frames.append(frames)
-                resid_contacts.append((frames, truth))
-                for key, errs in bounces.items():
-                    resid_bounces.setdefault(key, []).extend(errs)
+                resid.append((*residuals(res, d, seed, truth, rng), truth))
             all_tv[with_cam].append(tv)
             all_err[with_cam].append(e)
             all_z[with_cam].append(z)
@@ -399,10 +407,8 @@ def main() -> None:
               f"{np.mean(a < 2, axis=0).round(3).tolist()}, rms z "
               f"{np.sqrt(np.mean(a**2, axis=0)).round(2).tolist()}")
     if args.residuals:
-        frames = pd.concat(resid_frames, ignore_index=True)
         print("detections against the exact truth (with --camera):")
-        print(detection_truth.report(frames, resid_bounces, _white_px(frames),
-                                     detection_truth.contact_bias(resid_contacts)))
+        print(residual_summary(resid))
     if args.long and not args.no_timing:
         d = ensure_seed(root, 21, throws=20)
         res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",

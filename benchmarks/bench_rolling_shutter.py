@@ -15,7 +15,10 @@ removing each session's constant offset); the slope of the time error against th
 image row (ms per image height: minus the readout a method leaves uncorrected); floor-point
 RMS; the fraction of errors within 2 sigma for t, x, y and the RMS of their z-scores; the
 readout annotate reports (with its sigma and source) against the truth; the speed of the
-command against a pure decode of the same file on the first seed (``bench_annotate.speed``).
+command against a pure decode of the same file on the first seed (``bench_annotate.speed``);
+with ``--residuals`` the detections against the simulator's exact image of the ball, the bias
+sizes ``FitConfig`` allows for (``detection_truth``, as ``bench_annotate.py --residuals``
+prints them for hd).
 
 Presets: ``phone`` and ``actioncam`` (docs/simulate.md), and two cases beside them:
 ``hdflicker``, the hd preset (global shutter) under 100 Hz light of 10 % depth with three
@@ -29,7 +32,8 @@ shutter").
 Usage::
 
     nice -n 10 .venv/bin/python benchmarks/bench_rolling_shutter.py --seeds 1-10 \\
-        --presets phone,actioncam,hdflicker [--dir /tmp/hitme-bench-rs] [--modes known,unknown]
+        --presets phone,actioncam,hdflicker [--dir /tmp/hitme-bench-rs] [--modes known,unknown] \\
+        [--residuals]
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import delay_allowances, match, rms_z, speed
+from bench_annotate import delay_allowances, match, residual_summary, residuals, rms_z, speed
 from clirun import ensure_experiment, parse_seeds
 
 from hitme.camerafile import load_camera, save_camera
@@ -237,6 +241,24 @@ def report(name: str, mode: str, sessions: list[dict]) -> None:
     print(budget_table(sessions))
 
 
+def detection_residuals(root: Path, name: str, seeds: list[int]) -> str:
+    """``--residuals``: the detections of each seed (annotated in-process, readout known)
+    against the simulator's exact image of the ball (``detection_truth``), the bias sizes
+    ``FitConfig`` allows for, per preset (``bench_annotate.residual_summary``)."""
+    from annotate.pipeline import AnnotateConfig, annotate_bounces
+
+    base = EXTRA.get(name, (name, ""))[0]
+    rng = np.random.default_rng(0)
+    per_seed = []
+    for seed in seeds:
+        d = ensure_footage(root, name, seed)
+        res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
+                                              camera=d / "overhead_camera.yaml"))
+        truth = pd.read_csv(d / "truth_bounces.csv")
+        per_seed.append((*residuals(res, d, seed, truth, rng, base, THROWS[name]), truth))
+    return residual_summary(per_seed)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="1-10")
@@ -246,6 +268,8 @@ def main() -> None:
     ap.add_argument("--generate-only", action="store_true", help="make the footage and stop")
     ap.add_argument("--no-timing", action="store_true", help="accuracy only")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--residuals", action="store_true",
+                    help="the detections against the exact truth, per preset (detection_truth)")
     args = ap.parse_args()
     root = Path(args.dir)
     seeds = parse_seeds(args.seeds)
@@ -255,6 +279,9 @@ def main() -> None:
             continue
         for mode in args.modes.split(","):
             report(name, mode, [session(d, mode) for d in dirs])
+        if args.residuals:
+            print(f"{name}: detections against the exact truth (readout known):")
+            print(detection_residuals(root, name, seeds), flush=True)
         if not args.no_timing:
             sp = speed(dirs[0], args.repeats)
             print(f"  speed ({name} seed {seeds[0]}): command {sp['command_s']:.2f} s vs decode "

@@ -36,7 +36,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import tempfile
 from pathlib import Path
 
@@ -44,7 +43,7 @@ import numpy as np
 import pandas as pd
 from bench_annotate import match
 from bench_rolling_shutter import CHEAP_WEBCAM
-from clirun import ensure_experiment, parse_seeds
+from clirun import ensure_experiment, parse_seeds, scene_config
 
 from annotate.fitconfig import FitConfig
 from annotate.pipeline import AnnotateConfig, annotate_bounces
@@ -102,14 +101,10 @@ def exact_tracks(d: Path, seed: int, tracks: list[Track], radial_only: bool) -> 
     the fit's own rho absorbs; white noise of the detections' scatter added), or the
     detections with only their centres' radial error from the nadir replaced
     (``radial_only``)."""
-    from simulate.config import load_config
     from simulate.experiment import plan_scene
     from simulate.frame import exposure_offsets
-    from simulate.presets import preset
 
-    cfg = load_config(d.parent / f"{d.name}.toml", preset("hd"))
-    cfg = dataclasses.replace(cfg, seed=seed,
-                              throws=dataclasses.replace(cfg.throws, count=THROWS))
+    cfg = scene_config(d, "hd", seed, THROWS)
     scene = plan_scene(cfg)
     cam, t_true = scene.cameras["overhead"], scene.frames["overhead"].t_true_s
     offsets = exposure_offsets(cfg.overhead)

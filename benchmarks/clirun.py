@@ -70,3 +70,22 @@ def ensure_experiment(d: Path, preset: str, seed: int, throws: int | None = None
         cmd += ["--config", str(toml)]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return d
+
+
+def scene_config(d: Path, preset: str, seed: int, throws: int | None = None):
+    """The simulator's settings of the experiment folder ``d`` as :func:`ensure_experiment`
+    made it: the preset, its ``--config`` TOML beside the folder if there is one, the seed
+    and ``--throws``."""
+    import dataclasses
+
+    from simulate.config import load_config
+    from simulate.presets import preset as preset_config
+
+    cfg = preset_config(preset)
+    toml = d.parent / f"{d.name}.toml"
+    if toml.exists():
+        cfg = load_config(toml, cfg)
+    cfg = dataclasses.replace(cfg, seed=seed)
+    if throws is not None:
+        cfg = dataclasses.replace(cfg, throws=dataclasses.replace(cfg.throws, count=throws))
+    return cfg

@@ -16,11 +16,11 @@ Used by ``bench_annotate.py --residuals``: where the bounce errors come from.
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from clirun import scene_config
 
 from annotate import selection
 from annotate.errors import BallNotFoundError
@@ -30,22 +30,6 @@ from annotate.throws import Track
 
 LOW_M = 0.3
 """Centre heights below this are "near the floor" in the per-frame table."""
-
-
-def scene_config(d: Path, seed: int, preset_name: str = "hd", throws: int | None = None):
-    """The simulator's settings of the experiment folder ``d`` (as ``simulate experiment
-    --preset PRESET --seed SEED [--throws N] [--config d.parent/<d.name>.toml]`` made it)."""
-    from simulate.config import load_config
-    from simulate.presets import preset
-
-    cfg = preset(preset_name)
-    toml = d.parent / f"{d.name}.toml"
-    if toml.exists():
-        cfg = load_config(toml, cfg)
-    cfg = dataclasses.replace(cfg, seed=seed)
-    if throws is not None:
-        cfg = dataclasses.replace(cfg, throws=dataclasses.replace(cfg.throws, count=throws))
-    return cfg
 
 
 def exact_observations(d: Path, seed: int, res, preset_name: str = "hd",
@@ -60,7 +44,7 @@ def exact_observations(d: Path, seed: int, res, preset_name: str = "hd",
     from simulate.experiment import plan_scene
     from simulate.frame import exposure_offsets
 
-    cfg = scene_config(d, seed, preset_name, throws)
+    cfg = scene_config(d, preset_name, seed, throws)
     scene = plan_scene(cfg)
     cam, t_true = scene.cameras["overhead"], scene.frames["overhead"].t_true_s
     frames = pd.read_csv(d / "frames_overhead.csv")
