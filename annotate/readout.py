@@ -148,11 +148,15 @@ def throw_readout(track: Track, fit: BounceFit, camera: CameraModel, cfg: FitCon
     the fit with R free give :math:`\Sigma_{RR} = 1 / (g^T g - g^T J A^{-1} J^T g)`,
     :math:`A = J^T J`, the step :math:`\Delta R = -\Sigma_{RR}\, g^T (r - J A^{-1} J^T r)` and the
     events' slope :math:`-A^{-1} J^T g`; :math:`\Sigma_{RR}` is inflated by the centre
-    residuals' correlation as the fit's own covariance is, after what the fit left of the bias
-    patterns is taken out (:func:`annotate.fit.white_inflation`: their shifts are added
-    below, so they must not raise the inflation too).
+    residuals' correlation (plain batch means, :func:`annotate.fit.correlation_inflation`).
+    Unlike the fit's own covariance it does not take the bias patterns' images out first
+    (:func:`annotate.fit.white_inflation`), although their shifts are added as well: measured,
+    with them taken out the global-shutter action camera's readout, estimated where none is
+    stated, was within 2 sigma on 9 of 10 seeds instead of 10 and its video-only times 86.7 %
+    within 2 sigma instead of 91.7 % (rms z 1.46), the estimate's own bias there (5 ms for a
+    true 0) being covered by that extra width.
     """
-    from annotate.fit import FitProblem, bias_patterns, white_inflation
+    from annotate.fit import FitProblem, bias_patterns, correlation_inflation
 
     sub = track.subset(fit.inliers)
     problem = FitProblem(sub, camera, cfg, len(fit.t_s), fit.sigma_px, fit.sigma_r_px)
@@ -176,12 +180,12 @@ def throw_readout(track: Track, fit: BounceFit, camera: CameraModel, cfg: FitCon
     s_rr = 1.0 / info
     step = -s_rr * float(g @ (r - J @ A_inv_r))
     n = len(sub.t_s)
+    uv_res = r[: 2 * n].reshape(n, 2)
+    inflation = correlation_inflation(uv_res)
     # The centroid-bias patterns the fit cannot see move R as they move the events
     # (annotate.fit._bias_covariance): R's shift by each, as by the residuals above.
     B = bias_patterns(problem, fit.params, fit.sigma_px)
-    A_inv_B = np.linalg.solve(A, J.T @ B)
-    inflation = white_inflation(J, B, r, n, A_inv_B)[0]
-    shifts = s_rr * (g @ (B - J @ A_inv_B))
+    shifts = s_rr * (g @ (B - J @ np.linalg.solve(A, J.T @ B)))
     slope_free = -A_inv_b
     slope = np.array([slope_free[problem.free.event(k)] for k in range(len(fit.t_s))])
     return ThrowReadout(assumed_s, assumed_s + step,
