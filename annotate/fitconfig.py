@@ -66,17 +66,18 @@ class FitConfig:
         ``local_bias_px``); ``detection_lag_s``, s, the detections trailing the ball along its
         image motion (0.41-0.84 ms per throw, rms), as it reaches each bounce time, on its own
         (:func:`annotate.fit.lag_covariance`: a throw's bounce-time errors are uncorrelated):
-        0.50 ms, the value that makes the video-only times' rms z 1 on the worst scenes
-        (actioncam 0.53, actioncamglobal 0.50; hd 0.42, phoneglobal 0.33, phone 0.30 ms).
+        0.50 ms, the per-bounce allowance that makes the video-only times' rms z 1 on the
+        worst scenes but one (``bench_annotate.delay_allowances``, printed by bench_annotate.py
+        and bench_rolling_shutter.py: actioncam 0.58, actioncamglobal 0.50, hd 0.46,
+        phoneglobal 0.32, phone 0.22 ms).
     common_lag_s : float
         The part of the delay every bounce of the session shares, s: 0.20 ms. The video
-        bounce times come out late on average on every benchmark scene, by 0.16 +- 0.04 ms
-        pooled (the sessions' mean error, 3-sigma outliers left out: hd 0.11, phone 0.14,
-        phoneglobal 0.38, actioncam 0.21, actioncamglobal 0.15, the near-overhead self-
-        calibration scenes 0.23 ms), beyond what their spread from session to session says
-        of each. It is inside ``detection_lag_s`` for each bounce alone; what it adds is that
-        it does not average out of anything fitted to all of them: the audio offset carries
-        it into every refined time (:meth:`annotate.throwfits.Timed.shared_time_errors`).
+        bounce times come out late on average on every benchmark scene, by 0.14 +- 0.04 ms
+        pooled (the same benchmark line, 3-sigma outliers left out: hd 0.12, phone 0.14,
+        phoneglobal 0.38, actioncam 0.21, actioncamglobal 0.15 ms). It is inside
+        ``detection_lag_s`` for each bounce alone; what it adds is that it does not average
+        out of anything fitted to all of them: the audio offset carries it into every refined
+        time (:meth:`annotate.throwfits.Timed.shared_time_errors`).
     """
 
     ball_diameter_m: float = DEFAULT_BALL_DIAMETER_M
