@@ -59,11 +59,13 @@ class FitConfig:
         ``height_bias_px``, px, growing with height: 0.11 (0.07-0.14, rms over the scenes
         and axes); ``local_bias_px``, px, each contact's
         own over its frames below ``LOCAL_BIAS_HEIGHT_M``, about its throw's fit: 0.18
-        (0.09-0.18, the largest: at the rms, 0.12, consecutive bounces' time differences on
-        hd were within 2 sigma for 85 %); ``radius_bias``, a fraction of the radius growing
-        with height (a constant fraction is the fit's rho): 0.68 % (0.54-0.84 %, rms);
-        ``local_radius_bias``, each contact's own: 1.08 % (0.72-1.08 %, the largest, with
-        ``local_bias_px``); ``detection_lag_s``, s, the detections trailing the ball along its
+        (0.09-0.18, the largest, measured on frames less than 0.25 m above the floor; on the
+        fit's own window, 0.25 m above the contact height, 0.08-0.16: a margin kept; at the
+        rms, 0.12, consecutive bounces' time differences on hd were within 2 sigma for 85 %);
+        ``radius_bias``, a fraction of the radius growing with height (a constant fraction is
+        the fit's rho): 0.68 % (0.54-0.84 %, rms); ``local_radius_bias``, each contact's own:
+        1.08 % (0.72-1.08 %, the largest on the floor's window; 0.62-0.89 % on the fit's);
+        ``detection_lag_s``, s, the detections trailing the ball along its
         image motion (0.41-0.84 ms per throw, rms), as it reaches each bounce time, on its own
         (:func:`annotate.fit.lag_covariance`: a throw's bounce-time errors are uncorrelated):
         0.50 ms, the per-bounce allowance that makes the video-only times' rms z 1 on the
