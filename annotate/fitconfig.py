@@ -49,9 +49,15 @@ class FitConfig:
         (:meth:`annotate.throws.Track.lit_direction`, the session's mean shading gradient):
         turning the light turns it (on phone from +0.17 px mean in v to +0.32 in u and -0.34
         in v). ``lit_bias_px``, px along that direction: 0.40, the largest measured but one
-        (0.14 hd, 0.26 phone, 0.27 phoneglobal, 0.30 actioncam, 0.32 actioncamglobal, 0.40 hd
-        and 0.48 phone under the turned light: its size follows the lights and the camera,
-        which annotate does not know); ``across_lit_bias_px``, px across it: 0.14, the
+        (0.14 hd, 0.26 phone, 0.27 phoneglobal, 0.30 actioncam, 0.32 actioncamglobal, 0.41 hd
+        and 0.46 phone under the turned light: ``--light 0.4,0.3,1`` of the benchmarks). What
+        sets its size, annotate does not measure: on a synthetic ball the pull grows with the
+        light's angle from the camera's view and is largest along the blur (0.01 px on the
+        view axis, 0.23-0.26 px at 20-30 degrees across the blur, 0.49 px at 30 along it for a
+        10.5 px ball: tests/test_annotate_ballfit.py), but on the rendered hd scenes that
+        angle is the same under both lights (medians 19-24 degrees over the frames) and the
+        pull 0.13 against 0.41 px;
+        ``across_lit_bias_px``, px across it: 0.14, the
         largest (0.12-0.14 on every scene, the turned light's too);
         ``detector_bias_px``, px in u and in v for a track without shading gradients (the
         moments alone, older callers): 0.30, the largest per-axis size under the benchmark's
@@ -71,7 +77,11 @@ class FitConfig:
         0.50 ms, the per-bounce allowance that makes the video-only times' rms z 1 on the
         worst scenes but one (``bench_annotate.delay_allowances``, printed by bench_annotate.py
         and bench_rolling_shutter.py: actioncam 0.58, actioncamglobal 0.50, hd 0.46,
-        phoneglobal 0.32, phone 0.22 ms).
+        phoneglobal 0.32, phone 0.22 ms). The trailing follows the video's compression (hd
+        with the benchmark's ``--crf``: per throw -0.16 ms at CRF 10 and 0.58 at CRF 30, seeds
+        1-4, against 0.35 at the presets' 23; the per-bounce value for rms z 1 0.00 and 0.42
+        ms against 0.46): sized at CRF 23, it covers CRF 30 and is cautious on footage
+        compressed gently.
     common_lag_s : float
         The part of the delay every bounce of the session shares, s: 0.20 ms. The video
         bounce times come out late on average on every benchmark scene, by 0.14 +- 0.04 ms

@@ -23,6 +23,10 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
 - ``--residuals``: where the errors come from (``detection_truth.py``): every detection
   against the exact image of the true ball, and each throw refitted on exact observations,
   on exact ones plus white noise of the detections' own scatter, and on the real detections;
+- ``--light X,Y,Z``, ``--crf N``: the same scenes with the light turned (the detections'
+  pull along the ball's lit side grows with the light's angle from the camera's view) or
+  the overhead video compressed harder or softer (the detections' delay along the motion
+  follows the compression), each in a ``--dir`` of its own;
 - ``--flights``: are consecutive bounces' errors as correlated as the fit's joint covariance
   says? The errors of (t, x, y) differences of consecutive bounces (what a flight's velocity
   depends on) against their sigma with the fit's cross-covariance and without it (the bounces
@@ -35,6 +39,8 @@ Usage::
     .venv/bin/python benchmarks/bench_annotate.py --seeds 1-10 [--dir /tmp/hitme-bench-annotate]
     .venv/bin/python benchmarks/bench_annotate.py --seeds 1-3 --long --breakdown
     .venv/bin/python benchmarks/bench_annotate.py --seeds 1-10 --no-timing --residuals
+    .venv/bin/python benchmarks/bench_annotate.py --seeds 1-4 --no-timing --residuals \
+        --light 0.4,0.3,1 --dir /tmp/hitme-bench-light     # or --crf 30: its own --dir
 """
 
 from __future__ import annotations
@@ -53,7 +59,7 @@ from pathlib import Path
 import detection_truth
 import numpy as np
 import pandas as pd
-from clirun import ensure_experiment, parse_seeds
+from clirun import CHEAP_WEBCAM, ensure_experiment, parse_light, parse_seeds, variant_toml
 
 from annotate.pipeline import AnnotateConfig, annotate_bounces
 
@@ -126,9 +132,13 @@ def delay_allowances(tv: np.ndarray) -> str:
             f"(common_lag_s {1e3 * cfg.common_lag_s:.2f})")
 
 
-def ensure_seed(root: Path, seed: int, throws: int | None = None) -> Path:
+def ensure_seed(root: Path, seed: int, throws: int | None = None, light=None,
+                crf: int | None = None) -> Path:
+    """The hd footage of ``seed``: the preset as it is, or with the light turned toward
+    ``light`` and the overhead CRF ``crf`` (clirun.variant_toml; the webcam cheap)."""
     d = root / (f"hd{seed}" if throws is None else f"hd{seed}-{throws}throws")
-    return ensure_experiment(d, "hd", seed, throws)
+    variant = None if light is None and crf is None else variant_toml(CHEAP_WEBCAM, light, crf)
+    return ensure_experiment(d, "hd", seed, throws, variant)
 
 
 def timed(cmd: list[str]) -> tuple[float, float]:
@@ -274,7 +284,7 @@ def residuals(res, d: Path, seed: int, truth: pd.DataFrame, rng: np.random.Gener
     folder ``d`` made with ``preset`` and ``throws``: :func:`clirun.scene_config`)."""
     obs = detection_truth.exact_observations(d, seed, res, preset, throws)
     frames = detection_truth.frame_residuals(obs, res)
-    r0 = float(np.median(np.concatenate([ex.r_px for _, ex, _ in obs])))
+    r0 = float(np.median(np.concatenate([ex.r_px for _, ex, _, _ in obs])))
     bounces = detection_truth.bounce_errors(obs, res, truth, _white_px(frames),
                                             float(frames.ratio.std()) * r0, rng)
     return frames, bounces
@@ -311,6 +321,11 @@ def main() -> None:
     ap.add_argument("--residuals", action="store_true",
                     help="detections against the exact truth, and the refits that split the "
                     "bounce errors into model, noise floor and correlated detection errors")
+    ap.add_argument("--light", type=parse_light, default=None, metavar="X,Y,Z",
+                    help="turn the scene's light toward X,Y,Z (G; the preset's: 0.3,-0.4,1); "
+                    "use a --dir of its own")
+    ap.add_argument("--crf", type=int, default=None,
+                    help="the overhead camera's H.264 CRF (the preset's: 23); a --dir of its own")
     args = ap.parse_args()
     here = Path(__file__).resolve().parents[1]
     for pkg in ("hitme", "annotate"):
@@ -328,7 +343,7 @@ def main() -> None:
     resid: list[tuple[pd.DataFrame, dict, pd.DataFrame]] = []
     rng = np.random.default_rng(0)
     for seed in seeds:
-        d = ensure_seed(root, seed)
+        d = ensure_seed(root, seed, light=args.light, crf=args.crf)
         for with_cam in (True, False):
             res = annotate_bounces(AnnotateConfig(
                 video=d / "overhead.mp4", grid=d / "grid.json",
@@ -410,7 +425,7 @@ def main() -> None:
         print("detections against the exact truth (with --camera):")
         print(residual_summary(resid))
     if args.long and not args.no_timing:
-        d = ensure_seed(root, 21, throws=20)
+        d = ensure_seed(root, 21, throws=20, light=args.light, crf=args.crf)
         res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
                                               camera=d / "overhead_camera.yaml"))
         truth = pd.read_csv(d / "truth_bounces.csv")

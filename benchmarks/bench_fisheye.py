@@ -35,8 +35,7 @@ import numpy as np
 import pandas as pd
 from bench_annotate import match
 from bench_calibration import one_seed, summary
-from bench_rolling_shutter import CHEAP_WEBCAM
-from clirun import ensure_experiment, parse_seeds
+from clirun import CHEAP_WEBCAM, ensure_experiment, parse_seeds
 from timing import best_of
 
 BIN = Path(sys.executable).parent

@@ -27,13 +27,15 @@ most cameras sold for 60 Hz grids record) with exact frame times (no jitter), wh
 drift by 0.12 Hz instead of standing still; ``phoneglobal`` and ``actioncamglobal``, the same
 scenes, lenses, noise, flicker and exposure steps with a global shutter (readout 0), the like-
 for-like counterpart of each rolling-shutter preset ("floor points no worse than global
-shutter").
+shutter"). ``--light X,Y,Z`` turns the scene's light and ``--crf N`` sets the overhead
+camera's compression for every preset (``clirun.variant_toml``; footage in a ``--dir`` of its
+own), as ``bench_annotate.py`` does for hd.
 
 Usage::
 
     nice -n 10 .venv/bin/python benchmarks/bench_rolling_shutter.py --seeds 1-10 \\
         --presets phone,actioncam,hdflicker [--dir /tmp/hitme-bench-rs] [--modes known,unknown] \\
-        [--residuals]
+        [--residuals] [--light 0.4,0.3,1] [--crf 30]
 """
 
 from __future__ import annotations
@@ -49,23 +51,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from bench_annotate import delay_allowances, match, residual_summary, residuals, rms_z, speed
-from clirun import ensure_experiment, parse_seeds
+from clirun import CHEAP_WEBCAM, ensure_experiment, parse_light, parse_seeds, variant_toml
 
 from hitme.camerafile import load_camera, save_camera
 
 BIN = Path(sys.executable).parent
-CHEAP_WEBCAM = """
-[webcam]
-width = 160
-height = 120
-focal_px = 140.0
-noise_sigma = 0.0
-shot_noise = 0.0
-blur_samples = 1
-supersample = 1
-distractors = 0
-clutter = 0
-"""
 HD_FLICKER = """
 [overhead]
 flicker_hz = 100.0
@@ -91,11 +81,12 @@ THROWS = {"phone": 3, "actioncam": 2, "hdflicker": 3, "actioncam5994": 2, "phone
 """Throws per seed (3 bounces each): the 60 fps actioncam renders twice the frames."""
 
 
-def ensure_footage(root: Path, name: str, seed: int) -> Path:
-    """The experiment folder of one preset (or :data:`EXTRA` case) and seed."""
+def ensure_footage(root: Path, name: str, seed: int, light=None, crf: int | None = None) -> Path:
+    """The experiment folder of one preset (or :data:`EXTRA` case) and seed, with the light
+    turned toward ``light`` and the overhead CRF ``crf`` when given (clirun.variant_toml)."""
     preset, change = EXTRA.get(name, (name, ""))
     return ensure_experiment(root / f"{name}{seed}", preset, seed, THROWS[name],
-                             CHEAP_WEBCAM + change)
+                             variant_toml(CHEAP_WEBCAM + change, light, crf))
 
 def camera_without_readout(d: Path) -> Path:
     """A copy of the experiment's camera file without the readout key (a lab's own file)."""
@@ -241,17 +232,19 @@ def report(name: str, mode: str, sessions: list[dict]) -> None:
     print(budget_table(sessions))
 
 
-def detection_residuals(root: Path, name: str, seeds: list[int]) -> str:
+def detection_residuals(root: Path, name: str, seeds: list[int], light=None,
+                        crf: int | None = None) -> str:
     """``--residuals``: the detections of each seed (annotated in-process, readout known)
     against the simulator's exact image of the ball (``detection_truth``), the bias sizes
-    ``FitConfig`` allows for, per preset (``bench_annotate.residual_summary``)."""
+    ``FitConfig`` allows for, per preset (``bench_annotate.residual_summary``); the footage
+    of ``--light`` and ``--crf`` when given (:func:`ensure_footage`)."""
     from annotate.pipeline import AnnotateConfig, annotate_bounces
 
     base = EXTRA.get(name, (name, ""))[0]
     rng = np.random.default_rng(0)
     per_seed = []
     for seed in seeds:
-        d = ensure_footage(root, name, seed)
+        d = ensure_footage(root, name, seed, light, crf)
         res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
                                               camera=d / "overhead_camera.yaml"))
         truth = pd.read_csv(d / "truth_bounces.csv")
@@ -270,18 +263,23 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--residuals", action="store_true",
                     help="the detections against the exact truth, per preset (detection_truth)")
+    ap.add_argument("--light", type=parse_light, default=None, metavar="X,Y,Z",
+                    help="turn the scene's light toward X,Y,Z (G; the presets': 0.3,-0.4,1); "
+                    "use a --dir of its own")
+    ap.add_argument("--crf", type=int, default=None,
+                    help="the overhead camera's H.264 CRF (the presets': 23); a --dir of its own")
     args = ap.parse_args()
     root = Path(args.dir)
     seeds = parse_seeds(args.seeds)
     for name in args.presets.split(","):
-        dirs = [ensure_footage(root, name, seed) for seed in seeds]
+        dirs = [ensure_footage(root, name, seed, args.light, args.crf) for seed in seeds]
         if args.generate_only:
             continue
         for mode in args.modes.split(","):
             report(name, mode, [session(d, mode) for d in dirs])
         if args.residuals:
             print(f"{name}: detections against the exact truth (readout known):")
-            print(detection_residuals(root, name, seeds), flush=True)
+            print(detection_residuals(root, name, seeds, args.light, args.crf), flush=True)
         if not args.no_timing:
             sp = speed(dirs[0], args.repeats)
             print(f"  speed ({name} seed {seeds[0]}): command {sp['command_s']:.2f} s vs decode "

@@ -42,8 +42,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from bench_annotate import match
-from bench_rolling_shutter import CHEAP_WEBCAM
-from clirun import ensure_experiment, parse_seeds, scene_config
+from clirun import CHEAP_WEBCAM, ensure_experiment, parse_seeds, scene_config
 
 from annotate.fitconfig import FitConfig
 from annotate.pipeline import AnnotateConfig, annotate_bounces

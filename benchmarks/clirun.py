@@ -51,12 +51,57 @@ def footage_is_current(d: Path) -> bool:
     return read_camera_file(cam).readout_s is not None
 
 
+CHEAP_WEBCAM = """
+[webcam]
+width = 160
+height = 120
+focal_px = 140.0
+noise_sigma = 0.0
+shot_noise = 0.0
+blur_samples = 1
+supersample = 1
+distractors = 0
+clutter = 0
+"""
+"""Simulator settings that make the webcam (which annotate does not read) cheap to render."""
+
+
+def variant_toml(base: str, light: tuple[float, float, float] | None = None,
+                 crf: int | None = None) -> str:
+    """The simulator TOML ``base`` (tables only) with the scene's light turned toward
+    ``light`` (G, toward the light) and the overhead camera's H.264 CRF set to ``crf``: the
+    benchmarks' ``--light`` and ``--crf``, footage beside the presets' to see how the
+    detection biases follow the lights and the compression."""
+    text = base
+    if crf is not None:
+        if "[overhead]\n" in text:
+            text = text.replace("[overhead]\n", f"[overhead]\ncrf = {int(crf)}\n", 1)
+        else:
+            text += f"\n[overhead]\ncrf = {int(crf)}\n"
+    if light is not None:
+        # A top-level key goes before the first table.
+        text = f"light_direction = [{', '.join(str(float(c)) for c in light)}]\n" + text
+    return text
+
+
+def parse_light(text: str) -> tuple[float, float, float]:
+    """``"0.4,0.3,1"`` as the direction toward the light (x, y, z in G)."""
+    parts = tuple(float(p) for p in text.split(","))
+    if len(parts) != 3:
+        raise ValueError(f"--light wants x,y,z, not {text!r}")
+    return parts  # type: ignore[return-value]
+
+
 def ensure_experiment(d: Path, preset: str, seed: int, throws: int | None = None,
                       config_text: str | None = None) -> Path:
     """The experiment folder ``d`` (``simulate experiment --preset PRESET --seed SEED``, with
     ``--throws`` and a ``--config`` TOML of ``config_text`` when given), simulated on first
-    use and again when it is not current (:func:`footage_is_current`)."""
-    if footage_is_current(d):
+    use and again when it is not current (:func:`footage_is_current`) or was simulated with
+    other settings (the TOML beside it, ``D.toml``, says with which)."""
+    toml = d.parent / f"{d.name}.toml"
+    made_with = toml.read_text().strip() if toml.exists() else None
+    wanted = config_text.strip() if config_text is not None else None
+    if footage_is_current(d) and made_with == wanted:
         return d
     print(f"generating {preset} seed {seed} into {d} ...", file=sys.stderr, flush=True)
     d.parent.mkdir(parents=True, exist_ok=True)
@@ -65,9 +110,10 @@ def ensure_experiment(d: Path, preset: str, seed: int, throws: int | None = None
     if throws is not None:
         cmd += ["--throws", str(throws)]
     if config_text is not None:
-        toml = d.parent / f"{d.name}.toml"
         toml.write_text(config_text)
         cmd += ["--config", str(toml)]
+    else:
+        toml.unlink(missing_ok=True)
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return d
 

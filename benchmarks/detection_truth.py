@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 from clirun import scene_config
@@ -32,9 +33,11 @@ LOW_M = 0.3
 """Centre heights below this are "near the floor" in the per-frame table."""
 
 
-def exact_observations(d: Path, seed: int, res, preset_name: str = "hd",
-                       throws: int | None = None) -> list[tuple[Track, Track, np.ndarray]]:
-    """Per fitted throw: (detections, exact observations, true centre heights).
+def exact_observations(d: Path, seed: int, res, preset_name: str = "hd", throws: int | None = None
+                       ) -> list[tuple[Track, Track, np.ndarray, np.ndarray]]:
+    """Per fitted throw: (detections, exact observations, true centre heights, the light's
+    angle from the camera's view of the ball, degrees: what the pull toward the lit side
+    grows with, ``tests/test_annotate_ballfit.py``).
 
     The exact observation of a frame is the mean image of the true sphere over its exposure
     instants (the frame's own exposure, ``frames_overhead.csv``) around its centre row's
@@ -53,6 +56,9 @@ def exact_observations(d: Path, seed: int, res, preset_name: str = "hd",
                 else pd.Series(cfg.overhead.exposure_s, index=frames.frame))
     readout, height = cfg.overhead.readout_s, cfg.overhead.height
     radius = cfg.ball.diameter_m / 2
+    R = cv2.Rodrigues(np.asarray(cam.rvec, np.float64))[0]
+    centre = -R.T @ np.asarray(cam.tvec, np.float64).ravel()
+    light = np.asarray(cfg.light_direction, np.float64) / np.linalg.norm(cfg.light_direction)
     out = []
     for tr, _ in res.fits:
         offsets = np.array([exposure_offsets(cfg.overhead, float(exposure.loc[f]))
@@ -66,20 +72,24 @@ def exact_observations(d: Path, seed: int, res, preset_name: str = "hd",
             rows = uv.reshape(-1, S, 2).mean(1)[:, 1]
         ok = (which.reshape(-1, S) > 0).all(axis=1)
         exact = Track(tr.t_s, uv.reshape(-1, S, 2).mean(1), r.reshape(-1, S).mean(1), tr.frame)
-        z = p[:, 2].reshape(-1, S).mean(1)
-        out.append((tr.subset(ok), exact.subset(ok), z[ok]))
+        mid = p.reshape(-1, S, 3).mean(1)
+        view = centre - mid
+        view /= np.linalg.norm(view, axis=1, keepdims=True)
+        angle = np.degrees(np.arccos(np.clip(view @ light, -1.0, 1.0)))
+        out.append((tr.subset(ok), exact.subset(ok), mid[ok, 2], angle[ok]))
     return out
 
 
 def frame_residuals(throws, res) -> pd.DataFrame:
     """One row per kept (inlier) frame: du, dv (px), radius ratio, true height ``z`` and
     ``above``, its height above the contact height (``z - D/2``), time, throw,
-    the error along the exact image's motion (px), that motion's speed (px/s) and the
+    the error along the exact image's motion (px), that motion's speed (px/s), the
     throw's lit direction (``lit_u``, ``lit_v``: :meth:`annotate.throws.Track.lit_direction`,
-    NaN without one)."""
+    NaN without one), the light's angle from the camera's view (``light_view_deg``) and the
+    ball's exact radius (``r_px``)."""
     rows = []
     radius = res.summary["diameter_m"] / 2
-    for i, ((tr, exact, z), (full, fit)) in enumerate(zip(throws, res.fits, strict=True)):
+    for i, ((tr, exact, z, angle), (full, fit)) in enumerate(zip(throws, res.fits, strict=True)):
         keep = np.isin(tr.frame, full.frame[fit.inliers])
         lit = tr.lit_direction()
         lit = np.full(2, np.nan) if lit is None else lit
@@ -92,7 +102,8 @@ def frame_residuals(throws, res) -> pd.DataFrame:
                                   "ratio": (tr.r_px / exact.r_px)[keep], "z": z[keep],
                                   "above": z[keep] - radius, "t": tr.t_s[keep], "throw": i,
                                   "along": along[keep], "speed": speed[keep],
-                                  "lit_u": lit[0], "lit_v": lit[1]}))
+                                  "lit_u": lit[0], "lit_v": lit[1],
+                                  "light_view_deg": angle[keep], "r_px": exact.r_px[keep]}))
     return pd.concat(rows, ignore_index=True)
 
 
@@ -194,7 +205,7 @@ def bounce_errors(throws, res, truth: pd.DataFrame, sd_px: float, sd_r: float,
     tt = truth.t_s.to_numpy()
     out: dict[str, list] = {"exact observations": [], "exact + white noise": [],
                             "real detections": []}
-    for tr, exact, _ in throws:
+    for tr, exact, _, _ in throws:
         noisy = Track(exact.t_s, exact.uv_px + rng.normal(0.0, sd_px, exact.uv_px.shape),
                       exact.r_px + rng.normal(0.0, sd_r, len(exact.t_s)), exact.frame)
         for key, track in zip(out, (exact, noisy, tr), strict=True):
@@ -231,8 +242,11 @@ def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
             u, v, q = contact[key]
             lines.append(f"    {what}: {u:.3f} {v:.3f} px, {100 * q:.2f} %")
         along, across = contact["lit"]
+        a10, a50, a90 = np.percentile(frames.light_view_deg, [10, 50, 90])
         lines.append(f"    throw-wide constant along / across the throw's lit direction: "
-                     f"{along:.3f} {across:.3f} px")
+                     f"{along:.3f} {across:.3f} px (the light {a50:.0f} degrees from the "
+                     f"camera's view, 10-90 % of the frames {a10:.0f}-{a90:.0f}; the ball's "
+                     f"radius {frames.r_px.median():.1f} px)")
         m, sd, rms = 1e3 * contact["lag"]
         lines.append(f"    delay (error along the motion / image speed, per throw): mean "
                      f"{m:.2f} ms, sd {sd:.2f} ms, rms less noise {rms:.2f} ms")

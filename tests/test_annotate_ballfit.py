@@ -10,6 +10,7 @@ import numpy as np
 
 from annotate import ballfit
 from annotate.ball import BallConfig, BallDetector
+from annotate.fitconfig import FitConfig
 from annotate.video import read_frames
 from hitme.video import write_video
 from tests.test_annotate_ball import PAPER, YELLOW, H, W, _blurred_over_lines
@@ -222,3 +223,35 @@ def test_blurred_ball_over_grid_lines_fitted():
     rms_f = float(np.sqrt(np.mean(fitted[:, :2] ** 2)))
     rms_m = float(np.sqrt(np.mean(moments[:, :2] ** 2)))
     assert rms_m > 0.25 and rms_f < 0.16, (rms_m, rms_f)
+
+
+def _pull_along_light(tilt_deg: float, azimuth_deg: float) -> float:
+    """Mean error (px) of the fitted centre along the light's image direction, for the 12 px
+    blurred ball (blur at 46 degrees) lit ``tilt_deg`` from the view direction, from
+    ``azimuth_deg`` in the image, through H.264 (CRF 23)."""
+    th, az = np.radians(tilt_deg), np.radians(azimuth_deg)
+    light = (np.sin(th) * np.cos(az), np.sin(th) * np.sin(az), np.cos(th))
+
+    def make(cx, cy):
+        return (_shaded_blurred(cx, cy, 10.5, 12.0, 0.8, light=light),
+                np.full((H, W, 3), PAPER, np.uint8))
+    err = _centre_errors(make, True)[:, :2].mean(axis=0)
+    return float(err @ np.array([np.cos(az), np.sin(az)]))
+
+
+def test_pull_toward_the_light_grows_with_its_angle_from_the_view():
+    """Why ``FitConfig.lit_bias_px`` follows the lights: the fitted centre is pulled toward
+    the lit side by a light off the camera's view direction (the Lambertian crescent on the
+    dark side, which the quadratic shading does not follow, and the moments' start, pulled
+    about twice as far, which one Gauss-Newton step does not fully undo), the more the farther
+    off the light and the more along the blur. Measured (px): 0.01 with the light on the view
+    axis; 0.23 / 0.26 at 20 / 30 degrees across the blur; 0.49 at 30 degrees along it. So the
+    0.40 px allowance covers a light about 20 degrees off the view from any side for a 10.5 px
+    ball (docs/annotate.md, Error bars: eight azimuths)."""
+    overhead = _pull_along_light(0.0, 90.0)
+    across20, across30 = _pull_along_light(20.0, 90.0), _pull_along_light(30.0, 90.0)
+    along30 = _pull_along_light(30.0, 45.0)
+    assert abs(overhead) < 0.1
+    assert 0.15 < across20 < 0.35 and 0.15 < across30 < 0.40
+    assert along30 > across30 + 0.15
+    assert along30 > FitConfig().lit_bias_px

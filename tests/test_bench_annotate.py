@@ -42,3 +42,32 @@ def test_footage_whose_camera_file_has_no_readout_is_simulated_again(clirun, tmp
     assert "rolling_shutter" not in (d / "overhead_camera.yaml").read_text()
     assert not clirun.footage_is_current(d)
     assert not clirun.footage_is_current(tmp_path / "missing")
+
+
+def test_variant_toml_turns_the_light_and_sets_the_crf_in_the_overhead_table(clirun):
+    import tomllib
+
+    base = clirun.CHEAP_WEBCAM + "\n[overhead]\nreadout_s = 0.0\n"
+    cfg = tomllib.loads(clirun.variant_toml(base, (0.4, 0.3, 1), 30))
+    assert cfg["light_direction"] == [0.4, 0.3, 1.0]
+    assert cfg["overhead"] == {"crf": 30, "readout_s": 0.0}
+    assert cfg["webcam"]["width"] == 160
+    assert tomllib.loads(clirun.variant_toml(clirun.CHEAP_WEBCAM, crf=10))["overhead"] == {"crf": 10}
+    assert clirun.variant_toml(base) == base
+    with pytest.raises(ValueError, match="x,y,z"):
+        clirun.parse_light("0.4,0.3")
+
+
+def test_footage_made_with_other_settings_is_simulated_again(clirun, tmp_path, monkeypatch):
+    made = []
+    monkeypatch.setattr(clirun.subprocess, "run", lambda cmd, **kw: made.append(cmd))
+    d = _experiment(tmp_path, readout_line=True)
+    assert clirun.ensure_experiment(d, "hd", 1) == d and not made
+    clirun.ensure_experiment(d, "hd", 1, config_text="[overhead]\ncrf = 30\n")
+    assert "--config" in made[-1]
+    assert (tmp_path / "hd1.toml").read_text() == "[overhead]\ncrf = 30\n"
+    clirun.ensure_experiment(d, "hd", 1, config_text="[overhead]\ncrf = 30\n")
+    assert len(made) == 1  # the same settings (footage stands in, the run is stubbed)
+    clirun.ensure_experiment(d, "hd", 1)
+    assert len(made) == 2 and "--config" not in made[-1]
+    assert not (tmp_path / "hd1.toml").exists()
