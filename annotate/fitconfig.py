@@ -49,16 +49,17 @@ class FitConfig:
         (:meth:`annotate.throws.Track.lit_direction`, the session's mean shading gradient):
         turning the light turns it (on phone from +0.17 px mean in v to +0.32 in u and -0.34
         in v). ``lit_bias_px``, px along that direction: 0.40, the largest measured but one
-        (0.14 hd, 0.26 phone, 0.27 phoneglobal, 0.30 actioncam, 0.32 actioncamglobal, 0.41 hd
+        (0.13 hd, 0.26 phone, 0.27 phoneglobal, 0.30 actioncam, 0.32 actioncamglobal, 0.41 hd
         and 0.46 phone under the turned light: ``--light 0.4,0.3,1`` of the benchmarks). What
         sets its size, annotate does not measure: on a synthetic ball the pull grows with the
         light's angle from the camera's view and is largest along the blur (0.01 px on the
         view axis, 0.23-0.26 px at 20-30 degrees across the blur, 0.49 px at 30 along it for a
         10.5 px ball: tests/test_annotate_ballfit.py), but on the rendered hd scenes that
-        angle is the same under both lights (medians 19-24 degrees over the frames) and the
+        angle is about the same under both lights (15-22 and 18-24 degrees, seeds 1-4) and the
         pull 0.13 against 0.41 px;
         ``across_lit_bias_px``, px across it: 0.14, the
-        largest (0.12-0.14 on every scene, the turned light's too);
+        largest under the benchmark's light (0.12-0.14; 0.13 hd and 0.15 phone under the
+        turned one);
         ``detector_bias_px``, px in u and in v for a track without shading gradients (the
         moments alone, older callers): 0.30, the largest per-axis size under the benchmark's
         light but one (0.12-0.14 in u, 0.14-0.32 in v);

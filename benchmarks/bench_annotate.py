@@ -439,7 +439,8 @@ def main() -> None:
               f"{sp['ratio']:.2f} (CPU time {sp['command_cpu_s']:.2f} s vs "
               f"{sp['decode_cpu_s']:.2f} s, ratio {sp['cpu_ratio']:.2f})")
     if args.breakdown and not args.no_timing:
-        print("where the time goes (seed", seeds[0], "):", breakdown(ensure_seed(root, seeds[0])))
+        d = ensure_seed(root, seeds[0], light=args.light, crf=args.crf)
+        print("where the time goes (seed", seeds[0], "):", breakdown(d))
 
 
 if __name__ == "__main__":

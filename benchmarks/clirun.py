@@ -3,6 +3,7 @@ simulated experiment cached on disk."""
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import importlib
 import io
@@ -71,7 +72,8 @@ def variant_toml(base: str, light: tuple[float, float, float] | None = None,
     """The simulator TOML ``base`` (tables only) with the scene's light turned toward
     ``light`` (G, toward the light) and the overhead camera's H.264 CRF set to ``crf``: the
     benchmarks' ``--light`` and ``--crf``, footage beside the presets' to see how the
-    detection biases follow the lights and the compression."""
+    detection biases follow the lights and the compression. ``base`` must not set ``crf``
+    itself, and its overhead table, if any, is headed exactly ``[overhead]``."""
     text = base
     if crf is not None:
         if "[overhead]\n" in text:
@@ -86,9 +88,12 @@ def variant_toml(base: str, light: tuple[float, float, float] | None = None,
 
 def parse_light(text: str) -> tuple[float, float, float]:
     """``"0.4,0.3,1"`` as the direction toward the light (x, y, z in G)."""
-    parts = tuple(float(p) for p in text.split(","))
+    try:
+        parts = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        parts = ()
     if len(parts) != 3:
-        raise ValueError(f"--light wants x,y,z, not {text!r}")
+        raise argparse.ArgumentTypeError(f"--light wants x,y,z, not {text!r}")
     return parts  # type: ignore[return-value]
 
 
@@ -109,12 +114,17 @@ def ensure_experiment(d: Path, preset: str, seed: int, throws: int | None = None
            "-o", str(d), "--force"]
     if throws is not None:
         cmd += ["--throws", str(throws)]
+    # The TOML beside the folder names the footage's settings only once simulate has
+    # published it (it replaces a folder only when it succeeds).
+    pending = d.parent / f"{d.name}.toml.new"
     if config_text is not None:
-        toml.write_text(config_text)
-        cmd += ["--config", str(toml)]
+        pending.write_text(config_text)
+        cmd += ["--config", str(pending)]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    if config_text is not None:
+        pending.replace(toml)
     else:
         toml.unlink(missing_ok=True)
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return d
 
 

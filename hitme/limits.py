@@ -225,7 +225,8 @@ def check_ball_image(diameter_m: float, radius_px: ArrayLike, focal_px: float,
     :data:`BALL_IMAGE_RATIO` of ``r0``, and the ball must fit under the camera. The radii
     counted are those within a factor 2 of their median: heavily compressed footage can hold a
     stray blob of the ball's colour for a second (a skipped H.264 block keeps a smear of it:
-    14 % of one CRF 30 session's detections, 3 px across), which is no image of the ball.
+    14 % of one CRF 30 session's detections, 3 px across), which is no image of the ball; the
+    ball's own detections must be the majority.
 
     Parameters
     ----------
@@ -250,7 +251,8 @@ def check_ball_image(diameter_m: float, radius_px: ArrayLike, focal_px: float,
         return float(diameter_m)
     r0 = focal_px * 0.5 * diameter_m / (camera_height_m - 0.5 * diameter_m)
     mid = float(np.median(r))
-    seen = float(np.percentile(r[(r > 0.5 * mid) & (r < 2.0 * mid)], 10))
+    ball = r[(r >= 0.5 * mid) & (r <= 2.0 * mid)]
+    seen = float(np.percentile(ball if len(ball) else r, 10))
     lo, hi = BALL_IMAGE_RATIO
     if not lo <= seen / r0 <= hi:
         implied = 2 * seen * camera_height_m / (focal_px + seen)

@@ -10,7 +10,6 @@ import numpy as np
 
 from annotate import ballfit
 from annotate.ball import BallConfig, BallDetector
-from annotate.fitconfig import FitConfig
 from annotate.video import read_frames
 from hitme.video import write_video
 from tests.test_annotate_ball import PAPER, YELLOW, H, W, _blurred_over_lines
@@ -252,6 +251,7 @@ def test_pull_toward_the_light_grows_with_its_angle_from_the_view():
     across20, across30 = _pull_along_light(20.0, 90.0), _pull_along_light(30.0, 90.0)
     along30 = _pull_along_light(30.0, 45.0)
     assert abs(overhead) < 0.1
-    assert 0.15 < across20 < 0.35 and 0.15 < across30 < 0.40
+    assert overhead < across20 < across30
+    assert 0.15 < across20 < 0.35 and across30 < 0.40
     assert along30 > across30 + 0.15
-    assert along30 > FitConfig().lit_bias_px
+    assert along30 > 0.40  # FitConfig.lit_bias_px's docstring says what it covers

@@ -3,6 +3,7 @@ state the readout is simulated again (its ``--camera`` runs would estimate the r
 
 from __future__ import annotations
 
+import argparse
 import shutil
 import sys
 from pathlib import Path
@@ -54,8 +55,9 @@ def test_variant_toml_turns_the_light_and_sets_the_crf_in_the_overhead_table(cli
     assert cfg["webcam"]["width"] == 160
     assert tomllib.loads(clirun.variant_toml(clirun.CHEAP_WEBCAM, crf=10))["overhead"] == {"crf": 10}
     assert clirun.variant_toml(base) == base
-    with pytest.raises(ValueError, match="x,y,z"):
-        clirun.parse_light("0.4,0.3")
+    for bad in ("0.4,0.3", "0.4,north,1"):
+        with pytest.raises(argparse.ArgumentTypeError, match="x,y,z"):
+            clirun.parse_light(bad)
 
 
 def test_footage_made_with_other_settings_is_simulated_again(clirun, tmp_path, monkeypatch):
@@ -66,8 +68,27 @@ def test_footage_made_with_other_settings_is_simulated_again(clirun, tmp_path, m
     clirun.ensure_experiment(d, "hd", 1, config_text="[overhead]\ncrf = 30\n")
     assert "--config" in made[-1]
     assert (tmp_path / "hd1.toml").read_text() == "[overhead]\ncrf = 30\n"
+    assert not (tmp_path / "hd1.toml.new").exists()
     clirun.ensure_experiment(d, "hd", 1, config_text="[overhead]\ncrf = 30\n")
     assert len(made) == 1  # the same settings (footage stands in, the run is stubbed)
     clirun.ensure_experiment(d, "hd", 1)
     assert len(made) == 2 and "--config" not in made[-1]
     assert not (tmp_path / "hd1.toml").exists()
+
+
+def test_a_failed_simulation_leaves_the_footages_settings_as_they_were(clirun, tmp_path,
+                                                                      monkeypatch):
+    """simulate replaces the folder only when it succeeds: the TOML must keep naming the
+    footage that is there."""
+    d = _experiment(tmp_path, readout_line=True)
+    (tmp_path / "hd1.toml").write_text("[overhead]\ncrf = 10\n")
+
+    def fail(cmd, **kw):
+        raise clirun.subprocess.CalledProcessError(1, cmd)
+    monkeypatch.setattr(clirun.subprocess, "run", fail)
+    with pytest.raises(clirun.subprocess.CalledProcessError):
+        clirun.ensure_experiment(d, "hd", 1, config_text="[overhead]\ncrf = 30\n")
+    assert (tmp_path / "hd1.toml").read_text() == "[overhead]\ncrf = 10\n"
+    with pytest.raises(clirun.subprocess.CalledProcessError):
+        clirun.ensure_experiment(d, "hd", 1)
+    assert (tmp_path / "hd1.toml").exists()

@@ -37,11 +37,21 @@ def test_a_wrong_diameter_is_still_refused_with_stray_blobs():
 @settings(max_examples=60, deadline=None)
 @given(frac=st.floats(0.0, 0.4), stray=st.floats(0.5, 0.45 * R0_PX), seed=st.integers(0, 99))
 def test_a_minority_of_stray_blobs_does_not_move_the_check(frac, stray, seed):
-    """Up to 40 % of detections of any size below half the ball's: the diameter the ball's
-    own radii imply is accepted, one 1.75x off refused either way."""
+    """Stray detections of any size below half the ball's, up to 0.4 per detection of the ball
+    (29 % of them all): the diameter the ball's own radii imply is accepted, one 1.9x off
+    refused either way (the check allows 1.75x)."""
     ball = _ball_radii(seed=seed)
     radii = np.concatenate([ball, np.full(int(frac * len(ball)), stray)])
     assert check_ball_image(D_M, radii, F_PX, HEIGHT_M) == D_M
     for wrong in (D_M * 1.9, D_M / 1.9):
         with pytest.raises(InputError):
             check_ball_image(wrong, radii, F_PX, HEIGHT_M)
+
+
+def test_tiny_and_few_radii_do_not_break_the_check():
+    """Radii a float's rounding apart (the median's window then holds only the larger) and a
+    single detection."""
+    assert check_ball_image(D_M, [1e-20, R0_PX], F_PX, HEIGHT_M) == D_M
+    assert check_ball_image(D_M, [1e-17, R0_PX], F_PX, HEIGHT_M) == D_M
+    assert check_ball_image(D_M, [R0_PX], F_PX, HEIGHT_M) == D_M
+    assert check_ball_image(D_M, [np.nan, 0.0, R0_PX], F_PX, HEIGHT_M) == D_M
