@@ -57,9 +57,10 @@ class FitConfig:
         10.5 px ball: tests/test_annotate_ballfit.py), but on the rendered hd scenes that
         angle is about the same under both lights (15-22 and 18-24 degrees, seeds 1-4) and the
         pull 0.13 against 0.41 px;
-        ``across_lit_bias_px``, px across it: 0.14, the
-        largest under the benchmark's light (0.12-0.14; 0.13 hd and 0.15 phone under the
-        turned one);
+        ``across_lit_bias_px``, px across it: 0.19, the largest (0.12-0.14 on the five
+        scenes, 0.13 hd and 0.15 phone under the turned light, 0.19 on the near-overhead,
+        wide-lens scenes of ``bench_selfcal.py --residuals``, where 0.14 left their σ_x
+        rms z at 1.15);
         ``detector_bias_px``, px in u and in v for a track without shading gradients (the
         moments alone, older callers): 0.30, the largest per-axis size under the benchmark's
         light but one (0.12-0.14 in u, 0.14-0.32 in v);
@@ -103,7 +104,7 @@ class FitConfig:
     min_removal_chi2: float = 60.0
     detector_bias_px: float = 0.30
     lit_bias_px: float = 0.40
-    across_lit_bias_px: float = 0.14
+    across_lit_bias_px: float = 0.19
     height_bias_px: float = 0.11
     local_bias_px: float = 0.18
     radius_bias: float = 0.0068

@@ -17,6 +17,10 @@ bounces found, missed and spurious, floor-point RMS (mm), time RMS (ms), the fra
 errors within 2 sigma for t, x, y, and the recovered focal length +- its sigma against the
 true one.
 
+``--residuals``: the detections against the simulator's exact image of the ball, with the
+exact camera file (``detection_truth``, as ``bench_annotate.py --residuals`` prints them for
+the hd scenes): the near-overhead, wide-lens scenes' detection biases.
+
 ``--focal-terms``: where the focal length's bias comes from. Per seed, the self-calibration's
 profile over f (11 focal lengths within +-5 % of the true one,
 :func:`annotate.selfcal.focal_terms`) split into the tags' term, the flights' centre and
@@ -41,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import match
+from bench_annotate import match, residual_summary, residuals
 from clirun import CHEAP_WEBCAM, ensure_experiment, parse_seeds, scene_config
 
 from annotate.fitconfig import FitConfig
@@ -169,10 +173,28 @@ def pooled(label: str, rows: pd.DataFrame, errs: list, zs: list) -> None:
           f"{1e3 * np.sqrt(np.mean(e[:, 0]**2)):.2f} ms; within 2 sigma: t "
           f"{np.mean(z[:, 0] < 2):.1%}, x {np.mean(z[:, 1] < 2):.1%}, y "
           f"{np.mean(z[:, 2] < 2):.1%}, all {np.mean(z < 2):.1%}")
+    # With audio a session's times share its offset's error: about one draw per session, so
+    # one session past 2 sigma moves the fraction by a ninth; the rms z is the finer check.
+    rz = np.sqrt(np.mean(z**2, axis=0))
+    print(f"  rms z: t {rz[0]:.2f} ({len(rows)} sessions), x {rz[1]:.2f}, y {rz[2]:.2f}")
     if not rows.camera.iloc[0]:
         zf = (rows.f_px - rows.f_true) / rows.sigma_f_px.replace(0, np.nan)
         print(f"  focal length: rms error {np.sqrt(np.mean((rows.f_px - rows.f_true)**2)):.1f}"
               f" px, |error| < 2 sigma in {np.mean(np.abs(zf) < 2):.0%} of the seeds")
+
+
+def residual_report(root: Path, seeds: list[int]) -> str:
+    """``--residuals``: ``detection_truth`` on each seed's footage, annotated with the exact
+    camera file and ``--readout 0``, pooled (``bench_annotate.residual_summary``)."""
+    rng = np.random.default_rng(0)
+    per_seed = []
+    for seed in seeds:
+        d = root / f"overhead{seed}"
+        res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
+                                              camera=d / "overhead_camera.yaml", readout_s=0.0))
+        truth = pd.read_csv(d / "truth_bounces.csv")
+        per_seed.append((*residuals(res, d, seed, truth, rng, "hd", THROWS), truth))
+    return residual_summary(per_seed)
 
 
 def main() -> None:
@@ -182,6 +204,9 @@ def main() -> None:
     ap.add_argument("--render-only", action="store_true", help="generate the footage, stop")
     ap.add_argument("--focal-terms", action="store_true",
                     help="where the focal length's bias comes from (module docstring)")
+    ap.add_argument("--residuals", action="store_true",
+                    help="the detections against the exact truth, with the exact camera file "
+                    "(bench_annotate.residual_summary): the near-overhead scenes' bias sizes")
     args = ap.parse_args()
     root = Path(args.dir)
     seeds = parse_seeds(args.seeds)
@@ -206,6 +231,9 @@ def main() -> None:
                            for k, v in row.items()), flush=True)
     if args.render_only or args.focal_terms:
         return
+    if args.residuals:
+        print("detections against the exact truth (the exact camera file):")
+        print(residual_report(root, seeds), flush=True)
     table = pd.DataFrame(rows)
     print()
     for with_camera in (True, False):
