@@ -276,6 +276,26 @@ def readout_note(stated_r: Readout, footage: Readout) -> str | None:
             f"({footage.source})")
 
 
+def global_shutter_note(footage: Readout) -> str | None:
+    """The hint when no readout was stated and the footage's own estimate cannot tell a
+    rolling shutter from a global one (0 within 3 sigma of it, as a stated readout's check
+    asks: :func:`readout_note`).
+
+    On a global shutter the estimate, which cannot go below 0, leaves the times late by up to
+    its value (the hd benchmark without a camera file: +0.73 ms on average, one session +2.2
+    ms at a 3.0 +- 1.4 ms estimate), within their sigma but avoidable by stating it.
+    """
+    if not np.isfinite(footage.readout_s) or footage.sigma_s <= 0:
+        return None
+    if footage.readout_s > 3 * footage.sigma_s:
+        return None
+    r, s = 1e3 * footage.readout_s, 1e3 * footage.sigma_s
+    return (f"the footage's readout, {r:.2f} ± {s:.2f} ms ({footage.source}), cannot tell a "
+            "rolling shutter from a global one: if the camera has a global shutter, state "
+            f"--readout 0 (the times then move earlier, by up to {r:.2f} ms, and sigma_t "
+            "shrinks)")
+
+
 def shift_fit(fit: BounceFit, tr: ThrowReadout, readout: Readout) -> BounceFit:
     """(R1) on a throw's events: moved from its assumed readout to ``readout``, the readout's
     variance added to theirs (0 for a stated one)."""
@@ -379,7 +399,8 @@ def choose_readout(fits: list, stated_r: Readout | None, assumed_s: float, *, ca
             audio_r = (assumed_s + dr, s_dr)
     footage = footage_readout(per, flicker_r, audio_r, frame_interval_s)
     if stated_r is None:
-        return Choice(footage, footage, ())
+        hint = global_shutter_note(footage)
+        return Choice(footage, footage, (hint,) if hint else ())
     note = readout_note(stated_r, footage)
     return Choice(stated_r, footage, (note,) if note else ())
 

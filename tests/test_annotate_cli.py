@@ -91,6 +91,17 @@ def test_json_summary_and_debug(annotated_sample_self):
     assert (dbg / "overlay.png").stat().st_size > 1000 and (dbg / "observations.csv").exists()
 
 
+def test_a_readout_the_sample_cannot_tell_from_zero_is_pointed_out(annotated_sample,
+                                                                    annotated_sample_self):
+    """Without a camera file the sample's readout comes from its audio, 0 within 3 sigma
+    (measured: 0.00 +- 1.82 ms): the warnings say to state a global shutter; with the camera
+    file, which states 0, they do not."""
+    r = annotated_sample_self.summary["readout"]
+    assert r["readout_s"] <= 3 * r["sigma_s"] and r["sigma_s"] > 0
+    assert any("--readout 0" in w for w in annotated_sample_self.summary["warnings"])
+    assert not any("--readout 0" in w for w in annotated_sample.summary["warnings"])
+
+
 def _write_video(path, frames):
     write_video(path, frames, np.arange(len(frames)) / 30, crf=18)
 

@@ -261,3 +261,16 @@ def test_ballistic_readout_sigma_carries_the_unseen_centroid_bias():
             out.append((tr.readout_s - 0.028) / tr.sigma_s)
     assert np.all(np.abs(z) < 2), z
     assert np.sum(np.abs(z_white) > 2) >= 4, z_white
+
+
+def test_a_readout_that_may_be_zero_suggests_stating_a_global_shutter():
+    """0 within 3 sigma of the footage's own estimate (hd seed 2 without a camera file: 2.98
+    +- 1.42 ms from the audio, its times +2.2 ms late on average): the hint names the estimate
+    and the option; a rolling shutter the footage measures, or a stated readout, gets none."""
+    note = rs.global_shutter_note(rs.Readout(0.0030, 0.0014, "audio"))
+    assert "3.00 ± 1.40 ms (audio)" in note and "--readout 0" in note
+    assert "by up to 3.00 ms" in note
+    assert rs.global_shutter_note(rs.Readout(0.0, 0.0018, "audio")) is not None
+    assert rs.global_shutter_note(rs.Readout(0.028, 0.00004, "flicker bands")) is None
+    assert rs.global_shutter_note(rs.Readout(0.0046, 0.0015, "audio")) is None
+    assert rs.global_shutter_note(rs.given(0.0, "--readout")) is None
