@@ -59,7 +59,7 @@ from pathlib import Path
 import detection_truth
 import numpy as np
 import pandas as pd
-from clirun import CHEAP_WEBCAM, ensure_experiment, parse_light, parse_seeds, variant_toml
+from clirun import CHEAP_WEBCAM, add_variant_options, ensure_experiment, parse_seeds, variant_toml
 
 from annotate.pipeline import AnnotateConfig, annotate_bounces
 
@@ -290,6 +290,23 @@ def residuals(res, d: Path, seed: int, truth: pd.DataFrame, rng: np.random.Gener
     return frames, bounces
 
 
+def residual_report(folders, preset: str = "hd", throws: int | None = None,
+                    readout_s: float | None = None) -> str:
+    """``--residuals`` of the benchmarks that do not keep their runs: each experiment folder of
+    ``folders`` ``[(seed, d)]`` (made with ``preset`` and ``throws``) annotated in-process with
+    its camera file (``readout_s`` as ``--readout``), :func:`residuals`, pooled
+    (:func:`residual_summary`)."""
+    rng = np.random.default_rng(0)
+    per_seed = []
+    for seed, d in folders:
+        res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
+                                              camera=d / "overhead_camera.yaml",
+                                              readout_s=readout_s))
+        truth = pd.read_csv(d / "truth_bounces.csv")
+        per_seed.append((*residuals(res, d, seed, truth, rng, preset, throws), truth))
+    return residual_summary(per_seed)
+
+
 def residual_summary(per_seed: list[tuple[pd.DataFrame, dict, pd.DataFrame]]) -> str:
     """``detection_truth.report`` over the seeds' ``(frames, refit errors, truth bounces)``
     (:func:`residuals`): the detection biases' sizes ``FitConfig`` allows for."""
@@ -321,11 +338,7 @@ def main() -> None:
     ap.add_argument("--residuals", action="store_true",
                     help="detections against the exact truth, and the refits that split the "
                     "bounce errors into model, noise floor and correlated detection errors")
-    ap.add_argument("--light", type=parse_light, default=None, metavar="X,Y,Z",
-                    help="turn the scene's light toward X,Y,Z (G; the preset's: 0.3,-0.4,1); "
-                    "use a --dir of its own")
-    ap.add_argument("--crf", type=int, default=None,
-                    help="the overhead camera's H.264 CRF (the preset's: 23); a --dir of its own")
+    add_variant_options(ap)
     args = ap.parse_args()
     here = Path(__file__).resolve().parents[1]
     for pkg in ("hitme", "annotate"):

@@ -50,8 +50,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import delay_allowances, match, residual_summary, residuals, rms_z, speed
-from clirun import CHEAP_WEBCAM, ensure_experiment, parse_light, parse_seeds, variant_toml
+from bench_annotate import delay_allowances, match, residual_report, rms_z, speed
+from clirun import CHEAP_WEBCAM, add_variant_options, ensure_experiment, parse_seeds, variant_toml
 
 from hitme.camerafile import load_camera, save_camera
 
@@ -232,26 +232,6 @@ def report(name: str, mode: str, sessions: list[dict]) -> None:
     print(budget_table(sessions))
 
 
-def detection_residuals(root: Path, name: str, seeds: list[int], light=None,
-                        crf: int | None = None) -> str:
-    """``--residuals``: the detections of each seed (annotated in-process, readout known)
-    against the simulator's exact image of the ball (``detection_truth``), the bias sizes
-    ``FitConfig`` allows for, per preset (``bench_annotate.residual_summary``); the footage
-    of ``--light`` and ``--crf`` when given (:func:`ensure_footage`)."""
-    from annotate.pipeline import AnnotateConfig, annotate_bounces
-
-    base = EXTRA.get(name, (name, ""))[0]
-    rng = np.random.default_rng(0)
-    per_seed = []
-    for seed in seeds:
-        d = ensure_footage(root, name, seed, light, crf)
-        res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
-                                              camera=d / "overhead_camera.yaml"))
-        truth = pd.read_csv(d / "truth_bounces.csv")
-        per_seed.append((*residuals(res, d, seed, truth, rng, base, THROWS[name]), truth))
-    return residual_summary(per_seed)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="1-10")
@@ -263,11 +243,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--residuals", action="store_true",
                     help="the detections against the exact truth, per preset (detection_truth)")
-    ap.add_argument("--light", type=parse_light, default=None, metavar="X,Y,Z",
-                    help="turn the scene's light toward X,Y,Z (G; the presets': 0.3,-0.4,1); "
-                    "use a --dir of its own")
-    ap.add_argument("--crf", type=int, default=None,
-                    help="the overhead camera's H.264 CRF (the presets': 23); a --dir of its own")
+    add_variant_options(ap)
     args = ap.parse_args()
     root = Path(args.dir)
     seeds = parse_seeds(args.seeds)
@@ -279,7 +255,8 @@ def main() -> None:
             report(name, mode, [session(d, mode) for d in dirs])
         if args.residuals:
             print(f"{name}: detections against the exact truth (readout known):")
-            print(detection_residuals(root, name, seeds, args.light, args.crf), flush=True)
+            print(residual_report(zip(seeds, dirs, strict=True), EXTRA.get(name, (name, ""))[0],
+                                  THROWS[name]), flush=True)
         if not args.no_timing:
             sp = speed(dirs[0], args.repeats)
             print(f"  speed ({name} seed {seeds[0]}): command {sp['command_s']:.2f} s vs decode "

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import match, residual_summary, residuals
+from bench_annotate import match, residual_report, rms_z
 from clirun import CHEAP_WEBCAM, ensure_experiment, parse_seeds, scene_config
 
 from annotate.fitconfig import FitConfig
@@ -78,13 +78,14 @@ def scene_for(seed: int) -> dict:
     return {"tilt_deg": tilt, "focal_px": focal, "k1": k1, "k2": k2, "toml": toml}
 
 
-def session(d: Path, with_camera: bool) -> tuple[dict, np.ndarray, np.ndarray]:
-    """One annotation against the truth: its row, errors (M, 3) and z-scores (M, 3)."""
+def session(d: Path, with_camera: bool) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+    """One annotation against the truth: its row, errors (M, 3), z-scores (M, 3) and the
+    video-only times' errors, z-scores and sigmas (M, 3) (``bench_annotate.match``)."""
     res = annotate_bounces(AnnotateConfig(
         video=d / "overhead.mp4", grid=d / "grid.json",
         camera=(d / "overhead_camera.yaml") if with_camera else None, readout_s=0.0))
     truth = pd.read_csv(d / "truth_bounces.csv")
-    e, z, _, missed, spurious = match(res.bounces, truth)
+    e, z, tv, missed, spurious = match(res.bounces, truth)
     rect = res.summary["rectification"]
     row = {
         "camera": with_camera, "bounces": len(res.bounces), "truth": len(truth),
@@ -96,7 +97,7 @@ def session(d: Path, with_camera: bool) -> tuple[dict, np.ndarray, np.ndarray]:
         "method": rect["method"], "warnings": len(res.summary["warnings"]),
         "keyframes": (rect["keyframes"] or {}).get("pooled", 1),
     }
-    return row, e, z
+    return row, e, z, tv
 
 
 def exact_tracks(d: Path, seed: int, tracks: list[Track], radial_only: bool) -> list[Track]:
@@ -163,7 +164,7 @@ def focal_rows(d: Path, seed: int) -> None:
           f"{pct(radial['centres'])}", flush=True)
 
 
-def pooled(label: str, rows: pd.DataFrame, errs: list, zs: list) -> None:
+def pooled(label: str, rows: pd.DataFrame, errs: list, zs: list, tvs: list) -> None:
     e, z = np.concatenate(errs), np.abs(np.concatenate(zs))
     print(f"{label}: {len(rows)} seeds, {int(rows.truth.sum())} true bounces, found "
           f"{int(rows.bounces.sum())}, missed {int(rows.missed.sum())}, spurious "
@@ -173,28 +174,12 @@ def pooled(label: str, rows: pd.DataFrame, errs: list, zs: list) -> None:
           f"{1e3 * np.sqrt(np.mean(e[:, 0]**2)):.2f} ms; within 2 sigma: t "
           f"{np.mean(z[:, 0] < 2):.1%}, x {np.mean(z[:, 1] < 2):.1%}, y "
           f"{np.mean(z[:, 2] < 2):.1%}, all {np.mean(z < 2):.1%}")
-    # With audio a session's times share its offset's error: about one draw per session, so
-    # one session past 2 sigma moves the fraction by a ninth; the rms z is the finer check.
-    rz = np.sqrt(np.mean(z**2, axis=0))
-    print(f"  rms z: t {rz[0]:.2f} ({len(rows)} sessions), x {rz[1]:.2f}, y {rz[2]:.2f}")
+    # One session past 2 sigma moves t's fraction by a ninth: the rms z is the finer check.
+    print(f"  {rms_z(z, np.concatenate(tvs), len(rows))}")
     if not rows.camera.iloc[0]:
         zf = (rows.f_px - rows.f_true) / rows.sigma_f_px.replace(0, np.nan)
         print(f"  focal length: rms error {np.sqrt(np.mean((rows.f_px - rows.f_true)**2)):.1f}"
               f" px, |error| < 2 sigma in {np.mean(np.abs(zf) < 2):.0%} of the seeds")
-
-
-def residual_report(root: Path, seeds: list[int]) -> str:
-    """``--residuals``: ``detection_truth`` on each seed's footage, annotated with the exact
-    camera file and ``--readout 0``, pooled (``bench_annotate.residual_summary``)."""
-    rng = np.random.default_rng(0)
-    per_seed = []
-    for seed in seeds:
-        d = root / f"overhead{seed}"
-        res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",
-                                              camera=d / "overhead_camera.yaml", readout_s=0.0))
-        truth = pd.read_csv(d / "truth_bounces.csv")
-        per_seed.append((*residuals(res, d, seed, truth, rng, "hd", THROWS), truth))
-    return residual_summary(per_seed)
 
 
 def main() -> None:
@@ -206,11 +191,12 @@ def main() -> None:
                     help="where the focal length's bias comes from (module docstring)")
     ap.add_argument("--residuals", action="store_true",
                     help="the detections against the exact truth, with the exact camera file "
-                    "(bench_annotate.residual_summary): the near-overhead scenes' bias sizes")
+                    "(bench_annotate.residual_report): the near-overhead scenes' bias sizes")
     args = ap.parse_args()
     root = Path(args.dir)
     seeds = parse_seeds(args.seeds)
-    rows, errs, zs = [], {True: [], False: []}, {True: [], False: []}
+    rows = []
+    errs, zs, tvs = ({True: [], False: []} for _ in range(3))
     for seed in seeds:
         d = ensure_experiment(root / f"overhead{seed}", "hd", seed, THROWS, scene_for(seed)["toml"])
         if args.render_only:
@@ -220,25 +206,28 @@ def main() -> None:
             continue
         sc = scene_for(seed)
         for with_camera in (True, False):
-            row, e, z = session(d, with_camera)
+            row, e, z, tv = session(d, with_camera)
             row = {"seed": seed, "tilt_deg": sc["tilt_deg"], "k1": sc["k1"],
                    "f_true": sc["focal_px"], **row,
                    "f_err_pct": 100 * (row["f_px"] / sc["focal_px"] - 1)}
             rows.append(row)
             errs[with_camera].append(e)
             zs[with_camera].append(z)
+            tvs[with_camera].append(tv)
             print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in row.items()), flush=True)
     if args.render_only or args.focal_terms:
         return
     if args.residuals:
         print("detections against the exact truth (the exact camera file):")
-        print(residual_report(root, seeds), flush=True)
+        print(residual_report([(s, root / f"overhead{s}") for s in seeds], "hd", THROWS,
+                              readout_s=0.0), flush=True)
     table = pd.DataFrame(rows)
     print()
     for with_camera in (True, False):
         label = "with --camera (the exact file)" if with_camera else "without --camera"
-        pooled(label, table[table.camera == with_camera], errs[with_camera], zs[with_camera])
+        pooled(label, table[table.camera == with_camera], errs[with_camera], zs[with_camera],
+               tvs[with_camera])
 
 
 if __name__ == "__main__":

@@ -86,6 +86,27 @@ def variant_toml(base: str, light: tuple[float, float, float] | None = None,
     return text
 
 
+def parse_crf(text: str) -> int:
+    """``--crf``: an H.264 CRF, 0 (lossless) to 51 (libx264's range)."""
+    try:
+        crf = int(text)
+    except ValueError:
+        crf = -1
+    if not 0 <= crf <= 51:
+        raise argparse.ArgumentTypeError(f"--crf wants an integer 0-51, not {text!r}")
+    return crf
+
+
+def add_variant_options(ap: argparse.ArgumentParser) -> None:
+    """``--light X,Y,Z`` and ``--crf N`` (:func:`variant_toml`), for the benchmarks that
+    render the presets' scenes."""
+    ap.add_argument("--light", type=parse_light, default=None, metavar="X,Y,Z",
+                    help="turn the scene's light toward X,Y,Z (G; the presets': 0.3,-0.4,1); "
+                    "use a --dir of its own")
+    ap.add_argument("--crf", type=parse_crf, default=None,
+                    help="the overhead camera's H.264 CRF (the presets': 23); a --dir of its own")
+
+
 def parse_light(text: str) -> tuple[float, float, float]:
     """``"0.4,0.3,1"`` as the direction toward the light (x, y, z in G)."""
     try:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pandas as pd
 from clirun import scene_config
@@ -56,8 +55,7 @@ def exact_observations(d: Path, seed: int, res, preset_name: str = "hd", throws:
                 else pd.Series(cfg.overhead.exposure_s, index=frames.frame))
     readout, height = cfg.overhead.readout_s, cfg.overhead.height
     radius = cfg.ball.diameter_m / 2
-    R = cv2.Rodrigues(np.asarray(cam.rvec, np.float64))[0]
-    centre = -R.T @ np.asarray(cam.tvec, np.float64).ravel()
+    centre = cam.centre_g()
     light = np.asarray(cfg.light_direction, np.float64) / np.linalg.norm(cfg.light_direction)
     out = []
     for tr, _ in res.fits:

@@ -92,3 +92,14 @@ def test_a_failed_simulation_leaves_the_footages_settings_as_they_were(clirun, t
     with pytest.raises(clirun.subprocess.CalledProcessError):
         clirun.ensure_experiment(d, "hd", 1)
     assert (tmp_path / "hd1.toml").exists()
+
+
+def test_variant_options_refuse_a_crf_outside_libx264s_range(clirun):
+    ap = argparse.ArgumentParser()
+    clirun.add_variant_options(ap)
+    args = ap.parse_args(["--crf", "30", "--light", "0.4,0.3,1"])
+    assert args.crf == 30 and args.light == (0.4, 0.3, 1.0)
+    assert ap.parse_args([]).crf is None
+    for bad in ("52", "-1", "23.5", "hard"):
+        with pytest.raises(argparse.ArgumentTypeError, match="0-51"):
+            clirun.parse_crf(bad)
