@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hitme.errors import InputError
-from hitme.lens import FISHEYE, PINHOLE, check_lens, project_points, undistort_points
+from hitme.lens import PINHOLE, check_lens, project_points, undistort_points
 
 # Rows map CV coordinates to P coordinates: P = M @ CV.
 _CV_TO_P = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -328,11 +328,18 @@ class CameraModel:
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         r"""The image of spheres of ``radius_m`` at ``centres_g`` ``(M, 3)``, as a blob detector sees it.
 
-        Returns the centres ``(M, 2)`` of the ellipses the spheres project to, in distorted
-        pixels, and their radii ``(M,)``, the semi-axis across the radial direction (the
-        blob's minor axis) :math:`f\tan\alpha / \cos\theta`. The ellipse centre is not the
-        projection of the sphere's centre: they differ by :math:`\sec^2\theta\tan\theta\,
-        \alpha^2` in normalised units (:math:`\alpha = \arcsin(R/d)`, erratum 13). This is the
+        Returns the centres ``(M, 2)`` of the outlines the spheres project to, in distorted
+        pixels (their area centroids), and their radii ``(M,)``, the outlines' smaller
+        semi-axes: from the images of the sphere's rim through the full lens model
+        (:meth:`_rim_sphere`). Through a lens without distortion the outline is an ellipse
+        whose centre is not the projection of the sphere's centre: they differ by
+        :math:`\sec^2\theta\tan\theta\,\alpha^2` in normalised units (:math:`\alpha =
+        \arcsin(R/d)`, erratum 13), and whose minor semi-axis is :math:`f\tan\alpha /
+        \cos\theta`. A lens's distortion scales the outline by its local magnification,
+        differently in and across the radial plane, so neither survives it as the distorted
+        image of the ellipse's centre and the undistorted axis (erratum 19): through the action
+        camera's lens those miss the detected ball by 0.08 px radially and 2.8 % in radius
+        (1.0 % sd over the image), this model by 0.01 px and 0.5 % (0.6 % sd). This is the
         observation model of the bounce fit; :meth:`sphere_outline_px` is the exact outline.
 
         Examples
@@ -345,23 +352,20 @@ class CameraModel:
         >>> uv.round(6).tolist(), round(float(r[0]), 4)
         ([[320.0, 240.0]], 20.004)
         """
-        Xc = self.grid_to_camera(centres_g)
-        if self.model == FISHEYE:
-            return self._fisheye_sphere(Xc, radius_m)
-        n, r = _sphere_normalised(Xc, radius_m, self.camera_matrix[0, 0])
-        px, _ = cv2.projectPoints(n.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                                  self.camera_matrix, self.distortion)
-        return px.reshape(-1, 2), r
+        return self._rim_sphere(self.grid_to_camera(centres_g), radius_m)
 
-    def _fisheye_sphere(self, Xc: NDArray[np.float64], radius_m: float,
-                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """:meth:`sphere_image` through a fisheye lens, from the rim's images.
+    def _rim_sphere(self, Xc: NDArray[np.float64], radius_m: float,
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`sphere_image` of camera-frame centres ``Xc`` ``(M, 3)``, from the rim's images.
 
-        The ellipse's centre is the mean of the images of the two rim rays in the radial
-        plane (angles theta +- alpha from the optical axis); its minor semi-axis is the
-        shorter half of that distance and of the one between the images of the two rim rays
-        across the radial plane (through a pinhole lens without distortion, the latter: the
-        formulas of :meth:`sphere_image`).
+        ``RIM_POINTS`` rays of the tangent cone, starting in the radial plane (the one through
+        the optical axis and the centre's ray), are projected through the lens in one call.
+        The outline's centre is the area centroid of the polygon they make, extrapolated from
+        it and the polygon of every other point (an inscribed polygon's centroid converges as
+        the square of the spacing: Richardson's ``(4 c_N - c_{N/2}) / 3``); its smaller
+        semi-axis is the shorter half of the distances between the two rims in the radial plane
+        and the two across it (a wide lens squeezes the radial direction: there the blob may
+        be its narrowest).
         """
         d = np.linalg.norm(Xc, axis=1, keepdims=True)
         axis = Xc / d
@@ -373,43 +377,27 @@ class CameraModel:
         across = np.cross(axis, radial)
         sin_a = np.clip(radius_m / d, 0.0, 0.999)
         cos_a = np.sqrt(1.0 - sin_a**2)
-        rims = np.concatenate([cos_a * axis + s * sin_a * e for e in (radial, across)
-                               for s in (1.0, -1.0)])
-        px = self._lens(rims)[0].reshape(4, -1, 2)
-        centre = 0.5 * (px[0] + px[1])
-        # The lens squeezes the radial direction: there the blob may be its narrowest.
-        return centre, 0.5 * np.minimum(np.linalg.norm(px[0] - px[1], axis=1),
-                                        np.linalg.norm(px[2] - px[3], axis=1))
+        phi = 2.0 * np.pi * np.arange(RIM_POINTS) / RIM_POINTS
+        rims = cos_a * axis + sin_a * (np.cos(phi)[:, None, None] * radial
+                                       + np.sin(phi)[:, None, None] * across)
+        px = self._lens(rims.reshape(-1, 3))[0].reshape(RIM_POINTS, -1, 2)
+        centre = (4.0 * polygon_centroid(px) - polygon_centroid(px[::2])) / 3.0
+        q = RIM_POINTS // 4
+        return centre, 0.5 * np.minimum(np.linalg.norm(px[0] - px[2 * q], axis=1),
+                                        np.linalg.norm(px[q] - px[3 * q], axis=1))
 
     def sphere_image_jacobian(self, centres_g: ArrayLike, radius_m: float,
                               ) -> tuple[NDArray[np.float64], ...]:
         """:meth:`sphere_image` and its derivatives with respect to the centres in G.
 
         Returns centres ``(M, 2)``, radii ``(M,)``, d centre / d X ``(M, 2, 3)`` and d radius /
-        d X ``(M, 3)``. The lens part is OpenCV's own analytic Jacobian (projectPoints with
-        rvec = tvec = 0: its derivative by tvec is the derivative by the projected point); the
-        sphere's perspective (a few numpy operations) is differentiated by central
-        differences of 0.1 mm.
+        d X ``(M, 3)``, by central differences of 0.1 mm of :meth:`_rim_sphere` (a few numpy
+        operations and one projection of the four rims each).
         """
-        f = self.camera_matrix[0, 0]
-        rot = self.rotation()
         Xc = self.grid_to_camera(centres_g)
-        if self.model == FISHEYE:
-            return self._fisheye_sphere_jacobian(Xc, radius_m, rot)
-        n, r = _sphere_normalised(Xc, radius_m, f)
-        dn, drc = _central_differences(lambda X: _sphere_normalised(X, radius_m, f), Xc)
-        px, jac = cv2.projectPoints(n.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                                    self.camera_matrix, self.distortion)
-        dp_dn = jac[:, 3:6].reshape(-1, 2, 3)
-        duv = np.einsum("mij,mjk,kl->mil", dp_dn, dn, rot)
-        return px.reshape(-1, 2), r, duv, drc @ rot
-
-    def _fisheye_sphere_jacobian(self, Xc, radius_m: float, rot):
-        """:meth:`sphere_image_jacobian` through a fisheye lens: central differences of
-        0.1 mm of :meth:`_fisheye_sphere` (the rims' images are a few numpy operations and
-        one projection)."""
-        uv, r = self._fisheye_sphere(Xc, radius_m)
-        duv, dr = _central_differences(lambda X: self._fisheye_sphere(X, radius_m), Xc)
+        rot = self.rotation()
+        uv, r = self._rim_sphere(Xc, radius_m)
+        duv, dr = _central_differences(lambda X: self._rim_sphere(X, radius_m), Xc)
         return uv, r, duv @ rot, dr @ rot
 
     def undistort_to_normalised(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -478,6 +466,31 @@ def row_time_s(pts_s: ArrayLike, row_px: ArrayLike, readout_s: float,
             + float(readout_s) * np.asarray(row_px, dtype=np.float64) / int(height))
 
 
+RIM_POINTS = 16
+"""Rays of a sphere's tangent cone projected for its image (:meth:`CameraModel.sphere_image`):
+a multiple of 8, so that every other one is a polygon with the four principal rims. With 16,
+the extrapolated centroid is within 0.001 px of the exact outline's through the action
+camera's lens, at the image corners too (tests/test_annotate_bounces.py)."""
+
+
+def polygon_centroid(poly: ArrayLike) -> NDArray[np.float64]:
+    """Area centroid of simple polygons, vertices ``(n, 2)`` or ``(n, M, 2)`` (M polygons),
+    by the shoelace formula.
+
+    Examples
+    --------
+    >>> polygon_centroid(np.array([[0, 0], [2, 0], [2, 2], [0, 2.0]])).tolist()
+    [1.0, 1.0]
+    """
+    p = np.asarray(poly, dtype=np.float64)
+    x, y = p[..., 0], p[..., 1]
+    xn, yn = np.roll(x, -1, axis=0), np.roll(y, -1, axis=0)
+    cross = x * yn - xn * y
+    area = cross.sum(axis=0) / 2
+    return np.stack([((x + xn) * cross).sum(axis=0), ((y + yn) * cross).sum(axis=0)],
+                    axis=-1) / (6 * area[..., None])
+
+
 def _central_differences(fn, X: NDArray[np.float64], step: float = 1e-4):
     """The derivatives by ``X`` ``(M, 3)`` of each array ``fn(X)`` returns (``(M, ...)`` ->
     ``(M, ..., 3)``), by central differences of ``step`` metres (0.1 mm: the sphere images'
@@ -493,21 +506,3 @@ def _central_differences(fn, X: NDArray[np.float64], step: float = 1e-4):
         for o, d in zip(out, diffs, strict=True):
             o[..., a] = d
     return out
-
-
-def _sphere_normalised(X: NDArray[np.float64], radius_m: float, f: float):
-    """Normalised image point ``(M, 3)`` of spheres' outline centres, and their radii in px.
-
-    From OpenCV camera coordinates ``X`` ``(M, 3)``: the part of
-    :meth:`CameraModel.sphere_image` before the lens. The outline's centre lies on the
-    radial line at the mean of the tangents of its two rims, ``theta +- alpha``.
-    """
-    d = np.linalg.norm(X, axis=1)
-    z = X[:, 2]
-    rho = np.hypot(X[:, 0], X[:, 1]) / z  # tan(theta)
-    theta = np.arctan(rho)
-    alpha = np.arcsin(np.clip(radius_m / d, 0.0, 0.999))
-    rho_c = 0.5 * (np.tan(theta + alpha) + np.tan(theta - alpha))
-    scale = np.where(rho > 1e-12, rho_c / np.maximum(rho, 1e-12), 1.0)
-    n = np.column_stack([X[:, 0] / z * scale, X[:, 1] / z * scale, np.ones(len(z))])
-    return n, f * np.tan(alpha) / np.cos(theta)

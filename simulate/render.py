@@ -28,8 +28,9 @@ the projection of C: perspective moves it outward by about
 tests compare the rendered centroid with the centroid of this exact (distorted) silhouette.
 The outline is :meth:`hitme.camera.CameraModel.sphere_outline_px` (one home); the ball
 itself is ray-cast pixel by pixel and never uses the bounce fit's observation model
-(:meth:`hitme.camera.CameraModel.sphere_image`, the ellipse centre and minor semi-axis in
-closed form): the rendered footage is the independent oracle that model is tested against.
+(:meth:`hitme.camera.CameraModel.sphere_image`, the outline's centroid and smaller
+semi-axis from 16 of its rays): the rendered footage is the independent oracle that model
+is tested against.
 """
 
 # Geometry keeps its symbols (R, C, L, A: rotation, centre, light, affine), as camera.py does.
@@ -138,21 +139,6 @@ def sphere_silhouette_px(camera: CameraModel, centre_g: NDArray, radius_m: float
     if np.linalg.norm(C) <= radius_m * 1.0001:
         return np.zeros((0, 2))
     return camera.sphere_outline_px(C, radius_m, n, r_clamp)
-
-
-def polygon_centroid(poly: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Area centroid of a simple polygon ``(n, 2)`` (shoelace formula).
-
-    Examples
-    --------
-    >>> polygon_centroid(np.array([[0, 0], [2, 0], [2, 2], [0, 2.0]])).tolist()
-    [1.0, 1.0]
-    """
-    x, y = poly[:, 0], poly[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cross = x * yn - xn * y
-    area = cross.sum() / 2
-    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6 * area)
 
 
 @dataclass(frozen=True)

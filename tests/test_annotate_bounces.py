@@ -6,6 +6,7 @@ hitme.camera.)
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 from annotate_synth import drag_throw, limb_image, observe, tilted_camera
@@ -18,7 +19,7 @@ from annotate.selection import add_missed_bounce, fit_throw, prune_spurious_boun
 from annotate.throws import Track, usable_frames
 from annotate.trajectory import trajectory
 from hitme.ballistics import flight_position
-from hitme.camera import CameraModel
+from hitme.camera import CameraModel, polygon_centroid
 
 
 def test_sphere_image_matches_limb_fit():
@@ -30,6 +31,30 @@ def test_sphere_image_matches_limb_fit():
     assert np.abs(r - r_ref).max() < 0.05 * r_ref.max()
     # and the ellipse centre is not the projection of the centre far off the axis
     assert np.abs(cam.project(X) - uv_ref).max() > 0.05
+
+
+def test_sphere_image_through_a_wide_lens_is_the_exact_outline():
+    # The action camera's lens (k1 -0.18): the distortion scales the outline by its local
+    # magnification, unlike in and across the radial plane, so the distorted image of the
+    # undistorted ellipse's centre, and its undistorted minor axis, miss the outline
+    # (erratum 19); the model is the exact outline's centroid and smaller semi-axis.
+    cam = tilted_camera(f=1050.0, dist=(-0.18, 0.05, 0.0008, -0.0006, 0.0))
+    flat = CameraModel(cam.camera_matrix, np.zeros(5), cam.width, cam.height, cam.rvec, cam.tvec)
+    pixels = np.array([[80.0, 80.0], [1840.0, 90.0], [70.0, 1000.0], [1850.0, 1010.0],
+                       [960.0, 540.0], [400.0, 700.0]])
+    X = np.vstack([cam.pixels_to_plane(pixels, z) for z in (0.085, 0.9)])
+    uv, r = cam.sphere_image(X, 0.085)
+    outlines = [cam.sphere_outline_px(cam.grid_to_camera(x[None])[0], 0.085, 4000) for x in X]
+    centroid = np.array([polygon_centroid(o) for o in outlines])
+    minor = np.array([min(cv2.fitEllipse(o.astype(np.float32))[1]) / 2 for o in outlines])
+    assert np.linalg.norm(uv - centroid, axis=1).max() < 0.002
+    np.testing.assert_allclose(r, minor, rtol=2e-4)
+    # What that corrects: the closed form through the lens was off by a tenth of a pixel
+    # and by up to 17 % in radius.
+    closed = cam._lens(np.column_stack([
+        flat.undistort_to_normalised(flat.sphere_image(X, 0.085)[0]), np.ones(len(X))]))[0]
+    assert np.linalg.norm(closed - centroid, axis=1).max() > 0.1
+    assert np.abs(flat.sphere_image(X, 0.085)[1] / minor - 1).max() > 0.15
 
 
 def test_drag_free_flight_is_eq10():

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 import pytest
 
+from hitme.camera import polygon_centroid
 from hitme.gridlayout import layout_grid
 from simulate.cameras import overhead_camera, webcam_camera
 from simulate.overhead import overhead_view
@@ -28,7 +29,6 @@ from simulate.render import (
     BallLook,
     _ball_layer,
     _shade_ball,
-    polygon_centroid,
     render_ball,
     sphere_silhouette_px,
     supersample_view,

@@ -23,7 +23,7 @@ import pytest
 from conftest import simulate_tiny
 from scipy.optimize import least_squares
 
-from hitme.camera import CameraModel, check_readout_s, row_time_s
+from hitme.camera import CameraModel, check_readout_s, polygon_centroid, row_time_s
 from hitme.camerafile import load_camera, save_camera
 from hitme.cli import run
 from hitme.errors import InputError
@@ -32,7 +32,7 @@ from simulate.config import ExplicitThrow
 from simulate.frame import render_frame_float
 from simulate.physics import simulate_motion
 from simulate.presets import preset
-from simulate.render import BallLook, polygon_centroid, sphere_silhouette_px
+from simulate.render import BallLook, sphere_silhouette_px
 from simulate.shutter import Light, band_period_rows, exposure_plan
 
 SMALL = preset("small")
