@@ -383,8 +383,9 @@ class CameraModel:
         px = self._lens(rims.reshape(-1, 3))[0].reshape(RIM_POINTS, -1, 2)
         centre = (4.0 * polygon_centroid(px) - polygon_centroid(px[::2])) / 3.0
         q = RIM_POINTS // 4
-        return centre, 0.5 * np.minimum(np.linalg.norm(px[0] - px[2 * q], axis=1),
-                                        np.linalg.norm(px[q] - px[3 * q], axis=1))
+        a = 0.5 * np.linalg.norm(px[0] - px[2 * q], axis=1)
+        b = 0.5 * np.linalg.norm(px[q] - px[3 * q], axis=1)
+        return centre, np.minimum(a, b)
 
     def sphere_image_jacobian(self, centres_g: ArrayLike, radius_m: float,
                               ) -> tuple[NDArray[np.float64], ...]:
@@ -483,12 +484,15 @@ def polygon_centroid(poly: ArrayLike) -> NDArray[np.float64]:
     [1.0, 1.0]
     """
     p = np.asarray(poly, dtype=np.float64)
+    # About the vertices' mean: far from the origin the shoelace's products cancel.
+    mean = p.mean(axis=0)
+    p = p - mean
     x, y = p[..., 0], p[..., 1]
     xn, yn = np.roll(x, -1, axis=0), np.roll(y, -1, axis=0)
     cross = x * yn - xn * y
     area = cross.sum(axis=0) / 2
-    return np.stack([((x + xn) * cross).sum(axis=0), ((y + yn) * cross).sum(axis=0)],
-                    axis=-1) / (6 * area[..., None])
+    return mean + np.stack([((x + xn) * cross).sum(axis=0), ((y + yn) * cross).sum(axis=0)],
+                           axis=-1) / (6 * area[..., None])
 
 
 def _central_differences(fn, X: NDArray[np.float64], step: float = 1e-4):

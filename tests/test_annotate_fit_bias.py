@@ -124,7 +124,9 @@ def test_detection_lag_moves_every_bounce_time_by_the_lag(exact_fit):
     xy = np.array([(q - p)[lay.event(k)][1:] for k in range(3)])
     assert np.abs(xy).max() < 1e-6  # m
     _, res0 = prob.solve(p, "linear")
-    assert res.cost == pytest.approx(res0.cost, rel=1e-6)  # the fit as good as undelayed
+    # The fit as good as undelayed, to the solver's own stopping tolerance (ftol 1e-5: the
+    # two solves start at different distances from their optimum).
+    assert res.cost == pytest.approx(res0.cost, rel=2e-5)
     C = lag_covariance(prob)
     t = np.arange(lay.size)[lay.times]
     np.testing.assert_allclose(np.diag(C)[t], lag**2)
