@@ -41,54 +41,60 @@ class FitConfig:
     radius_bias, local_radius_bias, detection_lag_s : float
         The detection biases the fit cannot see (:func:`annotate.fit.bias_patterns`), GUM
         type B allowances, each measured on the simulated benchmark footage against the
-        exact image of the ball (``benchmarks/detection_truth.py``: per throw or per contact,
-        the rms of the estimates less their own noise; hd, phone, phoneglobal, actioncam and
-        actioncamglobal, 10 seeds each, and hd and phone under a light turned 90 degrees
-        about the vertical, 4 seeds each; the table in docs/annotate.md, Error bars):
+        exact image of the ball (``benchmarks/detection_truth.py``, through
+        :meth:`hitme.camera.CameraModel.sphere_image`, the outline through the full lens
+        model since erratum 19: against the distorted ideal ellipse before it, the lens's
+        error was measured as detection bias too; per throw or per contact, the rms of the
+        estimates less their own noise; hd, phone, phoneglobal, actioncam and actioncamglobal,
+        10 seeds each, hd and phone under a light turned 90 degrees about the vertical, 4
+        seeds each, and the near-overhead wide-lens scenes of ``bench_selfcal.py``, 10
+        seeds; the table in docs/annotate.md, Error bars):
         the centre's pull constant over a throw lies along the ball's lit side in the image
         (:meth:`annotate.throws.Track.lit_direction`, the session's mean shading gradient):
         turning the light turns it (on phone from +0.17 px mean in v to +0.32 in u and -0.34
-        in v). ``lit_bias_px``, px along that direction: 0.40, the largest measured but one
-        (0.13 hd, 0.26 phone, 0.27 phoneglobal, 0.30 actioncam, 0.32 actioncamglobal, 0.41 hd
-        and 0.46 phone under the turned light: ``--light 0.4,0.3,1`` of the benchmarks). What
-        sets its size, annotate does not measure: on a synthetic ball the pull grows with the
-        light's angle from the camera's view and is largest along the blur (0.01 px on the
-        view axis, 0.23-0.26 px at 20-30 degrees across the blur, 0.49 px at 30 along it for a
-        10.5 px ball: tests/test_annotate_ballfit.py), but on the rendered hd scenes that
-        angle is about the same under both lights (15-22 and 18-24 degrees, seeds 1-4) and the
-        pull 0.13 against 0.41 px;
-        ``across_lit_bias_px``, px across it: 0.19, the largest (0.12-0.14 on the five
-        scenes, 0.13 hd and 0.15 phone under the turned light, 0.19 on the near-overhead,
-        wide-lens scenes of ``bench_selfcal.py --residuals``, where 0.14 left their σ_x
-        rms z at 1.15);
+        in v). ``lit_bias_px``, px along that direction: 0.36, the largest measured but one
+        (0.16 hd, 0.29 phone, 0.29 phoneglobal, 0.32 actioncam, 0.34 actioncamglobal, 0.16
+        the near-overhead scenes, 0.36 hd and 0.43 phone under the turned light: ``--light
+        0.4,0.3,1`` of the benchmarks). What sets its size, annotate does not measure: on a
+        synthetic ball the pull grows with the light's angle from the camera's view and is
+        largest along the blur (0.01 px on the view axis, 0.23-0.26 px at 20-30 degrees
+        across the blur, 0.49 px at 30 along it for a 10.5 px ball:
+        tests/test_annotate_ballfit.py), but on the rendered hd scenes that angle is about
+        the same under both lights (15-22 and 18-24 degrees, seeds 1-4) and the pull 0.16
+        against 0.36 px;
+        ``across_lit_bias_px``, px across it: 0.18, the largest (0.11-0.15 on the five
+        scenes and under the turned light, 0.18 on the near-overhead scenes, where 0.14 had
+        left their σ_x rms z at 1.15);
         ``detector_bias_px``, px in u and in v for a track without shading gradients (the
-        moments alone, older callers): 0.30, the largest per-axis size under the benchmark's
-        light but one (0.12-0.14 in u, 0.14-0.32 in v);
-        ``height_bias_px``, px, growing with height: 0.11 (0.07-0.14, rms over the scenes
+        moments alone, older callers): 0.32, the largest per-axis size under the benchmark's
+        light but one (0.12-0.15 in u, 0.16-0.34 in v);
+        ``height_bias_px``, px, growing with height: 0.11 (0.06-0.14, rms over the scenes
         and axes); ``local_bias_px``, px, each contact's
         own over its frames below ``LOCAL_BIAS_HEIGHT_M``, about its throw's fit: 0.18
         (0.09-0.18, the largest, measured on frames less than 0.25 m above the floor; on the
-        fit's own window, 0.25 m above the contact height, 0.08-0.16: a margin kept; at the
+        fit's own window, 0.25 m above the contact height, 0.07-0.16: a margin kept; at the
         rms, 0.12, consecutive bounces' time differences on hd were within 2 sigma for 85 %);
         ``radius_bias``, a fraction of the radius growing with height (a constant fraction is
-        the fit's rho): 0.68 % (0.54-0.84 %, rms); ``local_radius_bias``, each contact's own:
-        1.08 % (0.72-1.08 %, the largest on the floor's window; 0.62-0.89 % on the fit's);
+        the fit's rho): 0.45 % (0.21-0.78 %, rms; 0.68 % when the lens's own error was part of
+        it, 0.80 % of it on the action camera); ``local_radius_bias``, each contact's own:
+        1.08 % (the largest on the floor's window before erratum 19, 0.72-1.08 %; on the
+        fit's window 0.46-0.62 % now, 0.62-0.89 % then: kept);
         ``detection_lag_s``, s, the detections trailing the ball along its
-        image motion (0.41-0.84 ms per throw, rms), as it reaches each bounce time, on its own
+        image motion (0.39-0.78 ms per throw, rms), as it reaches each bounce time, on its own
         (:func:`annotate.fit.lag_covariance`: a throw's bounce-time errors are uncorrelated):
-        0.50 ms, the per-bounce allowance that makes the video-only times' rms z 1 on the
+        0.52 ms, the per-bounce allowance that makes the video-only times' rms z 1 on the
         worst scenes but one (``bench_annotate.delay_allowances``, printed by bench_annotate.py
-        and bench_rolling_shutter.py: actioncam 0.58, actioncamglobal 0.50, hd 0.46,
-        phoneglobal 0.32, phone 0.22 ms). The trailing follows the video's compression (hd
+        and bench_rolling_shutter.py: actioncam 0.56, actioncamglobal 0.52, hd 0.43,
+        phoneglobal 0.38, phone 0.30 ms). The trailing follows the video's compression (hd
         with the benchmark's ``--crf``: per throw -0.16 ms at CRF 10 and 0.58 at CRF 30, seeds
         1-4, against 0.35 at the presets' 23; the per-bounce value for rms z 1 0.00 and 0.42
-        ms against 0.46): sized at CRF 23, it covers CRF 30 and is cautious on footage
-        compressed gently.
+        ms against 0.46; measured before erratum 19): sized at CRF 23, it covers CRF 30 and is
+        cautious on footage compressed gently.
     common_lag_s : float
         The part of the delay every bounce of the session shares, s: 0.20 ms. The video
-        bounce times come out late on average on every benchmark scene, by 0.14 +- 0.04 ms
-        pooled (the same benchmark line, 3-sigma outliers left out: hd 0.12, phone 0.14,
-        phoneglobal 0.38, actioncam 0.21, actioncamglobal 0.15 ms). It is inside
+        bounce times come out late on average on every benchmark scene, by 0.17 +- 0.05 ms
+        pooled (the same benchmark line, 3-sigma outliers left out: hd 0.11, phone 0.15,
+        phoneglobal 0.28, actioncam 0.21, actioncamglobal 0.13 ms). It is inside
         ``detection_lag_s`` for each bounce alone; what it adds is that it does not average
         out of anything fitted to all of them: the audio offset carries it into every refined
         time (:meth:`annotate.throwfits.Timed.shared_time_errors`).
@@ -102,14 +108,14 @@ class FitConfig:
     drag_per_m: float = 0.0
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
-    detector_bias_px: float = 0.30
-    lit_bias_px: float = 0.40
-    across_lit_bias_px: float = 0.19
+    detector_bias_px: float = 0.32
+    lit_bias_px: float = 0.36
+    across_lit_bias_px: float = 0.18
     height_bias_px: float = 0.11
     local_bias_px: float = 0.18
-    radius_bias: float = 0.0068
+    radius_bias: float = 0.0045
     local_radius_bias: float = 0.0108
-    detection_lag_s: float = 0.50e-3
+    detection_lag_s: float = 0.52e-3
     common_lag_s: float = 0.20e-3
 
     def without_allowances(self) -> FitConfig:

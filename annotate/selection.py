@@ -46,6 +46,13 @@ _FLOOR_TOL_M = 0.02
 _RESTITUTION_GUESS = 0.7
 """Vertical speed ratio out / in of an inserted bounce's starting point."""
 
+INSERT_STARTS = 4
+"""Starting times tried for an inserted bounce: where the free arc crosses the floor and up
+to three frame intervals toward the bounce before it (after it, for one inserted first). The
+arc was fitted over the frames beyond the missed bounce too, so it crosses late: on the hd
+benchmark's seed 4 a last bounce with three frames after it started 50 ms late and, with one
+start, stayed 57 ms off with those frames trimmed."""
+
 
 def fit_throw(track: Track, camera: CameraModel, cfg: FitConfig,
               start: BounceFit | None = None) -> BounceFit:
@@ -120,22 +127,34 @@ def add_missed_bounce(problem: FitProblem,
                       sol: Solution) -> tuple[FitProblem, Solution] | None:
     """One more bounce where a free end arc goes through the floor, if it pays.
 
+    The bounce is started at ``INSERT_STARTS`` times (:func:`_floor_crossing`); of their
+    fits the one that keeps the most frames, then has the least chi^2, is the candidate.
     Returns the problem with K + 1 bounces and its solution when chi^2 (on the new fit's
     inliers) drops by more than ``min_removal_chi2``, else None.
     """
-    trial = _floor_crossing(problem, sol.params)
-    if trial is None:
-        return None
+    step = float(np.median(np.diff(problem.track.t_s))) if len(problem.track.t_s) > 1 else 0.0
     bigger = problem.with_bounces(problem.n_bounces + 1)
-    sol2 = fit_robust(bigger, trial)
+    sol2 = None
+    for k in range(INSERT_STARTS):
+        trial = _floor_crossing(problem, sol.params, k * step)
+        if trial is None:
+            break
+        fit = fit_robust(bigger, trial)
+        if sol2 is None or (fit.inliers.sum(), -fit.chi2) > (sol2.inliers.sum(), -sol2.chi2):
+            sol2 = fit
+    if sol2 is None:
+        return None
     chi_old = problem.on(problem.track.subset(sol2.inliers), sol2.s_uv, sol2.s_r).chi2(sol.params)
     if chi_old - sol2.chi2 < problem.cfg.min_removal_chi2:
         return None
     return bigger, sol2
 
 
-def _floor_crossing(problem: FitProblem, p: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Parameters with one more bounce where a free end arc goes through the floor, or None."""
+def _floor_crossing(problem: FitProblem, p: NDArray[np.float64],
+                    early_s: float = 0.0) -> NDArray[np.float64] | None:
+    """Parameters with one more bounce where a free end arc goes through the floor, or None;
+    ``early_s`` earlier than the crossing (toward the bounce it follows; later for an arc
+    before the first bounce), at least 0.02 s from that bounce."""
     lay, cfg, t_s = problem.full, problem.cfg, problem.track.t_s
     ev, v_in, v_out, kap, rho = lay.unpack(p)
     h = cfg.contact_height_m
@@ -150,7 +169,7 @@ def _floor_crossing(problem: FitProblem, p: NDArray[np.float64]) -> NDArray[np.f
             j = below[0]
             up = np.flatnonzero(z[:j] >= h)
             i = up[-1] if len(up) else max(j - 1, 0)
-            tc = tt[i]
+            tc = max(tt[i] - early_s, tt[0])
             xc = trajectory(p, lay, np.array([tc]), cfg)[0]
             vin = velocity_at(p, lay, tc, cfg)
             vout = np.array([vin[0], vin[1], -_RESTITUTION_GUESS * vin[2]])
@@ -164,7 +183,7 @@ def _floor_crossing(problem: FitProblem, p: NDArray[np.float64]) -> NDArray[np.f
             j = below[-1]
             up = np.flatnonzero(z[j:] >= h)
             i = j + up[0] if len(up) else min(j + 1, len(tt) - 1)
-            tc = tt[i]
+            tc = min(tt[i] + early_s, tt[-1])
             xc = trajectory(p, lay, np.array([tc]), cfg)[0]
             vout = velocity_at(p, lay, tc, cfg)
             vin = np.array([vout[0], vout[1], -vout[2] / _RESTITUTION_GUESS])

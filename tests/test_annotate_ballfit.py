@@ -245,13 +245,13 @@ def test_pull_toward_the_light_grows_with_its_angle_from_the_view():
     about twice as far, which one Gauss-Newton step does not fully undo), the more the farther
     off the light and the more along the blur. Measured (px): 0.01 with the light on the view
     axis; 0.23 / 0.26 at 20 / 30 degrees across the blur; 0.49 at 30 degrees along it. So the
-    0.40 px allowance covers a light about 20 degrees off the view from any side for a 10.5 px
+    0.36 px allowance covers a light about 20 degrees off the view from any side for a 10.5 px
     ball (docs/annotate.md, Error bars: eight azimuths)."""
     overhead = _pull_along_light(0.0, 90.0)
     across20, across30 = _pull_along_light(20.0, 90.0), _pull_along_light(30.0, 90.0)
     along30 = _pull_along_light(30.0, 45.0)
     assert abs(overhead) < 0.1
     assert overhead < across20 < across30
-    assert 0.15 < across20 < 0.35 and across30 < 0.40
+    assert 0.15 < across20 < 0.35 and across30 < 0.36
     assert along30 > across30 + 0.15
-    assert along30 > 0.40  # FitConfig.lit_bias_px's docstring says what it covers
+    assert along30 > 0.36  # FitConfig.lit_bias_px's docstring says what it covers

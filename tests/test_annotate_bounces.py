@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from annotate_synth import drag_throw, limb_image, observe, tilted_camera
 
+from annotate import selection
 from annotate.fit import LOCAL_BIAS_HEIGHT_M, FitProblem, fit_robust
 from annotate.fitconfig import FitConfig
-from annotate.initial import initial_params
+from annotate.initial import initial_bounces, initial_params
 from annotate.layout import ParamLayout
 from annotate.selection import add_missed_bounce, fit_throw, prune_spurious_bounce
 from annotate.throws import Track, usable_frames
@@ -266,3 +267,37 @@ def test_consecutive_bounces_sigma_covers_each_bounces_own_bias():
     within = {k: float(np.mean(np.abs(np.array(v)) < 2)) for k, v in z.items()}
     assert within[0.25] >= 0.9, within
     assert within[0.0] < 0.8, within
+
+
+_CROSSING = selection._floor_crossing
+
+
+def _inserted_late(seed: int, late_s: float, starts: int, monkeypatch) -> float | None:
+    """The error (s) of the third bounce of a synthetic throw inserted into its two-bounce
+    fit from a floor crossing ``late_s`` late, with ``starts`` starting times; None if not
+    inserted."""
+    monkeypatch.setattr(selection, "_floor_crossing",
+                        lambda problem, p, early_s=0.0: _CROSSING(problem, p, early_s - late_s))
+    monkeypatch.setattr(selection, "INSERT_STARTS", starts)
+    rng = np.random.default_rng(seed)
+    cam, cfg = tilted_camera(), FitConfig()
+    events, pos, t_end = drag_throw(rng, n_bounces=3, tail_s=0.10)
+    track, _, _ = usable_frames(observe(cam, pos, t_end, rng))
+    idx = initial_bounces(track, cam, cfg)
+    problem = FitProblem(track, cam, cfg, 2)
+    sol = fit_robust(problem, initial_params(track, idx[:2], cam, cfg))
+    out = selection.add_missed_bounce(problem, sol)
+    if out is None:
+        return None
+    bigger, sol2 = out
+    return float(sol2.params[bigger.full.times][-1] - events[2, 0])
+
+
+@pytest.mark.parametrize("seed", [11, 13])
+def test_a_missed_last_bounce_started_late_is_still_found(seed, monkeypatch):
+    # The free arc that reaches past a missed last bounce was fitted over the frames beyond
+    # it too, so it crosses the floor late (50 ms on the hd benchmark's seed 4); from there
+    # alone the fit may trim those frames and keep the bounce late, or not insert it.
+    assert abs(_inserted_late(seed, 0.08, selection.INSERT_STARTS, monkeypatch)) < 0.002
+    one = _inserted_late(seed, 0.08, 1, monkeypatch)
+    assert one is None or abs(one) > 0.004
