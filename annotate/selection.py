@@ -125,20 +125,17 @@ def refit_throw(track: Track, camera: CameraModel, cfg: FitConfig,
 
 def add_missed_bounce(problem: FitProblem,
                       sol: Solution) -> tuple[FitProblem, Solution] | None:
-    """One more bounce where a free end arc goes through the floor, if it pays.
+    """One more bounce where a free end arc goes through the floor, or where the track ends
+    in frames the fit trimmed, if it pays.
 
-    The bounce is started at ``INSERT_STARTS`` times (:func:`_floor_crossing`); of their
-    fits the one that keeps the most frames, then has the least chi^2, is the candidate.
-    Returns the problem with K + 1 bounces and its solution when chi^2 (on the new fit's
-    inliers) drops by more than ``min_removal_chi2``, else None.
+    The bounce is started at each of :func:`_insert_starts`; of their fits the one that keeps
+    the most frames, then has the least chi^2, is the candidate. Returns the problem with
+    K + 1 bounces and its solution when chi^2 (on the new fit's inliers) drops by more than
+    ``min_removal_chi2``, else None.
     """
-    step = float(np.median(np.diff(problem.track.t_s))) if len(problem.track.t_s) > 1 else 0.0
     bigger = problem.with_bounces(problem.n_bounces + 1)
     sol2 = None
-    for k in range(INSERT_STARTS):
-        trial = _floor_crossing(problem, sol.params, k * step)
-        if trial is None:
-            break
+    for trial in _insert_starts(problem, sol):
         fit = fit_robust(bigger, trial)
         if sol2 is None or (fit.inliers.sum(), -fit.chi2) > (sol2.inliers.sum(), -sol2.chi2):
             sol2 = fit
@@ -150,15 +147,61 @@ def add_missed_bounce(problem: FitProblem,
     return bigger, sol2
 
 
+def _insert_starts(problem: FitProblem, sol: Solution) -> list[NDArray[np.float64]]:
+    """Starting parameters for one more bounce (``INSERT_STARTS`` at most), best guess first.
+
+    Where a free end arc goes through the floor (:func:`_floor_crossing`): there and up to
+    three frame intervals toward the bounce before it. Else, where the track ends in two or
+    more frames the fit trimmed after its last bounce: between each two of the last inlier
+    and those frames. The arc fitted without them may stay above the floor to the end
+    (phoneglobal seed 12 of the benchmark: 10 cm up at the last frame, 70 ms after the
+    bounce it missed), and the trimmed frames are where the ball bounced.
+    """
+    t_s = problem.track.t_s
+    step = float(np.median(np.diff(t_s))) if len(t_s) > 1 else 0.0
+    starts = []
+    for k in range(INSERT_STARTS):
+        trial = _floor_crossing(problem, sol.params, k * step)
+        if trial is None:
+            break
+        starts.append(trial)
+    if starts:
+        return starts
+    last = problem.full.unpack(sol.params)[0][-1, 0]
+    kept = np.flatnonzero(sol.inliers)
+    if not len(kept) or t_s[kept[-1]] <= last or len(t_s) - 1 - kept[-1] < 2:
+        return []
+    ends = t_s[kept[-1]:]
+    mids = 0.5 * (ends[:-1] + ends[1:])
+    return [_with_bounce(problem, sol.params, float(tc), after=True)
+            for tc in mids[:INSERT_STARTS]]
+
+
+def _with_bounce(problem: FitProblem, p: NDArray[np.float64], tc: float,
+                 after: bool) -> NDArray[np.float64]:
+    """Parameters with one more bounce at ``tc`` on the free arc after the last bounce
+    (``after``) or before the first: at the arc's floor position then, its vertical speed
+    turned by ``_RESTITUTION_GUESS``."""
+    lay, cfg = problem.full, problem.cfg
+    ev, v_in, v_out, kap, rho = lay.unpack(p)
+    more = ParamLayout(lay.n_bounces + 1)
+    xc = trajectory(p, lay, np.array([tc]), cfg)[0]
+    v = velocity_at(p, lay, tc, cfg)
+    if after:
+        vout = np.array([v[0], v[1], -_RESTITUTION_GUESS * v[2]])
+        return more.pack(np.r_[ev.ravel(), tc, xc[0], xc[1]], v_in, vout, kap, rho)
+    vin = np.array([v[0], v[1], -v[2] / _RESTITUTION_GUESS])
+    return more.pack(np.r_[tc, xc[0], xc[1], ev.ravel()], vin, v_out, kap, rho)
+
+
 def _floor_crossing(problem: FitProblem, p: NDArray[np.float64],
                     early_s: float = 0.0) -> NDArray[np.float64] | None:
     """Parameters with one more bounce where a free end arc goes through the floor, or None;
     ``early_s`` earlier than the crossing (toward the bounce it follows; later for an arc
     before the first bounce), at least 0.02 s from that bounce."""
     lay, cfg, t_s = problem.full, problem.cfg, problem.track.t_s
-    ev, v_in, v_out, kap, rho = lay.unpack(p)
+    ev = lay.unpack(p)[0]
     h = cfg.contact_height_m
-    more = ParamLayout(lay.n_bounces + 1)
     t_post = t_s[t_s > ev[-1, 0]]
     if len(t_post) >= 2:
         tt = np.linspace(ev[-1, 0] + 0.02, t_post[-1], 200)
@@ -169,11 +212,7 @@ def _floor_crossing(problem: FitProblem, p: NDArray[np.float64],
             j = below[0]
             up = np.flatnonzero(z[:j] >= h)
             i = up[-1] if len(up) else max(j - 1, 0)
-            tc = max(tt[i] - early_s, tt[0])
-            xc = trajectory(p, lay, np.array([tc]), cfg)[0]
-            vin = velocity_at(p, lay, tc, cfg)
-            vout = np.array([vin[0], vin[1], -_RESTITUTION_GUESS * vin[2]])
-            return more.pack(np.r_[ev.ravel(), tc, xc[0], xc[1]], v_in, vout, kap, rho)
+            return _with_bounce(problem, p, max(tt[i] - early_s, tt[0]), after=True)
     t_pre = t_s[t_s < ev[0, 0]]
     if len(t_pre) >= 2:
         tt = np.linspace(t_pre[0], ev[0, 0] - 0.02, 200)
@@ -183,11 +222,7 @@ def _floor_crossing(problem: FitProblem, p: NDArray[np.float64],
             j = below[-1]
             up = np.flatnonzero(z[j:] >= h)
             i = j + up[0] if len(up) else min(j + 1, len(tt) - 1)
-            tc = min(tt[i] + early_s, tt[-1])
-            xc = trajectory(p, lay, np.array([tc]), cfg)[0]
-            vout = velocity_at(p, lay, tc, cfg)
-            vin = np.array([vout[0], vout[1], -vout[2] / _RESTITUTION_GUESS])
-            return more.pack(np.r_[tc, xc[0], xc[1], ev.ravel()], vin, v_out, kap, rho)
+            return _with_bounce(problem, p, min(tt[i] + early_s, tt[-1]), after=False)
     return None
 
 

@@ -6,6 +6,8 @@ hitme.camera.)
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -301,3 +303,27 @@ def test_a_missed_last_bounce_started_late_is_still_found(seed, monkeypatch):
     assert abs(_inserted_late(seed, 0.08, selection.INSERT_STARTS, monkeypatch)) < 0.002
     one = _inserted_late(seed, 0.08, 1, monkeypatch)
     assert one is None or abs(one) > 0.004
+
+
+def test_a_track_ending_in_trimmed_frames_gets_its_missed_bounce(monkeypatch):
+    # Fitted without the frames beyond a missed last bounce, the free arc may stay above the
+    # floor to the end (phoneglobal seed 12 of the benchmark): the bounce is started between
+    # the last inlier and the trimmed frames after it instead.
+    monkeypatch.setattr(selection, "_floor_crossing", lambda problem, p, early_s=0.0: None)
+    rng = np.random.default_rng(3)
+    cam, cfg = tilted_camera(), FitConfig()
+    events, pos, t_end = drag_throw(rng, n_bounces=3, tail_s=0.12)
+    track, _, _ = usable_frames(observe(cam, pos, t_end, rng))
+    idx = initial_bounces(track, cam, cfg)
+    problem = FitProblem(track, cam, cfg, 2)
+    sol = fit_robust(problem, initial_params(track, idx[:2], cam, cfg))
+    trimmed = replace(sol, inliers=sol.inliers & (track.t_s < events[2, 0] - 0.04))
+    starts = selection._insert_starts(problem, trimmed)
+    kept = track.t_s[trimmed.inliers][-1]
+    first = starts[0][ParamLayout(3).times][-1]
+    assert len(starts) == selection.INSERT_STARTS and kept < first < events[2, 0]
+    bigger, sol2 = selection.add_missed_bounce(problem, trimmed)
+    # within a sixth of a frame: four frames after it, the last bounce's own noise
+    assert abs(sol2.params[bigger.full.times][-1] - events[2, 0]) < 0.005
+    # An arc that ends on its inliers offers no such start.
+    assert selection._insert_starts(problem, replace(sol, inliers=np.ones_like(sol.inliers))) == []
