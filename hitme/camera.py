@@ -356,49 +356,46 @@ class CameraModel:
 
     def _rim_sphere(self, Xc: NDArray[np.float64], radius_m: float,
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """:meth:`sphere_image` of camera-frame centres ``Xc`` ``(M, 3)``, from the rim's images.
-
-        ``RIM_POINTS`` rays of the tangent cone, starting in the radial plane (the one through
-        the optical axis and the centre's ray), are projected through the lens in one call.
-        The outline's centre is the area centroid of the polygon they make, extrapolated from
-        it and the polygon of every other point (an inscribed polygon's centroid converges as
-        the square of the spacing: Richardson's ``(4 c_N - c_{N/2}) / 3``); its smaller
-        semi-axis is the shorter half of the distances between the two rims in the radial plane
-        and the two across it (a wide lens squeezes the radial direction: there the blob may
-        be its narrowest).
-        """
-        d = np.linalg.norm(Xc, axis=1, keepdims=True)
-        axis = Xc / d
-        radial = np.column_stack([axis[:, 0], axis[:, 1], np.zeros(len(Xc))])
-        rn = np.linalg.norm(radial, axis=1, keepdims=True)
-        radial = np.where(rn > 1e-12, radial / np.maximum(rn, 1e-12), [[1.0, 0.0, 0.0]])
-        radial = radial - np.sum(radial * axis, axis=1, keepdims=True) * axis
-        radial /= np.linalg.norm(radial, axis=1, keepdims=True)
-        across = np.cross(axis, radial)
-        sin_a = np.clip(radius_m / d, 0.0, 0.999)
-        cos_a = np.sqrt(1.0 - sin_a**2)
-        phi = 2.0 * np.pi * np.arange(RIM_POINTS) / RIM_POINTS
-        rims = cos_a * axis + sin_a * (np.cos(phi)[:, None, None] * radial
-                                       + np.sin(phi)[:, None, None] * across)
-        px = self._lens(rims.reshape(-1, 3))[0].reshape(RIM_POINTS, -1, 2)
-        centre = (4.0 * polygon_centroid(px) - polygon_centroid(px[::2])) / 3.0
-        q = RIM_POINTS // 4
-        a = 0.5 * np.linalg.norm(px[0] - px[2 * q], axis=1)
-        b = 0.5 * np.linalg.norm(px[q] - px[3 * q], axis=1)
-        return centre, np.minimum(a, b)
+        """:meth:`sphere_image` of camera-frame centres ``Xc`` ``(M, 3)``: the rays of
+        :func:`_rim_rays` through the lens in one call, then :func:`_rim_image`."""
+        rays = _rim_rays(Xc, radius_m)
+        return _rim_image(self._lens(rays.reshape(-1, 3))[0].reshape(*rays.shape[:2], 2))
 
     def sphere_image_jacobian(self, centres_g: ArrayLike, radius_m: float,
                               ) -> tuple[NDArray[np.float64], ...]:
         """:meth:`sphere_image` and its derivatives with respect to the centres in G.
 
         Returns centres ``(M, 2)``, radii ``(M,)``, d centre / d X ``(M, 2, 3)`` and d radius /
-        d X ``(M, 3)``, by central differences of 0.1 mm of :meth:`_rim_sphere` (a few numpy
-        operations and one projection of the four rims each).
+        d X ``(M, 3)``. The rim rays are projected once, with the lens's own analytic
+        Jacobian (OpenCV's, by the projected point) and the rays' own by the centre
+        (:func:`_rim_rays_jacobian`); the outline's centre and semi-axis from the
+        linearised pixels are central differences (0.1 mm).
         """
         Xc = self.grid_to_camera(centres_g)
+        rays = _rim_rays(Xc, radius_m)
+        n, m = rays.shape[:2]
+        px, dpx_dray = self._lens(rays.reshape(-1, 3))
+        px, dpx_dray = px.reshape(n, m, 2), dpx_dray.reshape(n, m, 2, 3)
+        # The centroid does not depend on where around the cone the rays start, so its
+        # differences hold that fixed (the first ray's direction off the centre's); the
+        # semi-axes do, so theirs let the radial plane turn with the centre.
+        basis = rays[0] - np.sum(rays[0] * Xc, axis=1, keepdims=True) * Xc / np.sum(
+            Xc * Xc, axis=1, keepdims=True)
+        dpx = np.einsum("nmij,nmjk->nmik", dpx_dray, _rim_rays_jacobian(Xc, radius_m, basis))
+        uv, r = _rim_image(px)
+        h = 1e-4
+        duv = np.empty((m, 2, 3))
+        for a in range(3):
+            (up, _), (um, _) = (_rim_image(px + s * h * dpx[..., a]) for s in (1.0, -1.0))
+            duv[:, :, a] = (up - um) / (2 * h)
+        q = RIM_POINTS // 4
+        dpx_turning = np.einsum("nmij,nmjk->nmik", dpx_dray[::q],
+                                _rim_rays_jacobian(Xc, radius_m)[::q])
+        dr = np.empty((m, 3))
+        for a in range(3):
+            rp, rm = (_semi_axis(px[::q] + s * h * dpx_turning[..., a]) for s in (1.0, -1.0))
+            dr[:, a] = (rp - rm) / (2 * h)
         rot = self.rotation()
-        uv, r = self._rim_sphere(Xc, radius_m)
-        duv, dr = _central_differences(lambda X: self._rim_sphere(X, radius_m), Xc)
         return uv, r, duv @ rot, dr @ rot
 
     def undistort_to_normalised(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -467,11 +464,11 @@ def row_time_s(pts_s: ArrayLike, row_px: ArrayLike, readout_s: float,
             + float(readout_s) * np.asarray(row_px, dtype=np.float64) / int(height))
 
 
-RIM_POINTS = 16
+RIM_POINTS = 12
 """Rays of a sphere's tangent cone projected for its image (:meth:`CameraModel.sphere_image`):
-a multiple of 8, so that every other one is a polygon with the four principal rims. With 16,
-the extrapolated centroid is within 0.001 px of the exact outline's through the action
-camera's lens, at the image corners too (tests/test_annotate_bounces.py)."""
+a multiple of 4, for the four principal rims, and even, for the polygon of every other one.
+With 12 the extrapolated centroid is within 0.002 px of the exact outline's through the action
+camera's lens, at the image corners too (16: 0.0007 px; 8: 0.018 px)."""
 
 
 def polygon_centroid(poly: ArrayLike) -> NDArray[np.float64]:
@@ -493,6 +490,103 @@ def polygon_centroid(poly: ArrayLike) -> NDArray[np.float64]:
     area = cross.sum(axis=0) / 2
     return mean + np.stack([((x + xn) * cross).sum(axis=0), ((y + yn) * cross).sum(axis=0)],
                            axis=-1) / (6 * area[..., None])
+
+
+def _rim_rays(Xc: NDArray[np.float64], radius_m: float,
+              basis: NDArray[np.float64] | None = None,
+              count: int = RIM_POINTS) -> NDArray[np.float64]:
+    """``count`` rays ``(count, M, 3)`` of the tangent cones of spheres at camera-frame
+    centres ``Xc`` ``(M, 3)``, the first in the radial plane (the one through the optical axis
+    and the centre's ray), then around the cone at equal angles (4: the principal rims).
+
+    ``basis`` ``(M, 3)``: start the rays in the plane of the centre's ray and this direction
+    instead (made perpendicular to the ray). Differences of the rays by the centre hold it
+    fixed: the radial plane turns abruptly about the optical axis, the outline does not.
+    """
+    d = np.linalg.norm(Xc, axis=1, keepdims=True)
+    axis = Xc / d
+    if basis is None:
+        basis = np.column_stack([axis[:, 0], axis[:, 1], np.zeros(len(Xc))])
+        rn = np.linalg.norm(basis, axis=1, keepdims=True)
+        basis = np.where(rn > 1e-12, basis / np.maximum(rn, 1e-12), [[1.0, 0.0, 0.0]])
+    radial = basis - np.sum(basis * axis, axis=1, keepdims=True) * axis
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    across = np.cross(axis, radial)
+    sin_a = np.clip(radius_m / d, 0.0, 0.999)
+    cos_a = np.sqrt(1.0 - sin_a**2)
+    phi = 2.0 * np.pi * np.arange(count) / count
+    return cos_a * axis + sin_a * (np.cos(phi)[:, None, None] * radial
+                                   + np.sin(phi)[:, None, None] * across)
+
+
+def _rim_rays_jacobian(Xc: NDArray[np.float64], radius_m: float,
+                       basis: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """The derivatives ``(RIM_POINTS, M, 3, 3)`` of :func:`_rim_rays` by the centres ``Xc``,
+    with ``basis`` held fixed, or (None) with the radial plane turning as the centre moves.
+
+    With ``a = X / d``, ``s = R / d``, ``c = sqrt(1 - s^2)``, the radial direction ``r`` the
+    basis ``b`` made perpendicular to ``a`` and ``t = a x r``, a ray is
+    ``c a + s (cos(phi) r + sin(phi) t)``; ``da = (I - a a^T) / d``, ``ds = -(s / d) a^T``,
+    ``dc = -(s / c) ds``, ``dr = (I - r r^T) du / |u|`` for ``u = b - (b.a) a`` (turning,
+    ``b = (x, y, 0) / |(x, y)|`` moves too; held where the centre is within 1e-9 of the
+    optical axis, where the outline is round and does not turn), and ``dt = da x r + a x dr``
+    column by column.
+    """
+    d = np.linalg.norm(Xc, axis=1)
+    a = Xc / d[:, None]
+    eye = np.eye(3)
+    da = (eye - a[:, :, None] * a[:, None, :]) / d[:, None, None]
+    sin_a = np.clip(radius_m / d, 0.0, 0.999)
+    cos_a = np.sqrt(1.0 - sin_a**2)
+    ds = -(sin_a / d)[:, None] * a
+    dc = -(sin_a / cos_a)[:, None] * ds
+    db = np.zeros((len(Xc), 3, 3))
+    if basis is None:
+        rho = np.hypot(Xc[:, 0], Xc[:, 1])
+        off = rho > 1e-9 * d
+        basis = np.column_stack([Xc[:, 0], Xc[:, 1], np.zeros(len(Xc))])
+        basis = np.where(off[:, None], basis / np.maximum(rho, 1e-300)[:, None], [[1.0, 0, 0]])
+        b2 = basis[:, :2]
+        db[:, :2, :2] = np.where(off[:, None, None], (np.eye(2) - b2[:, :, None] * b2[:, None, :])
+                                 / np.maximum(rho, 1e-300)[:, None, None], 0.0)
+    ba = np.sum(basis * a, axis=1)
+    u = basis - ba[:, None] * a
+    un = np.linalg.norm(u, axis=1)
+    r = u / un[:, None]
+    du = (db - a[:, :, None] * (np.einsum("mi,mij->mj", basis, da)
+                                + np.einsum("mi,mij->mj", a, db))[:, None, :]
+          - ba[:, None, None] * da)
+    dr = np.einsum("mij,mjk->mik", eye - r[:, :, None] * r[:, None, :], du) / un[:, None, None]
+    t = np.cross(a, r)
+    dt = (np.cross(da.transpose(0, 2, 1), r[:, None, :])
+          + np.cross(a[:, None, :], dr.transpose(0, 2, 1))).transpose(0, 2, 1)
+    phi = 2.0 * np.pi * np.arange(RIM_POINTS) / RIM_POINTS
+    cphi, sphi = np.cos(phi)[:, None, None, None], np.sin(phi)[:, None, None, None]
+    ring = cphi * r[None, :, :, None] + sphi * t[None, :, :, None]
+    return (a[None, :, :, None] * dc[None, :, None, :] + cos_a[None, :, None, None] * da[None]
+            + ring * ds[None, :, None, :]
+            + sin_a[None, :, None, None] * (cphi * dr[None] + sphi * dt[None]))
+
+
+def _rim_image(px: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The outline's centre ``(M, 2)`` and smaller semi-axis ``(M,)`` from the images ``px``
+    ``(RIM_POINTS, M, 2)`` of :func:`_rim_rays`.
+
+    The centre is the area centroid of their polygon, extrapolated from it and the polygon of
+    every other point (an inscribed polygon's centroid converges as the square of the
+    spacing: Richardson's ``(4 c_N - c_{N/2}) / 3``); the semi-axis the shorter half of the
+    distances between the two rims in the radial plane and the two across it (a wide lens
+    squeezes the radial direction: there the blob may be its narrowest).
+    """
+    centre = (4.0 * polygon_centroid(px) - polygon_centroid(px[::2])) / 3.0
+    return centre, _semi_axis(px[:: RIM_POINTS // 4])
+
+
+def _semi_axis(rims: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The shorter half ``(M,)`` of the distances between the images ``rims`` ``(4, M, 2)``
+    of the two principal rims in the radial plane (0, 2) and of the two across it (1, 3)."""
+    return 0.5 * np.minimum(np.linalg.norm(rims[0] - rims[2], axis=1),
+                            np.linalg.norm(rims[1] - rims[3], axis=1))
 
 
 def _central_differences(fn, X: NDArray[np.float64], step: float = 1e-4):

@@ -29,7 +29,7 @@ tests compare the rendered centroid with the centroid of this exact (distorted) 
 The outline is :meth:`hitme.camera.CameraModel.sphere_outline_px` (one home); the ball
 itself is ray-cast pixel by pixel and never uses the bounce fit's observation model
 (:meth:`hitme.camera.CameraModel.sphere_image`, the outline's centroid and smaller
-semi-axis from 16 of its rays): the rendered footage is the independent oracle that model
+semi-axis from 12 of its rays): the rendered footage is the independent oracle that model
 is tested against.
 """
 

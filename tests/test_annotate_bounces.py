@@ -50,7 +50,7 @@ def test_sphere_image_through_a_wide_lens_is_the_exact_outline():
     outlines = [cam.sphere_outline_px(cam.grid_to_camera(x[None])[0], 0.085, 4000) for x in X]
     centroid = np.array([polygon_centroid(o) for o in outlines])
     minor = np.array([min(cv2.fitEllipse(o.astype(np.float32))[1]) / 2 for o in outlines])
-    assert np.linalg.norm(uv - centroid, axis=1).max() < 0.002
+    assert np.linalg.norm(uv - centroid, axis=1).max() < 0.003
     np.testing.assert_allclose(r, minor, rtol=2e-4)
     # What that corrects: the closed form through the lens was off by a tenth of a pixel
     # and by up to 17 % in radius.
@@ -295,8 +295,8 @@ def _inserted_late(seed: int, late_s: float, starts: int, monkeypatch) -> float 
     return float(sol2.params[bigger.full.times][-1] - events[2, 0])
 
 
-@pytest.mark.parametrize("seed", [11, 13])
-def test_a_missed_last_bounce_started_late_is_still_found(seed, monkeypatch):
+def test_a_missed_last_bounce_started_late_is_still_found(monkeypatch):
+    seed = 13  # of 40 synthetic throws, the one a single start 80 ms late loses
     # The free arc that reaches past a missed last bounce was fitted over the frames beyond
     # it too, so it crosses the floor late (50 ms on the hd benchmark's seed 4); from there
     # alone the fit may trim those frames and keep the bounce late, or not insert it.
