@@ -128,8 +128,10 @@ def add_missed_bounce(problem: FitProblem,
     """One more bounce where a free end arc goes through the floor, or where the track ends
     in frames the fit trimmed, if it pays.
 
-    The bounce is started at each of :func:`_insert_starts`; of their fits the one that keeps
-    the most frames, then has the least chi^2, is the candidate. Returns the problem with
+    The bounce is started at each of :func:`_insert_starts` until a fit keeps every frame
+    after the bounce before the new one (one that left it late trims some before it: hd seed
+    4); of their fits the one that keeps the most frames, then has the least chi^2, is the
+    candidate. Returns the problem with
     K + 1 bounces and its solution when chi^2 (on the new fit's inliers) drops by more than
     ``min_removal_chi2``, else None.
     """
@@ -139,12 +141,22 @@ def add_missed_bounce(problem: FitProblem,
         fit = fit_robust(bigger, trial)
         if sol2 is None or (fit.inliers.sum(), -fit.chi2) > (sol2.inliers.sum(), -sol2.chi2):
             sol2 = fit
+        if _keeps_the_new_arc(bigger, fit):
+            break  # a start that trims nothing around the new bounce: the others cost time
     if sol2 is None:
         return None
     chi_old = problem.on(problem.track.subset(sol2.inliers), sol2.s_uv, sol2.s_r).chi2(sol.params)
     if chi_old - sol2.chi2 < problem.cfg.min_removal_chi2:
         return None
     return bigger, sol2
+
+
+def _keeps_the_new_arc(problem: FitProblem, sol: Solution) -> bool:
+    """Whether ``sol`` keeps every frame of the track after its last bounce but one (all of
+    them with one bounce): the frames around an inserted last bounce."""
+    times = sol.params[problem.full.times]
+    after = problem.track.t_s > (times[-2] if len(times) > 1 else -np.inf)
+    return bool(sol.inliers[after].all())
 
 
 def _insert_starts(problem: FitProblem, sol: Solution) -> list[NDArray[np.float64]]:

@@ -383,18 +383,11 @@ class CameraModel:
             Xc * Xc, axis=1, keepdims=True)
         dpx = np.einsum("nmij,nmjk->nmik", dpx_dray, _rim_rays_jacobian(Xc, radius_m, basis))
         uv, r = _rim_image(px)
-        h = 1e-4
-        duv = np.empty((m, 2, 3))
-        for a in range(3):
-            (up, _), (um, _) = (_rim_image(px + s * h * dpx[..., a]) for s in (1.0, -1.0))
-            duv[:, :, a] = (up - um) / (2 * h)
         q = RIM_POINTS // 4
         dpx_turning = np.einsum("nmij,nmjk->nmik", dpx_dray[::q],
-                                _rim_rays_jacobian(Xc, radius_m)[::q])
-        dr = np.empty((m, 3))
-        for a in range(3):
-            rp, rm = (_semi_axis(px[::q] + s * h * dpx_turning[..., a]) for s in (1.0, -1.0))
-            dr[:, a] = (rp - rm) / (2 * h)
+                                _rim_rays_jacobian(Xc, radius_m, count=4))
+        duv = _linearised_difference(lambda p: _rim_image(p)[0], px, dpx)
+        dr = _linearised_difference(_semi_axis, px[::q], dpx_turning)
         rot = self.rotation()
         return uv, r, duv @ rot, dr @ rot
 
@@ -520,8 +513,9 @@ def _rim_rays(Xc: NDArray[np.float64], radius_m: float,
 
 
 def _rim_rays_jacobian(Xc: NDArray[np.float64], radius_m: float,
-                       basis: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
-    """The derivatives ``(RIM_POINTS, M, 3, 3)`` of :func:`_rim_rays` by the centres ``Xc``,
+                       basis: NDArray[np.float64] | None = None,
+                       count: int = RIM_POINTS) -> NDArray[np.float64]:
+    """The derivatives ``(count, M, 3, 3)`` of :func:`_rim_rays` by the centres ``Xc``,
     with ``basis`` held fixed, or (None) with the radial plane turning as the centre moves.
 
     With ``a = X / d``, ``s = R / d``, ``c = sqrt(1 - s^2)``, the radial direction ``r`` the
@@ -560,12 +554,25 @@ def _rim_rays_jacobian(Xc: NDArray[np.float64], radius_m: float,
     t = np.cross(a, r)
     dt = (np.cross(da.transpose(0, 2, 1), r[:, None, :])
           + np.cross(a[:, None, :], dr.transpose(0, 2, 1))).transpose(0, 2, 1)
-    phi = 2.0 * np.pi * np.arange(RIM_POINTS) / RIM_POINTS
+    phi = 2.0 * np.pi * np.arange(count) / count
     cphi, sphi = np.cos(phi)[:, None, None, None], np.sin(phi)[:, None, None, None]
     ring = cphi * r[None, :, :, None] + sphi * t[None, :, :, None]
     return (a[None, :, :, None] * dc[None, :, None, :] + cos_a[None, :, None, None] * da[None]
             + ring * ds[None, :, None, :]
             + sin_a[None, :, None, None] * (cphi * dr[None] + sphi * dt[None]))
+
+
+def _linearised_difference(fn, px: NDArray[np.float64], dpx: NDArray[np.float64],
+                           h: float = 1e-4) -> NDArray[np.float64]:
+    """The derivatives ``(M, ..., 3)`` by the centres of ``fn`` of the pixels ``px``
+    ``(N, M, 2)`` (``fn``: ``(N, K, 2)`` to ``(K, ...)``), through their linearisation ``dpx``
+    ``(N, M, 2, 3)``: central differences of ``h`` (m) along each axis, the six evaluations
+    in one call."""
+    n, m = px.shape[:2]
+    shifted = px[:, None, None] + h * np.einsum("s,nmia->nsami", np.array([1.0, -1.0]), dpx)
+    out = fn(shifted.reshape(n, 6 * m, 2))
+    out = out.reshape(2, 3, m, *out.shape[1:])
+    return np.moveaxis((out[0] - out[1]) / (2 * h), 0, -1)
 
 
 def _rim_image(px: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

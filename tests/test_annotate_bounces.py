@@ -295,13 +295,13 @@ def _inserted_late(seed: int, late_s: float, starts: int, monkeypatch) -> float 
     return float(sol2.params[bigger.full.times][-1] - events[2, 0])
 
 
-def test_a_missed_last_bounce_started_late_is_still_found(monkeypatch):
-    seed = 13  # of 40 synthetic throws, the one a single start 80 ms late loses
+@pytest.mark.parametrize(("seed", "late_s"), [(44, 0.08), (73, 0.08), (0, 0.12)])
+def test_a_missed_last_bounce_started_late_is_still_found(seed, late_s, monkeypatch):
     # The free arc that reaches past a missed last bounce was fitted over the frames beyond
     # it too, so it crosses the floor late (50 ms on the hd benchmark's seed 4); from there
     # alone the fit may trim those frames and keep the bounce late, or not insert it.
-    assert abs(_inserted_late(seed, 0.08, selection.INSERT_STARTS, monkeypatch)) < 0.002
-    one = _inserted_late(seed, 0.08, 1, monkeypatch)
+    assert abs(_inserted_late(seed, late_s, selection.INSERT_STARTS, monkeypatch)) < 0.002
+    one = _inserted_late(seed, late_s, 1, monkeypatch)
     assert one is None or abs(one) > 0.004
 
 
