@@ -274,6 +274,18 @@ def test_consecutive_bounces_sigma_covers_each_bounces_own_bias():
 _CROSSING = selection._floor_crossing
 
 
+def _two_of_three_bounces(seed: int, tail_s: float):
+    """A synthetic throw of three bounces (``tail_s`` of frames after the last) fitted with
+    its first two: ``(events, track, problem, solution)``."""
+    rng = np.random.default_rng(seed)
+    cam, cfg = tilted_camera(), FitConfig()
+    events, pos, t_end = drag_throw(rng, n_bounces=3, tail_s=tail_s)
+    track, _, _ = usable_frames(observe(cam, pos, t_end, rng))
+    idx = initial_bounces(track, cam, cfg)
+    problem = FitProblem(track, cam, cfg, 2)
+    return events, track, problem, fit_robust(problem, initial_params(track, idx[:2], cam, cfg))
+
+
 def _inserted_late(seed: int, late_s: float, starts: int, monkeypatch) -> float | None:
     """The error (s) of the third bounce of a synthetic throw inserted into its two-bounce
     fit from a floor crossing ``late_s`` late, with ``starts`` starting times; None if not
@@ -281,13 +293,7 @@ def _inserted_late(seed: int, late_s: float, starts: int, monkeypatch) -> float 
     monkeypatch.setattr(selection, "_floor_crossing",
                         lambda problem, p, early_s=0.0: _CROSSING(problem, p, early_s - late_s))
     monkeypatch.setattr(selection, "INSERT_STARTS", starts)
-    rng = np.random.default_rng(seed)
-    cam, cfg = tilted_camera(), FitConfig()
-    events, pos, t_end = drag_throw(rng, n_bounces=3, tail_s=0.10)
-    track, _, _ = usable_frames(observe(cam, pos, t_end, rng))
-    idx = initial_bounces(track, cam, cfg)
-    problem = FitProblem(track, cam, cfg, 2)
-    sol = fit_robust(problem, initial_params(track, idx[:2], cam, cfg))
+    events, track, problem, sol = _two_of_three_bounces(seed, 0.10)
     out = selection.add_missed_bounce(problem, sol)
     if out is None:
         return None
@@ -310,13 +316,7 @@ def test_a_track_ending_in_trimmed_frames_gets_its_missed_bounce(monkeypatch):
     # floor to the end (phoneglobal seed 12 of the benchmark): the bounce is started between
     # the last inlier and the trimmed frames after it instead.
     monkeypatch.setattr(selection, "_floor_crossing", lambda problem, p, early_s=0.0: None)
-    rng = np.random.default_rng(3)
-    cam, cfg = tilted_camera(), FitConfig()
-    events, pos, t_end = drag_throw(rng, n_bounces=3, tail_s=0.12)
-    track, _, _ = usable_frames(observe(cam, pos, t_end, rng))
-    idx = initial_bounces(track, cam, cfg)
-    problem = FitProblem(track, cam, cfg, 2)
-    sol = fit_robust(problem, initial_params(track, idx[:2], cam, cfg))
+    events, track, problem, sol = _two_of_three_bounces(3, 0.12)
     trimmed = replace(sol, inliers=sol.inliers & (track.t_s < events[2, 0] - 0.04))
     starts = selection._insert_starts(problem, trimmed)
     kept = track.t_s[trimmed.inliers][-1]
