@@ -22,7 +22,8 @@ from annotate.selection import add_missed_bounce, fit_throw, prune_spurious_boun
 from annotate.throws import Track, usable_frames
 from annotate.trajectory import trajectory
 from hitme.ballistics import flight_position
-from hitme.camera import CameraModel, polygon_centroid
+from hitme.camera import CameraModel
+from hitme.sphere_image import polygon_centroid
 
 
 def test_sphere_image_matches_limb_fit():

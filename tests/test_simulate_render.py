@@ -20,8 +20,8 @@ import cv2
 import numpy as np
 import pytest
 
-from hitme.camera import polygon_centroid
 from hitme.gridlayout import layout_grid
+from hitme.sphere_image import polygon_centroid
 from simulate.cameras import overhead_camera, webcam_camera
 from simulate.overhead import overhead_view
 from simulate.presets import preset

@@ -23,10 +23,11 @@ import pytest
 from conftest import simulate_tiny
 from scipy.optimize import least_squares
 
-from hitme.camera import CameraModel, check_readout_s, polygon_centroid, row_time_s
+from hitme.camera import CameraModel, check_readout_s, row_time_s
 from hitme.camerafile import load_camera, save_camera
 from hitme.cli import run
 from hitme.errors import InputError
+from hitme.sphere_image import polygon_centroid
 from simulate.cli import cli
 from simulate.config import ExplicitThrow
 from simulate.frame import render_frame_float
