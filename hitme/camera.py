@@ -29,6 +29,7 @@ from hitme.lens import PINHOLE, check_lens, project_points, undistort_points
 from hitme.sphere_image import (
     RIM_POINTS,
     linearised_difference,
+    radial_basis,
     rim_image,
     rim_rays,
     rim_rays_jacobian,
@@ -300,7 +301,8 @@ class CameraModel:
         """The exact outline ``(points, 2)`` of a sphere's image, in distorted pixels.
 
         The outline is the rim of the cone of rays tangent to the sphere (centre
-        ``centre_cv_m`` in OpenCV's camera frame), projected through the full model (eqs. 4-8).
+        ``centre_cv_m`` in OpenCV's camera frame; :func:`hitme.sphere_image.rim_rays`, the
+        first in the radial plane), projected through the full model (eqs. 4-8).
         Under perspective it is not a circle about the projected centre (erratum 13). With
         ``r_clamp``, rays beyond that normalised radius are pulled in to it (outside the image,
         where the distortion polynomial may fold back). Returns an empty ``(0, 2)`` array when
@@ -315,15 +317,7 @@ class CameraModel:
         d = float(np.linalg.norm(c))
         if d <= radius_m * 1.0001:
             raise ValueError("the camera is inside the sphere")
-        axis = c / d
-        helper = [0.0, 0.0, 1.0] if abs(axis[2]) < 0.9 else [1.0, 0.0, 0.0]
-        e1 = np.cross(axis, helper)
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(axis, e1)
-        sin_a = radius_m / d
-        cos_a = np.sqrt(1.0 - sin_a**2)
-        phi = np.linspace(0.0, 2.0 * np.pi, points, endpoint=False)
-        rays = cos_a * axis + sin_a * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+        rays = rim_rays(c[None], radius_m, count=points)[:, 0]
         if np.any(rays[:, 2] <= 1e-6):
             return np.zeros((0, 2))
         xy = rays[:, :2] / rays[:, 2:3]
@@ -339,7 +333,7 @@ class CameraModel:
         Returns the centres ``(M, 2)`` of the outlines the spheres project to, in distorted
         pixels (their area centroids), and their radii ``(M,)``, the outlines' smaller
         semi-axes: from the images of the sphere's rim through the full lens model
-        (:meth:`_rim_sphere`). Through a lens without distortion the outline is an ellipse
+        (:mod:`hitme.sphere_image`). Through a lens without distortion the outline is an ellipse
         whose centre is not the projection of the sphere's centre: they differ by
         :math:`\sec^2\theta\tan\theta\,\alpha^2` in normalised units (:math:`\alpha =
         \arcsin(R/d)`, erratum 13), and whose minor semi-axis is :math:`f\tan\alpha /
@@ -360,13 +354,7 @@ class CameraModel:
         >>> uv.round(6).tolist(), round(float(r[0]), 4)
         ([[320.0, 240.0]], 20.004)
         """
-        return self._rim_sphere(self.grid_to_camera(centres_g), radius_m)
-
-    def _rim_sphere(self, Xc: NDArray[np.float64], radius_m: float,
-                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """:meth:`sphere_image` of camera-frame centres ``Xc`` ``(M, 3)``: the rays of
-        :func:`rim_rays` through the lens in one call, then :func:`rim_image`."""
-        rays = rim_rays(Xc, radius_m)
+        rays = rim_rays(self.grid_to_camera(centres_g), radius_m)
         return rim_image(self._lens(rays.reshape(-1, 3))[0].reshape(*rays.shape[:2], 2))
 
     def sphere_image_jacobian(self, centres_g: ArrayLike, radius_m: float,
@@ -385,10 +373,9 @@ class CameraModel:
         px, dpx_dray = self._lens(rays.reshape(-1, 3))
         px, dpx_dray = px.reshape(n, m, 2), dpx_dray.reshape(n, m, 2, 3)
         # The centroid does not depend on where around the cone the rays start, so its
-        # differences hold that fixed (the first ray's direction off the centre's); the
-        # semi-axes do, so theirs let the radial plane turn with the centre.
-        basis = rays[0] - np.sum(rays[0] * Xc, axis=1, keepdims=True) * Xc / np.sum(
-            Xc * Xc, axis=1, keepdims=True)
+        # differences hold the radial direction fixed (it turns abruptly about the optical
+        # axis); the semi-axes do, so theirs let it turn with the centre.
+        basis = radial_basis(Xc)[0]
         dpx = np.einsum("nmij,nmjk->nmik", dpx_dray, rim_rays_jacobian(Xc, radius_m, basis))
         uv, r = rim_image(px)
         q = RIM_POINTS // 4
@@ -464,19 +451,3 @@ def row_time_s(pts_s: ArrayLike, row_px: ArrayLike, readout_s: float,
     return (np.asarray(pts_s, dtype=np.float64)
             + float(readout_s) * np.asarray(row_px, dtype=np.float64) / int(height))
 
-
-def _central_differences(fn, X: NDArray[np.float64], step: float = 1e-4):
-    """The derivatives by ``X`` ``(M, 3)`` of each array ``fn(X)`` returns (``(M, ...)`` ->
-    ``(M, ..., 3)``), by central differences of ``step`` metres (0.1 mm: the sphere images'
-    few numpy operations are smooth far beyond it)."""
-    out = None
-    for a in range(3):
-        Xp, Xm = X.copy(), X.copy()
-        Xp[:, a] += step
-        Xm[:, a] -= step
-        diffs = [(p - m) / (2 * step) for p, m in zip(fn(Xp), fn(Xm), strict=True)]
-        if out is None:
-            out = [np.empty((*d.shape, 3)) for d in diffs]
-        for o, d in zip(out, diffs, strict=True):
-            o[..., a] = d
-    return out

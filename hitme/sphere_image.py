@@ -44,6 +44,23 @@ def polygon_centroid(poly: ArrayLike) -> NDArray[np.float64]:
                            axis=-1) / (6 * area[..., None])
 
 
+def radial_basis(Xc: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The direction ``(M, 3)`` of the radial plane (through the optical axis and the centre's
+    ray) for camera-frame centres ``Xc`` ``(M, 3)``, ``(x, y, 0) / |(x, y)|``, and its
+    derivative ``(M, 3, 3)`` by the centre; on the optical axis (within 1e-9 of it), where
+    the plane is undefined and the outline round, ``(1, 0, 0)`` and 0."""
+    d = np.linalg.norm(Xc, axis=1)
+    rho = np.hypot(Xc[:, 0], Xc[:, 1])
+    off = rho > 1e-9 * d
+    inv = np.where(off, 1.0 / np.maximum(rho, 1e-300), 0.0)
+    basis = np.column_stack([Xc[:, 0] * inv, Xc[:, 1] * inv, np.zeros(len(Xc))])
+    basis[~off] = [1.0, 0.0, 0.0]
+    b2 = basis[:, :2]
+    db = np.zeros((len(Xc), 3, 3))
+    db[:, :2, :2] = (np.eye(2) - b2[:, :, None] * b2[:, None, :]) * inv[:, None, None]
+    return basis, db
+
+
 def rim_rays(Xc: NDArray[np.float64], radius_m: float,
               basis: NDArray[np.float64] | None = None,
               count: int = RIM_POINTS) -> NDArray[np.float64]:
@@ -58,9 +75,7 @@ def rim_rays(Xc: NDArray[np.float64], radius_m: float,
     d = np.linalg.norm(Xc, axis=1, keepdims=True)
     axis = Xc / d
     if basis is None:
-        basis = np.column_stack([axis[:, 0], axis[:, 1], np.zeros(len(Xc))])
-        rn = np.linalg.norm(basis, axis=1, keepdims=True)
-        basis = np.where(rn > 1e-12, basis / np.maximum(rn, 1e-12), [[1.0, 0.0, 0.0]])
+        basis = radial_basis(Xc)[0]
     radial = basis - np.sum(basis * axis, axis=1, keepdims=True) * axis
     radial /= np.linalg.norm(radial, axis=1, keepdims=True)
     across = np.cross(axis, radial)
@@ -81,9 +96,8 @@ def rim_rays_jacobian(Xc: NDArray[np.float64], radius_m: float,
     basis ``b`` made perpendicular to ``a`` and ``t = a x r``, a ray is
     ``c a + s (cos(phi) r + sin(phi) t)``; ``da = (I - a a^T) / d``, ``ds = -(s / d) a^T``,
     ``dc = -(s / c) ds``, ``dr = (I - r r^T) du / |u|`` for ``u = b - (b.a) a`` (turning,
-    ``b = (x, y, 0) / |(x, y)|`` moves too; held where the centre is within 1e-9 of the
-    optical axis, where the outline is round and does not turn), and ``dt = da x r + a x dr``
-    column by column.
+    ``b`` and ``db`` from :func:`radial_basis`), and ``dt = da x r + a x dr`` column by
+    column.
     """
     d = np.linalg.norm(Xc, axis=1)
     a = Xc / d[:, None]
@@ -93,15 +107,10 @@ def rim_rays_jacobian(Xc: NDArray[np.float64], radius_m: float,
     cos_a = np.sqrt(1.0 - sin_a**2)
     ds = -(sin_a / d)[:, None] * a
     dc = -(sin_a / cos_a)[:, None] * ds
-    db = np.zeros((len(Xc), 3, 3))
     if basis is None:
-        rho = np.hypot(Xc[:, 0], Xc[:, 1])
-        off = rho > 1e-9 * d
-        basis = np.column_stack([Xc[:, 0], Xc[:, 1], np.zeros(len(Xc))])
-        basis = np.where(off[:, None], basis / np.maximum(rho, 1e-300)[:, None], [[1.0, 0, 0]])
-        b2 = basis[:, :2]
-        db[:, :2, :2] = np.where(off[:, None, None], (np.eye(2) - b2[:, :, None] * b2[:, None, :])
-                                 / np.maximum(rho, 1e-300)[:, None, None], 0.0)
+        basis, db = radial_basis(Xc)
+    else:
+        db = np.zeros((len(Xc), 3, 3))
     ba = np.sum(basis * a, axis=1)
     u = basis - ba[:, None] * a
     un = np.linalg.norm(u, axis=1)
