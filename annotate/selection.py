@@ -129,19 +129,19 @@ def add_missed_bounce(problem: FitProblem,
     in frames the fit trimmed, if it pays.
 
     The bounce is started at each of :func:`_insert_starts` until a fit keeps every frame
-    after the bounce before the new one (one that left it late trims some before it: hd seed
-    4); of their fits the one that keeps the most frames, then has the least chi^2, is the
-    candidate. Returns the problem with
-    K + 1 bounces and its solution when chi^2 (on the new fit's inliers) drops by more than
-    ``min_removal_chi2``, else None.
+    beyond the bounce next to the new one (one that left it late trims some: hd seed 4); of
+    their fits the one that keeps the most frames, then has the least chi^2, is the
+    candidate. Returns the problem with K + 1 bounces and its solution when chi^2 (on the
+    new fit's inliers) drops by more than ``min_removal_chi2``, else None.
     """
     bigger = problem.with_bounces(problem.n_bounces + 1)
     sol2 = None
-    for trial in _insert_starts(problem, sol):
+    starts, last = _insert_starts(problem, sol)
+    for trial in starts:
         fit = fit_robust(bigger, trial)
         if sol2 is None or (fit.inliers.sum(), -fit.chi2) > (sol2.inliers.sum(), -sol2.chi2):
             sol2 = fit
-        if _keeps_the_new_arc(bigger, fit):
+        if _keeps_the_new_arc(bigger, fit, last):
             break  # a start that trims nothing around the new bounce: the others cost time
     if sol2 is None:
         return None
@@ -151,16 +151,21 @@ def add_missed_bounce(problem: FitProblem,
     return bigger, sol2
 
 
-def _keeps_the_new_arc(problem: FitProblem, sol: Solution) -> bool:
-    """Whether ``sol`` keeps every frame of the track after its last bounce but one (all of
-    them with one bounce): the frames around an inserted last bounce."""
+def _keeps_the_new_arc(problem: FitProblem, sol: Solution, last: bool) -> bool:
+    """Whether ``sol`` keeps every frame around its inserted bounce, the ``last`` one or the
+    first: those beyond the bounce next to it (all of them with one bounce)."""
     times = sol.params[problem.full.times]
-    after = problem.track.t_s > (times[-2] if len(times) > 1 else -np.inf)
-    return bool(sol.inliers[after].all())
+    t = problem.track.t_s
+    if len(times) < 2:
+        return bool(sol.inliers.all())
+    near = t > times[-2] if last else t < times[1]
+    return bool(sol.inliers[near].all())
 
 
-def _insert_starts(problem: FitProblem, sol: Solution) -> list[NDArray[np.float64]]:
-    """Starting parameters for one more bounce (``INSERT_STARTS`` at most), best guess first.
+def _insert_starts(problem: FitProblem,
+                   sol: Solution) -> tuple[list[NDArray[np.float64]], bool]:
+    """Starting parameters for one more bounce (``INSERT_STARTS`` at most), best guess first,
+    and whether it is inserted last (else first).
 
     Where a free end arc goes through the floor (:func:`_floor_crossing`): there and up to
     three frame intervals toward the bounce before it. Else, where the track ends in two or
@@ -171,22 +176,23 @@ def _insert_starts(problem: FitProblem, sol: Solution) -> list[NDArray[np.float6
     """
     t_s = problem.track.t_s
     step = float(np.median(np.diff(t_s))) if len(t_s) > 1 else 0.0
-    starts = []
+    starts, after = [], True
     for k in range(INSERT_STARTS):
-        trial = _floor_crossing(problem, sol.params, k * step)
-        if trial is None:
+        crossing = _floor_crossing(problem, sol.params, k * step)
+        if crossing is None:
             break
+        trial, after = crossing
         starts.append(trial)
     if starts:
-        return starts
+        return starts, after
     last = problem.full.unpack(sol.params)[0][-1, 0]
     kept = np.flatnonzero(sol.inliers)
     if not len(kept) or t_s[kept[-1]] <= last or len(t_s) - 1 - kept[-1] < 2:
-        return []
+        return [], True
     ends = t_s[kept[-1]:]
     mids = 0.5 * (ends[:-1] + ends[1:])
     return [_with_bounce(problem, sol.params, float(tc), after=True)
-            for tc in mids[:INSERT_STARTS]]
+            for tc in mids[:INSERT_STARTS]], True
 
 
 def _with_bounce(problem: FitProblem, p: NDArray[np.float64], tc: float,
@@ -206,11 +212,12 @@ def _with_bounce(problem: FitProblem, p: NDArray[np.float64], tc: float,
     return more.pack(np.r_[tc, xc[0], xc[1], ev.ravel()], vin, v_out, kap, rho)
 
 
-def _floor_crossing(problem: FitProblem, p: NDArray[np.float64],
-                    early_s: float = 0.0) -> NDArray[np.float64] | None:
-    """Parameters with one more bounce where a free end arc goes through the floor, or None;
-    ``early_s`` earlier than the crossing (toward the bounce it follows; later for an arc
-    before the first bounce), at least 0.02 s from that bounce."""
+def _floor_crossing(problem: FitProblem, p: NDArray[np.float64], early_s: float = 0.0,
+                    ) -> tuple[NDArray[np.float64], bool] | None:
+    """Parameters with one more bounce where a free end arc goes through the floor, and
+    whether it is the last (else the first), or None; ``early_s`` earlier than the crossing
+    (toward the bounce it follows; later for an arc before the first bounce), at least
+    0.02 s from that bounce."""
     lay, cfg, t_s = problem.full, problem.cfg, problem.track.t_s
     ev = lay.unpack(p)[0]
     h = cfg.contact_height_m
@@ -224,7 +231,7 @@ def _floor_crossing(problem: FitProblem, p: NDArray[np.float64],
             j = below[0]
             up = np.flatnonzero(z[:j] >= h)
             i = up[-1] if len(up) else max(j - 1, 0)
-            return _with_bounce(problem, p, max(tt[i] - early_s, tt[0]), after=True)
+            return _with_bounce(problem, p, max(tt[i] - early_s, tt[0]), after=True), True
     t_pre = t_s[t_s < ev[0, 0]]
     if len(t_pre) >= 2:
         tt = np.linspace(t_pre[0], ev[0, 0] - 0.02, 200)
@@ -234,7 +241,7 @@ def _floor_crossing(problem: FitProblem, p: NDArray[np.float64],
             j = below[-1]
             up = np.flatnonzero(z[j:] >= h)
             i = j + up[0] if len(up) else min(j + 1, len(tt) - 1)
-            return _with_bounce(problem, p, min(tt[i] + early_s, tt[-1]), after=False)
+            return _with_bounce(problem, p, min(tt[i] + early_s, tt[-1]), after=False), False
     return None
 
 

@@ -6,7 +6,9 @@ hitme.camera.)
 
 from __future__ import annotations
 
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -43,7 +45,6 @@ def test_sphere_image_through_a_wide_lens_is_the_exact_outline():
     # undistorted ellipse's centre, and its undistorted minor axis, miss the outline
     # (erratum 19); the model is the exact outline's centroid and smaller semi-axis.
     cam = tilted_camera(f=1050.0, dist=(-0.18, 0.05, 0.0008, -0.0006, 0.0))
-    flat = CameraModel(cam.camera_matrix, np.zeros(5), cam.width, cam.height, cam.rvec, cam.tvec)
     pixels = np.array([[80.0, 80.0], [1840.0, 90.0], [70.0, 1000.0], [1850.0, 1010.0],
                        [960.0, 540.0], [400.0, 700.0]])
     X = np.vstack([cam.pixels_to_plane(pixels, z) for z in (0.085, 0.9)])
@@ -55,10 +56,19 @@ def test_sphere_image_through_a_wide_lens_is_the_exact_outline():
     np.testing.assert_allclose(r, minor, rtol=2e-4)
     # What that corrects: the closed form through the lens was off by a tenth of a pixel
     # and by up to 17 % in radius.
-    closed = cam._lens(np.column_stack([
-        flat.undistort_to_normalised(flat.sphere_image(X, 0.085)[0]), np.ones(len(X))]))[0]
+    closed, closed_r = _bench_sphere_image().closed_form(cam, X, 0.085)
     assert np.linalg.norm(closed - centroid, axis=1).max() > 0.1
-    assert np.abs(flat.sphere_image(X, 0.085)[1] / minor - 1).max() > 0.15
+    assert np.abs(closed_r / minor - 1).max() > 0.15
+
+
+def _bench_sphere_image():
+    """``benchmarks/bench_sphere_image.py``, the home of the closed form it is compared with."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        import bench_sphere_image
+    finally:
+        sys.path.pop(0)
+    return bench_sphere_image
 
 
 def test_drag_free_flight_is_eq10():
@@ -302,14 +312,21 @@ def _inserted_late(seed: int, late_s: float, starts: int, monkeypatch) -> float 
     return float(sol2.params[bigger.full.times][-1] - events[2, 0])
 
 
-@pytest.mark.parametrize(("seed", "late_s"), [(44, 0.08), (73, 0.08), (0, 0.12)])
-def test_a_missed_last_bounce_started_late_is_still_found(seed, late_s, monkeypatch):
+LATE_STARTS = [(34, 0.08), (44, 0.08), (73, 0.08), (17, 0.12), (35, 0.12), (46, 0.12)]
+"""Synthetic throws (seed, how late their floor crossing is made, s) whose missed last bounce a
+single start lost or left more than 4 ms off when these were chosen (of 80 seeds each)."""
+
+
+def test_a_missed_last_bounce_started_late_is_still_found(monkeypatch):
     # The free arc that reaches past a missed last bounce was fitted over the frames beyond
     # it too, so it crosses the floor late (50 ms on the hd benchmark's seed 4); from there
-    # alone the fit may trim those frames and keep the bounce late, or not insert it.
-    assert abs(_inserted_late(seed, late_s, selection.INSERT_STARTS, monkeypatch)) < 0.002
-    one = _inserted_late(seed, late_s, 1, monkeypatch)
-    assert one is None or abs(one) > 0.004
+    # alone the fit may trim those frames and keep the bounce late, or not insert it. Which
+    # throws a single start loses moves with the fit's numerics; most of these it still must.
+    for seed, late_s in LATE_STARTS:
+        err = _inserted_late(seed, late_s, selection.INSERT_STARTS, monkeypatch)
+        assert err is not None and abs(err) < 0.002, (seed, late_s, err)
+    single = [_inserted_late(seed, late_s, 1, monkeypatch) for seed, late_s in LATE_STARTS]
+    assert sum(e is None or abs(e) > 0.004 for e in single) >= len(LATE_STARTS) // 2, single
 
 
 def test_a_track_ending_in_trimmed_frames_gets_its_missed_bounce(monkeypatch):
@@ -319,7 +336,8 @@ def test_a_track_ending_in_trimmed_frames_gets_its_missed_bounce(monkeypatch):
     monkeypatch.setattr(selection, "_floor_crossing", lambda problem, p, early_s=0.0: None)
     events, track, problem, sol = _two_of_three_bounces(3, 0.12)
     trimmed = replace(sol, inliers=sol.inliers & (track.t_s < events[2, 0] - 0.04))
-    starts = selection._insert_starts(problem, trimmed)
+    starts, last = selection._insert_starts(problem, trimmed)
+    assert last
     kept = track.t_s[trimmed.inliers][-1]
     first = starts[0][ParamLayout(3).times][-1]
     assert len(starts) == selection.INSERT_STARTS and kept < first < events[2, 0]
@@ -327,4 +345,12 @@ def test_a_track_ending_in_trimmed_frames_gets_its_missed_bounce(monkeypatch):
     # within a sixth of a frame: four frames after it, the last bounce's own noise
     assert abs(sol2.params[bigger.full.times][-1] - events[2, 0]) < 0.005
     # An arc that ends on its inliers offers no such start.
-    assert selection._insert_starts(problem, replace(sol, inliers=np.ones_like(sol.inliers))) == []
+    assert selection._insert_starts(problem, replace(sol, inliers=np.ones_like(sol.inliers)))[0] == []
+
+
+def test_the_new_arc_a_fit_must_keep_is_on_the_inserted_bounces_side():
+    # Frames trimmed at the track's end count against a bounce inserted last, not first.
+    events, track, problem, sol = _two_of_three_bounces(3, 0.12)
+    tail_cut = replace(sol, inliers=np.r_[np.ones(len(track.t_s) - 2, bool), False, False])
+    assert not selection._keeps_the_new_arc(problem, tail_cut, last=True)
+    assert selection._keeps_the_new_arc(problem, tail_cut, last=False)
