@@ -17,6 +17,8 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
   processes load, the wall times stretch by what they take, the CPU times much less).
   The project's modules are byte-compiled first, as an installed copy is (this machine sets
   PYTHONDONTWRITEBYTECODE, which would otherwise make every run compile them again);
+- ``--against TREE``: the command of another checkout (``TREE`` on ``PYTHONPATH``: e.g.
+  ``git worktree add /tmp/base <commit>``) timed in the same rotation, its ratios beside;
 - ``--long``: the same on one longer session (20 throws, about 45 s), where the fixed costs
   (Python's imports of scipy.optimize and the rest) weigh less;
 - ``--breakdown``: where the command's time goes (imports, frame pass, fits), in-process;
@@ -141,34 +143,44 @@ def ensure_seed(root: Path, seed: int, throws: int | None = None, light=None,
     return ensure_experiment(d, "hd", seed, throws, variant)
 
 
-def timed(cmd: list[str]) -> tuple[float, float]:
+def timed(cmd: list[str], env: dict | None = None) -> tuple[float, float]:
     """Wall time and CPU time (user + system, all its threads) of a subprocess, s."""
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   env=env)
     wall = time.perf_counter() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
-def speed(d: Path, repeats: int) -> dict:
+def speed(d: Path, repeats: int, against: Path | None = None) -> dict:
     """Median wall and CPU times of decoding ``d``'s video and of annotating it,
     alternating. The CPU times' ratio holds when other processes load the machine, which
-    stretch the wall times by whatever they take, differently from run to run."""
+    stretch the wall times by whatever they take, differently from run to run. With
+    ``against`` (another checkout's tree), the command from that tree too, in the same
+    rotation (``against_ratio``, ``against_cpu_ratio``): a change's cost side by side."""
     video = str(d / "overhead.mp4")
     decode = [sys.executable, "-c",
               "import sys; from hitme.video import decode_only; decode_only(sys.argv[1])", video]
-    dec, cmd = [], []
+    other = None if against is None else dict(os.environ, PYTHONPATH=str(against))
+    runs: dict[str, list] = {"dec": [], "cmd": [], "against": []}
     with tempfile.TemporaryDirectory() as tmp:
         command = [str(BIN / "annotate"), "bounces", video, "--grid", str(d / "grid.json"),
                    "--camera", str(d / "overhead_camera.yaml"), "-o", f"{tmp}/b.csv", "--force"]
         for _ in range(repeats):
-            dec.append(timed(decode))
-            cmd.append(timed(command))
-    (t_dec, c_dec), (t_cmd, c_cmd) = (map(statistics.median, zip(*x, strict=True))
-                                      for x in (dec, cmd))
-    return {"decode_s": t_dec, "command_s": t_cmd, "ratio": t_cmd / t_dec,
-            "decode_cpu_s": c_dec, "command_cpu_s": c_cmd, "cpu_ratio": c_cmd / c_dec}
+            runs["dec"].append(timed(decode))
+            runs["cmd"].append(timed(command))
+            if other is not None:
+                runs["against"].append(timed(command, other))
+    (t_dec, c_dec), (t_cmd, c_cmd) = (map(statistics.median, zip(*runs[k], strict=True))
+                                      for k in ("dec", "cmd"))
+    out = {"decode_s": t_dec, "command_s": t_cmd, "ratio": t_cmd / t_dec,
+           "decode_cpu_s": c_dec, "command_cpu_s": c_cmd, "cpu_ratio": c_cmd / c_dec}
+    if other is not None:
+        t_oth, c_oth = map(statistics.median, zip(*runs["against"], strict=True))
+        out |= {"against_ratio": t_oth / t_dec, "against_cpu_ratio": c_oth / c_dec}
+    return out
 
 
 def breakdown(d: Path) -> str:
@@ -329,6 +341,8 @@ def main() -> None:
                     "the camera file's, estimated from the footage without --camera")
     ap.add_argument("--repeats", type=int, default=3,
                     help="timed runs of each side per seed (alternating; medians)")
+    ap.add_argument("--against", type=Path, default=None,
+                    help="another checkout's tree: time its command too, in the same rotation")
     ap.add_argument("--long", action="store_true",
                     help="also time one 20-throw session (seed 21)")
     ap.add_argument("--breakdown", action="store_true",
@@ -341,8 +355,9 @@ def main() -> None:
     add_variant_options(ap)
     args = ap.parse_args()
     here = Path(__file__).resolve().parents[1]
-    for pkg in ("hitme", "annotate"):
-        compileall.compile_dir(here / pkg, quiet=1)
+    for tree in (here, args.against) if args.against else (here,):
+        for pkg in ("hitme", "annotate"):
+            compileall.compile_dir(Path(tree) / pkg, quiet=1)
     root = Path(args.dir)
     root.mkdir(parents=True, exist_ok=True)
     seeds = parse_seeds(args.seeds)
@@ -383,7 +398,7 @@ def main() -> None:
                 "within_2sigma": float(np.mean(np.abs(z) < 2)),
             }
             if with_cam and not args.no_timing:
-                row |= speed(d, args.repeats)
+                row |= speed(d, args.repeats, args.against)
             rows.append(row)
             print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in row.items()), flush=True)
@@ -418,6 +433,9 @@ def main() -> None:
               f"decode only {t.decode_cpu_s.median():.2f} s (medians); ratio median "
               f"{t.cpu_ratio.median():.2f}, range {t.cpu_ratio.min():.2f}-{t.cpu_ratio.max():.2f}"
               f"; load average {os.getloadavg()[0]:.1f}")
+        if "against_ratio" in t:
+            print(f"speed of {args.against} in the same rotation: ratio median "
+                  f"{t.against_ratio.median():.2f}, CPU {t.against_cpu_ratio.median():.2f}")
     if args.flights:
         for key, zz in flight_z.items():
             a = np.abs(np.array(zz))
