@@ -64,6 +64,10 @@ class FitProblem:
     """Layout of the full parameter vector (what the forward model takes)."""
     free: ParamLayout = field(init=False, repr=False, compare=False)
     """Layout of the solver's vector: kappa left out when ``cfg.fit_drag`` is false."""
+    _last: list = field(init=False, repr=False, compare=False, default_factory=list)
+    """The full vector the model was last evaluated at and what it gave, (uv, r, Juv, Jr)
+    (Jacobians None when not asked for): scipy asks for the Jacobian at the point whose
+    residuals it has just taken, and the covariance for the image at the solution twice."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "full", ParamLayout(self.n_bounces))
@@ -77,17 +81,37 @@ class FitProblem:
     def with_bounces(self, n_bounces: int) -> FitProblem:
         return replace(self, n_bounces=n_bounces)
 
-    def residuals(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Whitened residuals (3N,): u, v of every frame, then every radius."""
-        q = self.free.to_full(x, self.cfg.drag_per_m)
-        uv, r = predict(q, self.full, self.track.t_s, self.camera, self.cfg)
+    def _image(self, q: NDArray[np.float64], jacobian: bool = False) -> tuple:
+        """The model at the full vector ``q``: (uv, r, Juv, Jr), the Jacobians None unless
+        ``jacobian``; from :attr:`_last` when it was there last."""
+        last = self._last
+        if last and np.array_equal(last[0], q) and (last[1][2] is not None or not jacobian):
+            return last[1]
+        if jacobian:
+            out = predict_jacobian(q, self.full, self.track.t_s, self.camera, self.cfg)
+        else:
+            out = (*predict(q, self.full, self.track.t_s, self.camera, self.cfg), None, None)
+        last[:] = [np.array(q, dtype=np.float64), out]
+        return out
+
+    def _whitened(self, uv: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
         return np.concatenate([((uv - self.track.uv_px) / self.s_uv).ravel(),
                                (r - self.track.r_px) / self.s_r])
 
+    def residuals(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Whitened residuals (3N,): u, v of every frame, then every radius."""
+        return self._whitened(*self._image(self.free.to_full(x, self.cfg.drag_per_m))[:2])
+
+    def _residuals_for_solver(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`residuals`, the Jacobian computed beside them: scipy asks for it at most
+        points it takes the residuals of (365 of 447 on the hd benchmark's seeds 1-3), and
+        the two together cost 2.25 evaluations of the image alone, against 3.25 apart."""
+        q = self.free.to_full(x, self.cfg.drag_per_m)
+        return self._whitened(*self._image(q, jacobian=True)[:2])
+
     def jacobian(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Derivatives (3N, P) of :meth:`residuals` by the free parameters."""
-        q = self.free.to_full(x, self.cfg.drag_per_m)
-        _, _, Juv, Jr = predict_jacobian(q, self.full, self.track.t_s, self.camera, self.cfg)
+        _, _, Juv, Jr = self._image(self.free.to_full(x, self.cfg.drag_per_m), jacobian=True)
         J = np.concatenate([Juv.reshape(-1, Juv.shape[-1]) / self.s_uv, Jr / self.s_r])
         return J if self.cfg.fit_drag else np.delete(J, self.full.kappa, axis=1)
 
@@ -98,7 +122,7 @@ class FitProblem:
 
     def predict(self, params: NDArray[np.float64]):
         """Predicted centres (N, 2) and radii (N,) of the frames at the full vector."""
-        return predict(params, self.full, self.track.t_s, self.camera, self.cfg)
+        return self._image(np.asarray(params, dtype=np.float64))[:2]
 
     def solve(self, p0: NDArray[np.float64], loss: str,
               max_nfev: int = 200) -> tuple[NDArray[np.float64], Any]:
@@ -125,7 +149,7 @@ class FitProblem:
         scale[lay.rho] = 0.01
         scale[lay.events] = 0.01
         res = least_squares(
-            self.residuals, x0, jac=self.jacobian, loss=loss,
+            self._residuals_for_solver, x0, jac=self.jacobian, loss=loss,
             f_scale=3.0, x_scale=scale, bounds=(lb, ub), method="trf", max_nfev=max_nfev,
             ftol=1e-5, xtol=1e-6, gtol=1e-8,
         )
@@ -169,20 +193,27 @@ def release_cut(inl: NDArray[np.bool_], run: int = 3) -> NDArray[np.bool_]:
     return out
 
 
-def fit_robust(problem: FitProblem, p0: NDArray[np.float64]) -> Solution:
+def fit_robust(problem: FitProblem, p0: NDArray[np.float64],
+               keep: NDArray[np.bool_] | None = None) -> Solution:
     """Robust fit (soft-L1) of ``problem`` from ``p0``, trim, refit by plain least squares.
 
     The frames beyond 4 sigma in the centre or 5 sigma in the radius, and those before the
     first run of consistent frames, are trimmed; the noise levels are re-estimated from the
     inliers (Rayleigh median for the centre distance, MAD for the radius) up to 3 times.
+    With ``keep`` (N,), the first solve is plain least squares on those frames instead of
+    the soft-L1 on all: a start that has to explain them before any is trimmed.
     """
     track = problem.track
     # Fewer inliers than the parameters (less kappa) would leave the fit free: keep the
     # previous set then.
     min_frames = problem.full.size - 1
     s_uv, s_r = 1.0, 1.0
-    inl = np.ones(len(track.t_s), dtype=bool)
-    p, res = problem.on(track, s_uv, s_r).solve(p0, "soft_l1")
+    if keep is None:
+        inl = np.ones(len(track.t_s), dtype=bool)
+        p, res = problem.on(track, s_uv, s_r).solve(p0, "soft_l1")
+    else:
+        inl = np.asarray(keep, dtype=bool)
+        p, res = problem.on(track.subset(inl), s_uv, s_r).solve(p0, "linear")
     solved_linear = False
     for _ in range(3):
         uv, r = problem.predict(p)

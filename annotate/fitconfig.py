@@ -28,7 +28,8 @@ class FitConfig:
     exposure_s : float
         Exposure time; each frame's time is the middle of its exposure.
     exposure_samples : int
-        Instants over the exposure at which the image is averaged.
+        Instants over the exposure at which the image is averaged: odd, the middle one the
+        frame's time (:func:`annotate.trajectory.image_over_exposure`).
     fit_drag : bool
         Fit the drag constant kappa per throw (else kappa = ``drag_per_m``).
     drag_per_m : float
@@ -117,6 +118,11 @@ class FitConfig:
     local_radius_bias: float = 0.0108
     detection_lag_s: float = 0.52e-3
     common_lag_s: float = 0.20e-3
+
+    def __post_init__(self) -> None:
+        if self.exposure_samples < 1 or self.exposure_samples % 2 == 0:
+            raise ValueError(f"exposure_samples must be odd and positive, "
+                             f"got {self.exposure_samples}")
 
     def without_allowances(self) -> FitConfig:
         """The same settings with no detection-bias allowance (every field of ``ALLOWANCES``

@@ -145,6 +145,15 @@ def add_missed_bounce(problem: FitProblem,
             break  # a start that trims nothing around the new bounce: the others cost time
     if sol2 is None:
         return None
+    if not _keeps_the_new_arc(bigger, sol2, last):
+        # Every start lost frames of the new arc to the soft-L1 stage, which can settle on a
+        # bounce late enough to trim them (hd seed 4: three frames after a last bounce, all
+        # four starts 57 ms late with two trimmed, or right with none, as the model's
+        # numerics fell). Solve once with those frames in before trimming.
+        arc = _new_arc(bigger, starts[0], last)
+        fit = fit_robust(bigger, starts[0], keep=sol2.inliers | arc)
+        if (fit.inliers.sum(), -fit.chi2) > (sol2.inliers.sum(), -sol2.chi2):
+            sol2 = fit
     chi_old = problem.on(problem.track.subset(sol2.inliers), sol2.s_uv, sol2.s_r).chi2(sol.params)
     if chi_old - sol2.chi2 < problem.cfg.min_removal_chi2:
         return None
@@ -154,12 +163,17 @@ def add_missed_bounce(problem: FitProblem,
 def _keeps_the_new_arc(problem: FitProblem, sol: Solution, last: bool) -> bool:
     """Whether ``sol`` keeps every frame around its inserted bounce, the ``last`` one or the
     first: those beyond the bounce next to it (all of them with one bounce)."""
-    times = sol.params[problem.full.times]
+    return bool(sol.inliers[_new_arc(problem, sol.params, last)].all())
+
+
+def _new_arc(problem: FitProblem, params: NDArray[np.float64], last: bool) -> NDArray[np.bool_]:
+    """The frames (N,) beyond the bounce next to the inserted one (``last``, else first),
+    all of them with one bounce."""
+    times = params[problem.full.times]
     t = problem.track.t_s
     if len(times) < 2:
-        return bool(sol.inliers.all())
-    near = t > times[-2] if last else t < times[1]
-    return bool(sol.inliers[near].all())
+        return np.ones(len(t), dtype=bool)
+    return t > times[-2] if last else t < times[1]
 
 
 def _insert_starts(problem: FitProblem,

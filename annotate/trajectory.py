@@ -26,7 +26,8 @@ Observation
 -----------
 Frame :math:`i` (timestamp = middle of its exposure :math:`e`) sees the mean over the
 exposure of the image of the sphere (:meth:`hitme.camera.CameraModel.sphere_image`), its
-radius scaled by the detector's own :math:`\rho`.
+radius scaled by the detector's own :math:`\rho`: Simpson's rule over the exposure, the
+outline's shape at its middle (:func:`image_over_exposure`).
 """
 
 # The module mirrors the equations above: K bounces, X points, J Jacobian (STYLE.md 6).
@@ -171,37 +172,93 @@ def velocity_at(params: NDArray[np.float64], layout: ParamLayout, t: float,
     return (x[1] - x[0]) / (2 * h)
 
 
+def exposure_weights(S: int) -> NDArray[np.float64]:
+    """Composite Simpson weights (S,) of S (odd) equally spaced instants over an exposure,
+    its ends included, summing to 1.
+
+    The mean over the exposure of a smooth image path is exact to its third derivative; equal
+    weights count the ends' curvature twice (the mean of a quadratic over [-1/2, 1/2] is its
+    centre plus f''/24; three equal weights give f''/12).
+
+    Examples
+    --------
+    >>> (exposure_weights(3) * 6).tolist(), (exposure_weights(5) * 12).tolist()
+    ([1.0, 4.0, 1.0], [1.0, 4.0, 2.0, 4.0, 1.0])
+    """
+    if S == 1:
+        return np.ones(1)
+    w = np.where(np.arange(S) % 2 == 1, 4.0, 2.0)
+    w[[0, -1]] = 1.0
+    return w / w.sum()
+
+
 def _exposure_times(t_s: NDArray[np.float64], cfg: FitConfig) -> tuple[NDArray, int]:
-    """The instants (N * S,) over each frame's exposure at which the image is averaged."""
+    """The instants (N * S,) over each frame's exposure at which the image is averaged; S is
+    odd, so that the middle one is the frame's time."""
     S = cfg.exposure_samples if cfg.exposure_s > 0 else 1
     off = cfg.exposure_s * (np.linspace(-0.5, 0.5, S) if S > 1 else np.zeros(1))
     return (np.asarray(t_s)[:, None] + off[None, :]).ravel(), S
 
 
+def _outline_sample(X: NDArray[np.float64], S: int) -> NDArray[np.float64]:
+    """The middle exposure instant's centres (N, 3) of the samples ``X`` (N * S, 3)."""
+    return X.reshape(-1, S, 3)[:, S // 2]
+
+
+def image_over_exposure(X: NDArray[np.float64], S: int, camera: CameraModel,
+                        radius_m: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The mean image over each frame's exposure of spheres at the samples ``X`` (N * S, 3):
+    centres (N, 2) and radii (N,).
+
+    The projected centre is averaged over the exposure's S instants
+    (:func:`exposure_weights`); the outline's shape (the centroid's offset from that
+    projection, and the radius) is taken at the middle one
+    (:meth:`hitme.camera.CameraModel.sphere_image`, 12 rays a sphere, the costly part). The
+    shape changes over an exposure to first order symmetrically about the middle: for a ball
+    at 8 m/s over 1/60 s, 1.5-3 m from the action camera's lens, three instants are within
+    0.004 px and 5e-4 of the radius of the full model averaged over a continuous exposure
+    (``tests/test_annotate_trajectory.py``).
+    """
+    mid = _outline_sample(X, S)
+    uv, r = camera.sphere_image(mid, radius_m)
+    if S == 1:
+        return uv, r
+    p = camera.project(X).reshape(-1, S, 2)
+    return uv - p[:, S // 2] + np.einsum("s,nsi->ni", exposure_weights(S), p), r
+
+
 def predict(params: NDArray[np.float64], layout: ParamLayout, t_s: NDArray[np.float64],
             camera: CameraModel, cfg: FitConfig, kappa: float | None = None):
-    """Predicted image centres (N, 2) and radii (N,), averaged over each frame's exposure."""
+    """Predicted image centres (N, 2) and radii (N,), averaged over each frame's exposure
+    (:func:`image_over_exposure`)."""
     tt, S = _exposure_times(t_s, cfg)
     X = trajectory(params, layout, tt, cfg, kappa)
-    uv, r = camera.sphere_image(X, cfg.contact_height_m)
-    rho = float(params[layout.rho])
-    return uv.reshape(-1, S, 2).mean(axis=1), rho * r.reshape(-1, S).mean(axis=1)
+    uv, r = image_over_exposure(X, S, camera, cfg.contact_height_m)
+    return uv, float(params[layout.rho]) * r
 
 
 def predict_jacobian(params: NDArray[np.float64], layout: ParamLayout,
                      t_s: NDArray[np.float64], camera: CameraModel, cfg: FitConfig):
     """Predicted centres (N, 2), radii (N,) and their Jacobians (N, 2, P), (N, P).
 
-    The image derivatives with respect to the 3D centre come from
-    :meth:`hitme.camera.CameraModel.sphere_image_jacobian`; the rest is the chain rule.
+    The derivatives of :func:`image_over_exposure` by the 3D centres come from
+    :meth:`hitme.camera.CameraModel.sphere_image_jacobian` (the outline, at the middle
+    instant) and :meth:`~hitme.camera.CameraModel.project_with_point_jacobian` (the centre,
+    at every instant); the rest is the chain rule.
     """
     tt, S = _exposure_times(t_s, cfg)
     X, JX = trajectory_jacobian(params, layout, tt, cfg)
-    uv, r, duv, dr = camera.sphere_image_jacobian(X, cfg.contact_height_m)
+    mid, Jmid = _outline_sample(X, S), JX.reshape(-1, S, 3, layout.size)[:, S // 2]
+    uv, r, duv, dr = camera.sphere_image_jacobian(mid, cfg.contact_height_m)
+    Juv = duv @ Jmid
+    if S > 1:
+        p, dp = camera.project_with_point_jacobian(X)
+        p = p.reshape(-1, S, 2)
+        Jp = (dp @ JX).reshape(-1, S, 2, layout.size)
+        w = exposure_weights(S)
+        uv = uv - p[:, S // 2] + np.einsum("s,nsi->ni", w, p)
+        Juv = Juv - Jp[:, S // 2] + np.einsum("s,nsip->nip", w, Jp)
     rho = float(params[layout.rho])
-    Juv = np.einsum("mia,map->mip", duv, JX)
-    Jr = rho * np.einsum("ma,map->mp", dr, JX)
+    Jr = rho * (dr[:, None, :] @ Jmid)[:, 0]
     Jr[:, layout.rho] = r
-    N = len(t_s)
-    return (uv.reshape(N, S, 2).mean(1), rho * r.reshape(N, S).mean(1),
-            Juv.reshape(N, S, 2, -1).mean(1), Jr.reshape(N, S, -1).mean(1))
+    return uv, rho * r, Juv, Jr

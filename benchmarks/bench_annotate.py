@@ -19,6 +19,8 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
   PYTHONDONTWRITEBYTECODE, which would otherwise make every run compile them again);
 - ``--against TREE``: the command of another checkout (``TREE`` on ``PYTHONPATH``: e.g.
   ``git worktree add /tmp/base <commit>``) timed in the same rotation, its ratios beside;
+- ``--blas-threads N``: the command with its BLAS on N threads too, in the same rotation (the
+  console scripts run it on one, ``hitme.entry.BLAS_THREADS``);
 - ``--long``: the same on one longer session (20 throws, about 45 s), where the fixed costs
   (Python's imports of scipy.optimize and the rest) weigh less;
 - ``--breakdown``: where the command's time goes (imports, frame pass, fits), in-process;
@@ -154,17 +156,22 @@ def timed(cmd: list[str], env: dict | None = None) -> tuple[float, float]:
     return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
-def speed(d: Path, repeats: int, against: Path | None = None) -> dict:
+def speed(d: Path, repeats: int, against: Path | None = None,
+          blas_threads: int | None = None) -> dict:
     """Median wall and CPU times of decoding ``d``'s video and of annotating it,
     alternating. The CPU times' ratio holds when other processes load the machine, which
     stretch the wall times by whatever they take, differently from run to run. With
     ``against`` (another checkout's tree), the command from that tree too, in the same
-    rotation (``against_ratio``, ``against_cpu_ratio``): a change's cost side by side."""
+    rotation (``against_ratio``, ``against_cpu_ratio``): a change's cost side by side. With
+    ``blas_threads``, the command with its BLAS on that many threads too (``blas_ratio``,
+    ``blas_cpu_ratio``; the console scripts' own default is ``hitme.entry.BLAS_THREADS``)."""
     video = str(d / "overhead.mp4")
     decode = [sys.executable, "-c",
               "import sys; from hitme.video import decode_only; decode_only(sys.argv[1])", video]
     other = None if against is None else dict(os.environ, PYTHONPATH=str(against))
-    runs: dict[str, list] = {"dec": [], "cmd": [], "against": []}
+    threads = None if blas_threads is None else dict(
+        os.environ, OPENBLAS_NUM_THREADS=str(blas_threads), MKL_NUM_THREADS=str(blas_threads))
+    runs: dict[str, list] = {"dec": [], "cmd": [], "against": [], "blas": []}
     with tempfile.TemporaryDirectory() as tmp:
         command = [str(BIN / "annotate"), "bounces", video, "--grid", str(d / "grid.json"),
                    "--camera", str(d / "overhead_camera.yaml"), "-o", f"{tmp}/b.csv", "--force"]
@@ -173,6 +180,8 @@ def speed(d: Path, repeats: int, against: Path | None = None) -> dict:
             runs["cmd"].append(timed(command))
             if other is not None:
                 runs["against"].append(timed(command, other))
+            if threads is not None:
+                runs["blas"].append(timed(command, threads))
     (t_dec, c_dec), (t_cmd, c_cmd) = (map(statistics.median, zip(*runs[k], strict=True))
                                       for k in ("dec", "cmd"))
     out = {"decode_s": t_dec, "command_s": t_cmd, "ratio": t_cmd / t_dec,
@@ -180,6 +189,9 @@ def speed(d: Path, repeats: int, against: Path | None = None) -> dict:
     if other is not None:
         t_oth, c_oth = map(statistics.median, zip(*runs["against"], strict=True))
         out |= {"against_ratio": t_oth / t_dec, "against_cpu_ratio": c_oth / c_dec}
+    if threads is not None:
+        t_bl, c_bl = map(statistics.median, zip(*runs["blas"], strict=True))
+        out |= {"blas_ratio": t_bl / t_dec, "blas_cpu_ratio": c_bl / c_dec}
     return out
 
 
@@ -343,6 +355,8 @@ def main() -> None:
                     help="timed runs of each side per seed (alternating; medians)")
     ap.add_argument("--against", type=Path, default=None,
                     help="another checkout's tree: time its command too, in the same rotation")
+    ap.add_argument("--blas-threads", type=int, default=None, metavar="N",
+                    help="also time the command with its BLAS on N threads, in the same rotation")
     ap.add_argument("--long", action="store_true",
                     help="also time one 20-throw session (seed 21)")
     ap.add_argument("--breakdown", action="store_true",
@@ -398,7 +412,7 @@ def main() -> None:
                 "within_2sigma": float(np.mean(np.abs(z) < 2)),
             }
             if with_cam and not args.no_timing:
-                row |= speed(d, args.repeats, args.against)
+                row |= speed(d, args.repeats, args.against, args.blas_threads)
             rows.append(row)
             print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in row.items()), flush=True)
@@ -436,6 +450,9 @@ def main() -> None:
         if "against_ratio" in t:
             print(f"speed of {args.against} in the same rotation: ratio median "
                   f"{t.against_ratio.median():.2f}, CPU {t.against_cpu_ratio.median():.2f}")
+        if "blas_ratio" in t:
+            print(f"speed with BLAS on {args.blas_threads} threads in the same rotation: ratio "
+                  f"median {t.blas_ratio.median():.2f}, CPU {t.blas_cpu_ratio.median():.2f}")
     if args.flights:
         for key, zz in flight_z.items():
             a = np.abs(np.array(zz))

@@ -28,12 +28,10 @@ from hitme.errors import InputError
 from hitme.lens import PINHOLE, check_lens, project_points, undistort_points
 from hitme.sphere_image import (
     RIM_POINTS,
-    linearised_difference,
-    radial_basis,
     rim_image,
+    rim_image_jacobian,
     rim_rays,
-    rim_rays_jacobian,
-    semi_axis,
+    rim_rays_with_jacobians,
 )
 
 # Rows map CV coordinates to P coordinates: P = M @ CV.
@@ -290,6 +288,12 @@ class CameraModel:
         return project_points(points_g, self.rvec, self.tvec, self.camera_matrix,
                               self.distortion, self.model)
 
+    def project_with_point_jacobian(self, points_g: ArrayLike,
+                                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`project` and the pixels' derivative by the points in G ``(N, 2, 3)``."""
+        px, jac = self._lens(self.grid_to_camera(points_g))
+        return px, jac @ self.rotation()
+
     def _lens(self, normalised: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Pixels ``(N, 2)`` of camera-frame points ``(N, 3)`` and d pixel / d point."""
         px, jac = project_points(normalised, np.zeros(3), np.zeros(3), self.camera_matrix,
@@ -364,25 +368,22 @@ class CameraModel:
         Returns centres ``(M, 2)``, radii ``(M,)``, d centre / d X ``(M, 2, 3)`` and d radius /
         d X ``(M, 3)``. The rim rays are projected once, with the lens's own analytic
         Jacobian (OpenCV's, by the projected point) and the rays' own by the centre
-        (:func:`rim_rays_jacobian`); the outline's centre and semi-axis from the
-        linearised pixels are central differences (0.1 mm).
+        (:func:`~hitme.sphere_image.rim_rays_with_jacobians`); the outline's centre and
+        semi-axis follow by the chain rule through the shoelace centroid and the rims'
+        distances (:func:`~hitme.sphere_image.rim_image_jacobian`).
         """
         Xc = self.grid_to_camera(centres_g)
-        rays = rim_rays(Xc, radius_m)
+        # The centroid does not depend on where around the cone the rays start, so its
+        # derivatives hold the radial direction fixed (it turns abruptly about the optical
+        # axis); the semi-axes do, so theirs let it turn with the centre.
+        rays, drays, drims = rim_rays_with_jacobians(Xc, radius_m)
         n, m = rays.shape[:2]
         px, dpx_dray = self._lens(rays.reshape(-1, 3))
         px, dpx_dray = px.reshape(n, m, 2), dpx_dray.reshape(n, m, 2, 3)
-        # The centroid does not depend on where around the cone the rays start, so its
-        # differences hold the radial direction fixed (it turns abruptly about the optical
-        # axis); the semi-axes do, so theirs let it turn with the centre.
-        basis = radial_basis(Xc)[0]
-        dpx = np.einsum("nmij,nmjk->nmik", dpx_dray, rim_rays_jacobian(Xc, radius_m, basis))
+        dpx = dpx_dray @ drays
+        dpx_turning = dpx_dray[:: RIM_POINTS // 4] @ drims
         uv, r = rim_image(px)
-        q = RIM_POINTS // 4
-        dpx_turning = np.einsum("nmij,nmjk->nmik", dpx_dray[::q],
-                                rim_rays_jacobian(Xc, radius_m, count=4))
-        duv = linearised_difference(lambda p: rim_image(p)[0], px, dpx)
-        dr = linearised_difference(semi_axis, px[::q], dpx_turning)
+        duv, dr = rim_image_jacobian(px, dpx, dpx_turning)
         rot = self.rotation()
         return uv, r, duv @ rot, dr @ rot
 

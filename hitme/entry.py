@@ -32,10 +32,22 @@ def _quiet_exit(prog: str):
     return handler
 
 
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""What the console scripts run numpy's and scipy's BLAS with, unless the environment says
+otherwise (read once, when numpy is first imported). The tools' linear algebra is on small
+matrices, a throw's Jacobian of a few hundred rows, where BLAS threads cost more to wake and
+join than they save: ``annotate bounces`` on the hd benchmark took 12 % less CPU and 8 % less
+wall time with one thread than with OpenBLAS's two (``benchmarks/bench_annotate.py
+--blas-threads``). Dask's nanny starts its workers the same way."""
+
+
 def _start(prog: str) -> None:
-    """Install the quiet handlers, import the tool, run its ``main()`` (which ends the process)."""
+    """Install the quiet handlers, set :data:`BLAS_THREADS`, import the tool, run its
+    ``main()`` (which ends the process)."""
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, _quiet_exit(prog))
+    for name, value in BLAS_THREADS.items():
+        os.environ.setdefault(name, value)
     importlib.import_module(TOOLS[prog]).main()
 
 

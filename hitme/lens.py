@@ -72,12 +72,12 @@ def project_points(points: ArrayLike, rvec: ArrayLike, tvec: ArrayLike, K: Array
     tvec = np.asarray(tvec, dtype=np.float64)
     K = np.asarray(K, dtype=np.float64)
     if model == FISHEYE:
-        obj = np.asarray(points, dtype=np.float64).reshape(-1, 1, 3)
+        obj = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 1, 3)
         px, jac = cv2.fisheye.projectPoints(obj, rvec.reshape(3, 1), tvec.reshape(3, 1), K,
                                             np.asarray(dist, dtype=np.float64).ravel())
         pose = jac[:, 8:14]
     else:
-        obj = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        obj = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         px, jac = cv2.projectPoints(obj, rvec, tvec, K, dist)
         pose = jac[:, :6]
     return px.reshape(-1, 2), pose.reshape(-1, 2, 6)

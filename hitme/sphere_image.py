@@ -4,8 +4,8 @@
 rays tangent to the ball (:func:`rim_rays`) through the camera's full lens model; the
 outline's centre is their polygon's area centroid (:func:`polygon_centroid`, extrapolated:
 :func:`rim_image`) and its radius the smaller semi-axis (:func:`semi_axis`). The derivatives
-by the ball's centre go through the rays' own (:func:`rim_rays_jacobian`) and the lens's,
-linearised (:func:`linearised_difference`). Pure numpy; the lens is the caller's.
+by the ball's centre go through the rays' own (:func:`rim_rays_with_jacobians`) and the lens's,
+chained (:func:`rim_image_jacobian`). Pure numpy; the lens is the caller's.
 """
 
 # Geometry keeps its symbols (Xc: centres in the camera frame), as camera.py does.
@@ -37,11 +37,16 @@ def polygon_centroid(poly: ArrayLike) -> NDArray[np.float64]:
     mean = p.mean(axis=0)
     p = p - mean
     x, y = p[..., 0], p[..., 1]
-    xn, yn = np.roll(x, -1, axis=0), np.roll(y, -1, axis=0)
+    xn, yn = _following(x), _following(y)
     cross = x * yn - xn * y
     area = cross.sum(axis=0) / 2
     return mean + np.stack([((x + xn) * cross).sum(axis=0), ((y + yn) * cross).sum(axis=0)],
                            axis=-1) / (6 * area[..., None])
+
+
+def _following(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each polygon vertex's successor (axis 0, cyclic): ``np.roll(v, -1, axis=0)``."""
+    return np.concatenate([v[1:], v[:1]])
 
 
 def radial_basis(Xc: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -49,7 +54,7 @@ def radial_basis(Xc: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[
     ray) for camera-frame centres ``Xc`` ``(M, 3)``, ``(x, y, 0) / |(x, y)|``, and its
     derivative ``(M, 3, 3)`` by the centre; on the optical axis (within 1e-9 of it), where
     the plane is undefined and the outline round, ``(1, 0, 0)`` and 0."""
-    d = np.linalg.norm(Xc, axis=1)
+    d = _norm(Xc)
     rho = np.hypot(Xc[:, 0], Xc[:, 1])
     off = rho > 1e-9 * d
     inv = np.where(off, 1.0 / np.maximum(rho, 1e-300), 0.0)
@@ -72,13 +77,13 @@ def rim_rays(Xc: NDArray[np.float64], radius_m: float,
     instead (made perpendicular to the ray). Differences of the rays by the centre hold it
     fixed: the radial plane turns abruptly about the optical axis, the outline does not.
     """
-    d = np.linalg.norm(Xc, axis=1, keepdims=True)
+    d = _norm(Xc)[:, None]
     axis = Xc / d
     if basis is None:
         basis = radial_basis(Xc)[0]
     radial = basis - np.sum(basis * axis, axis=1, keepdims=True) * axis
-    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
-    across = np.cross(axis, radial)
+    radial /= _norm(radial)[:, None]
+    across = _cross(axis, radial)
     sin_a = np.clip(radius_m / d, 0.0, 0.999)
     cos_a = np.sqrt(1.0 - sin_a**2)
     phi = 2.0 * np.pi * np.arange(count) / count
@@ -86,61 +91,114 @@ def rim_rays(Xc: NDArray[np.float64], radius_m: float,
                                    + np.sin(phi)[:, None, None] * across)
 
 
-def rim_rays_jacobian(Xc: NDArray[np.float64], radius_m: float,
-                       basis: NDArray[np.float64] | None = None,
-                       count: int = RIM_POINTS) -> NDArray[np.float64]:
-    """The derivatives ``(count, M, 3, 3)`` of :func:`rim_rays` by the centres ``Xc``,
-    with ``basis`` held fixed, or (None) with the radial plane turning as the centre moves.
+def rim_rays_with_jacobians(Xc: NDArray[np.float64], radius_m: float,
+                            ) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                       NDArray[np.float64]]:
+    """:func:`rim_rays` ``(RIM_POINTS, M, 3)`` of spheres at camera-frame centres ``Xc``
+    ``(M, 3)``, their derivatives by the centres ``(RIM_POINTS, M, 3, 3)`` with the radial
+    plane held fixed, and those of the four principal rims ``(4, M, 3, 3)`` with the plane
+    turning as the centre moves.
 
     With ``a = X / d``, ``s = R / d``, ``c = sqrt(1 - s^2)``, the radial direction ``r`` the
-    basis ``b`` made perpendicular to ``a`` and ``t = a x r``, a ray is
-    ``c a + s (cos(phi) r + sin(phi) t)``; ``da = (I - a a^T) / d``, ``ds = -(s / d) a^T``,
-    ``dc = -(s / c) ds``, ``dr = (I - r r^T) du / |u|`` for ``u = b - (b.a) a`` (turning,
-    ``b`` and ``db`` from :func:`radial_basis`), and ``dt = da x r + a x dr`` column by
-    column.
+    basis ``b`` (:func:`radial_basis`) made perpendicular to ``a``, ``u = b - (b.a) a``, and
+    ``t = a x r``, a ray is ``c a + s (cos(phi) r + sin(phi) t)``; ``da = (I - a a^T) / d``,
+    ``ds = -(s / d) a^T``, ``dc = -(s / c) ds``, ``dr = (I - r r^T) du / |u|`` with
+    ``du = -a (b^T da) - (b.a) da`` (fixed) plus ``(I - a a^T) db`` (turning), and
+    ``dt = da x r + a x dr`` column by column.
     """
-    d = np.linalg.norm(Xc, axis=1)
+    d = _norm(Xc)
     a = Xc / d[:, None]
-    eye = np.eye(3)
-    da = (eye - a[:, :, None] * a[:, None, :]) / d[:, None, None]
+    da = (np.eye(3) - a[:, :, None] * a[:, None, :]) / d[:, None, None]
     sin_a = np.clip(radius_m / d, 0.0, 0.999)
     cos_a = np.sqrt(1.0 - sin_a**2)
     ds = -(sin_a / d)[:, None] * a
     dc = -(sin_a / cos_a)[:, None] * ds
-    if basis is None:
-        basis, db = radial_basis(Xc)
-    else:
-        db = np.zeros((len(Xc), 3, 3))
-    ba = np.sum(basis * a, axis=1)
-    u = basis - ba[:, None] * a
-    un = np.linalg.norm(u, axis=1)
+    b, db = radial_basis(Xc)
+    ba = np.sum(b * a, axis=1)
+    u = b - ba[:, None] * a
+    un = _norm(u)
     r = u / un[:, None]
-    du = (db - a[:, :, None] * (np.einsum("mi,mij->mj", basis, da)
-                                + np.einsum("mi,mij->mj", a, db))[:, None, :]
-          - ba[:, None, None] * da)
-    dr = np.einsum("mij,mjk->mik", eye - r[:, :, None] * r[:, None, :], du) / un[:, None, None]
-    t = np.cross(a, r)
-    dt = (np.cross(da.transpose(0, 2, 1), r[:, None, :])
-          + np.cross(a[:, None, :], dr.transpose(0, 2, 1))).transpose(0, 2, 1)
-    phi = 2.0 * np.pi * np.arange(count) / count
-    cphi, sphi = np.cos(phi)[:, None, None, None], np.sin(phi)[:, None, None, None]
-    ring = cphi * r[None, :, :, None] + sphi * t[None, :, :, None]
-    return (a[None, :, :, None] * dc[None, :, None, :] + cos_a[None, :, None, None] * da[None]
-            + ring * ds[None, :, None, :]
-            + sin_a[None, :, None, None] * (cphi * dr[None] + sphi * dt[None]))
+    t = _cross(a, r)
+    du = -a[:, :, None] * (b[:, None, :] @ da) - ba[:, None, None] * da
+    turn = db - a[:, :, None] * (a[:, None, :] @ db)
+    project = (np.eye(3) - r[:, :, None] * r[:, None, :]) / un[:, None, None]
+    dr = project @ du
+    dr_turn = dr + project @ turn
+    dt = _cross(da, r[:, :, None]) + _cross(a[:, :, None], dr)
+    dt_turn = dt + _cross(a[:, :, None], dr_turn - dr)
+    phi = 2.0 * np.pi * np.arange(RIM_POINTS) / RIM_POINTS
+    cphi, sphi = np.cos(phi)[:, None, None], np.sin(phi)[:, None, None]
+    ring = cphi * r + sphi * t  # (RIM_POINTS, M, 3)
+    rays = cos_a[:, None] * a + sin_a[:, None] * ring
+    common = (a[:, :, None] * dc[:, None, :] + cos_a[:, None, None] * da
+              + ring[..., None] * ds[:, None, :])
+    cphi, sphi = cphi[..., None], sphi[..., None]
+    s4 = sin_a[:, None, None]
+    fixed = common + s4 * (cphi * dr + sphi * dt)
+    q = RIM_POINTS // 4
+    turning = common[::q] + s4 * (cphi[::q] * dr_turn + sphi[::q] * dt_turn)
+    return rays, fixed, turning
 
 
-def linearised_difference(fn, px: NDArray[np.float64], dpx: NDArray[np.float64],
-                           h: float = 1e-4) -> NDArray[np.float64]:
-    """The derivatives ``(M, ..., 3)`` by the centres of ``fn`` of the pixels ``px``
-    ``(N, M, 2)`` (``fn``: ``(N, K, 2)`` to ``(K, ...)``), through their linearisation ``dpx``
-    ``(N, M, 2, 3)``: central differences of ``h`` (m) along each axis, the six evaluations
-    in one call."""
-    n, m = px.shape[:2]
-    shifted = px[:, None, None] + h * np.einsum("s,nmia->nsami", np.array([1.0, -1.0]), dpx)
-    out = fn(shifted.reshape(n, 6 * m, 2))
-    out = out.reshape(2, 3, m, *out.shape[1:])
-    return np.moveaxis((out[0] - out[1]) / (2 * h), 0, -1)
+def _norm(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Lengths (M,) of vectors (M, k)."""
+    return np.sqrt(np.einsum("mi,mi->m", v, v))
+
+
+def _cross(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cross products of vectors along axis 1 (broadcast over the other axes): np.cross's
+    axis handling costs more than its arithmetic on these small arrays."""
+    return np.stack([u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
+                     u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+                     u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]], axis=1)
+
+
+def polygon_centroid_jacobian(poly: NDArray[np.float64],
+                              dpoly: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The derivatives ``(M, 2, P)`` of :func:`polygon_centroid` of polygons ``poly``
+    ``(n, M, 2)`` whose vertices move by ``dpoly`` ``(n, M, 2, P)``.
+
+    With the shoelace's ``c_i = x_i y_{i+1} - x_{i+1} y_i``, area ``A = sum(c_i) / 2`` and
+    ``S = sum((p_i + p_{i+1}) c_i)``, the centroid is ``C = S / (6 A)``, so
+    ``dC = (dS - 6 C dA) / (6 A)``, ``dS = sum((dp_i + dp_{i+1}) c_i + (p_i + p_{i+1}) dc_i)``.
+    """
+    p = poly - poly.mean(axis=0)
+    x, y = p[..., 0], p[..., 1]
+    xn, yn = _following(x), _following(y)
+    dx, dy = dpoly[..., 0, :], dpoly[..., 1, :]
+    dxn, dyn = _following(dx), _following(dy)
+    c = x * yn - xn * y
+    dc = dx * yn[..., None] + x[..., None] * dyn - dxn * y[..., None] - xn[..., None] * dy
+    area = c.sum(axis=0) / 2
+    d_area = dc.sum(axis=0) / 2
+    s = np.stack([((x + xn) * c).sum(axis=0), ((y + yn) * c).sum(axis=0)], axis=-1)
+    ds = np.stack([((dx + dxn) * c[..., None] + (x + xn)[..., None] * dc).sum(axis=0),
+                   ((dy + dyn) * c[..., None] + (y + yn)[..., None] * dc).sum(axis=0)], axis=1)
+    centre = s / (6 * area[:, None])
+    return (ds - 6 * centre[:, :, None] * d_area[:, None, :]) / (6 * area[:, None, None])
+
+
+def rim_image_jacobian(px: NDArray[np.float64], dpx: NDArray[np.float64],
+                       dpx_turning: NDArray[np.float64],
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The derivatives of :func:`rim_image`: of the centre ``(M, 2, P)`` from the pixels'
+    ``dpx`` ``(RIM_POINTS, M, 2, P)`` (the rays started in a fixed plane), of the semi-axis
+    ``(M, P)`` from the four principal rims' ``dpx_turning`` ``(4, M, 2, P)`` (their plane
+    turning with the centre)."""
+    duv = (4.0 * polygon_centroid_jacobian(px, dpx)
+           - polygon_centroid_jacobian(px[::2], dpx[::2])) / 3.0
+    rims = px[:: RIM_POINTS // 4]
+    pairs = [(rims[0] - rims[2], dpx_turning[0] - dpx_turning[2]),
+             (rims[1] - rims[3], dpx_turning[1] - dpx_turning[3])]
+    length = [_norm(v) for v, _ in pairs]
+    # d|v| = v^T dv / |v|, of the shorter pair (semi_axis); where they tie (a round outline,
+    # on the optical axis) the minimum has a kink, and its mean slope is taken, as central
+    # differences give.
+    dlen = [(v[:, None, :] @ dv)[:, 0] / n[:, None]
+            for (v, dv), n in zip(pairs, length, strict=True)]
+    tie = np.abs(length[0] - length[1]) <= 1e-9 * length[0]
+    shorter = np.where((length[0] < length[1])[:, None], dlen[0], dlen[1])
+    return duv, 0.5 * np.where(tie[:, None], 0.5 * (dlen[0] + dlen[1]), shorter)
 
 
 def rim_image(px: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -160,5 +218,4 @@ def rim_image(px: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.
 def semi_axis(rims: NDArray[np.float64]) -> NDArray[np.float64]:
     """The shorter half ``(M,)`` of the distances between the images ``rims`` ``(4, M, 2)``
     of the two principal rims in the radial plane (0, 2) and of the two across it (1, 3)."""
-    return 0.5 * np.minimum(np.linalg.norm(rims[0] - rims[2], axis=1),
-                            np.linalg.norm(rims[1] - rims[3], axis=1))
+    return 0.5 * np.minimum(_norm(rims[0] - rims[2]), _norm(rims[1] - rims[3]))

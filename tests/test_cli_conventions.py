@@ -9,6 +9,7 @@ hidden name with one warning line; ``-o -`` writes the single output to stdout.
 from __future__ import annotations
 
 import importlib
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -322,3 +323,21 @@ def test_long_commands_show_a_progress_bar_on_a_terminal_only(prog, argv, desc, 
     assert on.code == 0 and f"{desc}:" in on.err, on.err
     quiet = invoke(prog, [*argv, "--force", "-q"] if "-o" in argv else [*argv, "-q"], capsys)
     assert quiet.code == 0 and desc not in quiet.err and quiet.out == on.out
+
+
+@pytest.mark.parametrize("given, expected", [(None, "1"), ("2", "2")])
+def test_console_scripts_run_blas_on_one_thread_unless_told(given, expected):
+    # hitme.entry sets the BLAS thread count before the tool (and numpy) is imported, and
+    # leaves a count the environment already states.
+    code = ("import os, sys, types\n"
+            "import hitme.entry as e\n"
+            "sys.modules['fake_tool'] = types.SimpleNamespace(main=lambda: print("
+            "os.environ['OPENBLAS_NUM_THREADS'], 'numpy' in sys.modules))\n"
+            "e.TOOLS['grid'] = 'fake_tool'\n"
+            "e._start('grid')\n")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, check=True).stdout.split()
+    assert out == [expected, "False"]
