@@ -64,10 +64,11 @@ class FitProblem:
     """Layout of the full parameter vector (what the forward model takes)."""
     free: ParamLayout = field(init=False, repr=False, compare=False)
     """Layout of the solver's vector: kappa left out when ``cfg.fit_drag`` is false."""
-    _last: list = field(init=False, repr=False, compare=False, default_factory=list)
-    """The full vector the model was last evaluated at and what it gave, (uv, r, Juv, Jr)
-    (Jacobians None when not asked for): scipy asks for the Jacobian at the point whose
-    residuals it has just taken, and the covariance for the image at the solution twice."""
+    _last: tuple | None = field(init=False, repr=False, compare=False, default=None)
+    """The full vector the model was last evaluated at and what it gave, ``(q, (uv, r, Juv,
+    Jr))``, read-only (Jacobians None when not asked for): scipy asks for the Jacobian at the
+    point whose residuals it has just taken, and the covariance for the image at the solution
+    twice. One tuple, replaced whole."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "full", ParamLayout(self.n_bounces))
@@ -81,20 +82,26 @@ class FitProblem:
     def with_bounces(self, n_bounces: int) -> FitProblem:
         return replace(self, n_bounces=n_bounces)
 
-    def _image(self, q: NDArray[np.float64], jacobian: bool = False) -> tuple:
-        """The model at the full vector ``q``: (uv, r, Juv, Jr), the Jacobians None unless
-        ``jacobian``; from :attr:`_last` when it was there last."""
+    def _image(self, q: NDArray[np.float64], jacobian: bool = False,
+               ) -> tuple[NDArray, NDArray, NDArray | None, NDArray | None]:
+        """The model at the full vector ``q``: (uv, r, Juv, Jr), read-only, the Jacobians None
+        unless ``jacobian``; from :attr:`_last` when it was there last."""
         last = self._last
-        if last and np.array_equal(last[0], q) and (last[1][2] is not None or not jacobian):
+        if last is not None and np.array_equal(last[0], q) and (
+                last[1][2] is not None or not jacobian):
             return last[1]
         if jacobian:
             out = predict_jacobian(q, self.full, self.track.t_s, self.camera, self.cfg)
         else:
             out = (*predict(q, self.full, self.track.t_s, self.camera, self.cfg), None, None)
-        last[:] = [np.array(q, dtype=np.float64), out]
+        for a in out:
+            if a is not None:
+                a.setflags(write=False)
+        object.__setattr__(self, "_last", (np.array(q, dtype=np.float64), out))
         return out
 
     def _whitened(self, uv: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Residuals (3N,) of the image ``uv``, ``r``, whitened by the noise levels."""
         return np.concatenate([((uv - self.track.uv_px) / self.s_uv).ravel(),
                                (r - self.track.r_px) / self.s_r])
 

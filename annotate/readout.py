@@ -22,9 +22,9 @@ When R is not given (a camera file without ``rolling_shutter_readout_s`` and no
 - **flicker bands**: :math:`R = H / (f P)` (:mod:`annotate.flicker`).
 
 The estimate used is the one with the smallest sigma (all are reported). Where none determines
-R better than the physical range does (:math:`0 \le R \le` one frame interval), R is the middle
-of that range with sigma = range / sqrt(12), and (R1) puts that uncertainty into every bounce's
-sigma: honest, never over-confident.
+R better than the physical range does (:math:`0 \le R \le` one frame interval T), R is the
+middle of that range with sigma half its width (:func:`prior`), and (R1) puts that uncertainty
+into every bounce's sigma.
 """
 
 # The module mirrors the equations: J Jacobian, A normal matrix (STYLE.md 6).
@@ -109,17 +109,33 @@ def from_audio(disagreement_s: NDArray, slope: NDArray, sigma_s: NDArray
 
 
 def prior(frame_interval_s: float) -> tuple[float, float]:
-    """The physical range 0 .. one frame interval as a value and sigma (uniform)."""
-    return 0.5 * frame_interval_s, frame_interval_s / np.sqrt(12.0)
+    """The physical range 0 .. one frame interval T as a value and sigma: its middle, and
+    half its width.
+
+    Half the width, not a uniform's T / sqrt(12): real cameras sit at the range's ends, a
+    global shutter at 0 and a sensor read out over the whole frame interval near T, and at
+    T / sqrt(12) an end is 1.73 sigma from the middle, so a global-shutter camera's times came
+    out late by 1.6-1.8 of their sigma (the actioncamglobal benchmark with the readout
+    unknown: 6 of 10 sessions undetermined, video-only t 88.3 % within 2 sigma at rms z 1.42).
+    At half the width either end is 1 sigma away, and a readout in the middle of the range is
+    1.7 times as sure as it says.
+    """
+    return 0.5 * frame_interval_s, 0.5 * frame_interval_s
+
+
+def informative(sigma_s: float, frame_interval_s: float) -> bool:
+    """Whether an estimate's sigma says more than the physical range does: below the standard
+    deviation of a readout spread evenly over it, T / sqrt(12)."""
+    return bool(sigma_s < frame_interval_s / np.sqrt(12.0))
 
 
 def choose(candidates: dict[str, tuple[float, float]], frame_interval_s: float) -> Readout:
-    """The candidate with the smallest sigma, or the prior when none beats it."""
+    """The candidate with the smallest sigma, or the prior when none is :func:`informative`."""
     p = prior(frame_interval_s)
     usable = {k: v for k, v in candidates.items() if np.isfinite(v[0]) and np.isfinite(v[1])
               and v[1] > 0}
     best = min(usable, key=lambda k: usable[k][1], default=None)
-    if best is None or usable[best][1] >= p[1]:
+    if best is None or not informative(usable[best][1], frame_interval_s):
         return Readout(p[0], p[1], "undetermined (0 to one frame)", dict(candidates))
     r, s = usable[best]
     return Readout(float(np.clip(r, 0.0, frame_interval_s)), s, best, dict(candidates))
@@ -238,8 +254,7 @@ def from_audio_onsets(audio_track, t_video_s: NDArray, sigma_video_s: NDArray,
     the clock offset plus ``slope_t (R - assumed)`` (``annotate.audio`` finds the onsets).
 
     Returns the change of readout from the one the video times were fitted at, and its
-    sigma; NaN when fewer than 4 clear onsets remain. Onsets more than 4 robust sigmas off the
-    line are other sounds and are dropped (once).
+    sigma; NaN when fewer than 4 clear onsets remain (:func:`audio_line`).
     """
     from annotate.audio import SPEED_OF_SOUND_MPS, onset_near
 
@@ -247,21 +262,35 @@ def from_audio_onsets(audio_track, t_video_s: NDArray, sigma_video_s: NDArray,
     delay = delay / SPEED_OF_SOUND_MPS
     t_a = np.array([onset_near(audio_track, t + d) for t, d in
                     zip(t_video_s, delay, strict=True)]) - delay
-    y = t_a - np.asarray(t_video_s)
-    sig = np.maximum(np.asarray(sigma_video_s), 1e-4)
+    return audio_line(t_a - np.asarray(t_video_s), slope_t, sigma_video_s)
+
+
+def audio_line(y: NDArray, slope_t: NDArray, sigma_s: NDArray) -> tuple[float, float]:
+    """The change of readout and its sigma from audio-minus-video times ``y`` (K,) linear in
+    ``slope_t`` (:func:`from_audio`), the onsets of other sounds left out: those more than 4
+    robust sigmas off a robust line (Siegel's repeated medians), then off the least-squares
+    line of the rest. A least-squares line alone can be pulled toward one such onset at an
+    extreme row far enough to pass (hd benchmark seed 6 without its camera file: an onset
+    10 ms off the others, kept or dropped as the video times moved by 0.1 ms, which moved the
+    readout from -0.2 +- 1.8 ms to -4.5 +- 4.4 ms). NaN with fewer than 4 onsets."""
+    from scipy.stats import siegelslopes
+
+    y, slope_t = np.asarray(y, dtype=np.float64), np.asarray(slope_t, dtype=np.float64)
+    sig = np.maximum(np.asarray(sigma_s, dtype=np.float64), 1e-4)
     ok = np.isfinite(y)
+    if ok.sum() < 4 or np.ptp(slope_t[ok]) < 0.05:
+        return float("nan"), float("nan")
+    dr, off = siegelslopes(y[ok], slope_t[ok])
     for _ in range(2):
-        if ok.sum() < 4:
-            return float("nan"), float("nan")
-        dr, s_dr, off = from_audio(np.where(ok, y, np.nan), slope_t, sig)
-        if not np.isfinite(dr):
-            return float("nan"), float("nan")
         res = y - off - slope_t * dr
         mad = 1.4826 * float(np.median(np.abs(res[ok])))
         keep = ok & (np.abs(np.nan_to_num(res, nan=np.inf)) < 4 * max(mad, 2e-4))
-        if np.array_equal(keep, ok):
-            break
+        if keep.sum() < 4:
+            return float("nan"), float("nan")
         ok = keep
+        dr, s_dr, off = from_audio(np.where(ok, y, np.nan), slope_t, sig)
+        if not np.isfinite(dr):
+            return float("nan"), float("nan")
     return dr, s_dr
 
 
@@ -339,7 +368,7 @@ def footage_readout(per_throw: Sequence[ThrowReadout],
     if audio_r is not None:
         candidates["audio"] = audio_r
     if flicker_r:
-        others = [v for v in candidates.values() if v[1] < prior(frame_interval_s)[1]]
+        others = [v for v in candidates.values() if informative(v[1], frame_interval_s)]
         value, how = pick_alias(flicker_r, combine(others))
         candidates["flicker bands" + how] = value
     return choose(candidates, frame_interval_s)

@@ -150,6 +150,8 @@ def add_missed_bounce(problem: FitProblem,
         # bounce late enough to trim them (hd seed 4: three frames after a last bounce, all
         # four starts 57 ms late with two trimmed, or right with none, as the model's
         # numerics fell). Solve once with those frames in before trimming.
+        # The arc as the first start places the new bounce (the best guess: where the free
+        # arc crosses the floor); the frames the fits kept before it stay in too.
         arc = _new_arc(bigger, starts[0], last)
         fit = fit_robust(bigger, starts[0], keep=sol2.inliers | arc)
         if (fit.inliers.sum(), -fit.chi2) > (sol2.inliers.sum(), -sol2.chi2):

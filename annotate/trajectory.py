@@ -185,6 +185,8 @@ def exposure_weights(S: int) -> NDArray[np.float64]:
     >>> (exposure_weights(3) * 6).tolist(), (exposure_weights(5) * 12).tolist()
     ([1.0, 4.0, 1.0], [1.0, 4.0, 2.0, 4.0, 1.0])
     """
+    if S < 1 or S % 2 == 0:
+        raise ValueError(f"Simpson's rule takes an odd number of instants, got {S}")
     if S == 1:
         return np.ones(1)
     w = np.where(np.arange(S) % 2 == 1, 4.0, 2.0)
@@ -216,8 +218,9 @@ def image_over_exposure(X: NDArray[np.float64], S: int, camera: CameraModel,
     (:meth:`hitme.camera.CameraModel.sphere_image`, 12 rays a sphere, the costly part). The
     shape changes over an exposure to first order symmetrically about the middle: for a ball
     at 8 m/s over 1/60 s, 1.5-3 m from the action camera's lens, three instants are within
-    0.004 px and 5e-4 of the radius of the full model averaged over a continuous exposure
-    (``tests/test_annotate_trajectory.py``).
+    0.0065 px (99 % of the balls within 0.0013 px) and 5e-4 of the radius of the full model
+    averaged over a continuous exposure (8 draws of 2,000 balls;
+    ``tests/test_annotate_trajectory.py`` checks one).
     """
     mid = _outline_sample(X, S)
     uv, r = camera.sphere_image(mid, radius_m)

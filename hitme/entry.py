@@ -36,9 +36,10 @@ BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 """What the console scripts run numpy's and scipy's BLAS with, unless the environment says
 otherwise (read once, when numpy is first imported). The tools' linear algebra is on small
 matrices, a throw's Jacobian of a few hundred rows, where BLAS threads cost more to wake and
-join than they save: ``annotate bounces`` on the hd benchmark took 12 % less CPU and 8 % less
-wall time with one thread than with OpenBLAS's two (``benchmarks/bench_annotate.py
---blas-threads``). Dask's nanny starts its workers the same way."""
+join than they save: ``annotate bounces`` on the hd benchmark took 10 % less CPU and 3 % less
+wall time with one thread than with OpenBLAS's two (``benchmarks/bench_annotate.py --seeds 1-3
+--blas-threads 2``; 12 % and 8 % in an interleaved scratch run). Dask's nanny starts its
+workers the same way."""
 
 
 def _start(prog: str) -> None:

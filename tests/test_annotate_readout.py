@@ -112,7 +112,12 @@ def test_audio_regression_recovers_the_slope_and_offset():
 def test_undetermined_readout_is_the_physical_range():
     out = rs.choose({"ballistic fit": (0.01, 0.5)}, 1 / 30)
     assert out.source.startswith("undetermined")
-    assert out.readout_s == pytest.approx(1 / 60) and out.sigma_s == pytest.approx(1 / 30 / 12**0.5)
+    # The middle, and half the width: a global shutter's 0 and a whole-frame readout's T
+    # are 1 sigma away.
+    assert out.readout_s == pytest.approx(1 / 60) and out.sigma_s == pytest.approx(1 / 60)
+    # An estimate is used when it says more than a readout spread evenly over the range.
+    assert rs.choose({"audio": (0.003, 0.009)}, 1 / 30).source == "audio"
+    assert rs.choose({"audio": (0.003, 0.010)}, 1 / 30).source.startswith("undetermined")
     best = rs.choose({"ballistic fit": (0.02, 0.004), "flicker bands": (0.028, 1e-4)}, 1 / 30)
     assert (best.source, best.readout_s) == ("flicker bands", 0.028)
 
@@ -274,3 +279,26 @@ def test_a_readout_that_may_be_zero_suggests_stating_a_global_shutter():
     assert rs.global_shutter_note(rs.Readout(0.028, 0.00004, "flicker bands")) is None
     assert rs.global_shutter_note(rs.Readout(0.0046, 0.0015, "audio")) is None
     assert rs.global_shutter_note(rs.given(0.0, "--readout")) is None
+
+
+def test_an_onset_of_another_sound_at_an_extreme_row_is_left_out():
+    """hd benchmark seed 6 without its camera file: audio minus video (ms) of 15 bounces
+    against their rows' slope; one onset (index 12) is 10 ms off the others at a low row,
+    which pulls a least-squares line toward it. The robust line leaves it out, and the
+    readout is that of the other onsets."""
+    y = 1e-3 * np.array([-13.01, -14.44, -14.13, -21.85, -13.33, -12.01, -8.03, -11.11,
+                         -12.61, -13.03, -15.09, -14.15, -3.42, -13.11, -12.79])
+    slope = np.array([0.786, 0.862, 0.897, 0.743, 0.801, 0.82, 0.485, 0.639, 0.746, 0.777,
+                      0.848, 0.886, 0.613, 0.735, 0.812])
+    sig = 1e-3 * np.array([0.74, 0.6, 0.78, 4.12, 0.85, 1.22, 0.61, 0.68, 1.08, 0.72, 0.59,
+                           0.82, 0.69, 0.65, 1.71])
+    dr, s_dr = rs.audio_line(y, slope, sig)
+    clean = np.ones(15, bool)
+    clean[[3, 12]] = False
+    ref = rs.from_audio(np.where(clean, y, np.nan), slope, sig)
+    assert (dr, s_dr) == pytest.approx(ref[:2], rel=1e-12)
+    # The least-squares line through all of them is pulled 4 ms/unit off, and three times
+    # as unsure.
+    pulled = rs.from_audio(y, slope, sig)
+    assert abs(pulled[0] - dr) > 3e-3 and pulled[1] > 2 * s_dr
+    assert np.isnan(rs.audio_line(y[:3], slope[:3], sig[:3])[0])

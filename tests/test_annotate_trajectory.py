@@ -1,6 +1,7 @@
 """The bounce fit's observation over a frame's exposure (annotate.trajectory.predict,
 predict_jacobian, image_over_exposure): against the full average of the outline model and
-the model's own central differences."""
+the model's own central differences; and the fit problem's one kept evaluation of it
+(annotate.fit.FitProblem)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,11 @@ from annotate_synth import drag_throw, tilted_camera
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import annotate.fit as fit_module
+from annotate.fit import FitProblem
 from annotate.fitconfig import FitConfig
 from annotate.layout import ParamLayout
+from annotate.throws import Track
 from annotate.trajectory import exposure_weights, image_over_exposure, predict, predict_jacobian
 from hitme.camera import CameraModel
 from hitme.sphere_image import polygon_centroid, polygon_centroid_jacobian
@@ -26,10 +30,10 @@ def _wide_camera() -> CameraModel:
 
 def test_image_over_exposure_is_the_continuous_average():
     """Balls up to 8 m/s over 1/60 s anywhere in the image of a wide lens 1.5-3 m away: three
-    Simpson-weighted instants, the outline's shape taken at the middle one, are within 0.005
-    px and 6e-4 of the radius of the outline model averaged over 41 instants (a continuous
-    exposure); the same three instants weighted equally miss it by tenths of a pixel, as much
-    as the middle instant alone does."""
+    Simpson-weighted instants, the outline's shape taken at the middle one, are within 0.008
+    px (99 % within 0.002 px) and 6e-4 of the radius of the outline model averaged over 41
+    instants (a continuous exposure); the same three instants weighted equally miss it by
+    tenths of a pixel, as much as the middle instant alone does."""
     cam, rng = _wide_camera(), np.random.default_rng(1)
     X = np.column_stack([rng.uniform(-2.5, 2.5, 3000), rng.uniform(-1.6, 1.6, 3000),
                          rng.uniform(0.033, 1.5, 3000)])
@@ -48,7 +52,8 @@ def test_image_over_exposure_is_the_continuous_average():
     three = samples(np.linspace(-0.5, 0.5, 3) / 60)
     uv, r = image_over_exposure(three, 3, cam, 0.033)
     assert len(X) > 1500
-    assert np.linalg.norm(uv - full_uv, axis=1).max() < 5e-3
+    miss = np.linalg.norm(uv - full_uv, axis=1)
+    assert miss.max() < 8e-3 and np.percentile(miss, 99) < 2e-3
     assert np.abs(r / full_r - 1).max() < 6e-4
     equal = cam.sphere_image(three, 0.033)[0].reshape(-1, 3, 2).mean(1)
     assert np.linalg.norm(equal - full_uv, axis=1).max() > 0.3
@@ -84,6 +89,47 @@ def test_predict_jacobian_is_the_derivative_of_predict(exposure_s):
 def test_exposure_samples_must_be_odd(samples):
     with pytest.raises(ValueError, match="exposure_samples must be odd"):
         FitConfig(exposure_samples=samples)
+    with pytest.raises(ValueError, match="odd number of instants"):
+        exposure_weights(samples)
+
+
+def test_the_fit_problem_keeps_one_evaluation_read_only_and_its_own():
+    """The residuals computed for the solver bring the Jacobian along, which the solver's next
+    call at the same point takes without evaluating again; the kept image cannot be changed
+    by a caller; another point, and the same problem on other frames, evaluate afresh."""
+    events, pos, t_end = drag_throw(np.random.default_rng(3))
+    lay = ParamLayout(3)
+    p = lay.pack(events, np.array([0.4, -0.3, -2.0]), np.array([0.3, 0.2, 2.5]), 0.02, 1.01)
+    t = np.linspace(events[0, 0] - 0.2, t_end, 60)
+    cam, cfg = tilted_camera(), FitConfig(exposure_s=1 / 60)
+    uv, r = predict(p, lay, t, cam, cfg)
+    track = Track(t, uv + 0.1, r, np.arange(len(t)))
+    problem = FitProblem(track, cam, cfg, 3, 0.2, 0.3)
+    x = problem.free.from_full(p)
+    calls = []
+    real = fit_module.predict_jacobian
+
+    def counted(*args):
+        calls.append(1)
+        return real(*args)
+
+    fit_module.predict_jacobian = counted
+    try:
+        res = problem._residuals_for_solver(x)
+        J = problem.jacobian(x)
+        assert len(calls) == 1
+        np.testing.assert_allclose(res, problem.residuals(x), atol=0)
+        problem.jacobian(x + 1e-6)
+        assert len(calls) == 2
+    finally:
+        fit_module.predict_jacobian = real
+    np.testing.assert_allclose(J[: 2 * len(t)].reshape(len(t), 2, -1)[:, :, 0] * 0.2,
+                               predict_jacobian(p, lay, t, cam, cfg)[2][:, :, 0], rtol=1e-12)
+    kept_uv, _ = problem.predict(problem.free.to_full(x + 1e-6, cfg.drag_per_m))
+    with pytest.raises(ValueError, match="read-only"):
+        kept_uv[0, 0] += 1.0
+    other = problem.on(track.subset(np.arange(len(t)) % 2 == 0))
+    assert other._last is None and other.residuals(x).shape == (3 * 30,)
 
 
 @settings(max_examples=50, deadline=None)

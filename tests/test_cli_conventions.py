@@ -332,12 +332,14 @@ def test_console_scripts_run_blas_on_one_thread_unless_told(given, expected):
     code = ("import os, sys, types\n"
             "import hitme.entry as e\n"
             "sys.modules['fake_tool'] = types.SimpleNamespace(main=lambda: print("
-            "os.environ['OPENBLAS_NUM_THREADS'], 'numpy' in sys.modules))\n"
+            "os.environ['OPENBLAS_NUM_THREADS'], os.environ['MKL_NUM_THREADS'],"
+            " 'numpy' in sys.modules))\n"
             "e.TOOLS['grid'] = 'fake_tool'\n"
             "e._start('grid')\n")
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
     if given is not None:
         env["OPENBLAS_NUM_THREADS"] = given
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env=env, check=True).stdout.split()
-    assert out == [expected, "False"]
+    assert out == [expected, "1", "False"]

@@ -65,8 +65,8 @@ def test_no_function_over_60_lines_outside_the_cli_edge():
 
 
 def test_no_module_far_over_500_lines():
-    # "About 500": hitme/camera.py (540) holds the camera model, its file and the sphere's
-    # image with its Jacobian; nothing may grow past 550.
+    # "About 500": the largest, grid/survey.py (538), holds the survey's fit and its report;
+    # nothing may grow past 550.
     big = [f"{p.relative_to(REPO)} ({n})" for p in _library_files()
            if (n := len(p.read_text().splitlines())) > 550]
     assert not big, big
