@@ -14,6 +14,21 @@ list: :meth:`FitConfig.without_allowances` sets them all to 0 (a test holds that
 pattern and no delay term is left then: a new allowance belongs here)."""
 
 
+def check_exposure_samples(count: int) -> int:
+    """``count`` instants over an exposure, checked: odd and positive, so that Simpson's rule
+    takes them and the middle one is the frame's time
+    (:func:`annotate.trajectory.exposure_weights`).
+
+    Raises
+    ------
+    ValueError
+        An even or non-positive count.
+    """
+    if count < 1 or count % 2 == 0:
+        raise ValueError(f"exposure_samples must be odd and positive, got {count}")
+    return count
+
+
 @dataclass(frozen=True)
 class FitConfig:
     """Settings of the bounce fit.
@@ -120,9 +135,7 @@ class FitConfig:
     common_lag_s: float = 0.20e-3
 
     def __post_init__(self) -> None:
-        if self.exposure_samples < 1 or self.exposure_samples % 2 == 0:
-            raise ValueError(f"exposure_samples must be odd and positive, "
-                             f"got {self.exposure_samples}")
+        check_exposure_samples(self.exposure_samples)
 
     def without_allowances(self) -> FitConfig:
         """The same settings with no detection-bias allowance (every field of ``ALLOWANCES``

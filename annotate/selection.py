@@ -135,31 +135,32 @@ def add_missed_bounce(problem: FitProblem,
     new fit's inliers) drops by more than ``min_removal_chi2``, else None.
     """
     bigger = problem.with_bounces(problem.n_bounces + 1)
-    sol2 = None
     starts, last = _insert_starts(problem, sol)
+    fits: list[Solution] = []
     for trial in starts:
-        fit = fit_robust(bigger, trial)
-        if sol2 is None or (fit.inliers.sum(), -fit.chi2) > (sol2.inliers.sum(), -sol2.chi2):
-            sol2 = fit
-        if _keeps_the_new_arc(bigger, fit, last):
+        fits.append(fit_robust(bigger, trial))
+        if _keeps_the_new_arc(bigger, fits[-1], last):
             break  # a start that trims nothing around the new bounce: the others cost time
-    if sol2 is None:
+    if not fits:
         return None
+    sol2 = max(fits, key=_rank)
     if not _keeps_the_new_arc(bigger, sol2, last):
         # Every start lost frames of the new arc to the soft-L1 stage, which can settle on a
         # bounce late enough to trim them (hd seed 4: three frames after a last bounce, all
         # four starts 57 ms late with two trimmed, or right with none, as the model's
-        # numerics fell). Solve once with those frames in before trimming.
-        # The arc as the first start places the new bounce (the best guess: where the free
-        # arc crosses the floor); the frames the fits kept before it stay in too.
-        arc = _new_arc(bigger, starts[0], last)
-        fit = fit_robust(bigger, starts[0], keep=sol2.inliers | arc)
-        if (fit.inliers.sum(), -fit.chi2) > (sol2.inliers.sum(), -sol2.chi2):
-            sol2 = fit
+        # numerics fell). The first start, the best guess, is solved once more with those
+        # frames in (and those the fits kept) before anything is trimmed.
+        keep = sol2.inliers | _new_arc(bigger, starts[0], last)
+        sol2 = max([sol2, fit_robust(bigger, starts[0], keep=keep)], key=_rank)
     chi_old = problem.on(problem.track.subset(sol2.inliers), sol2.s_uv, sol2.s_r).chi2(sol.params)
     if chi_old - sol2.chi2 < problem.cfg.min_removal_chi2:
         return None
     return bigger, sol2
+
+
+def _rank(sol: Solution) -> tuple[int, float]:
+    """How a fit of an inserted bounce ranks: the most frames kept, then the least chi^2."""
+    return int(sol.inliers.sum()), -sol.chi2
 
 
 def _keeps_the_new_arc(problem: FitProblem, sol: Solution, last: bool) -> bool:

@@ -38,7 +38,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from annotate.fitconfig import FitConfig
+from annotate.fitconfig import FitConfig, check_exposure_samples
 from annotate.layout import ParamLayout
 from hitme.ballistics import E_Z
 from hitme.camera import CameraModel
@@ -185,9 +185,7 @@ def exposure_weights(S: int) -> NDArray[np.float64]:
     >>> (exposure_weights(3) * 6).tolist(), (exposure_weights(5) * 12).tolist()
     ([1.0, 4.0, 1.0], [1.0, 4.0, 2.0, 4.0, 1.0])
     """
-    if S < 1 or S % 2 == 0:
-        raise ValueError(f"Simpson's rule takes an odd number of instants, got {S}")
-    if S == 1:
+    if check_exposure_samples(S) == 1:
         return np.ones(1)
     w = np.where(np.arange(S) % 2 == 1, 4.0, 2.0)
     w[[0, -1]] = 1.0
@@ -205,6 +203,16 @@ def _exposure_times(t_s: NDArray[np.float64], cfg: FitConfig) -> tuple[NDArray, 
 def _outline_sample(X: NDArray[np.float64], S: int) -> NDArray[np.float64]:
     """The middle exposure instant's centres (N, 3) of the samples ``X`` (N * S, 3)."""
     return X.reshape(-1, S, 3)[:, S // 2]
+
+
+def _over_exposure(at_middle: NDArray[np.float64], projected: NDArray[np.float64],
+                   ) -> NDArray[np.float64]:
+    """``at_middle`` (N, ...), a value of the outline at each exposure's middle instant,
+    moved by the centre's projection ``projected`` (N, S, ...) from that instant to its mean
+    over the exposure (:func:`exposure_weights`): the image's centres, or their Jacobian."""
+    S = projected.shape[1]
+    return at_middle - projected[:, S // 2] + np.tensordot(exposure_weights(S), projected,
+                                                           axes=(0, 1))
 
 
 def image_over_exposure(X: NDArray[np.float64], S: int, camera: CameraModel,
@@ -226,8 +234,7 @@ def image_over_exposure(X: NDArray[np.float64], S: int, camera: CameraModel,
     uv, r = camera.sphere_image(mid, radius_m)
     if S == 1:
         return uv, r
-    p = camera.project(X).reshape(-1, S, 2)
-    return uv - p[:, S // 2] + np.einsum("s,nsi->ni", exposure_weights(S), p), r
+    return _over_exposure(uv, camera.project(X).reshape(-1, S, 2)), r
 
 
 def predict(params: NDArray[np.float64], layout: ParamLayout, t_s: NDArray[np.float64],
@@ -256,11 +263,8 @@ def predict_jacobian(params: NDArray[np.float64], layout: ParamLayout,
     Juv = duv @ Jmid
     if S > 1:
         p, dp = camera.project_with_point_jacobian(X)
-        p = p.reshape(-1, S, 2)
-        Jp = (dp @ JX).reshape(-1, S, 2, layout.size)
-        w = exposure_weights(S)
-        uv = uv - p[:, S // 2] + np.einsum("s,nsi->ni", w, p)
-        Juv = Juv - Jp[:, S // 2] + np.einsum("s,nsip->nip", w, Jp)
+        uv = _over_exposure(uv, p.reshape(-1, S, 2))
+        Juv = _over_exposure(Juv, (dp @ JX).reshape(-1, S, 2, layout.size))
     rho = float(params[layout.rho])
     Jr = rho * (dr[:, None, :] @ Jmid)[:, 0]
     Jr[:, layout.rho] = r

@@ -168,30 +168,26 @@ def speed(d: Path, repeats: int, against: Path | None = None,
     video = str(d / "overhead.mp4")
     decode = [sys.executable, "-c",
               "import sys; from hitme.video import decode_only; decode_only(sys.argv[1])", video]
-    other = None if against is None else dict(os.environ, PYTHONPATH=str(against))
-    threads = None if blas_threads is None else dict(
-        os.environ, OPENBLAS_NUM_THREADS=str(blas_threads), MKL_NUM_THREADS=str(blas_threads))
-    runs: dict[str, list] = {"dec": [], "cmd": [], "against": [], "blas": []}
+    # Each side timed in the rotation: its environment (None: this one's).
+    sides: dict[str, dict | None] = {"dec": None, "cmd": None}
+    if against is not None:
+        sides["against"] = dict(os.environ, PYTHONPATH=str(against))
+    if blas_threads is not None:
+        sides["blas"] = dict(os.environ, OPENBLAS_NUM_THREADS=str(blas_threads),
+                             MKL_NUM_THREADS=str(blas_threads))
+    runs: dict[str, list] = {k: [] for k in sides}
     with tempfile.TemporaryDirectory() as tmp:
         command = [str(BIN / "annotate"), "bounces", video, "--grid", str(d / "grid.json"),
                    "--camera", str(d / "overhead_camera.yaml"), "-o", f"{tmp}/b.csv", "--force"]
         for _ in range(repeats):
-            runs["dec"].append(timed(decode))
-            runs["cmd"].append(timed(command))
-            if other is not None:
-                runs["against"].append(timed(command, other))
-            if threads is not None:
-                runs["blas"].append(timed(command, threads))
-    (t_dec, c_dec), (t_cmd, c_cmd) = (map(statistics.median, zip(*runs[k], strict=True))
-                                      for k in ("dec", "cmd"))
-    out = {"decode_s": t_dec, "command_s": t_cmd, "ratio": t_cmd / t_dec,
-           "decode_cpu_s": c_dec, "command_cpu_s": c_cmd, "cpu_ratio": c_cmd / c_dec}
-    if other is not None:
-        t_oth, c_oth = map(statistics.median, zip(*runs["against"], strict=True))
-        out |= {"against_ratio": t_oth / t_dec, "against_cpu_ratio": c_oth / c_dec}
-    if threads is not None:
-        t_bl, c_bl = map(statistics.median, zip(*runs["blas"], strict=True))
-        out |= {"blas_ratio": t_bl / t_dec, "blas_cpu_ratio": c_bl / c_dec}
+            for k, env in sides.items():
+                runs[k].append(timed(decode if k == "dec" else command, env))
+    wall, cpu = ({k: statistics.median(r[i] for r in v) for k, v in runs.items()} for i in (0, 1))
+    out = {"decode_s": wall["dec"], "command_s": wall["cmd"], "ratio": wall["cmd"] / wall["dec"],
+           "decode_cpu_s": cpu["dec"], "command_cpu_s": cpu["cmd"],
+           "cpu_ratio": cpu["cmd"] / cpu["dec"]}
+    for k in sides.keys() - {"dec", "cmd"}:
+        out |= {f"{k}_ratio": wall[k] / wall["dec"], f"{k}_cpu_ratio": cpu[k] / cpu["dec"]}
     return out
 
 

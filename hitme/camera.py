@@ -373,9 +373,6 @@ class CameraModel:
         distances (:func:`~hitme.sphere_image.rim_image_jacobian`).
         """
         Xc = self.grid_to_camera(centres_g)
-        # The centroid does not depend on where around the cone the rays start, so its
-        # derivatives hold the radial direction fixed (it turns abruptly about the optical
-        # axis); the semi-axes do, so theirs let it turn with the centre.
         rays, drays, drims = rim_rays_with_jacobians(Xc, radius_m)
         n, m = rays.shape[:2]
         px, dpx_dray = self._lens(rays.reshape(-1, 3))

@@ -39,7 +39,7 @@ matrices, a throw's Jacobian of a few hundred rows, where BLAS threads cost more
 join than they save: ``annotate bounces`` on the hd benchmark took 10 % less CPU and 3 % less
 wall time with one thread than with OpenBLAS's two (``benchmarks/bench_annotate.py --seeds 1-3
 --blas-threads 2``; 12 % and 8 % in an interleaved scratch run). Dask's nanny starts its
-workers the same way."""
+workers the same way (distributed.yaml, ``nanny.pre-spawn-environ``)."""
 
 
 def _start(prog: str) -> None:

@@ -13,6 +13,8 @@ chained (:func:`rim_image_jacobian`). Pure numpy; the lens is the caller's.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -66,29 +68,52 @@ def radial_basis(Xc: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[
     return basis, db
 
 
+@dataclass(frozen=True)
+class _Cone:
+    """The cone of rays tangent to spheres at camera-frame centres (M of them): their
+    distance ``d`` and direction ``a``, the sine and cosine of the half-angle, the radial
+    plane's direction ``b`` and its derivative ``db`` (:func:`radial_basis`), ``b`` made
+    perpendicular to ``a`` (``u = b - ba a``, length ``un``) as the unit ``r``, and
+    ``t = a x r``."""
+
+    d: NDArray[np.float64]
+    a: NDArray[np.float64]
+    sin_a: NDArray[np.float64]
+    cos_a: NDArray[np.float64]
+    b: NDArray[np.float64]
+    db: NDArray[np.float64]
+    ba: NDArray[np.float64]
+    un: NDArray[np.float64]
+    r: NDArray[np.float64]
+    t: NDArray[np.float64]
+
+    def rays(self, count: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``count`` rays ``(count, M, 3)``, the first in the radial plane, then around the
+        cone at equal angles, and the unit ring they are on, ``cos(phi) r + sin(phi) t``."""
+        phi = 2.0 * np.pi * np.arange(count) / count
+        ring = np.cos(phi)[:, None, None] * self.r + np.sin(phi)[:, None, None] * self.t
+        return self.cos_a[:, None] * self.a + self.sin_a[:, None] * ring, ring
+
+
+def _cone(Xc: NDArray[np.float64], radius_m: float) -> _Cone:
+    """:class:`_Cone` of spheres of ``radius_m`` at camera-frame centres ``Xc`` ``(M, 3)``."""
+    d = _norm(Xc)
+    a = Xc / d[:, None]
+    sin_a = np.clip(radius_m / d, 0.0, 0.999)
+    b, db = radial_basis(Xc)
+    ba = np.sum(b * a, axis=1)
+    u = b - ba[:, None] * a
+    un = _norm(u)
+    r = u / un[:, None]
+    return _Cone(d, a, sin_a, np.sqrt(1.0 - sin_a**2), b, db, ba, un, r, _cross(a, r))
+
+
 def rim_rays(Xc: NDArray[np.float64], radius_m: float,
-              basis: NDArray[np.float64] | None = None,
-              count: int = RIM_POINTS) -> NDArray[np.float64]:
+             count: int = RIM_POINTS) -> NDArray[np.float64]:
     """``count`` rays ``(count, M, 3)`` of the tangent cones of spheres at camera-frame
     centres ``Xc`` ``(M, 3)``, the first in the radial plane (the one through the optical axis
-    and the centre's ray), then around the cone at equal angles (4: the principal rims).
-
-    ``basis`` ``(M, 3)``: start the rays in the plane of the centre's ray and this direction
-    instead (made perpendicular to the ray). Differences of the rays by the centre hold it
-    fixed: the radial plane turns abruptly about the optical axis, the outline does not.
-    """
-    d = _norm(Xc)[:, None]
-    axis = Xc / d
-    if basis is None:
-        basis = radial_basis(Xc)[0]
-    radial = basis - np.sum(basis * axis, axis=1, keepdims=True) * axis
-    radial /= _norm(radial)[:, None]
-    across = _cross(axis, radial)
-    sin_a = np.clip(radius_m / d, 0.0, 0.999)
-    cos_a = np.sqrt(1.0 - sin_a**2)
-    phi = 2.0 * np.pi * np.arange(count) / count
-    return cos_a * axis + sin_a * (np.cos(phi)[:, None, None] * radial
-                                   + np.sin(phi)[:, None, None] * across)
+    and the centre's ray), then around the cone at equal angles (4: the principal rims)."""
+    return _cone(Xc, radius_m).rays(count)[0]
 
 
 def rim_rays_with_jacobians(Xc: NDArray[np.float64], radius_m: float,
@@ -97,7 +122,9 @@ def rim_rays_with_jacobians(Xc: NDArray[np.float64], radius_m: float,
     """:func:`rim_rays` ``(RIM_POINTS, M, 3)`` of spheres at camera-frame centres ``Xc``
     ``(M, 3)``, their derivatives by the centres ``(RIM_POINTS, M, 3, 3)`` with the radial
     plane held fixed, and those of the four principal rims ``(4, M, 3, 3)`` with the plane
-    turning as the centre moves.
+    turning as the centre moves. The centroid does not depend on where around the cone the
+    rays start, and the plane turns abruptly about the optical axis, so the centroid's
+    derivatives hold it fixed; the semi-axes are measured in it, so theirs let it turn.
 
     With ``a = X / d``, ``s = R / d``, ``c = sqrt(1 - s^2)``, the radial direction ``r`` the
     basis ``b`` (:func:`radial_basis`) made perpendicular to ``a``, ``u = b - (b.a) a``, and
@@ -106,34 +133,24 @@ def rim_rays_with_jacobians(Xc: NDArray[np.float64], radius_m: float,
     ``du = -a (b^T da) - (b.a) da`` (fixed) plus ``(I - a a^T) db`` (turning), and
     ``dt = da x r + a x dr`` column by column.
     """
-    d = _norm(Xc)
-    a = Xc / d[:, None]
-    da = (np.eye(3) - a[:, :, None] * a[:, None, :]) / d[:, None, None]
-    sin_a = np.clip(radius_m / d, 0.0, 0.999)
-    cos_a = np.sqrt(1.0 - sin_a**2)
-    ds = -(sin_a / d)[:, None] * a
-    dc = -(sin_a / cos_a)[:, None] * ds
-    b, db = radial_basis(Xc)
-    ba = np.sum(b * a, axis=1)
-    u = b - ba[:, None] * a
-    un = _norm(u)
-    r = u / un[:, None]
-    t = _cross(a, r)
-    du = -a[:, :, None] * (b[:, None, :] @ da) - ba[:, None, None] * da
-    turn = db - a[:, :, None] * (a[:, None, :] @ db)
-    project = (np.eye(3) - r[:, :, None] * r[:, None, :]) / un[:, None, None]
+    k = _cone(Xc, radius_m)
+    a, r = k.a, k.r
+    da = (np.eye(3) - a[:, :, None] * a[:, None, :]) / k.d[:, None, None]
+    ds = -(k.sin_a / k.d)[:, None] * a
+    dc = -(k.sin_a / k.cos_a)[:, None] * ds
+    du = -a[:, :, None] * (k.b[:, None, :] @ da) - k.ba[:, None, None] * da
+    turn = k.db - a[:, :, None] * (a[:, None, :] @ k.db)
+    project = (np.eye(3) - r[:, :, None] * r[:, None, :]) / k.un[:, None, None]
     dr = project @ du
     dr_turn = dr + project @ turn
     dt = _cross(da, r[:, :, None]) + _cross(a[:, :, None], dr)
     dt_turn = dt + _cross(a[:, :, None], dr_turn - dr)
+    rays, ring = k.rays(RIM_POINTS)
     phi = 2.0 * np.pi * np.arange(RIM_POINTS) / RIM_POINTS
-    cphi, sphi = np.cos(phi)[:, None, None], np.sin(phi)[:, None, None]
-    ring = cphi * r + sphi * t  # (RIM_POINTS, M, 3)
-    rays = cos_a[:, None] * a + sin_a[:, None] * ring
-    common = (a[:, :, None] * dc[:, None, :] + cos_a[:, None, None] * da
+    cphi, sphi = np.cos(phi)[:, None, None, None], np.sin(phi)[:, None, None, None]
+    common = (a[:, :, None] * dc[:, None, :] + k.cos_a[:, None, None] * da
               + ring[..., None] * ds[:, None, :])
-    cphi, sphi = cphi[..., None], sphi[..., None]
-    s4 = sin_a[:, None, None]
+    s4 = k.sin_a[:, None, None]
     fixed = common + s4 * (cphi * dr + sphi * dt)
     q = RIM_POINTS // 4
     turning = common[::q] + s4 * (cphi[::q] * dr_turn + sphi[::q] * dt_turn)

@@ -89,11 +89,11 @@ def test_predict_jacobian_is_the_derivative_of_predict(exposure_s):
 def test_exposure_samples_must_be_odd(samples):
     with pytest.raises(ValueError, match="exposure_samples must be odd"):
         FitConfig(exposure_samples=samples)
-    with pytest.raises(ValueError, match="odd number of instants"):
+    with pytest.raises(ValueError, match="exposure_samples must be odd"):
         exposure_weights(samples)
 
 
-def test_the_fit_problem_keeps_one_evaluation_read_only_and_its_own():
+def test_the_fit_problem_keeps_one_evaluation_read_only_and_its_own(monkeypatch):
     """The residuals computed for the solver bring the Jacobian along, which the solver's next
     call at the same point takes without evaluating again; the kept image cannot be changed
     by a caller; another point, and the same problem on other frames, evaluate afresh."""
@@ -108,21 +108,15 @@ def test_the_fit_problem_keeps_one_evaluation_read_only_and_its_own():
     x = problem.free.from_full(p)
     calls = []
     real = fit_module.predict_jacobian
-
-    def counted(*args):
-        calls.append(1)
-        return real(*args)
-
-    fit_module.predict_jacobian = counted
-    try:
-        res = problem._residuals_for_solver(x)
-        J = problem.jacobian(x)
-        assert len(calls) == 1
-        np.testing.assert_allclose(res, problem.residuals(x), atol=0)
-        problem.jacobian(x + 1e-6)
-        assert len(calls) == 2
-    finally:
-        fit_module.predict_jacobian = real
+    monkeypatch.setattr(fit_module, "predict_jacobian",
+                        lambda *args: calls.append(1) or real(*args))
+    res = problem._residuals_for_solver(x)
+    J = problem.jacobian(x)
+    assert len(calls) == 1
+    np.testing.assert_allclose(res, problem.residuals(x), atol=0)
+    problem.jacobian(x + 1e-6)
+    assert len(calls) == 2
+    monkeypatch.undo()
     np.testing.assert_allclose(J[: 2 * len(t)].reshape(len(t), 2, -1)[:, :, 0] * 0.2,
                                predict_jacobian(p, lay, t, cam, cfg)[2][:, :, 0], rtol=1e-12)
     kept_uv, _ = problem.predict(problem.free.to_full(x + 1e-6, cfg.drag_per_m))

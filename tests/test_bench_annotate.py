@@ -103,3 +103,23 @@ def test_variant_options_refuse_a_crf_outside_libx264s_range(clirun):
     for bad in ("52", "-1", "23.5", "hard"):
         with pytest.raises(argparse.ArgumentTypeError, match="0-51"):
             clirun.parse_crf(bad)
+
+
+def test_speed_times_every_side_in_one_rotation(monkeypatch):
+    """bench_annotate.speed on the sample: the decode, the command, another tree's command
+    and the command with other BLAS threads, each timed; every ratio to the decode out."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    try:
+        import bench_annotate
+    finally:
+        sys.path.remove(str(REPO / "benchmarks"))
+    envs = []
+    real = bench_annotate.timed
+    monkeypatch.setattr(bench_annotate, "timed",
+                        lambda cmd, env=None: envs.append(env) or real(cmd, env))
+    out = bench_annotate.speed(SAMPLE, 1, against=REPO, blas_threads=2)
+    assert {"ratio", "cpu_ratio", "against_ratio", "against_cpu_ratio", "blas_ratio",
+            "blas_cpu_ratio"} <= out.keys()
+    assert all(0 < out[k] < 100 for k in out if k.endswith("ratio"))
+    assert envs[0] is None and envs[1] is None
+    assert envs[2]["PYTHONPATH"] == str(REPO) and envs[3]["OPENBLAS_NUM_THREADS"] == "2"
