@@ -49,6 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from annotate import ballfit
+from annotate.colour import YELLOW_CBCR, saturated_fraction
 from hitme.video import Frame
 
 CHROMA_SITINGS: dict[str, tuple[float, float]] = {"center": (0.5, 0.5), "left": (0.0, 0.5)}
@@ -94,40 +95,6 @@ def matched_luma(y: NDArray[np.uint8], bg_luma: NDArray, window):
     bg = cv2.GaussianBlur(np.ascontiguousarray(bg_luma[y0:y1, x0:x1], np.float32), ksize,
                           LUMA_MATCH_SIGMA)[inner]
     return frame, bg
-
-
-def cbcr_from_rgb(r: float, g: float, b: float) -> tuple[float, float]:
-    """BT.601 limited-range chroma (Cb, Cr) of an 8-bit RGB colour (what H.264 stores).
-
-    Examples
-    --------
-    >>> [round(c) for c in cbcr_from_rgb(230, 200, 40)]
-    [53, 153]
-    >>> [round(c) for c in cbcr_from_rgb(128, 128, 128)]
-    [128, 128]
-    """
-    y = 0.299 * r + 0.587 * g + 0.114 * b
-    return 128.0 + 0.564 * (b - y) * 224 / 255, 128.0 + 0.713 * (r - y) * 224 / 255
-
-
-def bgr_from_ycbcr(y: NDArray, cb: NDArray, cr: NDArray) -> NDArray[np.uint8]:
-    """8-bit BGR of BT.601 limited-range Y, Cb, Cr arrays of one shape (the inverse of
-    :func:`cbcr_from_rgb`'s colour model, for showing decoded frames).
-
-    Examples
-    --------
-    >>> bgr_from_ycbcr(np.array([126.0]), np.array([128.0]), np.array([128.0])).tolist()
-    [[128, 128, 128]]
-    """
-    yy = (np.asarray(y, np.float32) - 16.0) * 1.164
-    u = np.asarray(cb, np.float32) - 128.0
-    v = np.asarray(cr, np.float32) - 128.0
-    bgr = np.stack([yy + 2.017 * u, yy - 0.392 * u - 0.813 * v, yy + 1.596 * v], axis=-1)
-    return np.clip(bgr + 0.5, 0, 255).astype(np.uint8)
-
-
-YELLOW_CBCR = cbcr_from_rgb(230, 200, 40)
-"""Chroma of a saturated yellow ball (sRGB 230, 200, 40)."""
 
 
 @dataclass(frozen=True)
@@ -210,6 +177,11 @@ class BallObservation:
         The fitted shading's gradient over its level at the centre (:class:`annotate.ballfit.
         DiscFit`): points to the ball's lit side in the image, where the detected centre is
         pulled (:func:`annotate.fit.bias_patterns`); NaN without the model fit.
+    saturated : float
+        The share of the ball's soft mask whose colour is at the sensor's top in some channel
+        (:func:`annotate.colour.saturated_fraction`): a camera that brightens the scene clips
+        the ball's lit side, which pulls the centre further toward it
+        (:func:`annotate.allowances.lit_allowance`); NaN where not measured.
     """
 
     frame: int
@@ -226,6 +198,7 @@ class BallObservation:
     cov_vv_px2: float = float("nan")
     shade_u: float = float("nan")
     shade_v: float = float("nan")
+    saturated: float = float("nan")
 
 
 def _percentile90(x: NDArray) -> float:
@@ -464,6 +437,7 @@ class BallDetector:
         if m00 < 2.0:
             return None, window
         obs = _observation(frame, window, wgt, raw, m00, _percentile90(s[core]), cfg.siting_px)
+        obs = replace(obs, saturated=saturated_fraction(frame, window, wgt))
         if cfg.fit_model:
             obs = _model_fitted(obs, s, window, cfg.siting_px)
         return obs, window

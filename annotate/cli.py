@@ -43,7 +43,7 @@ CHROMA_SITING = click.option(
 
 def ball_cbcr(ball_colour: str) -> tuple[float, float]:
     """The (Cb, Cr) of ``--ball-colour`` (#rrggbb); a bad or grey colour is refused."""
-    from annotate.ball import cbcr_from_rgb
+    from annotate.colour import cbcr_from_rgb
 
     text = ball_colour.lstrip("#")
     try:

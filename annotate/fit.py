@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from annotate.allowances import lit_allowance
 from annotate.fitconfig import FitConfig
 from annotate.layout import ParamLayout
 from annotate.throws import Track
@@ -37,7 +38,6 @@ MAX_SPEED_MPS = 15.0
 LOCAL_BIAS_HEIGHT_M = 0.25
 """Frames whose centre is less than this above its contact height carry a bounce's own
 centroid bias (:func:`bias_patterns`)."""
-
 
 @dataclass(frozen=True)
 class FitProblem:
@@ -291,8 +291,9 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
 
     Centre patterns of a constant over the throw: along the ball's lit side in the image
     (:meth:`annotate.throws.Track.lit_direction`, the session's mean shading gradient; the
-    pull follows the lights) ``lit_bias_px`` and across it ``across_lit_bias_px``, or, for a
-    track without shading gradients, ``detector_bias_px`` in u and in v; of
+    pull follows the lights) :func:`annotate.allowances.lit_allowance` and across it
+    ``across_lit_bias_px``, or, for a track without shading gradients, ``detector_bias_px``
+    in u and in v; of
     ``height_bias_px`` (growing with height) and ``local_bias_px`` (each contact's low
     frames), u and v each; radius patterns, a fraction of the predicted radius, of
     ``radius_bias`` (growing with height: a constant ratio is rho) and ``local_radius_bias``
@@ -316,7 +317,7 @@ def bias_patterns(problem: FitProblem, params: NDArray[np.float64], s_uv: float,
         centre = [(cfg.detector_bias_px, np.ones(n), e) for e in axes]
     else:
         across = np.array([-lit[1], lit[0]])
-        centre = [(cfg.lit_bias_px, np.ones(n), lit),
+        centre = [(lit_allowance(track, cfg), np.ones(n), lit),
                   (cfg.across_lit_bias_px, np.ones(n), across)]
     centre += [(cfg.height_bias_px, grow, e) for e in axes]
     centre += [(cfg.local_bias_px, c, e) for c in contacts for e in axes]

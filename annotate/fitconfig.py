@@ -6,9 +6,10 @@ from dataclasses import dataclass, replace
 
 from hitme.ballistics import DEFAULT_BALL_DIAMETER_M, G_STANDARD
 
-ALLOWANCES = ("detector_bias_px", "lit_bias_px", "across_lit_bias_px", "height_bias_px",
-              "local_bias_px", "radius_bias", "local_radius_bias", "detection_lag_s",
-              "common_lag_s")
+ALLOWANCES = ("detector_bias_px", "lit_bias_px", "trail_bias_px", "saturation_bias_px",
+              "lit_scatter_px", "steady_lit_scatter_px", "across_lit_bias_px",
+              "height_bias_px", "local_bias_px", "radius_bias", "local_radius_bias",
+              "detection_lag_s", "common_lag_s")
 """The fields of :class:`FitConfig` that are detection-bias allowances (GUM type B), in one
 list: :meth:`FitConfig.without_allowances` sets them all to 0 (a test holds that no bias
 pattern and no delay term is left then: a new allowance belongs here)."""
@@ -53,8 +54,9 @@ class FitConfig:
     min_removal_chi2 : float
         A bounce whose removal (merging its two flights) raises chi^2 by less is spurious;
         an inserted one must lower it by more.
-    detector_bias_px, lit_bias_px, across_lit_bias_px, height_bias_px, local_bias_px,
-    radius_bias, local_radius_bias, detection_lag_s : float
+    detector_bias_px, lit_bias_px, trail_bias_px, saturation_bias_px, lit_scatter_px,
+    across_lit_bias_px, height_bias_px, local_bias_px, radius_bias, local_radius_bias,
+    detection_lag_s : float
         The detection biases the fit cannot see (:func:`annotate.fit.bias_patterns`), GUM
         type B allowances, each measured on the simulated benchmark footage against the
         exact image of the ball (``benchmarks/detection_truth.py``, through
@@ -68,16 +70,24 @@ class FitConfig:
         the centre's pull constant over a throw lies along the ball's lit side in the image
         (:meth:`annotate.throws.Track.lit_direction`, the session's mean shading gradient):
         turning the light turns it (on phone from +0.17 px mean in v to +0.32 in u and -0.34
-        in v). ``lit_bias_px``, px along that direction: 0.36, the largest measured but one
-        (0.16 hd, 0.29 phone, 0.29 phoneglobal, 0.32 actioncam, 0.34 actioncamglobal, 0.16
-        the near-overhead scenes, 0.36 hd and 0.43 phone under the turned light: ``--light
-        0.4,0.3,1`` of the benchmarks). What sets its size, annotate does not measure: on a
-        synthetic ball the pull grows with the light's angle from the camera's view and is
-        largest along the blur (0.01 px on the view axis, 0.23-0.26 px at 20-30 degrees
-        across the blur, 0.49 px at 30 along it for a 10.5 px ball:
-        tests/test_annotate_ballfit.py), but on the rendered hd scenes that angle is about
-        the same under both lights (15-22 and 18-24 degrees, seeds 1-4) and the pull 0.16
-        against 0.36 px;
+        in v). Its size is :func:`annotate.allowances.lit_allowance`, the rms of three pulls
+        and of what they leave, their sizes the least squares over the per-throw constants of
+        the eight scenes pooled (212 throws: ``python benchmarks/detection_truth.py`` over the
+        benchmarks' ``--lit-table``): ``lit_bias_px``, the shaded ball's own pull toward its
+        lit side, 0.15 px (0.145 +- 0.016); ``trail_bias_px``, the codec's trailing along the
+        throw's image motion, 0.14 px (0.146 +- 0.018; across the lit side 0.137);
+        ``saturation_bias_px``, per unit of the throw's saturated share
+        (``BallObservation.saturated``: a brightened camera clips the lit side), 0.85 px
+        (+- 0.07); ``lit_scatter_px``, what they leave per throw under flicker or exposure
+        steps, 0.21 px (the largest: 0.17-0.21 on the four presets);
+        ``steady_lit_scatter_px``, the same under steady light at a fixed exposure
+        (``steady_light``, set by the pipeline from :class:`annotate.flicker.Flicker`), 0.16
+        px (measured 0.09-0.13 on hd, its turned light and the near-overhead scenes; at 0.13
+        the near-overhead scenes' σ_y without a camera file had rms z 1.22, 90.0 % within 2
+        sigma, at 0.16 1.16 and 91.1 %). A single 0.36 px (the largest measured but one)
+        stood for all of them before they were told apart: hd's pull, 0.16 px, is small
+        because the benchmark's light falls on the ball's leading side, where the trailing
+        takes back what the shading gives (turned 90 degrees onto the trailing side, 0.36);
         ``across_lit_bias_px``, px across it: 0.18, the largest (0.11-0.15 on the five
         scenes and under the turned light, 0.18 on the near-overhead scenes, where 0.14 had
         left their σ_x rms z at 1.15);
@@ -106,6 +116,9 @@ class FitConfig:
         1-4, against 0.35 at the presets' 23; the per-bounce value for rms z 1 0.00 and 0.42
         ms against 0.46; measured before erratum 19): sized at CRF 23, it covers CRF 30 and is
         cautious on footage compressed gently.
+    steady_light : bool
+        No flicker and no exposure step in the footage (``Flicker.steady``): the lit side's
+        allowance takes ``steady_lit_scatter_px`` (:func:`annotate.allowances.lit_allowance`).
     common_lag_s : float
         The part of the delay every bounce of the session shares, s: 0.20 ms. The video
         bounce times come out late on average on every benchmark scene, by 0.17 +- 0.05 ms
@@ -125,7 +138,12 @@ class FitConfig:
     min_bounce_height_m: float = 0.04
     min_removal_chi2: float = 60.0
     detector_bias_px: float = 0.32
-    lit_bias_px: float = 0.36
+    lit_bias_px: float = 0.15
+    trail_bias_px: float = 0.14
+    saturation_bias_px: float = 0.85
+    lit_scatter_px: float = 0.21
+    steady_lit_scatter_px: float = 0.16
+    steady_light: bool = False
     across_lit_bias_px: float = 0.18
     height_bias_px: float = 0.11
     local_bias_px: float = 0.18

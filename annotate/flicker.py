@@ -131,6 +131,12 @@ class Flicker:
     aliases: tuple[tuple[float, float], ...] = ()
     still: bool = False
 
+    @property
+    def steady(self) -> bool:
+        """Neither flicker nor an exposure step was found: the light and the exposure hold
+        (``FitConfig.steady_light``)."""
+        return self.frequency_hz is None and not self.steps
+
     def candidates(self) -> list[tuple[float, float]]:
         """Every readout ``(R, sigma)`` the bands allow: the one found first, then its aliases
         (the same relative sigma); empty without a readout."""

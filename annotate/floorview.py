@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from annotate.ball import CHROMA_SITING_PX, bgr_from_ycbcr
+from annotate.ball import CHROMA_SITING_PX
+from annotate.colour import bgr_from_ycbcr
 from hitme.camera import CameraModel
 
 

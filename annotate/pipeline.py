@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from annotate import ball as ballmod
 from annotate import readout as rs
 from annotate.audio import refine_table
+from annotate.colour import YELLOW_CBCR
 from annotate.corners import FRAME_QUAD_DECIMATE
 from annotate.drift import DriftMonitor
 from annotate.errors import BallNotFoundError, RectificationError
@@ -128,7 +129,7 @@ class AnnotateConfig:
     readout_s: float | None = None
     tag_backend: str = "apriltag"
     fit_drag: bool = True
-    ball_cbcr: tuple[float, float] = ballmod.YELLOW_CBCR
+    ball_cbcr: tuple[float, float] = YELLOW_CBCR
     chroma_siting: str = "center"
     audio: AudioMode = AudioMode.ESTIMATE_OFFSET
 

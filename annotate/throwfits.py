@@ -134,13 +134,16 @@ def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
     exposure = cfg.exposure_s
     if exposure is None:
         exposure = exposure_from_blur(tracks, rect.camera, {o.frame: o for o in fp.obs}, fps)
+    flicker = measure_flicker(fp.rows.all(), np.asarray(fp.times), height, fp.rows.unclipped())
+    # Under flickering light or a changing exposure the lit-side pull scatters more from
+    # throw to throw (FitConfig.steady_light).
     fitcfg = FitConfig(ball_diameter_m=cfg.ball_diameter_m, exposure_s=exposure,
-                       fit_drag=cfg.fit_drag)
+                       fit_drag=cfg.fit_drag,
+                       steady_light=flicker.steady)
     rect, fits = fit_throws(tracks, rect, matched, fitcfg, inp.info.width, height, warnings)
     if not fits:
         raise BallNotFoundError(f"the ball was seen in {len(fp.obs)} frame(s) but no bounce "
                                 "could be fitted", inp.video)
-    flicker = measure_flicker(fp.rows.all(), np.asarray(fp.times), height, fp.rows.unclipped())
     audio_track = fp.audio_job.result() if fp.audio_job is not None else None
     choice = rs.choose_readout(
         fits, inp.stated, assumed, camera=rect.camera, cfg=fitcfg, height=height,

@@ -34,7 +34,9 @@ class Track:
     (N,); optionally each detection's shading gradient (N, 2) (``BallObservation.shade_u``,
     ``shade_v``: toward the ball's lit side; NaN where unknown, None for none at all) and the
     session's lit direction ``lit_uv`` (2,) (:func:`lit_direction`, over every throw's
-    detections: the lights do not move, and one throw's gradients can be too weak to say)."""
+    detections: the lights do not move, and one throw's gradients can be too weak to say);
+    optionally each detection's saturated share (N,) (``BallObservation.saturated``: NaN where
+    unknown, None for none at all)."""
 
     t_s: NDArray[np.float64]
     uv_px: NDArray[np.float64]
@@ -42,6 +44,7 @@ class Track:
     frame: NDArray[np.int64]
     shade: NDArray[np.float64] | None = None
     lit_uv: NDArray[np.float64] | None = None
+    saturated: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
@@ -49,6 +52,8 @@ class Track:
             raise ValueError("Track arrays must have shapes (N,), (N, 2), (N,), (N,)")
         if self.shade is not None and self.shade.shape != (n, 2):
             raise ValueError("Track.shade must have shape (N, 2)")
+        if self.saturated is not None and np.shape(self.saturated) != (n,):
+            raise ValueError("Track.saturated must have shape (N,)")
         if self.lit_uv is not None and (np.shape(self.lit_uv) != (2,)
                                         or abs(float(np.hypot(*self.lit_uv)) - 1.0) > 1e-9):
             # bias_patterns scales the lit allowance by it: a unit vector, or it resizes it.
@@ -58,7 +63,8 @@ class Track:
         # replace(), not the constructor: a field added later is carried without an edit here.
         return replace(self, t_s=self.t_s[keep], uv_px=self.uv_px[keep], r_px=self.r_px[keep],
                        frame=self.frame[keep],
-                       shade=None if self.shade is None else self.shade[keep])
+                       shade=None if self.shade is None else self.shade[keep],
+                       saturated=None if self.saturated is None else self.saturated[keep])
 
     def lit_direction(self) -> NDArray[np.float64] | None:
         """Unit vector (2,) toward the ball's lit side in the image: the session's
@@ -98,6 +104,7 @@ def split_throws(obs: Sequence[BallObservation], gap_s: float,
     t = np.array([o.t_s for o in obs])
     cuts = np.flatnonzero(np.diff(t) >= gap_s) + 1
     shade = np.array([[o.shade_u, o.shade_v] for o in obs], dtype=np.float64)
+    saturated = np.array([o.saturated for o in obs], dtype=np.float64)
     lit = lit_direction(shade)
     out = []
     for part in np.split(np.arange(len(obs)), cuts):
@@ -109,7 +116,7 @@ def split_throws(obs: Sequence[BallObservation], gap_s: float,
             np.array([[o.u_px, o.v_px] for o in sel]),
             np.array([o.radius_px for o in sel]),
             np.array([o.frame for o in sel], dtype=np.int64),
-            shade[part], lit,
+            shade[part], lit, saturated[part],
         ))
     return out
 

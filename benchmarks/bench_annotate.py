@@ -63,7 +63,15 @@ from pathlib import Path
 import detection_truth
 import numpy as np
 import pandas as pd
-from clirun import CHEAP_WEBCAM, add_variant_options, ensure_experiment, parse_seeds, variant_toml
+from clirun import (
+    CHEAP_WEBCAM,
+    add_lit_table_option,
+    add_variant_options,
+    ensure_experiment,
+    lit_table_path,
+    parse_seeds,
+    variant_toml,
+)
 
 from annotate.pipeline import AnnotateConfig, annotate_bounces
 
@@ -311,11 +319,11 @@ def residuals(res, d: Path, seed: int, truth: pd.DataFrame, rng: np.random.Gener
 
 
 def residual_report(folders, preset: str = "hd", throws: int | None = None,
-                    readout_s: float | None = None) -> str:
+                    readout_s: float | None = None, lit_table: Path | None = None) -> str:
     """``--residuals`` of the benchmarks that do not keep their runs: each experiment folder of
     ``folders`` ``[(seed, d)]`` (made with ``preset`` and ``throws``) annotated in-process with
     its camera file (``readout_s`` as ``--readout``), :func:`residuals`, pooled
-    (:func:`residual_summary`)."""
+    (:func:`residual_summary`, which writes the per-throw pulls to ``lit_table``)."""
     rng = np.random.default_rng(0)
     per_seed = []
     for seed, d in folders:
@@ -324,19 +332,27 @@ def residual_report(folders, preset: str = "hd", throws: int | None = None,
                                               readout_s=readout_s))
         truth = pd.read_csv(d / "truth_bounces.csv")
         per_seed.append((*residuals(res, d, seed, truth, rng, preset, throws), truth))
-    return residual_summary(per_seed)
+    return residual_summary(per_seed, lit_table)
 
 
-def residual_summary(per_seed: list[tuple[pd.DataFrame, dict, pd.DataFrame]]) -> str:
+def residual_summary(per_seed: list[tuple[pd.DataFrame, dict, pd.DataFrame]],
+                     lit_table: Path | None = None) -> str:
     """``detection_truth.report`` over the seeds' ``(frames, refit errors, truth bounces)``
-    (:func:`residuals`): the detection biases' sizes ``FitConfig`` allows for."""
+    (:func:`residuals`): the detection biases' sizes ``FitConfig`` allows for; the per-throw
+    pulls along the lit side (``detection_truth.lit_throws``) written to ``lit_table`` when
+    given (``--lit-table``)."""
     frames = pd.concat([f for f, _, _ in per_seed], ignore_index=True)
     bounces: dict[str, list] = {}
     for _, b, _ in per_seed:
         for key, errs in b.items():
             bounces.setdefault(key, []).extend(errs)
+    throws = detection_truth.lit_throws([f for f, _, _ in per_seed])
+    if lit_table is not None:
+        lit_table.parent.mkdir(parents=True, exist_ok=True)
+        throws.to_csv(lit_table, index=False)
     return detection_truth.report(frames, bounces, _white_px(frames),
-                                  detection_truth.contact_bias([(f, t) for f, _, t in per_seed]))
+                                  detection_truth.contact_bias([(f, t) for f, _, t in per_seed]),
+                                  detection_truth.lit_model(throws))
 
 
 def main() -> None:
@@ -363,6 +379,7 @@ def main() -> None:
                     help="detections against the exact truth, and the refits that split the "
                     "bounce errors into model, noise floor and correlated detection errors")
     add_variant_options(ap)
+    add_lit_table_option(ap)
     args = ap.parse_args()
     here = Path(__file__).resolve().parents[1]
     for tree in (here, args.against) if args.against else (here,):
@@ -467,7 +484,7 @@ def main() -> None:
               f"{np.sqrt(np.mean(a**2, axis=0)).round(2).tolist()}")
     if args.residuals:
         print("detections against the exact truth (with --camera):")
-        print(residual_summary(resid))
+        print(residual_summary(resid, lit_table_path(args.lit_table, "hd", args)))
     if args.long and not args.no_timing:
         d = ensure_seed(root, 21, throws=20, light=args.light, crf=args.crf)
         res = annotate_bounces(AnnotateConfig(video=d / "overhead.mp4", grid=d / "grid.json",

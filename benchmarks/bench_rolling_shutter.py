@@ -51,7 +51,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from bench_annotate import delay_allowances, match, residual_report, rms_z, speed
-from clirun import CHEAP_WEBCAM, add_variant_options, ensure_experiment, parse_seeds, variant_toml
+from clirun import (
+    CHEAP_WEBCAM,
+    add_lit_table_option,
+    add_variant_options,
+    ensure_experiment,
+    lit_table_path,
+    parse_seeds,
+    variant_toml,
+)
 
 from hitme.camerafile import load_camera, save_camera
 
@@ -244,6 +252,7 @@ def main() -> None:
     ap.add_argument("--residuals", action="store_true",
                     help="the detections against the exact truth, per preset (detection_truth)")
     add_variant_options(ap)
+    add_lit_table_option(ap)
     args = ap.parse_args()
     root = Path(args.dir)
     seeds = parse_seeds(args.seeds)
@@ -256,7 +265,8 @@ def main() -> None:
         if args.residuals:
             print(f"{name}: detections against the exact truth (readout known):")
             print(residual_report(zip(seeds, dirs, strict=True), EXTRA.get(name, (name, ""))[0],
-                                  THROWS[name]), flush=True)
+                                  THROWS[name],
+                                  lit_table=lit_table_path(args.lit_table, name, args)), flush=True)
         if not args.no_timing:
             sp = speed(dirs[0], args.repeats)
             print(f"  speed ({name} seed {seeds[0]}): command {sp['command_s']:.2f} s vs decode "

@@ -46,7 +46,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from bench_annotate import match, residual_report, rms_z
-from clirun import CHEAP_WEBCAM, ensure_experiment, parse_seeds, scene_config
+from clirun import (
+    CHEAP_WEBCAM,
+    add_lit_table_option,
+    ensure_experiment,
+    lit_table_path,
+    parse_seeds,
+    scene_config,
+)
 
 from annotate.fitconfig import FitConfig
 from annotate.pipeline import AnnotateConfig, annotate_bounces
@@ -192,6 +199,7 @@ def main() -> None:
     ap.add_argument("--residuals", action="store_true",
                     help="the detections against the exact truth, with the exact camera file "
                     "(bench_annotate.residual_report): the near-overhead scenes' bias sizes")
+    add_lit_table_option(ap)
     args = ap.parse_args()
     root = Path(args.dir)
     seeds = parse_seeds(args.seeds)
@@ -221,7 +229,9 @@ def main() -> None:
     if args.residuals:
         print("detections against the exact truth (the exact camera file):")
         print(residual_report([(s, root / f"overhead{s}") for s in seeds], "hd", THROWS,
-                              readout_s=0.0), flush=True)
+                              readout_s=0.0,
+                              lit_table=lit_table_path(args.lit_table, "overhead", args)),
+              flush=True)
     table = pd.DataFrame(rows)
     print()
     for with_camera in (True, False):

@@ -107,6 +107,26 @@ def add_variant_options(ap: argparse.ArgumentParser) -> None:
                     help="the overhead camera's H.264 CRF (the presets': 23); a --dir of its own")
 
 
+def add_lit_table_option(ap: argparse.ArgumentParser) -> None:
+    """``--lit-table DIR``: with ``--residuals``, write each scene's per-throw pulls
+    (``detection_truth.lit_throws``) to ``DIR/<scene>.csv``, which ``python
+    benchmarks/detection_truth.py DIR/*.csv`` pools into the lit model's coefficients."""
+    ap.add_argument("--lit-table", type=Path, default=None, metavar="DIR",
+                    help="with --residuals, write the per-throw pulls to DIR/<scene>.csv")
+
+
+def lit_table_path(directory: Path | None, scene: str, args: argparse.Namespace) -> Path | None:
+    """``DIR/<scene>[-light-X-Y-Z][-crfN].csv`` for ``--lit-table DIR``, None without it."""
+    if directory is None:
+        return None
+    name = scene
+    if getattr(args, "light", None) is not None:
+        name += "-light-" + "-".join(f"{c:g}" for c in args.light)
+    if getattr(args, "crf", None) is not None:
+        name += f"-crf{args.crf}"
+    return directory / f"{name}.csv"
+
+
 def parse_light(text: str) -> tuple[float, float, float]:
     """``"0.4,0.3,1"`` as the direction toward the light (x, y, z in G)."""
     try:

@@ -83,8 +83,10 @@ def frame_residuals(throws, res) -> pd.DataFrame:
     ``above``, its height above the contact height (``z - D/2``), time, throw,
     the error along the exact image's motion (px), that motion's speed (px/s), the
     throw's lit direction (``lit_u``, ``lit_v``: :meth:`annotate.throws.Track.lit_direction`,
-    NaN without one), the light's angle from the camera's view (``light_view_deg``) and the
-    ball's exact radius (``r_px``)."""
+    NaN without one), the throw's image motion from its first frame to its last (``move_u``,
+    ``move_v``, a unit vector), the detection's saturated share (``saturated``:
+    ``BallObservation.saturated``), the light's angle from the camera's view
+    (``light_view_deg``) and the ball's exact radius (``r_px``)."""
     rows = []
     radius = res.summary["diameter_m"] / 2
     for i, ((tr, exact, z, angle), (full, fit)) in enumerate(zip(throws, res.fits, strict=True)):
@@ -96,11 +98,16 @@ def frame_residuals(throws, res) -> pd.DataFrame:
         vel = np.gradient(exact.uv_px, exact.t_s, axis=0)
         speed = np.linalg.norm(vel, axis=1)
         along = np.sum(e * vel, axis=1) / np.maximum(speed, 1e-9)
+        move = tr.uv_px[-1] - tr.uv_px[0]
+        move = move / max(float(np.hypot(*move)), 1e-9)
+        sat = tr.saturated if tr.saturated is not None else np.full(len(tr.t_s), np.nan)
         rows.append(pd.DataFrame({"du": e[keep, 0], "dv": e[keep, 1],
                                   "ratio": (tr.r_px / exact.r_px)[keep], "z": z[keep],
                                   "above": z[keep] - radius, "t": tr.t_s[keep], "throw": i,
                                   "along": along[keep], "speed": speed[keep],
                                   "lit_u": lit[0], "lit_v": lit[1],
+                                  "move_u": move[0], "move_v": move[1],
+                                  "saturated": sat[keep],
                                   "light_view_deg": angle[keep], "r_px": exact.r_px[keep]}))
     return pd.concat(rows, ignore_index=True)
 
@@ -194,6 +201,77 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
             "throws": np.array([len(coefs)]), "contacts": np.array([len(means)])}
 
 
+def lit_throws(frames_per_seed: list[pd.DataFrame]) -> pd.DataFrame:
+    """One row per throw with a lit direction: its constant's centre coefficient along the
+    lit direction and across it (``along``, ``across``, px, with their white-noise variances
+    ``var_along``, ``var_across``; :func:`contact_bias`), the cosine and sine of the angle
+    from the lit direction to the throw's image motion (``cos``, ``sin``) and its mean
+    saturated share (``saturated``): what :func:`lit_model` fits."""
+    rows = []
+    for frames in frames_per_seed:
+        for _, g in frames.groupby("throw"):
+            L = g[["lit_u", "lit_v"]].to_numpy()[0]
+            if len(g) < 6 or not np.isfinite(L).all():
+                continue
+            coef, var, _ = _throw_fit(g)
+            rot = np.array([L, [-L[1], L[0]]])  # along, across
+            m = g[["move_u", "move_v"]].to_numpy()[0]
+            sat = g.saturated.to_numpy()
+            (al, ac), (val, vac) = rot @ coef[0, :2], rot**2 @ var[0, :2]
+            rows.append({"along": al, "across": ac, "var_along": val, "var_across": vac,
+                         "cos": float(L @ m), "sin": float(L[0] * m[1] - L[1] * m[0]),
+                         "saturated": float(np.nanmean(sat)) if np.isfinite(sat).any()
+                         else np.nan})
+    return pd.DataFrame(rows, columns=["along", "across", "var_along", "var_across", "cos",
+                                       "sin", "saturated"])
+
+
+def lit_model(throws: pd.DataFrame, cfg: FitConfig | None = None) -> dict[str, float]:
+    """The throw-wide pull along the lit side against :func:`annotate.allowances.lit_allowance`'s
+    model ``along = L - g cos + k saturated`` over the throws of :func:`lit_throws`:
+
+    - ``L``, ``g``, ``k`` and their standard errors ``se_L``, ``se_g``, ``se_k``: the model's
+      least-squares coefficients over these throws (well determined only over scenes whose
+      lights and motions differ: pool several runs' tables, ``main``); ``g_across``: the
+      trailing's coefficient across the lit side (``across = c - g sin``), the same
+      mechanism seen from the side;
+    - ``scatter``: the rms about the *configured* model (``cfg``'s ``lit_bias_px``,
+      ``trail_bias_px``, ``saturation_bias_px``) less the throws' own noise, what
+      ``lit_scatter_px`` must cover; ``mean``, ``mean_cos``, ``mean_saturated``.
+    """
+    cfg = cfg or FitConfig()
+    t = throws.dropna()
+    if len(t) < 4:
+        return {}
+    X = np.column_stack([np.ones(len(t)), -t.cos, t.saturated])
+    coef, *_ = np.linalg.lstsq(X, t.along, rcond=None)
+    resid = t.along - X @ coef
+    cov = np.linalg.pinv(X.T @ X) * float(resid @ resid) / max(len(t) - 3, 1)
+    Xa = np.column_stack([np.ones(len(t)), -t.sin])
+    g_across = float(np.linalg.lstsq(Xa, t.across, rcond=None)[0][1])
+    model = cfg.lit_bias_px - cfg.trail_bias_px * t.cos + cfg.saturation_bias_px * t.saturated
+    scatter = float(_excess(list(t.along - model), list(t.var_along)))
+    se = np.sqrt(np.diag(cov))
+    return {"L": coef[0], "g": coef[1], "k": coef[2], "se_L": se[0], "se_g": se[1],
+            "se_k": se[2], "g_across": g_across, "scatter": scatter, "throws": len(t),
+            "mean": float(t.along.mean()), "mean_cos": float(t.cos.mean()),
+            "mean_saturated": float(t.saturated.mean())}
+
+
+def lit_lines(model: dict[str, float]) -> list[str]:
+    """:func:`lit_model`'s printed lines."""
+    if not model:
+        return []
+    m = model
+    return [f"    pull along the lit side per throw ({m['throws']} throws): mean {m['mean']:+.3f} px "
+            f"at cos(lit, motion) {m['mean_cos']:+.2f} and saturated share "
+            f"{m['mean_saturated']:.3f}; about FitConfig's L - g cos + k share, rms less noise "
+            f"{m['scatter']:.3f} px (lit_scatter_px)",
+            f"    fitted over these throws: L {m['L']:+.3f} ({m['se_L']:.3f}), g {m['g']:+.3f} "
+            f"({m['se_g']:.3f}), k {m['k']:+.3f} ({m['se_k']:.3f}) px; g across the lit side "
+            f"{m['g_across']:+.3f} px"]
+
+
 def bounce_errors(throws, res, truth: pd.DataFrame, sd_px: float, sd_r: float,
                   rng: np.random.Generator) -> dict[str, list]:
     """(t, x, y) errors of the refits on exact, exact + white noise and real observations."""
@@ -218,9 +296,10 @@ def bounce_errors(throws, res, truth: pd.DataFrame, sd_px: float, sd_r: float,
 
 
 def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
-           contact: dict[str, np.ndarray] | None = None) -> str:
-    """The printed summary of :func:`frame_residuals`, :func:`contact_bias` and
-    :func:`bounce_errors`."""
+           contact: dict[str, np.ndarray] | None = None,
+           lit: dict[str, float] | None = None) -> str:
+    """The printed summary of :func:`frame_residuals`, :func:`contact_bias`,
+    :func:`lit_model` and :func:`bounce_errors`."""
     lines = []
     for name, m in (("near the floor", frames.z < LOW_M), ("higher", frames.z >= LOW_M)):
         f = frames[m]
@@ -245,6 +324,7 @@ def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
                      f"{along:.3f} {across:.3f} px (the light {a50:.0f} degrees from the "
                      f"camera's view, 10-90 % of the frames {a10:.0f}-{a90:.0f}; the ball's "
                      f"radius {frames.r_px.median():.1f} px)")
+        lines += lit_lines(lit or {})
         m, sd, rms = 1e3 * contact["lag"]
         lines.append(f"    delay (error along the motion / image speed, per throw): mean "
                      f"{m:.2f} ms, sd {sd:.2f} ms, rms less noise {rms:.2f} ms")
@@ -256,3 +336,23 @@ def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
                      f"{1e3 * np.sqrt(np.mean(a[:, 1]**2 + a[:, 2]**2)):.2f} mm (median "
                      f"{1e3 * np.median(np.hypot(a[:, 1], a[:, 2])):.2f} mm)")
     return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Pool the per-throw tables the benchmarks' ``--lit-table`` wrote and print
+    :func:`lit_model` over all of them (the coefficients ``FitConfig`` takes)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
+    ap.add_argument("tables", nargs="+", type=Path, help="CSV files of lit_throws")
+    args = ap.parse_args(argv)
+    tables = {p.stem: pd.read_csv(p) for p in args.tables}
+    for name, t in tables.items():
+        print(name)
+        print("\n".join(lit_lines(lit_model(t))))
+    print(f"pooled ({len(tables)} tables)")
+    print("\n".join(lit_lines(lit_model(pd.concat(tables.values(), ignore_index=True)))))
+
+
+if __name__ == "__main__":
+    main()

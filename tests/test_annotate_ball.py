@@ -116,7 +116,8 @@ def _sited_disc_frames(cx: float, cy: float, r: float, siting: str, h: int = 120
     sampled at ``siting`` (each chroma sample the disc's exact coverage of its 2 x 2 luma box
     around its site, by 8 x 8 supersampling of each luma pixel): what an encoder's 4:2:0
     downsampling writes before compression."""
-    from annotate.ball import CHROMA_SITINGS, YELLOW_CBCR
+    from annotate.ball import CHROMA_SITINGS
+    from annotate.colour import YELLOW_CBCR
     from hitme.video import Frame
 
     ss = 8
@@ -162,3 +163,30 @@ def test_the_chroma_siting_puts_the_centre_where_the_disc_is(siting):
 def test_an_unknown_chroma_siting_is_refused():
     with pytest.raises(ValueError, match="chroma_siting"):
         BallConfig(chroma_siting="topleft")
+
+
+def _half_clipped(cx, cy, r, ss=8):
+    """The yellow ball with its right half brightened past the sensor's top (R and G clipped
+    at 255, as an auto exposure's +1/3 stop does to the simulator's ball), over paper."""
+    yy, xx = (np.mgrid[0:H * ss, 0:W * ss] + 0.5) / ss - 0.5
+    inside = (xx - cx) ** 2 + (yy - cy) ** 2 < r * r
+    bright = np.minimum(np.asarray(YELLOW, float) * 1.26, 255.0)
+    colour = np.where((xx > cx)[..., None], bright, np.asarray(YELLOW, float))
+    m = inside.reshape(H, ss, W, ss).mean(axis=(1, 3))
+    ball = (colour * inside[..., None]).reshape(H, ss, W, ss, 3).sum(axis=(1, 3)) / np.maximum(
+        inside.reshape(H, ss, W, ss).sum(axis=(1, 3)), 1)[..., None]
+    return np.round(PAPER * (1 - m[..., None]) + ball * m[..., None]).astype(np.uint8)
+
+
+def test_saturated_share_of_the_ball(tmp_path):
+    """BallObservation.saturated: the share of the soft mask at the sensor's top. The yellow
+    ball (R 245) has none; brightened by 1.26 on one half it has about half; brightened all
+    over, nearly all of it (the soft edge, blended with the paper, stays below the top)."""
+    bg = _disc(-50, -50, 1, YELLOW)
+    plain = _detect_last(_frames(tmp_path, [bg, _disc(80.3, 60.2, 12.0, YELLOW)]))
+    half = _detect_last(_frames(tmp_path, [bg, _half_clipped(80.3, 60.2, 12.0)]))
+    bright = tuple(min(255, round(c * 1.26)) for c in YELLOW)
+    full = _detect_last(_frames(tmp_path, [bg, _disc(80.3, 60.2, 12.0, bright)]))
+    assert plain.saturated < 0.01, plain.saturated
+    assert 0.4 < half.saturated < 0.56, half.saturated
+    assert full.saturated > 0.85, full.saturated

@@ -239,14 +239,15 @@ def _pull_along_light(tilt_deg: float, azimuth_deg: float) -> float:
 
 
 def test_pull_toward_the_light_grows_with_its_angle_from_the_view():
-    """Why ``FitConfig.lit_bias_px`` follows the lights: the fitted centre is pulled toward
-    the lit side by a light off the camera's view direction (the Lambertian crescent on the
-    dark side, which the quadratic shading does not follow, and the moments' start, pulled
-    about twice as far, which one Gauss-Newton step does not fully undo), the more the farther
-    off the light and the more along the blur. Measured (px): 0.01 with the light on the view
-    axis; 0.23 / 0.26 at 20 / 30 degrees across the blur; 0.49 at 30 degrees along it. So the
-    0.36 px allowance covers a light about 20 degrees off the view from any side for a 10.5 px
-    ball (docs/annotate.md, Error bars: eight azimuths)."""
+    """Why the allowance along the lit side follows the lights (``FitConfig.lit_bias_px``,
+    the shading's own part of it): the fitted centre is pulled toward the lit side by a light
+    off the camera's view direction (the Lambertian crescent on the dark side, which the
+    quadratic shading does not follow, and the moments' start, pulled about twice as far,
+    which one Gauss-Newton step does not fully undo), the more the farther off the light and
+    the more along the blur. Measured (px): 0.01 with the light on the view axis; 0.23 / 0.26
+    at 20 / 30 degrees across the blur; 0.49 at 30 degrees along it (a two-frame video: no
+    codec trailing here, which on the rendered footage adds or takes back 0.14 px,
+    docs/annotate.md, Error bars)."""
     overhead = _pull_along_light(0.0, 90.0)
     across20, across30 = _pull_along_light(20.0, 90.0), _pull_along_light(30.0, 90.0)
     along30 = _pull_along_light(30.0, 45.0)
@@ -254,4 +255,4 @@ def test_pull_toward_the_light_grows_with_its_angle_from_the_view():
     assert overhead < across20 < across30
     assert 0.15 < across20 < 0.35 and across30 < 0.36
     assert along30 > across30 + 0.15
-    assert along30 > 0.36  # FitConfig.lit_bias_px's docstring says what it covers
+    assert along30 > 0.36

@@ -140,6 +140,7 @@ def _lit(problem, shade):
     tr = problem.track
     grad = None if shade is None else np.tile(np.asarray(shade, float), (len(tr.t_s), 1))
     cfg = replace(problem.cfg, local_radius_bias=0.0, detector_bias_px=0.3, lit_bias_px=0.3,
+                  trail_bias_px=0.0, saturation_bias_px=0.0, lit_scatter_px=0.0,
                   across_lit_bias_px=0.14)
     return replace(problem, track=Track(tr.t_s, tr.uv_px, tr.r_px, tr.frame, grad), cfg=cfg)
 
@@ -186,6 +187,32 @@ def test_constant_allowance_lies_along_the_lit_side(exact_fit):
     assert lit_u[ev, ev][1, 1] < iso[ev, ev][1, 1] and lit_u[ev, ev][2, 2] < iso[ev, ev][2, 2]
 
 
+def test_lit_pattern_takes_the_throws_own_allowance(exact_fit):
+    """With the default sizes the pattern along the lit side is lit_allowance(track) (the
+    shading's pull, the codec's trailing against the throw's motion, the clipping), in px
+    on every centre row, along the session's lit direction."""
+    from annotate.allowances import lit_allowance
+
+    problem, p = exact_fit
+    tr = problem.track
+    n = len(tr.t_s)
+    for lit in ([0.6, 0.8], [-0.6, -0.8]):
+        track = replace(tr, lit_uv=np.array(lit), saturated=np.full(n, 0.3))
+        cfg = replace(FitConfig(), local_radius_bias=0.0, height_bias_px=0.0,
+                      local_bias_px=0.0, radius_bias=0.0, across_lit_bias_px=0.0)
+        prob = replace(problem, track=track, cfg=cfg)
+        P = bias_patterns(prob, p, S_UV, S_R)
+        assert P.shape[1] == 1
+        size = lit_allowance(track, cfg)
+        np.testing.assert_allclose(P[0:2 * n:2, 0], size * lit[0] / S_UV)
+        np.testing.assert_allclose(P[1:2 * n:2, 0], size * lit[1] / S_UV)
+        np.testing.assert_array_equal(P[2 * n:, 0], 0.0)
+    # The two directions differ by the trailing's sign against the throw's motion.
+    a = [lit_allowance(replace(tr, lit_uv=np.array(v), saturated=np.full(n, 0.3)), cfg)
+         for v in ([0.6, 0.8], [-0.6, -0.8])]
+    assert a[0] != pytest.approx(a[1])
+
+
 def test_track_without_shading_keeps_the_isotropic_allowance(exact_fit):
     """A track without shading gradients (None, or NaN for every detection: no model fit)
     gets detector_bias_px in u and in v, as before the gradients were carried."""
@@ -220,22 +247,31 @@ def test_track_lit_direction_and_its_shading_carried():
         Track(t, uv, np.full(4, 9.0), np.arange(4), shade, np.ones(3))
     with pytest.raises(ValueError, match="unit"):  # it would resize the lit allowance
         Track(t, uv, np.full(4, 9.0), np.arange(4), shade, np.array([0.6, 0.6]))
+    sat = np.array([0.1, np.nan, 0.3, 0.0])
+    tr = Track(t, uv, np.full(4, 9.0), np.arange(4), shade, saturated=sat)
+    np.testing.assert_array_equal(tr.subset([0, 2]).saturated, sat[[0, 2]])
+    np.testing.assert_array_equal(tr.shifted_rows(0.02, 1080).saturated, sat)
+    with pytest.raises(ValueError, match="saturated"):
+        Track(t, uv, np.full(4, 9.0), np.arange(4), shade, saturated=sat[:3])
 
 
 def test_split_throws_carries_the_shading_and_the_sessions_lit_direction():
-    """Each throw gets its detections' gradients and the lit direction of all of them: a
-    throw whose own gradients are weak and point elsewhere takes the session's."""
+    """Each throw gets its detections' gradients and saturated shares and the lit direction
+    of all of them: a throw whose own gradients are weak and point elsewhere takes the
+    session's."""
     from annotate.ball import BallObservation
     from annotate.throws import split_throws
 
     def throw(t0, su, sv):
         return [BallObservation(i, t0 + i / 30.0, 5.0 * i, 100.0, 9.0, 0.0, 250.0, 1.0, 50.0,
-                                shade_u=su, shade_v=sv) for i in range(12)]
+                                shade_u=su, shade_v=sv, saturated=t0 + i / 100)
+                for i in range(12)]
 
     obs = throw(0.0, 0.0, 0.3) + throw(2.0, 0.02, -0.01)
     obs[3] = replace(obs[3], shade_u=float("nan"), shade_v=float("nan"))
     strong, weak = split_throws(obs, 0.2)
     assert strong.shade.shape == (12, 2)
+    np.testing.assert_allclose(weak.saturated, 2.0 + np.arange(12) / 100)
     np.testing.assert_allclose(weak.shade[0], [0.02, -0.01])
     assert np.isnan(strong.shade[3]).all()
     # The session's mean over its 23 finite gradients, normalised.

@@ -154,7 +154,17 @@ def test_global_shutter_flicker_is_a_beat():
     prof, t = _profiles(0.0, 100.0, 30.0, steps=())
     fl = measure_flicker(prof, t, 540)
     assert not fl.bands and fl.frequency_hz == 100.0 and np.isnan(fl.readout_s)
-    assert fl.steps == ()
+    assert fl.steps == () and not fl.steady
+
+
+def test_steady_light_is_neither_flicker_nor_an_exposure_step():
+    """Flicker.steady (FitConfig.steady_light, the lit-side pull's smaller scatter): true only
+    for footage whose brightness neither beats nor steps."""
+    still, t = _profiles(0.0, 100.0, 30.0, depth=0.0, steps=())
+    assert measure_flicker(still, t, 540).steady
+    stepped, t = _profiles(0.0, 100.0, 30.0, depth=0.0, steps=((40, 1.26),))
+    fl = measure_flicker(stepped, t, 540)
+    assert fl.frequency_hz is None and [k for k, _ in fl.steps] == [40] and not fl.steady
 
 
 @pytest.mark.parametrize("depth", [0.05, 0.10])

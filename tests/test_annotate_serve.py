@@ -448,7 +448,8 @@ def test_the_served_track_uses_the_ball_colour_and_chroma_siting_it_is_given(mon
     """``annotate review --serve --ball-colour --chroma-siting`` reach the detector of the
     ball's track (where a bounce a person adds lies); the track of a blue ball is found with
     its colour and not with the default yellow."""
-    from annotate.ball import BallConfig, cbcr_from_rgb
+    from annotate.ball import BallConfig
+    from annotate.colour import cbcr_from_rgb
     from annotate.review_views import TrackBuilder
     from hitme.camera import CameraModel
     from hitme.video import Frame

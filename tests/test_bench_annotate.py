@@ -123,3 +123,84 @@ def test_speed_times_every_side_in_one_rotation(monkeypatch):
     assert all(0 < out[k] < 100 for k in out if k.endswith("ratio"))
     assert envs[0] is None and envs[1] is None
     assert envs[2]["PYTHONPATH"] == str(REPO) and envs[3]["OPENBLAS_NUM_THREADS"] == "2"
+
+
+@pytest.fixture(scope="module")
+def detection_truth():
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    try:
+        import detection_truth
+    finally:
+        sys.path.remove(str(REPO / "benchmarks"))
+    return detection_truth
+
+
+def _throw_frames(c_uv, lit, move, saturated, n=30, throw=0):
+    """A throw's frame table (``detection_truth.frame_residuals``' columns) whose errors are
+    the constant ``c_uv``: heights spread so the height pattern is fitted too."""
+    import numpy as np
+    import pandas as pd
+
+    z = np.linspace(0.1, 1.2, n)
+    return pd.DataFrame({"du": np.full(n, c_uv[0]), "dv": np.full(n, c_uv[1]),
+                         "ratio": np.ones(n), "z": z, "throw": throw,
+                         "lit_u": lit[0], "lit_v": lit[1], "move_u": move[0],
+                         "move_v": move[1], "saturated": np.full(n, saturated)})
+
+
+def test_lit_model_recovers_the_three_pulls(detection_truth):
+    """Throws whose constant is L lit - g motion + k f lit (+ a little noise): lit_throws
+    splits it along and across the lit side, lit_model's least squares gives L, g and k
+    back, the trailing seen across the lit side too, and the scatter about a matching
+    FitConfig is about the noise's (taken out: near 0)."""
+    import numpy as np
+    import pandas as pd
+
+    from annotate.fitconfig import FitConfig
+
+    rng = np.random.default_rng(3)
+    L, g, k = 0.15, 0.14, 0.75
+    seeds = []
+    for s in range(6):
+        throws = []
+        for i in range(8):
+            lit = np.array([np.cos(0.3 * s), np.sin(0.3 * s)])
+            a = rng.uniform(-np.pi, np.pi)
+            move = np.array([np.cos(a), np.sin(a)])
+            f = rng.uniform(0.0, 0.6)
+            c = (L + k * f) * lit - g * move + rng.normal(0.0, 0.01, 2)
+            throws.append(_throw_frames(c, lit, move, f, throw=i))
+        seeds.append(pd.concat(throws, ignore_index=True))
+    table = detection_truth.lit_throws(seeds)
+    assert len(table) == 48
+    m = detection_truth.lit_model(table, FitConfig(lit_bias_px=L, trail_bias_px=g,
+                                                   saturation_bias_px=k))
+    for key, want in (("L", L), ("g", g), ("k", k), ("g_across", g)):
+        assert m[key] == pytest.approx(want, abs=0.02), key
+    assert m["se_g"] < 0.01 and m["scatter"] < 0.02
+    # Against the old single size (no trailing, no clipping) the same throws scatter widely.
+    assert detection_truth.lit_model(table, FitConfig(trail_bias_px=0.0,
+                                                      saturation_bias_px=0.0))["scatter"] > 0.1
+    assert "g +0.14" in "\n".join(detection_truth.lit_lines(m))
+
+
+def test_lit_tables_are_pooled_by_the_module(detection_truth, clirun, tmp_path, capsys):
+    """--lit-table DIR writes DIR/<scene>[-light-..][-crfN].csv; detection_truth's main
+    pools them and prints each table's model and the pooled one."""
+    import numpy as np
+    import pandas as pd
+
+    ns = argparse.Namespace(light=(0.4, 0.3, 1.0), crf=30)
+    assert clirun.lit_table_path(tmp_path, "hd", ns) == tmp_path / "hd-light-0.4-0.3-1-crf30.csv"
+    assert clirun.lit_table_path(None, "hd", ns) is None
+    assert clirun.lit_table_path(tmp_path, "phone", argparse.Namespace()) == tmp_path / "phone.csv"
+    rng = np.random.default_rng(1)
+    for name in ("a", "b"):
+        cos, f = rng.uniform(-1, 1, 12), rng.uniform(0, 0.5, 12)
+        pd.DataFrame({"along": 0.15 - 0.14 * cos + 0.75 * f, "across": 0.0,
+                      "var_along": 1e-4, "var_across": 1e-4, "cos": cos,
+                      "sin": np.sqrt(1 - cos**2), "saturated": f}).to_csv(tmp_path / f"{name}.csv",
+                                                                            index=False)
+    detection_truth.main([str(tmp_path / "a.csv"), str(tmp_path / "b.csv")])
+    out = capsys.readouterr().out
+    assert "pooled (2 tables)" in out and "24 throws" in out and "k +0.750" in out
