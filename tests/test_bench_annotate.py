@@ -14,14 +14,20 @@ REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "sample"
 
 
-@pytest.fixture(scope="module")
-def clirun():
+def _benchmark_module(name: str):
+    """A module of benchmarks/ (not a package: imported with the folder on sys.path)."""
+    import importlib
+
     sys.path.insert(0, str(REPO / "benchmarks"))
     try:
-        import clirun
+        return importlib.import_module(name)
     finally:
         sys.path.remove(str(REPO / "benchmarks"))
-    return clirun
+
+
+@pytest.fixture(scope="module")
+def clirun():
+    return _benchmark_module("clirun")
 
 
 def _experiment(tmp_path: Path, readout_line: bool) -> Path:
@@ -108,11 +114,7 @@ def test_variant_options_refuse_a_crf_outside_libx264s_range(clirun):
 def test_speed_times_every_side_in_one_rotation(monkeypatch):
     """bench_annotate.speed on the sample: the decode, the command, another tree's command
     and the command with other BLAS threads, each timed; every ratio to the decode out."""
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    try:
-        import bench_annotate
-    finally:
-        sys.path.remove(str(REPO / "benchmarks"))
+    bench_annotate = _benchmark_module("bench_annotate")
     envs = []
     real = bench_annotate.timed
     monkeypatch.setattr(bench_annotate, "timed",
@@ -127,12 +129,7 @@ def test_speed_times_every_side_in_one_rotation(monkeypatch):
 
 @pytest.fixture(scope="module")
 def detection_truth():
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    try:
-        import detection_truth
-    finally:
-        sys.path.remove(str(REPO / "benchmarks"))
-    return detection_truth
+    return _benchmark_module("detection_truth")
 
 
 def _throw_frames(c_uv, lit, move, saturated, n=30, throw=0):
