@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from annotate.fitconfig import FitConfig
 from annotate.throws import Track
@@ -14,9 +15,12 @@ None or NaN: :func:`lit_allowance`): about twice the presets' mean (0.13-0.18, t
 auto-exposure steps; hd 0.06), so that a track of unknown provenance is not taken for an
 unclipped one."""
 
-MIN_MOTION_PX = 5.0
-"""A throw whose image moves less than this from its first frame to its last has no motion
-direction (:func:`lit_allowance` takes it as across the lit side)."""
+
+def lit_pull(cfg: FitConfig, cos: float | NDArray, share: float | NDArray) -> float | NDArray:
+    """The expected pull along the lit side, px: ``L - g cos + k f`` (:func:`lit_allowance`;
+    ``cos`` of the angle from the lit direction to the throw's image motion, ``share`` its
+    saturated share; arrays broadcast)."""
+    return cfg.lit_bias_px - cfg.trail_bias_px * cos + cfg.saturation_bias_px * share
 
 
 def lit_allowance(track: Track, cfg: FitConfig) -> float:
@@ -38,15 +42,14 @@ def lit_allowance(track: Track, cfg: FitConfig) -> float:
     (``steady_light``: no flicker and no exposure step found, :mod:`annotate.flicker`). The
     allowance is :math:`\sqrt{b^2 + s^2}`: the rms of the throw's bias, uncorrected (a GUM
     type B term that keeps the mean pull within it rather than subtracting a pull measured
-    on simulated footage). A ball lit on its leading side has its pulls cancel
-    (b near 0.05 px on the hd footage); lit on its trailing side they add (0.3 px)."""
-    lit = track.lit_direction()
-    move = track.uv_px[-1] - track.uv_px[0]
-    norm = float(np.hypot(*move))
-    cos = float(lit @ move) / norm if lit is not None and norm > MIN_MOTION_PX else 0.0
-    sat = track.saturated
-    share = (float(np.nanmean(sat)) if sat is not None and np.isfinite(sat).any()
-             else UNKNOWN_SATURATED)
-    b = cfg.lit_bias_px - cfg.trail_bias_px * cos + cfg.saturation_bias_px * share
+    on simulated footage). A ball lit on its leading side has its pulls cancel (b 0.11 px on
+    the hd footage, cos +0.68 and a share of 0.06; 0.06 px were it lit straight ahead); lit
+    on its trailing side they add (0.33 px under the turned light, cos -0.94). A throw
+    without a motion direction (:meth:`Track.motion_direction`) or a lit direction takes
+    cos 0."""
+    lit, move = track.lit_direction(), track.motion_direction()
+    cos = float(lit @ move) if lit is not None and move is not None else 0.0
+    share = track.saturated_share()
+    b = lit_pull(cfg, cos, UNKNOWN_SATURATED if share is None else share)
     scatter = cfg.steady_lit_scatter_px if cfg.steady_light else cfg.lit_scatter_px
     return float(np.hypot(b, scatter))

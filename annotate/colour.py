@@ -56,12 +56,14 @@ def saturated_fraction(frame: Frame, window, wgt: NDArray) -> float:
 
     A clipped channel flattens the ball's shading where it is brightest. On the simulated
     footage an auto-exposure step of +1/3 stop clips about two thirds of the yellow ball, and
-    a throw's centre is pulled toward the lit side by about 0.75 px per unit of this share
+    a throw's centre is pulled toward the lit side by about 0.85 px per unit of this share
     (``benchmarks/detection_truth.py``; ``FitConfig.saturation_bias_px``). It is allowed for,
     not undone: leaving the clipped samples out of the model fit (a scratch run) halved the
     pull but raised the per-frame scatter by half.
     """
     xa, ya, xb, yb = window
+    if xb <= xa or yb <= ya:
+        return float("nan")
     y2 = cv2.resize(frame.y[2 * ya:2 * yb, 2 * xa:2 * xb], (xb - xa, yb - ya),
                     interpolation=cv2.INTER_AREA)
     bgr = bgr_from_ycbcr(y2, frame.cb[ya:yb, xa:xb], frame.cr[ya:yb, xa:xb])

@@ -39,6 +39,7 @@ LOCAL_BIAS_HEIGHT_M = 0.25
 """Frames whose centre is less than this above its contact height carry a bounce's own
 centroid bias (:func:`bias_patterns`)."""
 
+
 @dataclass(frozen=True)
 class FitProblem:
     """One least-squares problem: fit the events of ``n_bounces`` bounces to ``track``.

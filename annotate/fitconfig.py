@@ -55,8 +55,8 @@ class FitConfig:
         A bounce whose removal (merging its two flights) raises chi^2 by less is spurious;
         an inserted one must lower it by more.
     detector_bias_px, lit_bias_px, trail_bias_px, saturation_bias_px, lit_scatter_px,
-    across_lit_bias_px, height_bias_px, local_bias_px, radius_bias, local_radius_bias,
-    detection_lag_s : float
+    steady_lit_scatter_px, across_lit_bias_px, height_bias_px, local_bias_px, radius_bias,
+    local_radius_bias, detection_lag_s : float
         The detection biases the fit cannot see (:func:`annotate.fit.bias_patterns`), GUM
         type B allowances, each measured on the simulated benchmark footage against the
         exact image of the ball (``benchmarks/detection_truth.py``, through

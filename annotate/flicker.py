@@ -118,6 +118,9 @@ class Flicker:
         Bands that stand still do not say which mains frequency drew them: the readouts the
         other still frequencies would give (within one frame interval), for the caller to
         choose among with another estimate.
+    measured : bool
+        False for footage too short to look for flicker (fewer than ``2 WINDOW`` frames):
+        not known to be steady.
     """
 
     frequency_hz: float | None
@@ -130,12 +133,13 @@ class Flicker:
     steps: tuple[tuple[int, float], ...]
     aliases: tuple[tuple[float, float], ...] = ()
     still: bool = False
+    measured: bool = True
 
     @property
     def steady(self) -> bool:
-        """Neither flicker nor an exposure step was found: the light and the exposure hold
-        (``FitConfig.steady_light``)."""
-        return self.frequency_hz is None and not self.steps
+        """The footage was long enough to look for flicker, and neither flicker nor an
+        exposure step was found: the light and the exposure hold (``FitConfig.steady_light``)."""
+        return self.measured and self.frequency_hz is None and not self.steps
 
     def candidates(self) -> list[tuple[float, float]]:
         """Every readout ``(R, sigma)`` the bands allow: the one found first, then its aliases
@@ -427,7 +431,7 @@ def measure_flicker(profiles: NDArray, t_s: NDArray, height: int,
     level = prof.mean(axis=1)
     if len(prof) < 2 * WINDOW:
         steps = exposure_steps(level)
-        return Flicker(None, 0.0, False, np.nan, np.nan, np.nan, np.nan, steps)
+        return Flicker(None, 0.0, False, np.nan, np.nan, np.nan, np.nan, steps, measured=False)
     beat, steps = _beat_and_steps(level, t)
     found = (_moving_bands(normalised_ratios(prof), t, height, steps)
              or still_bands(prof if unclipped is None else np.asarray(unclipped, np.float64),

@@ -27,6 +27,10 @@ MIN_LIT_GRADIENT = 1e-3
 """A throw's mean shading gradient (relative to its level, per radius) below this has no
 direction (:meth:`Track.lit_direction`)."""
 
+MIN_MOTION_PX = 5.0
+"""A throw whose image moves less than this from its first frame to its last has no motion
+direction (:meth:`Track.motion_direction`)."""
+
 
 @dataclass(frozen=True)
 class Track:
@@ -73,6 +77,20 @@ class Track:
         if self.lit_uv is not None:
             return self.lit_uv
         return None if self.shade is None else lit_direction(self.shade)
+
+    def motion_direction(self) -> NDArray[np.float64] | None:
+        """Unit vector (2,) of the image motion from the first frame to the last (the mean
+        image velocity's direction); None when it is shorter than ``MIN_MOTION_PX``."""
+        move = self.uv_px[-1] - self.uv_px[0]
+        norm = float(np.hypot(*move))
+        return move / norm if norm > MIN_MOTION_PX else None
+
+    def saturated_share(self) -> float | None:
+        """The mean of the detections' finite saturated shares; None without any."""
+        sat = self.saturated
+        if sat is None or not np.isfinite(sat).any():
+            return None
+        return float(np.nanmean(sat))
 
     def shifted_rows(self, readout_s: float, height: int) -> Track:
         """Each observation moved to its row's time: ``t + readout v / H`` (v its centre's

@@ -23,6 +23,7 @@ import pandas as pd
 from clirun import scene_config
 
 from annotate import selection
+from annotate.allowances import lit_pull
 from annotate.errors import BallNotFoundError
 from annotate.fit import LOCAL_BIAS_HEIGHT_M, height_pattern
 from annotate.fitconfig import FitConfig
@@ -84,9 +85,10 @@ def frame_residuals(throws, res) -> pd.DataFrame:
     the error along the exact image's motion (px), that motion's speed (px/s), the
     throw's lit direction (``lit_u``, ``lit_v``: :meth:`annotate.throws.Track.lit_direction`,
     NaN without one), the throw's image motion from its first frame to its last (``move_u``,
-    ``move_v``, a unit vector), the detection's saturated share (``saturated``:
-    ``BallObservation.saturated``), the light's angle from the camera's view
-    (``light_view_deg``) and the ball's exact radius (``r_px``)."""
+    ``move_v``: :meth:`annotate.throws.Track.motion_direction`, NaN without one), the
+    throw's saturated share (``saturated``: :meth:`annotate.throws.Track.saturated_share`,
+    NaN without one), the light's angle from the camera's view (``light_view_deg``) and the
+    ball's exact radius (``r_px``)."""
     rows = []
     radius = res.summary["diameter_m"] / 2
     for i, ((tr, exact, z, angle), (full, fit)) in enumerate(zip(throws, res.fits, strict=True)):
@@ -98,16 +100,16 @@ def frame_residuals(throws, res) -> pd.DataFrame:
         vel = np.gradient(exact.uv_px, exact.t_s, axis=0)
         speed = np.linalg.norm(vel, axis=1)
         along = np.sum(e * vel, axis=1) / np.maximum(speed, 1e-9)
-        move = tr.uv_px[-1] - tr.uv_px[0]
-        move = move / max(float(np.hypot(*move)), 1e-9)
-        sat = tr.saturated if tr.saturated is not None else np.full(len(tr.t_s), np.nan)
+        move = tr.motion_direction()
+        move = np.full(2, np.nan) if move is None else move
+        share = tr.saturated_share()
         rows.append(pd.DataFrame({"du": e[keep, 0], "dv": e[keep, 1],
                                   "ratio": (tr.r_px / exact.r_px)[keep], "z": z[keep],
                                   "above": z[keep] - radius, "t": tr.t_s[keep], "throw": i,
                                   "along": along[keep], "speed": speed[keep],
                                   "lit_u": lit[0], "lit_v": lit[1],
                                   "move_u": move[0], "move_v": move[1],
-                                  "saturated": sat[keep],
+                                  "saturated": np.nan if share is None else share,
                                   "light_view_deg": angle[keep], "r_px": exact.r_px[keep]}))
     return pd.concat(rows, ignore_index=True)
 
@@ -154,8 +156,9 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
     - ``contact_raw``: the same means without the throw's fit removed (how it was measured
       before);
     - ``lit`` (2,): the throw-wide constant's centre coefficient along the throw's lit
-      direction and across it (the frames' ``lit_u``, ``lit_v``), rms less noise over the
-      throws that have one (``lit_bias_px``, ``across_lit_bias_px``);
+      direction and across it (:func:`lit_throws`), rms less noise over the throws that have
+      one (what the single allowance along the lit side was sized from before
+      :func:`lit_model`; ``across_lit_bias_px``);
     - ``lag`` (3,): the detections' delay, s: per throw, the least-squares ``lag`` of
       ``along = -lag * speed`` (the error along the exact image's motion, a detection that
       trails the ball); its mean and sd over the throws and its rms less its own noise
@@ -164,7 +167,6 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
       errors instead, ``bench_annotate.delay_allowances``).
     """
     coefs, cvars, means, mvars, raw, lags, lvars = [], [], [], [], [], [], []
-    lit, lvar = [], []
     for frames, truth in seeds:
         tb = truth.t_s.to_numpy()
         for _, g in frames.groupby("throw"):
@@ -177,11 +179,6 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
             coef, var, resid = _throw_fit(g)
             coefs.append(coef)
             cvars.append(var)
-            L = g[["lit_u", "lit_v"]].to_numpy()[0] if "lit_u" in g else np.full(2, np.nan)
-            if np.isfinite(L).all():
-                rot = np.array([L, [-L[1], L[0]]])  # along, across
-                lit.append(rot @ coef[0, :2])
-                lvar.append(rot**2 @ var[0, :2])
             low = (g.above < LOCAL_BIAS_HEIGHT_M).to_numpy()
             k = np.argmin(np.abs(g.t.to_numpy()[:, None] - tb[None, :]), axis=1)
             err = g[list(COLUMNS)].to_numpy() - np.array([0.0, 0.0, 1.0])
@@ -196,9 +193,17 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
     return {"constant": _excess(list(coefs[:, 0]), list(cvars[:, 0])),
             "height": _excess(list(coefs[:, 1]), list(cvars[:, 1])),
             "contact": _excess(means, mvars), "contact_raw": _excess(raw, mvars),
-            "lit": _excess(lit, lvar) if lit else np.full(2, np.nan),
+            "lit": _lit_sizes(lit_throws([f for f, _ in seeds])),
             "lag": np.array([np.mean(lags), np.std(lags), float(_excess(lags, lvars))]),
             "throws": np.array([len(coefs)]), "contacts": np.array([len(means)])}
+
+
+def _lit_sizes(throws: pd.DataFrame) -> np.ndarray:
+    """The rms less noise (2,) of :func:`lit_throws`' constants along and across the lit side."""
+    if throws.empty:
+        return np.full(2, np.nan)
+    return _excess(list(throws[["along", "across"]].to_numpy()),
+                   list(throws[["var_along", "var_across"]].to_numpy()))
 
 
 def lit_throws(frames_per_seed: list[pd.DataFrame]) -> pd.DataFrame:
@@ -206,7 +211,8 @@ def lit_throws(frames_per_seed: list[pd.DataFrame]) -> pd.DataFrame:
     lit direction and across it (``along``, ``across``, px, with their white-noise variances
     ``var_along``, ``var_across``; :func:`contact_bias`), the cosine and sine of the angle
     from the lit direction to the throw's image motion (``cos``, ``sin``) and its mean
-    saturated share (``saturated``): what :func:`lit_model` fits."""
+    saturated share (``saturated``): what :func:`lit_model` fits. A throw without a motion
+    direction has cos 0 and sin 0, as :func:`annotate.allowances.lit_allowance` takes it."""
     rows = []
     for frames in frames_per_seed:
         for _, g in frames.groupby("throw"):
@@ -215,13 +221,11 @@ def lit_throws(frames_per_seed: list[pd.DataFrame]) -> pd.DataFrame:
                 continue
             coef, var, _ = _throw_fit(g)
             rot = np.array([L, [-L[1], L[0]]])  # along, across
-            m = g[["move_u", "move_v"]].to_numpy()[0]
-            sat = g.saturated.to_numpy()
+            m = np.nan_to_num(g[["move_u", "move_v"]].to_numpy()[0])
             (al, ac), (val, vac) = rot @ coef[0, :2], rot**2 @ var[0, :2]
             rows.append({"along": al, "across": ac, "var_along": val, "var_across": vac,
                          "cos": float(L @ m), "sin": float(L[0] * m[1] - L[1] * m[0]),
-                         "saturated": float(np.nanmean(sat)) if np.isfinite(sat).any()
-                         else np.nan})
+                         "saturated": float(g.saturated.iloc[0])})
     return pd.DataFrame(rows, columns=["along", "across", "var_along", "var_across", "cos",
                                        "sin", "saturated"])
 
@@ -249,7 +253,7 @@ def lit_model(throws: pd.DataFrame, cfg: FitConfig | None = None) -> dict[str, f
     cov = np.linalg.pinv(X.T @ X) * float(resid @ resid) / max(len(t) - 3, 1)
     Xa = np.column_stack([np.ones(len(t)), -t.sin])
     g_across = float(np.linalg.lstsq(Xa, t.across, rcond=None)[0][1])
-    model = cfg.lit_bias_px - cfg.trail_bias_px * t.cos + cfg.saturation_bias_px * t.saturated
+    model = lit_pull(cfg, t.cos, t.saturated)
     scatter = float(_excess(list(t.along - model), list(t.var_along)))
     se = np.sqrt(np.diag(cov))
     return {"L": coef[0], "g": coef[1], "k": coef[2], "se_L": se[0], "se_g": se[1],

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from annotate.allowances import MIN_MOTION_PX, UNKNOWN_SATURATED, lit_allowance
+from annotate.allowances import UNKNOWN_SATURATED, lit_allowance, lit_pull
 from annotate.fitconfig import FitConfig
-from annotate.throws import Track
+from annotate.throws import MIN_MOTION_PX, Track
 
 CFG = FitConfig()
 
@@ -40,7 +40,8 @@ def test_trailing_adds_to_the_pull_when_the_ball_is_lit_from_behind():
     assert behind == pytest.approx(_expected(-1.0, 0.2))
     assert side == pytest.approx(_expected(0.0, 0.2))
     assert ahead < side < behind
-    # The defaults: the hd ball (leading side lit, 6 % of it at the top) near the scatter.
+    # The defaults under flicker or exposure steps: a ball lit straight ahead, 6 % of it at
+    # the top, is near the scatter.
     assert lit_allowance(_track(saturated=0.06), CFG) == pytest.approx(
         np.hypot(0.15 - 0.14 + 0.85 * 0.06, 0.21))
 
@@ -90,3 +91,44 @@ def test_steady_light_takes_the_smaller_scatter():
     assert lit_allowance(tr, steady) == pytest.approx(np.hypot(b, CFG.steady_lit_scatter_px))
     assert lit_allowance(tr, steady) < lit_allowance(tr, CFG)
     assert CFG.steady_lit_scatter_px < CFG.lit_scatter_px
+
+
+def test_lit_pull_on_the_benchmark_scenes():
+    """The expected pull on hd's throws (lit direction 0.68 of the way along the motion, 6 %
+    of the ball at the sensor's top): the trailing takes back most of the shading's pull;
+    under the turned light (cos -0.94) it adds to it (docs/annotate.md, Error bars)."""
+    assert lit_pull(CFG, 0.68, 0.06) == pytest.approx(0.106, abs=0.002)
+    assert lit_pull(CFG, -0.94, 0.059) == pytest.approx(0.332, abs=0.002)
+    np.testing.assert_allclose(lit_pull(CFG, np.array([1.0, -1.0]), np.array([0.0, 0.0])),
+                               [CFG.lit_bias_px - CFG.trail_bias_px,
+                                CFG.lit_bias_px + CFG.trail_bias_px])
+
+
+def test_the_pipeline_fits_steady_footage_with_the_steady_scatter(monkeypatch):
+    """annotate_bounces gives every fit FitConfig.steady_light from the footage's own
+    brightness (Flicker.steady): the bundled sample (no flicker, no exposure step) is steady;
+    the same footage read as flickering at 100 Hz is not."""
+    from pathlib import Path
+
+    import annotate.throwfits as tf
+    from annotate.pipeline import AnnotateConfig, annotate_bounces
+
+    sample = Path(__file__).resolve().parents[1] / "data" / "sample"
+    if not (sample / "overhead.mp4").exists():
+        pytest.skip("no data/sample")
+    seen = []
+    real_fit, real_flicker = tf.fit_throws, tf.measure_flicker
+
+    def fit_throws(tracks, rect, matched, cfg, *args):
+        seen.append(cfg.steady_light)
+        return real_fit(tracks, rect, matched, cfg, *args)
+
+    monkeypatch.setattr(tf, "fit_throws", fit_throws)
+    cfg = AnnotateConfig(video=sample / "overhead.mp4", grid=sample / "grid.json",
+                         camera=sample / "overhead_camera.yaml")
+    res = annotate_bounces(cfg)
+    assert seen == [True] and res.summary["flicker"]["frequency_hz"] is None
+    monkeypatch.setattr(tf, "measure_flicker",
+                        lambda *a: replace(real_flicker(*a), frequency_hz=100.0, depth=0.05))
+    annotate_bounces(cfg)
+    assert seen == [True, False]

@@ -255,4 +255,4 @@ def test_pull_toward_the_light_grows_with_its_angle_from_the_view():
     assert overhead < across20 < across30
     assert 0.15 < across20 < 0.35 and across30 < 0.36
     assert along30 > across30 + 0.15
-    assert along30 > 0.36
+    assert along30 > 0.36  # along the blur the pull more than doubles the one across it

@@ -207,10 +207,12 @@ def test_lit_pattern_takes_the_throws_own_allowance(exact_fit):
         np.testing.assert_allclose(P[0:2 * n:2, 0], size * lit[0] / S_UV)
         np.testing.assert_allclose(P[1:2 * n:2, 0], size * lit[1] / S_UV)
         np.testing.assert_array_equal(P[2 * n:, 0], 0.0)
-    # The two directions differ by the trailing's sign against the throw's motion.
+    # The two directions differ by the trailing's sign against the throw's motion: lit on
+    # the side the ball moves toward, the trailing takes back part of the shading's pull.
     a = [lit_allowance(replace(tr, lit_uv=np.array(v), saturated=np.full(n, 0.3)), cfg)
          for v in ([0.6, 0.8], [-0.6, -0.8])]
-    assert a[0] != pytest.approx(a[1])
+    ahead = float(np.array([0.6, 0.8]) @ tr.motion_direction()) > 0
+    assert (a[0] < a[1]) == ahead and abs(a[0] - a[1]) > 0.02
 
 
 def test_track_without_shading_keeps_the_isotropic_allowance(exact_fit):

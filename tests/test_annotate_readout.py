@@ -165,6 +165,9 @@ def test_steady_light_is_neither_flicker_nor_an_exposure_step():
     stepped, t = _profiles(0.0, 100.0, 30.0, depth=0.0, steps=((40, 1.26),))
     fl = measure_flicker(stepped, t, 540)
     assert fl.frequency_hz is None and [k for k, _ in fl.steps] == [40] and not fl.steady
+    # Too short to look for flicker: not known to be steady.
+    short = measure_flicker(still[:10], t[:10], 540)
+    assert not short.measured and short.frequency_hz is None and not short.steady
 
 
 @pytest.mark.parametrize("depth", [0.05, 0.10])

@@ -132,14 +132,16 @@ def detection_truth():
     return _benchmark_module("detection_truth")
 
 
-def _throw_frames(c_uv, lit, move, saturated, n=30, throw=0):
+def _throw_frames(c_uv, lit, move, saturated, n=30, throw=0, noise=None):
     """A throw's frame table (``detection_truth.frame_residuals``' columns) whose errors are
-    the constant ``c_uv``: heights spread so the height pattern is fitted too."""
+    the constant ``c_uv`` plus ``noise`` (n, 2): heights spread so the height pattern is
+    fitted too."""
     import numpy as np
     import pandas as pd
 
     z = np.linspace(0.1, 1.2, n)
-    return pd.DataFrame({"du": np.full(n, c_uv[0]), "dv": np.full(n, c_uv[1]),
+    e = np.asarray(c_uv, float) + (np.zeros((n, 2)) if noise is None else noise)
+    return pd.DataFrame({"du": e[:, 0], "dv": e[:, 1],
                          "ratio": np.ones(n), "z": z, "throw": throw,
                          "lit_u": lit[0], "lit_v": lit[1], "move_u": move[0],
                          "move_v": move[1], "saturated": np.full(n, saturated)})
@@ -166,19 +168,24 @@ def test_lit_model_recovers_the_three_pulls(detection_truth):
             move = np.array([np.cos(a), np.sin(a)])
             f = rng.uniform(0.0, 0.6)
             c = (L + k * f) * lit - g * move + rng.normal(0.0, 0.01, 2)
-            throws.append(_throw_frames(c, lit, move, f, throw=i))
+            throws.append(_throw_frames(c, lit, move, f, throw=i,
+                                        noise=rng.normal(0.0, 0.25, (30, 2))))
         seeds.append(pd.concat(throws, ignore_index=True))
     table = detection_truth.lit_throws(seeds)
     assert len(table) == 48
     m = detection_truth.lit_model(table, FitConfig(lit_bias_px=L, trail_bias_px=g,
                                                    saturation_bias_px=k))
     for key, want in (("L", L), ("g", g), ("k", k), ("g_across", g)):
-        assert m[key] == pytest.approx(want, abs=0.02), key
-    assert m["se_g"] < 0.01 and m["scatter"] < 0.02
+        assert m[key] == pytest.approx(want, abs=0.04), key
+    # The per-frame noise (0.25 px over 30 frames: 0.05 px on each throw's constant) is
+    # taken out of the scatter; the throws' own 0.01 px is what is left.
+    assert m["se_g"] < 0.02 and m["scatter"] < 0.03
+    raw = table.along - (L - g * table.cos + k * table.saturated)
+    assert np.sqrt(np.mean(raw**2)) > 0.04
     # Against the old single size (no trailing, no clipping) the same throws scatter widely.
     assert detection_truth.lit_model(table, FitConfig(trail_bias_px=0.0,
                                                       saturation_bias_px=0.0))["scatter"] > 0.1
-    assert "g +0.14" in "\n".join(detection_truth.lit_lines(m))
+    assert f"g {m['g']:+.3f} ({m['se_g']:.3f})" in "\n".join(detection_truth.lit_lines(m))
 
 
 def test_lit_tables_are_pooled_by_the_module(detection_truth, clirun, tmp_path, capsys):
