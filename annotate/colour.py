@@ -59,7 +59,9 @@ def saturated_fraction(frame: Frame, window, wgt: NDArray) -> float:
     a throw's centre is pulled toward the lit side by about 0.85 px per unit of this share
     (``benchmarks/detection_truth.py``; ``FitConfig.saturation_bias_px``). It is allowed for,
     not undone: leaving the clipped samples out of the model fit (a scratch run) halved the
-    pull but raised the per-frame scatter by half.
+    pull but raised the per-frame scatter by half. Full-range (JPEG-range) footage read as
+    limited-range comes out brighter here, so its share errs high: a larger allowance, never
+    a smaller one.
     """
     xa, ya, xb, yb = window
     if xb <= xa or yb <= ya:

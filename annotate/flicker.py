@@ -155,7 +155,8 @@ class Flicker:
                 "band_period_rows": None if not self.bands else round(self.period_rows, 2),
                 "bands_still": self.still,
                 "aliases": [{"frequency_hz": f, "readout_s": r} for f, r in self.aliases],
-                "exposure_steps": [{"frame": k, "ratio": round(r, 4)} for k, r in self.steps]}
+                "exposure_steps": [{"frame": k, "ratio": round(r, 4)} for k, r in self.steps],
+                "steady": self.steady}
 
 
 def exposure_steps(level: NDArray[np.float64]) -> tuple[tuple[int, float], ...]:

@@ -128,6 +128,7 @@ def test_the_pipeline_fits_steady_footage_with_the_steady_scatter(monkeypatch):
                          camera=sample / "overhead_camera.yaml")
     res = annotate_bounces(cfg)
     assert seen == [True] and res.summary["flicker"]["frequency_hz"] is None
+    assert res.summary["flicker"]["steady"] is True
     monkeypatch.setattr(tf, "measure_flicker",
                         lambda *a: replace(real_flicker(*a), frequency_hz=100.0, depth=0.05))
     annotate_bounces(cfg)
