@@ -27,6 +27,12 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
 - ``--residuals``: where the errors come from (``detection_truth.py``): every detection
   against the exact image of the true ball, and each throw refitted on exact observations,
   on exact ones plus white noise of the detections' own scatter, and on the real detections;
+  and the pull along the ball's lit side per throw against ``FitConfig``'s three-part model
+  (``detection_truth.lit_model``);
+- ``--lit-table DIR`` (with ``--residuals``): the per-throw pulls written to
+  ``DIR/hd[-light-X-Y-Z][-crfN].csv``; ``python benchmarks/detection_truth.py DIR/*.csv``
+  pools the scenes' tables (this benchmark's, ``bench_rolling_shutter.py``'s and
+  ``bench_selfcal.py``'s) into the model's coefficients;
 - ``--light X,Y,Z``, ``--crf N``: the same scenes with the light turned (the detections'
   pull along the ball's lit side grows with the light's angle from the camera's view) or
   the overhead video compressed harder or softer (the detections' delay along the motion
@@ -42,7 +48,8 @@ Usage::
 
     .venv/bin/python benchmarks/bench_annotate.py --seeds 1-10 [--dir /tmp/hitme-bench-annotate]
     .venv/bin/python benchmarks/bench_annotate.py --seeds 1-3 --long --breakdown
-    .venv/bin/python benchmarks/bench_annotate.py --seeds 1-10 --no-timing --residuals
+    .venv/bin/python benchmarks/bench_annotate.py --seeds 1-10 --no-timing --residuals \
+        [--lit-table /tmp/hitme-lit]
     .venv/bin/python benchmarks/bench_annotate.py --seeds 1-4 --no-timing --residuals \
         --light 0.4,0.3,1 --dir /tmp/hitme-bench-light     # or --crf 30: its own --dir
 """

@@ -18,7 +18,9 @@ readout annotate reports (with its sigma and source) against the truth; the spee
 command against a pure decode of the same file on the first seed (``bench_annotate.speed``);
 with ``--residuals`` the detections against the simulator's exact image of the ball, the bias
 sizes ``FitConfig`` allows for (``detection_truth``, as ``bench_annotate.py --residuals``
-prints them for hd).
+prints them for hd), and with ``--lit-table DIR`` each preset's per-throw pulls along the lit
+side in ``DIR/<preset>[-light-X-Y-Z][-crfN].csv`` (``python benchmarks/detection_truth.py
+DIR/*.csv`` pools them).
 
 Presets: ``phone`` and ``actioncam`` (docs/simulate.md), and two cases beside them:
 ``hdflicker``, the hd preset (global shutter) under 100 Hz light of 10 % depth with three
@@ -35,7 +37,7 @@ Usage::
 
     nice -n 10 .venv/bin/python benchmarks/bench_rolling_shutter.py --seeds 1-10 \\
         --presets phone,actioncam,hdflicker [--dir /tmp/hitme-bench-rs] [--modes known,unknown] \\
-        [--residuals] [--light 0.4,0.3,1] [--crf 30]
+        [--residuals [--lit-table DIR]] [--light 0.4,0.3,1] [--crf 30]
 """
 
 from __future__ import annotations

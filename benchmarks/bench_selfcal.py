@@ -19,7 +19,8 @@ true one.
 
 ``--residuals``: the detections against the simulator's exact image of the ball, with the
 exact camera file (``detection_truth``, as ``bench_annotate.py --residuals`` prints them for
-the hd scenes): the near-overhead, wide-lens scenes' detection biases.
+the hd scenes): the near-overhead, wide-lens scenes' detection biases; with ``--lit-table
+DIR`` their per-throw pulls along the lit side in ``DIR/overhead.csv``.
 
 ``--focal-terms``: where the focal length's bias comes from. Per seed, the self-calibration's
 profile over f (11 focal lengths within +-5 % of the true one,
