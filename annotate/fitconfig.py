@@ -82,12 +82,13 @@ class FitConfig:
         steps, 0.21 px (the largest: 0.17-0.21 on the four presets);
         ``steady_lit_scatter_px``, the same under steady light at a fixed exposure
         (``steady_light``, set by the pipeline from :class:`annotate.flicker.Flicker`), 0.16
-        px (measured 0.09-0.13 on hd, its turned light and the near-overhead scenes; at 0.13
-        the near-overhead scenes' σ_y without a camera file had rms z 1.22, 90.0 % within 2
-        sigma, at 0.16 1.16 and 91.1 %). A single 0.36 px (the largest measured but one)
-        stood for all of them before they were told apart: hd's pull, 0.16 px, is small
-        because the benchmark's light falls on the ball's leading side, where the trailing
-        takes back what the shading gives (turned 90 degrees onto the trailing side, 0.36);
+        px (measured 0.09-0.13 on hd, its turned light and the near-overhead scenes; with the
+        default at 0.13, ``bench_selfcal.py --seeds 1-10``, the near-overhead scenes' σ_y
+        without a camera file had rms z 1.22, 90.0 % within 2 sigma, at 0.16 1.16 and 91.1 %).
+        A single 0.36 px (the largest measured but one) stood for all of them before they were
+        told apart: hd's pull, 0.16 px, is small because the benchmark's light falls on the
+        ball's leading side, where the trailing takes back what the shading gives (turned 90
+        degrees onto the trailing side, 0.36);
         ``across_lit_bias_px``, px across it: 0.18, the largest (0.11-0.15 on the five
         scenes and under the turned light, 0.18 on the near-overhead scenes, where 0.14 had
         left their σ_x rms z at 1.15);

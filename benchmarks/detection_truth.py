@@ -155,10 +155,7 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
       ``local_radius_bias``);
     - ``contact_raw``: the same means without the throw's fit removed (how it was measured
       before);
-    - ``lit`` (2,): the throw-wide constant's centre coefficient along the throw's lit
-      direction and across it (:func:`lit_throws`), rms less noise over the throws that have
-      one (what the single allowance along the lit side was sized from before
-      :func:`lit_model`; ``across_lit_bias_px``);
+    - the throw-wide constant along and across the lit side: :func:`lit_model`;
     - ``lag`` (3,): the detections' delay, s: per throw, the least-squares ``lag`` of
       ``along = -lag * speed`` (the error along the exact image's motion, a detection that
       trails the ball); its mean and sd over the throws and its rms less its own noise
@@ -193,15 +190,12 @@ def contact_bias(seeds: list[tuple[pd.DataFrame, pd.DataFrame]]) -> dict[str, np
     return {"constant": _excess(list(coefs[:, 0]), list(cvars[:, 0])),
             "height": _excess(list(coefs[:, 1]), list(cvars[:, 1])),
             "contact": _excess(means, mvars), "contact_raw": _excess(raw, mvars),
-            "lit": _lit_sizes(lit_throws([f for f, _ in seeds])),
             "lag": np.array([np.mean(lags), np.std(lags), float(_excess(lags, lvars))]),
             "throws": np.array([len(coefs)]), "contacts": np.array([len(means)])}
 
 
 def _lit_sizes(throws: pd.DataFrame) -> np.ndarray:
     """The rms less noise (2,) of :func:`lit_throws`' constants along and across the lit side."""
-    if throws.empty:
-        return np.full(2, np.nan)
     return _excess(list(throws[["along", "across"]].to_numpy()),
                    list(throws[["var_along", "var_across"]].to_numpy()))
 
@@ -241,7 +235,12 @@ def lit_model(throws: pd.DataFrame, cfg: FitConfig | None = None) -> dict[str, f
       mechanism seen from the side;
     - ``scatter``: the rms about the *configured* model (``cfg``'s ``lit_bias_px``,
       ``trail_bias_px``, ``saturation_bias_px``) less the throws' own noise, what
-      ``lit_scatter_px`` must cover; ``mean``, ``mean_cos``, ``mean_saturated``.
+      ``lit_scatter_px`` must cover; ``mean``, ``mean_cos``, ``mean_saturated``;
+    - ``rms_along``, ``rms_across``: the constant's rms less noise along and across the lit
+      side, whatever its cause (``across_lit_bias_px``; along it, what the single allowance
+      was sized from before the model).
+
+    Empty with fewer than 4 throws.
     """
     cfg = cfg or FitConfig()
     t = throws.dropna()
@@ -256,7 +255,9 @@ def lit_model(throws: pd.DataFrame, cfg: FitConfig | None = None) -> dict[str, f
     model = lit_pull(cfg, t.cos, t.saturated)
     scatter = float(_excess(list(t.along - model), list(t.var_along)))
     se = np.sqrt(np.diag(cov))
-    return {"L": coef[0], "g": coef[1], "k": coef[2], "se_L": se[0], "se_g": se[1],
+    rms_along, rms_across = _lit_sizes(t)
+    return {"rms_along": float(rms_along), "rms_across": float(rms_across),
+            "L": coef[0], "g": coef[1], "k": coef[2], "se_L": se[0], "se_g": se[1],
             "se_k": se[2], "g_across": g_across, "scatter": scatter, "throws": len(t),
             "mean": float(t.along.mean()), "mean_cos": float(t.cos.mean()),
             "mean_saturated": float(t.saturated.mean())}
@@ -322,13 +323,13 @@ def report(frames: pd.DataFrame, bounces: dict[str, list], sd_px: float,
                           ("contact_raw", "each contact's own, raw mean")):
             u, v, q = contact[key]
             lines.append(f"    {what}: {u:.3f} {v:.3f} px, {100 * q:.2f} %")
-        along, across = contact["lit"]
-        a10, a50, a90 = np.percentile(frames.light_view_deg, [10, 50, 90])
-        lines.append(f"    throw-wide constant along / across the throw's lit direction: "
-                     f"{along:.3f} {across:.3f} px (the light {a50:.0f} degrees from the "
-                     f"camera's view, 10-90 % of the frames {a10:.0f}-{a90:.0f}; the ball's "
-                     f"radius {frames.r_px.median():.1f} px)")
-        lines += lit_lines(lit or {})
+        if lit:
+            a10, a50, a90 = np.percentile(frames.light_view_deg, [10, 50, 90])
+            lines.append(f"    throw-wide constant along / across the throw's lit direction: "
+                         f"{lit['rms_along']:.3f} {lit['rms_across']:.3f} px (the light "
+                         f"{a50:.0f} degrees from the camera's view, 10-90 % of the frames "
+                         f"{a10:.0f}-{a90:.0f}; the ball's radius {frames.r_px.median():.1f} px)")
+            lines += lit_lines(lit)
         m, sd, rms = 1e3 * contact["lag"]
         lines.append(f"    delay (error along the motion / image speed, per throw): mean "
                      f"{m:.2f} ms, sd {sd:.2f} ms, rms less noise {rms:.2f} ms")

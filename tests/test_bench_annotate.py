@@ -182,6 +182,9 @@ def test_lit_model_recovers_the_three_pulls(detection_truth):
     assert m["se_g"] < 0.02 and m["scatter"] < 0.03
     raw = table.along - (L - g * table.cos + k * table.saturated)
     assert np.sqrt(np.mean(raw**2)) > 0.04
+    # Across the lit side only the trailing: its rms, the noise taken out.
+    assert m["rms_across"] == pytest.approx(g * np.sqrt(np.mean(table.sin**2)), abs=0.015)
+    assert m["rms_along"] == pytest.approx(np.sqrt(np.mean(table.along**2)), abs=0.02)
     # Against the old single size (no trailing, no clipping) the same throws scatter widely.
     assert detection_truth.lit_model(table, FitConfig(trail_bias_px=0.0,
                                                       saturation_bias_px=0.0))["scatter"] > 0.1
