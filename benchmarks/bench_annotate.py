@@ -9,7 +9,9 @@ annotated with and without ``--camera`` and compared with ``truth_bounces.csv``:
 - bounce floor-point RMS error (mm) and time RMS error (ms), missed and spurious bounces; the
   time error also before the audio refinement (the hd preset has impact sounds);
 - the fraction of errors within 2 sigma of the reported sigmas, per component, and the
-  RMS of their z-scores;
+  RMS of their z-scores; the delay the video-only times show (``delay_allowances``) and each
+  session's median time error, which the estimated audio offset carries into all its refined
+  times (``session_offsets``);
 - speed: the whole command (a subprocess, as a user runs it) against merely decoding the
   same file with PyAV to numpy (a subprocess too), measured side by side, alternating,
   ``--repeats`` times each; per seed the ratio of the medians, then the median over seeds;
@@ -149,6 +151,19 @@ def delay_allowances(tv: np.ndarray) -> str:
             f"(detection_lag_s {1e3 * cfg.detection_lag_s:.2f}); mean error "
             f"{1e3 * late:+.2f} +- {1e3 * se:.2f} ms, {ok.sum()} of {len(dt)} within 3 sigma "
             f"(common_lag_s {1e3 * cfg.common_lag_s:.2f})")
+
+
+def session_offsets(errors: list[np.ndarray]) -> str:
+    """Each session's median time error (``errors``: one (M, 3) array of (t, x, y) errors per
+    session): with audio, what the estimated offset carries into every refined time of the
+    session, so the refined times' error is about one draw per session; their mean (the delay
+    every bounce shares: ``common_lag_s`` allows for it) and spread over the sessions."""
+    med = np.array([np.median(e[:, 0]) for e in errors if len(e)])
+    if not len(med):
+        return "sessions' median time error: no bounces"
+    sd = float(np.std(med, ddof=1)) if len(med) > 1 else float("nan")
+    return (f"sessions' median time error (with audio: each session's refined times share it): "
+            f"mean {1e3 * np.mean(med):+.2f} ms, sd {1e3 * sd:.2f} ms over {len(med)} sessions")
 
 
 def ensure_seed(root: Path, seed: int, throws: int | None = None, light=None,
@@ -458,6 +473,7 @@ def main() -> None:
               f"y {np.mean(z[:, 2] < 2):.1%}, all {np.mean(z < 2):.1%}")
         print(f"  {rms_z(z, tv, len(seeds))}")
         print(f"  {delay_allowances(tv)}")
+        print(f"  {session_offsets(all_err[with_cam])}")
     if "ratio" in table:
         t = table.dropna(subset=["ratio"])
         print(f"speed: command {t.command_s.median():.2f} s vs decode only {t.decode_s.median():.2f} s "

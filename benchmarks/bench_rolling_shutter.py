@@ -14,6 +14,8 @@ time, and the video-only time before the audio refinement) absolute and row-depe
 removing each session's constant offset); the slope of the time error against the bounce's
 image row (ms per image height: minus the readout a method leaves uncorrected); floor-point
 RMS; the fraction of errors within 2 sigma for t, x, y and the RMS of their z-scores; the
+delay the video-only times show and each session's median time error (what the estimated audio
+offset carries into the session's refined times: ``bench_annotate.session_offsets``); the
 readout annotate reports (with its sigma and source) against the truth; the speed of the
 command against a pure decode of the same file on the first seed (``bench_annotate.speed``);
 with ``--residuals`` the detections against the simulator's exact image of the ball, the bias
@@ -52,7 +54,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import delay_allowances, match, residual_report, rms_z, speed
+from bench_annotate import (
+    delay_allowances,
+    match,
+    residual_report,
+    rms_z,
+    session_offsets,
+    speed,
+)
 from clirun import (
     CHEAP_WEBCAM,
     add_lit_table_option,
@@ -212,6 +221,7 @@ def report(name: str, mode: str, sessions: list[dict]) -> None:
           f"x {np.mean(z[:, 1] < 2):.1%}, y {np.mean(z[:, 2] < 2):.1%}")
     print(f"  {rms_z(z, tv, len(sessions))}")
     print(f"  {delay_allowances(tv)}")
+    print(f"  {session_offsets([s['e'] for s in sessions])}")
     rec = np.array([s["readout"][:2] for s in sessions])
     true = np.array([s["true_readout"] for s in sessions])
     sources = sorted({s["readout"][2] for s in sessions})

@@ -14,8 +14,10 @@ global shutter: this is not the rolling-shutter benchmark), with the simulator's
 file and without any (self-calibrated from the tags, the ball's diameter and gravity), and
 compared with ``truth_bounces.csv`` (``bench_annotate.match``). Printed per seed and pooled:
 bounces found, missed and spurious, floor-point RMS (mm), time RMS (ms), the fraction of
-errors within 2 sigma for t, x, y, and the recovered focal length +- its sigma against the
-true one.
+errors within 2 sigma for t, x, y, the delay the video-only times show
+(``bench_annotate.delay_allowances``) and each session's median time error, which an estimated
+audio offset carries into all its refined times (``bench_annotate.session_offsets``), and the
+recovered focal length +- its sigma against the true one.
 
 ``--residuals``: the detections against the simulator's exact image of the ball, with the
 exact camera file (``detection_truth``, as ``bench_annotate.py --residuals`` prints them for
@@ -46,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from bench_annotate import match, residual_report, rms_z
+from bench_annotate import delay_allowances, match, residual_report, rms_z, session_offsets
 from clirun import (
     CHEAP_WEBCAM,
     add_lit_table_option,
@@ -184,6 +186,8 @@ def pooled(label: str, rows: pd.DataFrame, errs: list, zs: list, tvs: list) -> N
           f"{np.mean(z[:, 2] < 2):.1%}, all {np.mean(z < 2):.1%}")
     # One session past 2 sigma moves t's fraction by a ninth: the rms z is the finer check.
     print(f"  {rms_z(z, np.concatenate(tvs), len(rows))}")
+    print(f"  {delay_allowances(np.concatenate(tvs))}")
+    print(f"  {session_offsets(errs)}")
     if not rows.camera.iloc[0]:
         zf = (rows.f_px - rows.f_true) / rows.sigma_f_px.replace(0, np.nan)
         print(f"  focal length: rms error {np.sqrt(np.mean((rows.f_px - rows.f_true)**2)):.1f}"

@@ -8,6 +8,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -125,6 +126,18 @@ def test_speed_times_every_side_in_one_rotation(monkeypatch):
     assert all(0 < out[k] < 100 for k in out if k.endswith("ratio"))
     assert envs[0] is None and envs[1] is None
     assert envs[2]["PYTHONPATH"] == str(REPO) and envs[3]["OPENBLAS_NUM_THREADS"] == "2"
+
+
+def test_session_offsets_are_each_sessions_median_time_error():
+    """The line the benchmarks print of what an estimated audio offset carries: each session's
+    median time error, their mean and spread (ms)."""
+    bench_annotate = _benchmark_module("bench_annotate")
+    sessions = [np.array([[1e-3, 0, 0], [2e-3, 0, 0], [9e-3, 0, 0]]),
+                np.array([[-1e-3, 0, 0], [0.0, 0, 0]]), np.zeros((0, 3))]
+    line = bench_annotate.session_offsets(sessions)
+    # medians 2.0 and -0.5 ms: mean +0.75, sd 1.77 over the 2 sessions with bounces
+    assert "mean +0.75 ms, sd 1.77 ms over 2 sessions" in line
+    assert "no bounces" in bench_annotate.session_offsets([np.zeros((0, 3))])
 
 
 @pytest.fixture(scope="module")
