@@ -29,6 +29,10 @@ from hitme.schemas import SHARED_TIME_COLUMN
 
 SPEED_OF_SOUND_MPS = 343.0
 
+ONSET_SIGMA_FLOOR_S = 0.1e-3
+"""The least sigma an onset's time is given (4.8 samples at 48 kHz): its own scatter is far
+below the video's and cannot be told apart from the disagreement."""
+
 
 @dataclass(frozen=True)
 class AudioTrack:
@@ -109,9 +113,10 @@ def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_
     throw's bounces share its fit's; default: none): the offset's uncertainty counts the
     bounces as the effective number of independent ones it implies. ``common_s`` (K, m) are
     the parts of the video sigmas that every bounce shares, one column per shared unknown
-    (the rolling shutter's readout, the pooled drag constant: each bounce's time per unit of
-    the unknown times its sigma): they do not average out of the offset, which carries their
-    mean into every refined time. An onset that
+    (the rolling shutter's readout, the pooled drag constant, the detections' common delay,
+    a self-calibrated focal length: each bounce's time per unit of the unknown times its
+    sigma): they do not average out of the offset, which carries what its median takes of
+    them (:func:`median_loading`) into every refined time. An onset that
     disagrees with its video time by more than 3 video sigmas plus 1 ms is some other sound
     and is not used.
     """
@@ -137,13 +142,13 @@ def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_
     common = np.zeros((len(t_v), 0)) if common_s is None else np.asarray(common_s, np.float64)
     common = common.reshape(len(t_v), -1)
     s_ind2 = np.maximum(s_v**2 - np.sum(common**2, axis=1), 0.0)
-    # The onsets' own scatter is far below the video's; it is not separable from the
-    # disagreement, so the audio sigma is bounded below by 0.1 ms (4.8 samples at 48 kHz).
-    # What the video adds to the disagreement is its independent part and the shared part's
-    # spread about its mean over the bounces used: an estimated offset took the mean itself.
-    shared = common[ok].mean(axis=0) if estimated else np.zeros(common.shape[1])
+    # The audio sigma is bounded below (ONSET_SIGMA_FLOOR_S). What the video adds to the
+    # disagreement is its independent part and the shared parts' spread about what an
+    # estimated offset took of them (their loadings).
+    shared = (median_loading(common[ok], np.sqrt(s_ind2[ok] + ONSET_SIGMA_FLOOR_S**2)) if estimated
+              else np.zeros(common.shape[1]))
     spread = np.sum((common - shared) ** 2, axis=1)
-    var_a = max(mad**2 - float(np.median((s_ind2 + spread)[ok])), (0.1e-3) ** 2)
+    var_a = max(mad**2 - float(np.median((s_ind2 + spread)[ok])), ONSET_SIGMA_FLOOR_S**2)
     w_v, w_a = 1.0 / s_v**2, np.where(ok, 1.0 / var_a, 0.0)
     t_ac = np.where(ok, t_a - offset, 0.0)
     t_r = (w_v * t_v + w_a * t_ac) / (w_v + w_a)
@@ -158,6 +163,39 @@ def refine_times(track: AudioTrack, t_video_s, sigma_video_s, contact_g, camera_
     return AudioRefinement(t_a, np.where(ok, dis, np.nan), t_r, s_r, offset,
                            float(np.sqrt(var_a)), w,
                            float(np.sqrt(s_off2 + np.sum(shared**2))) if estimated else 0.0)
+
+
+def median_loading(common: NDArray, sigma: NDArray) -> NDArray:
+    """How far the median of the disagreements moves when the video times move by each column
+    of ``common`` (n, m) (one shared unknown at one sigma), each disagreement normal about the
+    offset with its own ``sigma`` (n,): the estimated offset's loading on each, carried into
+    every refined time.
+
+    The population median's shift m solves ``sum_i Phi((m - c_i) / sigma_i) = n / 2``: for
+    shifts small beside the sigmas the 1/sigma-weighted mean of the column, for large ones the
+    column's median. The difference matters for a column of mixed signs, such as a focal
+    length's (a three-bounce throw's first bounce early, the later two late): its mean
+    understates the shift a median takes by up to three times when the shifts dominate. The
+    realised disagreements are not used: a median's response to a shift of about their own
+    spread jumps with which bounce sits in the middle (on the near-overhead scenes a one-sigma
+    step either way gave loadings of opposite signs on half of the sessions).
+    """
+    from scipy.optimize import brentq
+    from scipy.special import ndtr
+
+    c_all = np.asarray(common, dtype=np.float64).reshape(len(sigma), -1)
+    s = np.maximum(np.asarray(sigma, dtype=np.float64), 1e-12)
+    out = np.zeros(c_all.shape[1])
+    for j, c in enumerate(c_all.T):
+        if np.ptp(c) == 0.0:
+            out[j] = c[0] if len(c) else 0.0
+            continue
+
+        def excess(m: float, c: NDArray = c) -> float:
+            return float(np.sum(ndtr((m - c) / s))) - 0.5 * len(c)
+
+        out[j] = brentq(excess, float(c.min()), float(c.max()), xtol=1e-12)
+    return out
 
 
 def _median_variance(var_d: NDArray, mad: float, correlation, used: NDArray[np.bool_]) -> float:
@@ -213,7 +251,7 @@ def refine_table(table: dict, track: AudioTrack | None, camera_centre_g, trust_s
         table[col] = table[col] * shrink
     table["sigma_t_s"] = ref.sigma_refined_s
     if not trust_sync:
-        # The estimated offset's error (with the mean of the shared video parts it took on),
+        # The estimated offset's error (with the shared video parts it took on: loadings),
         # in every refined time by 1 - w; at most the time's own sigma, which the shared parts'
         # loadings of either sign can make smaller than the offset's share alone.
         table[SHARED_TIME_COLUMN] = np.minimum((1.0 - ref.video_weight) * ref.sigma_offset_s,

@@ -474,8 +474,10 @@ def budget(fits: list, per_throw: Sequence[ThrowReadout], rect, readout: Readout
         total_xy = floor_covariance(rect, fit.xy_m, contact_height_m)
         lens = np.zeros_like(total_xy)
         lens_t = np.zeros(len(fit.t_s))
-        if rect.lens_covariance is not None:  # carried through the fit: in its covariance
-            c = rect.lens_covariance[n - 1]
+        c = None
+        if rect.lens_shift is not None:  # carried through the fit: in its covariance
+            d = rect.lens_shift[n - 1]
+            c = np.einsum("ki,kj->kij", d, d)
             lens_t = c[:, 0, 0]
             total_xy = total_xy + c[:, 1:, 1:]
             lens = c[:, 1:, 1:]
@@ -488,8 +490,8 @@ def budget(fits: list, per_throw: Sequence[ThrowReadout], rect, readout: Readout
         for k in range(len(fit.t_s)):
             slope = per.slope[k]
             detection = fit.covariance[k] - np.outer(slope, slope) * readout.sigma_s**2
-            if rect.lens_covariance is not None:
-                detection = detection - rect.lens_covariance[n - 1][k]
+            if c is not None:
+                detection = detection - c[k]
             row = budget_row(detection, total_xy[k] - lens[k], lens[k], slope, readout.sigma_s,
                              audio_sigma, lens_t[k])
             out.append({"throw": n, "bounce": k + 1, "sources": row})

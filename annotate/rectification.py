@@ -114,10 +114,11 @@ class Rectification:
     tag_test: dict | None = None
     """The chi^2 test of the leave-one-tag-out offsets against the detection noise
     (:func:`tag_residual_test`); None without leave-one-out residuals."""
-    lens_covariance: tuple | None = None
-    """Per throw, (K, 3, 3) of its bounces' (t, x, y): the focal length's uncertainty carried
-    through the throw's fit (:func:`annotate.selfcal.lens_in_fits`, already in the fits'
-    covariances); None while only :attr:`focal_shift_camera` says it."""
+    lens_shift: tuple | None = None
+    """Per throw, (K, 3): how its bounces' (t, x, y) move when the focal length is one sigma
+    longer, through the throw's refit (:func:`annotate.selfcal.lens_in_fits`; its outer
+    product is in the fits' covariances already). Signed, since the one focal length moves
+    every bounce at once; None while only :attr:`focal_shift_camera` says it."""
     keyframes: dict | None = None
     """How the keyframes' corners were pooled (:meth:`annotate.keyframes.PooledCorners.
     summary`); None when only one keyframe's were read (with a camera file)."""
@@ -407,7 +408,7 @@ def floor_covariance(rect: Rectification, xy_m: NDArray[np.float64],
         c2 = cam.with_pose((pose_vec + d)[:3], (pose_vec + d)[3:])
         jac[:, :, j] = (c2.pixels_to_plane(px, z_m)[:, :2] - base) / step
     cov = np.einsum("kij,jl,kml->kim", jac, rect.pose_covariance, jac)
-    if rect.focal_shift_camera is not None and rect.lens_covariance is None:
+    if rect.focal_shift_camera is not None and rect.lens_shift is None:
         d = rect.focal_shift_camera.pixels_to_plane(px, z_m)[:, :2] - base
         cov = cov + np.einsum("ki,kj->kij", d, d)
     return cov

@@ -310,20 +310,21 @@ def lens_in_fits(fits: Sequence, rect: Rectification, cfg: FitConfig):
     -------
     fits : list of (Track, BounceFit)
         With the lens term in their covariances.
-    lens : tuple of ndarray (K, 3, 3)
-        The term, per throw (:attr:`Rectification.lens_covariance`).
+    shifts : tuple of ndarray (K, 3)
+        :math:`\delta` per throw (:attr:`Rectification.lens_shift`): signed, since the one
+        focal length moves all the bounces together, and an estimate from several of them
+        (the audio offset) does not average that away.
     """
-    out, lens = [], []
+    out, shifts = [], []
     for tr, fit in fits:
         try:
             moved = selection.fit_throw(tr, rect.focal_shift_camera, cfg, start=fit)
             d = np.column_stack([moved.t_s - fit.t_s, moved.xy_m - fit.xy_m])
         except BallNotFoundError:
             d = np.zeros((len(fit.t_s), 3))
-        c = np.einsum("ki,kj->kij", d, d)
-        lens.append(c)
-        out.append((tr, replace(fit, covariance=fit.covariance + c)))
-    return out, tuple(lens)
+        shifts.append(d)
+        out.append((tr, replace(fit, covariance=fit.covariance + np.einsum("ki,kj->kij", d, d))))
+    return out, tuple(shifts)
 
 
 def lens_warning(before: Sequence, after: Sequence, rect: Rectification) -> str | None:

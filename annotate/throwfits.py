@@ -115,12 +115,18 @@ class Timed:
     """The detections' delay that every bounce shares (``FitConfig.common_lag_s``)."""
 
     def shared_time_errors(self) -> np.ndarray:
-        """The parts (K, 3) of the bounce times' sigmas that all bounces share, one column
+        """The parts (K, 4) of the bounce times' sigmas that all bounces share, one column
         per shared unknown: the readout's (each bounce's time per second of readout times
-        the readout's sigma), the pooled drag constant's and the detections' common delay."""
+        the readout's sigma), the pooled drag constant's, the detections' common delay and
+        the self-calibrated focal length's (each bounce's shift for f one sigma longer,
+        :attr:`Rectification.lens_shift`; 0 with a camera file)."""
         # fit_at_readout refuses footage without a fitted throw: per_throw is never empty.
         readout = np.concatenate([p.slope[:, 0] for p in self.per_throw]) * self.choice.readout.sigma_s
-        return np.column_stack([readout, self.drag_t, np.full(len(readout), self.common_lag_s)])
+        lens = np.zeros(len(readout))
+        if self.rect.lens_shift is not None:
+            lens = np.concatenate([d[:, 0] for d in self.rect.lens_shift])
+        return np.column_stack([readout, self.drag_t, np.full(len(readout), self.common_lag_s),
+                                lens])
 
 
 def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
@@ -161,7 +167,7 @@ def fit_at_readout(inp, fp, rect: Rectification, matched, fps: float,
         note = lens_warning(fits, with_lens, rect)
         if note:
             warnings.append(note)
-        fits, rect = with_lens, replace(rect, lens_covariance=lens)
+        fits, rect = with_lens, replace(rect, lens_shift=lens)
     # The camera the bounces were measured with (--save-camera) has the readout used.
     rect = replace(rect, camera=replace(rect.camera,
                                         rolling_shutter_readout_s=choice.readout.readout_s))

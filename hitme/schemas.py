@@ -26,8 +26,8 @@ x_m, y_m are the floor contact point (under the ball's centre). Optional extra c
 
 SHARED_TIME_COLUMN = "sigma_t_shared_s"
 """Optional ``bounces.csv`` column: the part of ``sigma_t_s`` that is one error shared by every
-bounce of the file (``annotate``: the estimated audio-video offset's, which carries the mean of
-the video times' shared parts it was fitted to), as this bounce's loading on it, at most
+bounce of the file (``annotate``: the estimated audio-video offset's, which carries what its
+median took of the video times' shared parts), as this bounce's loading on it, at most
 ``sigma_t_s``; a flight's two bounce times covary by the product of theirs."""
 
 BOUNCE_CORRELATION_COLUMNS: tuple[str, ...] = ("corr_tx", "corr_ty", "corr_xy")

@@ -3,8 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
 
-from annotate.audio import SPEED_OF_SOUND_MPS, AudioTrack, onset_near, refine_times
+from annotate.audio import (
+    SPEED_OF_SOUND_MPS,
+    AudioTrack,
+    median_loading,
+    onset_near,
+    refine_times,
+)
 
 
 def _track(onsets, rate=48000, duration=4.0, seed=0):
@@ -114,6 +122,58 @@ def test_a_shared_video_error_is_carried_through_the_estimated_offset():
     np.testing.assert_allclose(zero.sigma_refined_s, plain.sigma_refined_s, rtol=1e-12)
 
 
+def test_the_median_offset_takes_a_shared_shift_of_mixed_signs_as_its_middle_bounces_do():
+    """A self-calibrated focal length one sigma long moves each throw's first bounce early and
+    its later two late (``Rectification.lens_shift``). Where the shifts dominate the
+    disagreements' own sigma, the median of the disagreements moves with the later bounces, by
+    the full shift, where the column's mean is a third of it; where they are small, by their
+    1/sigma-weighted mean. The refined times stay within 2 sigma 90-99 % of the time, where
+    the column's mean as the loading leaves them overconfident."""
+    a = 4e-3
+    col = np.tile([-a, a, a], 3)
+    np.testing.assert_allclose(median_loading(col[:, None], np.full(9, 1e-6)), [a], atol=1e-6)
+    small, sig = 1e-9 * np.tile([-1.0, 1.0, 2.0], 3), np.linspace(1e-4, 9e-4, 9)
+    np.testing.assert_allclose(median_loading(small[:, None], sig),
+                               [np.sum(small / sig) / np.sum(1 / sig)], rtol=1e-3)
+    np.testing.assert_allclose(median_loading(np.full((9, 1), 2e-4), sig), [2e-4], rtol=1e-12)
+    rng = np.random.default_rng(3)
+    t_true = 0.3 + 0.4 * np.arange(9)
+    contact = np.c_[rng.uniform(0, 4, (9, 2)), np.zeros(9)]
+    cam = np.array([2.0, 0.9, 4.8])
+    delay = np.linalg.norm(contact - cam, axis=1) / SPEED_OF_SOUND_MPS
+    tr = _track(t_true + delay + 0.005)
+    sigma_ind = 5e-4
+    sigma_v = np.hypot(sigma_ind, col)
+    z, sig = [], []
+    for _ in range(80):
+        t_video = t_true + col * rng.normal() + rng.normal(0, sigma_ind, 9)
+        ref = refine_times(tr, t_video, sigma_v, contact, cam, common_s=col[:, None])
+        z.append((ref.t_refined_s - t_true) / ref.sigma_refined_s)
+        sig.append(ref.sigma_refined_s)
+    assert 0.90 <= np.mean(np.abs(np.concatenate(z)) < 2) <= 0.99
+    assert np.median(sig) > 0.75 * a  # with the column's mean as the loading: about 0.5 a
+    # Without noise, the unknown at +-1 sigma: each refined time is off by its loading, its
+    # video weight w of its own shift and 1 - w of the median's, with the shift's sign.
+    for u in (1.0, -1.0):
+        ref = refine_times(tr, t_true + u * col, sigma_v, contact, cam, common_s=col[:, None])
+        w = ref.video_weight
+        loading = w * col + (1.0 - w) * a
+        np.testing.assert_allclose(ref.t_refined_s - t_true, u * loading, atol=2e-5)
+        # stated: the population median's shift, a little below a noiseless one's
+        assert np.all(ref.sigma_refined_s >= 0.85 * np.abs(loading))
+
+
+@given(st.integers(3, 15).flatmap(lambda n: st.tuples(
+    st.lists(st.floats(-5e-3, 5e-3), min_size=n, max_size=n),
+    st.lists(st.floats(1e-5, 5e-3), min_size=n, max_size=n))))
+def test_the_median_loading_lies_within_the_shifts_and_flips_with_them(pair):
+    col, sig = (np.array(v) for v in pair)
+    got = median_loading(np.column_stack([col, -col, np.full(len(col), col[0])]), sig)
+    assert col.min() - 1e-12 <= got[0] <= col.max() + 1e-12
+    assert abs(got[1] + got[0]) <= 1e-9
+    assert abs(got[2] - col[0]) <= 1e-12
+
+
 def _trials(n, s_v, corr, audio_jitter_s, seed, **kw):
     """z-scores of refined times, offset errors and their sigmas over ``n`` simulated sessions
     of len(s_v) bounces whose video errors have sigmas ``s_v`` and correlation ``corr``."""
@@ -184,6 +244,7 @@ def test_the_detections_common_delay_is_a_shared_column_carried_whole():
     a column of :meth:`annotate.throwfits.Timed.shared_time_errors` beside the readout's and
     the drag's, which the estimated audio offset carries into every refined time whole, however
     many bounces it is estimated from."""
+    from dataclasses import replace
     from types import SimpleNamespace
 
     from annotate.fitconfig import FitConfig
@@ -194,9 +255,14 @@ def test_the_detections_common_delay_is_a_shared_column_carried_whole():
     per_throw = [SimpleNamespace(slope=np.array([[0.3, 0, 0], [0.6, 0, 0]])),
                  SimpleNamespace(slope=np.array([[0.9, 0, 0]]))]
     choice = SimpleNamespace(readout=SimpleNamespace(sigma_s=1e-3))
-    timed = Timed(None, [], {}, 0.0, choice, per_throw, None, None, np.full(3, 5e-5), lag)
-    np.testing.assert_allclose(timed.shared_time_errors(),
-                               [[3e-4, 5e-5, lag], [6e-4, 5e-5, lag], [9e-4, 5e-5, lag]])
+    timed = Timed(SimpleNamespace(lens_shift=None), [], {}, 0.0, choice, per_throw, None, None,
+                  np.full(3, 5e-5), lag)
+    np.testing.assert_allclose(timed.shared_time_errors(), [[3e-4, 5e-5, lag, 0.0],
+                               [6e-4, 5e-5, lag, 0.0], [9e-4, 5e-5, lag, 0.0]])
+    # Self-calibrated, the focal length's signed shift of each bounce is a fourth column.
+    shifts = (np.array([[2e-4, 1e-3, 0.0], [-1e-4, 2e-3, 0.0]]), np.array([[3e-4, 0.0, 1e-3]]))
+    timed = replace(timed, rect=SimpleNamespace(lens_shift=shifts))
+    np.testing.assert_allclose(timed.shared_time_errors()[:, 3], [2e-4, -1e-4, 3e-4])
     # What the column relies on (refine_times' common_s, older than the column): refined
     # from 40 bounces of 0.6 ms video sigma, the common delay is not averaged down.
     t_true = np.arange(40) * 0.09 + 0.2

@@ -67,7 +67,7 @@ def test_a_wide_pinhole_lens_and_a_badly_laid_grid_are_not_mistaken_for_a_fishey
     assert test["p_value"] > 1e-3  # strip-by-strip offsets are no radial pattern
     # ... and the laying test still sees them (its result kept beside the self-calibration's)
     assert rect.tag_test is not None and rect.tag_test["laid_badly"]
-    assert rect.lens_covariance is None
+    assert rect.lens_shift is None
 
 
 def test_lag_one_autocorrelation_of_throws():
@@ -139,9 +139,14 @@ def test_the_flights_fix_the_focal_length_of_a_straight_down_camera():
     cfg = FitConfig(exposure_s=1 / 60)
     fits = [(tr, fit_throw(tr, out.camera, cfg)) for tr in tracks]
     moved, lens = lens_in_fits(fits, out, cfg)
-    for (_, before), (_, after), c in zip(fits, moved, lens, strict=True):
-        np.testing.assert_allclose(after.covariance - before.covariance, c)
-        assert np.all(c[:, 0, 0] > 0) and np.all(c[:, 1, 1] + c[:, 2, 2] > 0)
+    for (tr, before), (_, after), d in zip(fits, moved, lens, strict=True):
+        np.testing.assert_allclose(after.covariance - before.covariance,
+                                   np.einsum("ki,kj->kij", d, d))
+        assert np.all(d[:, 0] != 0) and np.all(np.hypot(d[:, 1], d[:, 2]) > 0)
+        # Signed, as the refit at f + sigma moves the bounces (what the audio offset's
+        # shared column takes, Timed.shared_time_errors).
+        shifted = fit_throw(tr, out.focal_shift_camera, cfg, start=before)
+        np.testing.assert_allclose(d[:, 0], shifted.t_s - before.t_s, atol=1e-9)
 
 
 def test_annotate_bounces_refuses_a_lens_beyond_the_model_in_one_line(tmp_path, capsys,
