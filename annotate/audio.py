@@ -187,8 +187,8 @@ def median_loading(common: NDArray, sigma: NDArray) -> NDArray:
     s = np.maximum(np.asarray(sigma, dtype=np.float64), 1e-12)
     out = np.zeros(c_all.shape[1])
     for j, c in enumerate(c_all.T):
-        if np.ptp(c) == 0.0:
-            out[j] = c[0] if len(c) else 0.0
+        if np.ptp(c) == 0.0:  # alike on every bounce: the bracket below would be empty
+            out[j] = c[0]
             continue
 
         def excess(m: float, c: NDArray = c) -> float:

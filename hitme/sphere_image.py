@@ -90,9 +90,16 @@ class _Cone:
     def rays(self, count: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``count`` rays ``(count, M, 3)``, the first in the radial plane, then around the
         cone at equal angles, and the unit ring they are on, ``cos(phi) r + sin(phi) t``."""
-        phi = 2.0 * np.pi * np.arange(count) / count
-        ring = np.cos(phi)[:, None, None] * self.r + np.sin(phi)[:, None, None] * self.t
+        cphi, sphi = _ring_angles(count)
+        ring = cphi[:, None, None] * self.r + sphi[:, None, None] * self.t
         return self.cos_a[:, None] * self.a + self.sin_a[:, None] * ring, ring
+
+
+def _ring_angles(count: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Cosine and sine (count,) of ``count`` angles equally spaced around the cone from 0,
+    the radial plane: where :meth:`_Cone.rays` starts its rays."""
+    phi = 2.0 * np.pi * np.arange(count) / count
+    return np.cos(phi), np.sin(phi)
 
 
 def _cone(Xc: NDArray[np.float64], radius_m: float) -> _Cone:
@@ -146,8 +153,7 @@ def rim_rays_with_jacobians(Xc: NDArray[np.float64], radius_m: float,
     dt = _cross(da, r[:, :, None]) + _cross(a[:, :, None], dr)
     dt_turn = dt + _cross(a[:, :, None], dr_turn - dr)
     rays, ring = k.rays(RIM_POINTS)
-    phi = 2.0 * np.pi * np.arange(RIM_POINTS) / RIM_POINTS
-    cphi, sphi = np.cos(phi)[:, None, None, None], np.sin(phi)[:, None, None, None]
+    cphi, sphi = (v[:, None, None, None] for v in _ring_angles(RIM_POINTS))
     common = (a[:, :, None] * dc[:, None, :] + k.cos_a[:, None, None] * da
               + ring[..., None] * ds[:, None, :])
     s4 = k.sin_a[:, None, None]
