@@ -153,17 +153,46 @@ def delay_allowances(tv: np.ndarray) -> str:
             f"(common_lag_s {1e3 * cfg.common_lag_s:.2f})")
 
 
-def session_offsets(errors: list[np.ndarray]) -> str:
+def session_offsets(errors: list[np.ndarray], zs: list[np.ndarray] | None = None) -> str:
     """Each session's median time error (``errors``: one (M, 3) array of (t, x, y) errors per
     session): with audio, what the estimated offset carries into every refined time of the
     session, so the refined times' error is about one draw per session; their mean (the delay
-    every bounce shares: ``common_lag_s`` allows for it) and spread over the sessions."""
+    every bounce shares: ``common_lag_s`` allows for it) and spread over the sessions.
+
+    With the sessions' z-scores ``zs`` (the same shapes) also each session's draw against its
+    median sigma of t: how many of the sessions are within 2 sigma and the rms of those z, the
+    check the refined times' within-2-sigma fraction stands for, counted in the independent
+    draws it rests on. With honest sigmas all of N sessions are within 2 sigma with
+    probability 0.954^N (63 % for 10, 25 % for 30), so a whole session count there is no
+    sign of caution on its own; the rms z is (:func:`session_calibration`)."""
     med = np.array([np.median(e[:, 0]) for e in errors if len(e)])
     if not len(med):
         return "sessions' median time error: no bounces"
     sd = float(np.std(med, ddof=1)) if len(med) > 1 else float("nan")
-    return (f"sessions' median time error (with audio: each session's refined times share it): "
+    line = (f"sessions' median time error (with audio: each session's refined times share it): "
             f"mean {1e3 * np.mean(med):+.2f} ms, sd {1e3 * sd:.2f} ms over {len(med)} sessions")
+    if zs is None:
+        return line
+    z = session_calibration(errors, zs)
+    return (f"{line}; against each session's median sigma of t {np.sum(np.abs(z) < 2)} of "
+            f"{len(z)} within 2 sigma, rms z {np.sqrt(np.mean(z**2)):.2f}")
+
+
+def session_calibration(errors: list[np.ndarray], zs: list[np.ndarray]) -> np.ndarray:
+    """Each session's median time error over its median sigma of t (the sigmas recovered as
+    ``|e| / |z|`` from the errors and z-scores of its bounces; sessions without a bounce whose
+    sigma that gives are left out): one z per session, the independent draws that the refined
+    times of a session with an estimated audio offset share."""
+    out = []
+    for e, z in zip(errors, zs, strict=True):
+        if not len(e):
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sigma = np.abs(e[:, 0]) / np.abs(z[:, 0])
+        sigma = sigma[np.isfinite(sigma) & (sigma > 0)]
+        if len(sigma):
+            out.append(float(np.median(e[:, 0])) / float(np.median(sigma)))
+    return np.array(out)
 
 
 def ensure_seed(root: Path, seed: int, throws: int | None = None, light=None,
@@ -473,7 +502,7 @@ def main() -> None:
               f"y {np.mean(z[:, 2] < 2):.1%}, all {np.mean(z < 2):.1%}")
         print(f"  {rms_z(z, tv, len(seeds))}")
         print(f"  {delay_allowances(tv)}")
-        print(f"  {session_offsets(all_err[with_cam])}")
+        print(f"  {session_offsets(all_err[with_cam], all_z[with_cam])}")
     if "ratio" in table:
         t = table.dropna(subset=["ratio"])
         print(f"speed: command {t.command_s.median():.2f} s vs decode only {t.decode_s.median():.2f} s "

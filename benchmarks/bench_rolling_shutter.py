@@ -221,7 +221,7 @@ def report(name: str, mode: str, sessions: list[dict]) -> None:
           f"x {np.mean(z[:, 1] < 2):.1%}, y {np.mean(z[:, 2] < 2):.1%}")
     print(f"  {rms_z(z, tv, len(sessions))}")
     print(f"  {delay_allowances(tv)}")
-    print(f"  {session_offsets([s['e'] for s in sessions])}")
+    print(f"  {session_offsets([s['e'] for s in sessions], [s['z'] for s in sessions])}")
     rec = np.array([s["readout"][:2] for s in sessions])
     true = np.array([s["true_readout"] for s in sessions])
     sources = sorted({s["readout"][2] for s in sessions})

@@ -187,7 +187,7 @@ def pooled(label: str, rows: pd.DataFrame, errs: list, zs: list, tvs: list) -> N
     # One session past 2 sigma moves t's fraction by a ninth: the rms z is the finer check.
     print(f"  {rms_z(z, np.concatenate(tvs), len(rows))}")
     print(f"  {delay_allowances(np.concatenate(tvs))}")
-    print(f"  {session_offsets(errs)}")
+    print(f"  {session_offsets(errs, zs)}")
     if not rows.camera.iloc[0]:
         zf = (rows.f_px - rows.f_true) / rows.sigma_f_px.replace(0, np.nan)
         print(f"  focal length: rms error {np.sqrt(np.mean((rows.f_px - rows.f_true)**2)):.1f}"

@@ -140,6 +140,23 @@ def test_session_offsets_are_each_sessions_median_time_error():
     assert "no bounces" in bench_annotate.session_offsets([np.zeros((0, 3))])
 
 
+def test_session_calibration_is_each_sessions_median_error_over_its_median_sigma():
+    """One z per session: its median time error over its bounces' median sigma of t (recovered
+    from the errors and z-scores); the line counts the sessions within 2 sigma."""
+    bench_annotate = _benchmark_module("bench_annotate")
+    errors = [np.array([[1e-3, 0, 0], [2e-3, 0, 0], [9e-3, 0, 0]]),
+              np.array([[-1e-3, 0, 0], [0.0, 0, 0]]), np.zeros((0, 3))]
+    # sigmas 0.5, 1, 3 ms (median 1) and 0.25 ms (the zero error says nothing of its own)
+    zs = [np.array([[2.0, 0, 0], [2.0, 0, 0], [3.0, 0, 0]]),
+          np.array([[-4.0, 0, 0], [0.0, 0, 0]]), np.zeros((0, 3))]
+    z = bench_annotate.session_calibration(errors, zs)
+    np.testing.assert_allclose(z, [2.0, -2.0])
+    line = bench_annotate.session_offsets(errors, zs)
+    assert line.endswith("0 of 2 within 2 sigma, rms z 2.00")
+    zs[0][:, 0] *= 2  # sigmas halved: the first session's draw is at 4 sigma
+    np.testing.assert_allclose(bench_annotate.session_calibration(errors, zs), [4.0, -2.0])
+
+
 @pytest.fixture(scope="module")
 def detection_truth():
     return _benchmark_module("detection_truth")
