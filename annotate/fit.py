@@ -238,7 +238,29 @@ def fit_robust(problem: FitProblem, p0: NDArray[np.float64],
         inl, s_uv, s_r = new, s_uv_i, s_r_i
         p, res = problem.on(track.subset(inl), s_uv, s_r).solve(p, "linear")
         solved_linear = True
-    return Solution(p, res, inl, s_uv, s_r)
+    sol = Solution(p, res, inl, s_uv, s_r)
+    return sol if keep is not None else _taking_back_the_tail(problem, sol)
+
+
+def _taking_back_the_tail(problem: FitProblem, sol: Solution) -> Solution:
+    """``sol``, or the fit that keeps more of the frames it trimmed at the track's end.
+
+    The track's last frame may be no flight at all: the throw ends during its exposure or
+    readout, or the ball is caught or leaves the view (phone seeds 25 and 28 of the rolling
+    shutter benchmark: 12 px off the arc, its radius 6 px too large). With it in, a last
+    bounce seen for three frames cannot be fitted, the whole arc after it is trimmed with it,
+    and the bounce is lost. When three or more frames are trimmed at the end, the fit is
+    solved once more from ``sol`` with all of them in but the last, and kept if it keeps more.
+    """
+    inl = sol.inliers
+    kept = np.flatnonzero(inl)
+    tail = len(inl) - 1 - int(kept[-1]) if len(kept) else 0
+    if tail < 3:
+        return sol
+    keep = inl.copy()
+    keep[len(inl) - tail:-1] = True
+    other = fit_robust(problem, sol.params, keep=keep)
+    return other if other.inliers.sum() > inl.sum() else sol
 
 
 def correlation_inflation(e: NDArray[np.float64], m: int = 6) -> float:

@@ -380,3 +380,37 @@ def test_the_new_arc_a_fit_must_keep_is_on_the_inserted_bounces_side():
     tail_cut = replace(sol, inliers=np.r_[np.ones(len(track.t_s) - 2, bool), False, False])
     assert not selection._keeps_the_new_arc(problem, tail_cut, last=True)
     assert selection._keeps_the_new_arc(problem, tail_cut, last=False)
+
+
+def _ending_in_a_bad_frame(seed: int) -> tuple[np.ndarray, Track]:
+    """A three-bounce throw seen for three frames after its last bounce, whose very last
+    frame is no flight (12 px off the arc, its radius 6 px large: the throw ended during that
+    frame's readout, phone seeds 25 and 28 of the rolling-shutter benchmark)."""
+    rng = np.random.default_rng(seed)
+    events, pos, t_end = drag_throw(rng, n_bounces=3, tail_s=0.10)
+    track = observe(tilted_camera(), pos, t_end, rng)
+    uv, r = track.uv_px.copy(), track.r_px.copy()
+    uv[-1] += [9.0, 8.0]
+    r[-1] += 6.0
+    return events, replace(track, uv_px=uv, r_px=r)
+
+
+def test_a_bad_last_frame_does_not_take_the_last_bounce_with_it(monkeypatch):
+    # With the bad frame in, the arc after the last bounce cannot be fitted and all of its
+    # frames were trimmed: the bounce was lost, or fitted from the frames before it alone
+    # (on these 16 seeds 7 within 3 ms, up to 16.5 ms off). The fit solved again with the
+    # trimmed end in but its last frame keeps them (13 within 3 ms).
+    def last_bounce_errors() -> list[float]:
+        out = []
+        for seed in range(16):
+            events, track = _ending_in_a_bad_frame(seed)
+            fit = fit_throw(track, tilted_camera(), FitConfig())
+            assert not fit.inliers[-1]  # the bad frame itself is never kept
+            out.append(abs(fit.t_s[-1] - events[2, 0]) if len(fit.t_s) == 3 else np.inf)
+        return out
+
+    taken_back = last_bounce_errors()
+    assert sum(e < 0.003 for e in taken_back) >= 12, taken_back
+    monkeypatch.setattr("annotate.fit._taking_back_the_tail", lambda problem, sol: sol)
+    trimmed = last_bounce_errors()
+    assert sum(e < 0.003 for e in trimmed) <= 9, trimmed
