@@ -124,7 +124,11 @@ class FitConfig:
         The part of the delay every bounce of the session shares, s: 0.20 ms. The video
         bounce times come out late on average on every benchmark scene, by 0.17 +- 0.05 ms
         pooled (the same benchmark line, 3-sigma outliers left out: hd 0.11, phone 0.15,
-        phoneglobal 0.28, actioncam 0.21, actioncamglobal 0.13 ms). It is inside
+        phoneglobal 0.28, actioncam 0.21, actioncamglobal 0.13 ms; over seeds 1-30, the
+        twins 1-20: 0.12 pooled, hd 0.06, phone 0.10, actioncam 0.18, phoneglobal 0.16,
+        actioncamglobal 0.12, the near-overhead scenes 0.18; the sessions' median errors,
+        what an audio offset carries, +0.14 pooled). It is sized above them because the
+        delay follows the codec (``detection_lag_s``) and the benchmark has one. It is inside
         ``detection_lag_s`` for each bounce alone; what it adds is that it does not average
         out of anything fitted to all of them: the audio offset carries it into every refined
         time (:meth:`annotate.throwfits.Timed.shared_time_errors`).
