@@ -242,6 +242,11 @@ def fit_robust(problem: FitProblem, p0: NDArray[np.float64],
     return sol if keep is not None else _taking_back_the_tail(problem, sol)
 
 
+TAIL_NOISE_RATIO = 1.2
+"""How much larger a fit's noise levels may come out when it takes back frames trimmed at the
+track's end (:func:`_taking_back_the_tail`): no more than their own scatter adds."""
+
+
 def _taking_back_the_tail(problem: FitProblem, sol: Solution) -> Solution:
     """``sol``, or the fit that keeps more of the frames it trimmed at the track's end.
 
@@ -250,7 +255,12 @@ def _taking_back_the_tail(problem: FitProblem, sol: Solution) -> Solution:
     shutter benchmark: 12 px off the arc, its radius 6 px too large). With it in, a last
     bounce seen for three frames cannot be fitted, the whole arc after it is trimmed with it,
     and the bounce is lost. When three or more frames are trimmed at the end, the fit is
-    solved once more from ``sol`` with all of them in but the last, and kept if it keeps more.
+    solved once more from ``sol`` with all of them in but the last. It is kept only if it
+    keeps every frame ``sol`` kept and more, the frames it takes back a run next to the last
+    one kept, its noise levels at most ``TAIL_NOISE_RATIO`` times ``sol``'s, and every frame
+    it takes back within ``sol``'s own trimming thresholds: frames are taken back only where
+    they continue the flight as well as the rest fit it, never by widening the noise (a ball
+    held still at the end, which no flight fits).
     """
     inl = sol.inliers
     kept = np.flatnonzero(inl)
@@ -260,7 +270,19 @@ def _taking_back_the_tail(problem: FitProblem, sol: Solution) -> Solution:
     keep = inl.copy()
     keep[len(inl) - tail:-1] = True
     other = fit_robust(problem, sol.params, keep=keep)
-    return other if other.inliers.sum() > inl.sum() else sol
+    back = np.flatnonzero(other.inliers & ~inl)
+    # Only a run of frames next to the last one kept: frames deeper in the trimmed end that
+    # happen to lie on the arc (a ball held still where the arc passes) are no flight.
+    if (not len(back) or back[0] != kept[-1] + 1 or np.any(np.diff(back) != 1)
+            or not other.inliers[inl].all()
+            or other.s_uv > TAIL_NOISE_RATIO * sol.s_uv
+            or other.s_r > TAIL_NOISE_RATIO * sol.s_r):
+        return sol
+    uv, r = problem.predict(other.params)
+    e_uv = np.linalg.norm(uv[back] - problem.track.uv_px[back], axis=1) / np.sqrt(2)
+    e_r = np.abs(r[back] - problem.track.r_px[back])
+    fits = np.all(e_uv < 4.0 * sol.s_uv) and np.all(e_r < 5.0 * sol.s_r)
+    return other if fits else sol
 
 
 def correlation_inflation(e: NDArray[np.float64], m: int = 6) -> float:

@@ -182,7 +182,9 @@ def session_calibration(errors: list[np.ndarray], zs: list[np.ndarray]) -> np.nd
     """Each session's median time error over its median sigma of t (the sigmas recovered as
     ``|e| / |z|`` from the errors and z-scores of its bounces; sessions without a bounce whose
     sigma that gives are left out): one z per session, the independent draws that the refined
-    times of a session with an estimated audio offset share."""
+    times of a session with an estimated audio offset share. The median sigma holds each
+    refined time's own part too (the onset's, at least 0.1 ms, beside the 0.3-0.45 ms the
+    session shares), so these z are low by a few per cent."""
     out = []
     for e, z in zip(errors, zs, strict=True):
         if not len(e):

@@ -397,20 +397,20 @@ def _ending_in_a_bad_frame(seed: int) -> tuple[np.ndarray, Track]:
 
 def test_a_bad_last_frame_does_not_take_the_last_bounce_with_it(monkeypatch):
     # With the bad frame in, the arc after the last bounce cannot be fitted and all of its
-    # frames were trimmed: the bounce was lost, or fitted from the frames before it alone
-    # (on these 16 seeds 7 within 3 ms, up to 16.5 ms off). The fit solved again with the
-    # trimmed end in but its last frame keeps them (13 within 3 ms).
-    def last_bounce_errors() -> list[float]:
+    # frames were trimmed: the bounce was lost (5 of these 32 seeds), or fitted from the
+    # frames before it alone (10 within 3 ms, up to 16.5 ms off). The fit solved again with
+    # the trimmed end in but its last frame keeps them (24 within 3 ms, 1 lost).
+    def last_bounce_errors() -> np.ndarray:
         out = []
-        for seed in range(16):
+        for seed in range(32):
             events, track = _ending_in_a_bad_frame(seed)
             fit = fit_throw(track, tilted_camera(), FitConfig())
             assert not fit.inliers[-1]  # the bad frame itself is never kept
             out.append(abs(fit.t_s[-1] - events[2, 0]) if len(fit.t_s) == 3 else np.inf)
-        return out
+        return np.array(out)
 
     taken_back = last_bounce_errors()
-    assert sum(e < 0.003 for e in taken_back) >= 12, taken_back
+    assert np.sum(taken_back < 0.003) >= 21 and np.sum(np.isinf(taken_back)) <= 2, taken_back
     monkeypatch.setattr("annotate.fit._taking_back_the_tail", lambda problem, sol: sol)
     trimmed = last_bounce_errors()
-    assert sum(e < 0.003 for e in trimmed) <= 9, trimmed
+    assert np.sum(trimmed < 0.003) <= 14 and np.sum(np.isinf(trimmed)) >= 3, trimmed
