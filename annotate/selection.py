@@ -1,7 +1,7 @@
 """Which bounces a throw has: the candidates, a missed bounce added, spurious ones pruned.
 
 :func:`fit_throw` starts from the candidate contacts of the rough heights
-(:mod:`annotate.initial`), fits them (:func:`annotate.fit.fit_robust`), then compares models
+(:mod:`annotate.initial`), fits them (:func:`annotate.robust.fit_robust`), then compares models
 by chi^2 (docs/annotate.md, "Spurious and missed contacts"):
 
 - :func:`add_missed_bounce`: a free end arc that has to go through the floor to reach the
@@ -21,10 +21,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from annotate.errors import BallNotFoundError
-from annotate.fit import BounceFit, FitProblem, Solution, bounce_fit, fit_robust
+from annotate.fit import BounceFit, FitProblem, bounce_fit
 from annotate.fitconfig import FitConfig
 from annotate.initial import initial_bounces, initial_params
 from annotate.layout import ParamLayout
+from annotate.robust import Solution, fit_robust
 from annotate.throws import Track, usable_frames
 from annotate.trajectory import trajectory, velocity_at
 from hitme.camera import CameraModel

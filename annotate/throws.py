@@ -166,7 +166,7 @@ def drop_held(track: Track, min_step_px: float = 2.0, min_run: int = 3) -> tuple
     median place: a held ball's detection can jump by a few pixels from frame to frame and
     back (the hand covering part of it, an auto-exposure's gain step), which a flight,
     moving on, never does. A hand that moves the ball before release is left to the fit's
-    outlier rejection (:func:`annotate.fit.release_cut`).
+    outlier rejection (:func:`annotate.robust.release_cut`).
     """
     uv = track.uv_px
     n = len(uv)

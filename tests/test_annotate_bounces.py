@@ -16,10 +16,11 @@ import pytest
 from annotate_synth import drag_throw, limb_image, observe, tilted_camera
 
 from annotate import selection
-from annotate.fit import LOCAL_BIAS_HEIGHT_M, FitProblem, fit_robust
+from annotate.fit import LOCAL_BIAS_HEIGHT_M, FitProblem
 from annotate.fitconfig import FitConfig
 from annotate.initial import initial_bounces, initial_params
 from annotate.layout import ParamLayout
+from annotate.robust import fit_robust
 from annotate.selection import add_missed_bounce, fit_throw, prune_spurious_bounce
 from annotate.throws import Track, usable_frames
 from annotate.trajectory import trajectory
@@ -411,6 +412,6 @@ def test_a_bad_last_frame_does_not_take_the_last_bounce_with_it(monkeypatch):
 
     taken_back = last_bounce_errors()
     assert np.sum(taken_back < 0.003) >= 21 and np.sum(np.isinf(taken_back)) <= 2, taken_back
-    monkeypatch.setattr("annotate.fit._taking_back_the_tail", lambda problem, sol: sol)
+    monkeypatch.setattr("annotate.robust._taking_back_the_tail", lambda problem, sol: sol)
     trimmed = last_bounce_errors()
     assert np.sum(trimmed < 0.003) <= 14 and np.sum(np.isinf(trimmed)) >= 3, trimmed

@@ -13,9 +13,10 @@ import numpy as np
 from annotate_synth import drag_throw, observe, tilted_camera
 
 from annotate import selection as sel
-from annotate.fit import FitProblem, Solution
+from annotate.fit import FitProblem
 from annotate.fitconfig import FitConfig
 from annotate.layout import ParamLayout
+from annotate.robust import Solution
 from annotate.trajectory import trajectory, velocity_at
 
 
