@@ -470,14 +470,13 @@ def budget(fits: list, per_throw: Sequence[ThrowReadout], rect, readout: Readout
 
     audio_sigma = audio.get("sigma_audio_s") if audio.get("used") else None
     out = []
+    lens_cov = rect.lens_covariance
     for n, ((_, fit), per) in enumerate(zip(fits, per_throw, strict=True), start=1):
         total_xy = floor_covariance(rect, fit.xy_m, contact_height_m)
         lens = np.zeros_like(total_xy)
         lens_t = np.zeros(len(fit.t_s))
-        c = None
-        if rect.lens_shift is not None:  # carried through the fit: in its covariance
-            d = rect.lens_shift[n - 1]
-            c = np.einsum("ki,kj->kij", d, d)
+        c = None if lens_cov is None else lens_cov[n - 1]
+        if c is not None:  # carried through the fit: in its covariance
             lens_t = c[:, 0, 0]
             total_xy = total_xy + c[:, 1:, 1:]
             lens = c[:, 1:, 1:]

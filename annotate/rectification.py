@@ -123,6 +123,14 @@ class Rectification:
     """How the keyframes' corners were pooled (:meth:`annotate.keyframes.PooledCorners.
     summary`); None when only one keyframe's were read (with a camera file)."""
 
+    @property
+    def lens_covariance(self) -> tuple | None:
+        """Per throw, (K, 3, 3): the outer product of :attr:`lens_shift`, the focal length's
+        term in its bounces' (t, x, y) covariances; None without a shift."""
+        if self.lens_shift is None:
+            return None
+        return tuple(np.einsum("ki,kj->kij", d, d) for d in self.lens_shift)
+
     def summary(self) -> dict:
         loo = [d["rms_px"] for d in self.leave_one_out]
         loo_mm = [d["rms_mm"] for d in self.leave_one_out]

@@ -33,6 +33,12 @@ class Solution:
         return 2.0 * self.result.cost
 
 
+TRIM_CENTRE_SIGMA = 4.0
+"""A frame whose centre is further off the fit than this many noise levels is trimmed."""
+TRIM_RADIUS_SIGMA = 5.0
+"""A frame whose radius is further off the fit than this many noise levels is trimmed."""
+
+
 def _robust_sigma(x: NDArray[np.float64], floor: float) -> float:
     return max(1.4826 * float(np.median(np.abs(x - np.median(x)))), floor)
 
@@ -79,8 +85,7 @@ def fit_robust(problem: FitProblem, p0: NDArray[np.float64],
         e_r = r - track.r_px
         s_uv_i = max(float(np.median(e_uv[inl])) * np.sqrt(2) / 1.1774, 0.02)  # Rayleigh
         s_r_i = _robust_sigma(e_r[inl], 0.02)
-        new = (e_uv < 4.0 * s_uv_i) & (np.abs(e_r) < 5.0 * s_r_i)
-        new = release_cut(new)
+        new = release_cut(_within(e_uv, e_r, s_uv_i, s_r_i))
         if new.sum() < min_frames:
             new = inl
         if solved_linear and np.array_equal(new, inl):
@@ -130,6 +135,11 @@ def _taking_back_the_tail(problem: FitProblem, sol: Solution) -> Solution:
         return sol
     uv, r = problem.predict(other.params)
     e_uv = np.linalg.norm(uv[back] - problem.track.uv_px[back], axis=1) / np.sqrt(2)
-    e_r = np.abs(r[back] - problem.track.r_px[back])
-    fits = np.all(e_uv < 4.0 * sol.s_uv) and np.all(e_r < 5.0 * sol.s_r)
-    return other if fits else sol
+    return other if _within(e_uv, r[back] - problem.track.r_px[back], sol.s_uv, sol.s_r).all() else sol
+
+
+def _within(e_uv: NDArray[np.float64], e_r: NDArray[np.float64], s_uv: float,
+            s_r: float) -> NDArray[np.bool_]:
+    """The frames a fit keeps: centre error (per axis, ``e_uv``) within ``TRIM_CENTRE_SIGMA``
+    of ``s_uv`` and radius error ``e_r`` within ``TRIM_RADIUS_SIGMA`` of ``s_r``."""
+    return (e_uv < TRIM_CENTRE_SIGMA * s_uv) & (np.abs(e_r) < TRIM_RADIUS_SIGMA * s_r)

@@ -415,3 +415,27 @@ def test_a_bad_last_frame_does_not_take_the_last_bounce_with_it(monkeypatch):
     monkeypatch.setattr("annotate.robust._taking_back_the_tail", lambda problem, sol: sol)
     trimmed = last_bounce_errors()
     assert np.sum(trimmed < 0.003) <= 14 and np.sum(np.isinf(trimmed)) >= 3, trimmed
+
+
+def test_the_tail_is_taken_back_only_as_a_run_that_continues_the_flight():
+    # A fit that trimmed the track's last 7 frames: solved again with 6 of them in, a run of
+    # good flight frames is taken back; with the first three of them off the arc (a ball
+    # held where the arc later passes), those deeper ones are not taken back alone.
+    from annotate.robust import _taking_back_the_tail
+
+    rng = np.random.default_rng(5)
+    cam, cfg = tilted_camera(), FitConfig()
+    events, pos, t_end = drag_throw(rng, n_bounces=3, tail_s=0.3)
+    track, _, _ = usable_frames(observe(cam, pos, t_end, rng))
+    problem = FitProblem(track, cam, cfg, 3)
+    sol = fit_robust(problem, initial_params(track, initial_bounces(track, cam, cfg), cam, cfg))
+    n = len(track.t_s)
+    assert sol.inliers[n - 8:].all()
+    cut = replace(sol, inliers=np.r_[sol.inliers[:n - 7], np.zeros(7, bool)])
+    back = _taking_back_the_tail(problem, cut)
+    assert back is not cut and back.inliers[:n - 1].sum() == cut.inliers.sum() + 6
+
+    uv = track.uv_px.copy()
+    uv[n - 7:n - 4] += 20.0
+    off = problem.on(replace(track, uv_px=uv))
+    assert _taking_back_the_tail(off, cut) is cut
