@@ -3,6 +3,7 @@ refused with one line, a pinhole lens (wide, or on a badly laid grid) is measure
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import cv2
@@ -139,9 +140,10 @@ def test_the_flights_fix_the_focal_length_of_a_straight_down_camera():
     cfg = FitConfig(exposure_s=1 / 60)
     fits = [(tr, fit_throw(tr, out.camera, cfg)) for tr in tracks]
     moved, lens = lens_in_fits(fits, out, cfg)
-    for (tr, before), (_, after), d in zip(fits, moved, lens, strict=True):
-        np.testing.assert_allclose(after.covariance - before.covariance,
-                                   np.einsum("ki,kj->kij", d, d))
+    lens_cov = dataclasses.replace(out, lens_shift=lens).lens_covariance
+    for (tr, before), (_, after), d, c in zip(fits, moved, lens, lens_cov, strict=True):
+        np.testing.assert_allclose(after.covariance - before.covariance, c)
+        np.testing.assert_allclose(c, np.einsum("ki,kj->kij", d, d))
         assert np.all(d[:, 0] != 0) and np.all(np.hypot(d[:, 1], d[:, 2]) > 0)
         # Signed, as the refit at f + sigma moves the bounces (what the audio offset's
         # shared column takes, Timed.shared_time_errors).
