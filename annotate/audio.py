@@ -181,7 +181,7 @@ def median_loading(common: NDArray, sigma: NDArray) -> NDArray:
     step either way gave loadings of opposite signs on half of the sessions).
     """
     from scipy.optimize import brentq
-    from scipy.special import ndtr
+    from scipy.special import erf
 
     c_all = np.asarray(common, dtype=np.float64).reshape(len(sigma), -1)
     s = np.maximum(np.asarray(sigma, dtype=np.float64), 1e-12)
@@ -192,9 +192,18 @@ def median_loading(common: NDArray, sigma: NDArray) -> NDArray:
             continue
 
         def excess(m: float, c: NDArray = c) -> float:
-            return float(np.sum(ndtr((m - c) / s))) - 0.5 * len(c)
+            # sum(Phi) - n/2 as a sum of erf: odd, so a flipped column gives the mirrored
+            # excess to the last bit, and saturating at +-1 alike on either side
+            return float(np.sum(erf((m - c) / (np.sqrt(2.0) * s))))
 
-        out[j] = brentq(excess, float(c.min()), float(c.max()), xtol=1e-12)
+        # Where the shifts are many sigmas apart Phi saturates, and with an even count the
+        # excess is 0 over the whole gap between the middle two: the median is then its
+        # middle (found from both ends, by the excess's sign alone), as a sample median's is.
+        # Any root inside it would do for the equation, but not flip with the column.
+        lo, hi = float(c.min()), float(c.max())
+        first = brentq(lambda m: 1.0 if excess(m) >= 0 else -1.0, lo, hi, xtol=1e-12)
+        last = brentq(lambda m: 1.0 if excess(m) > 0 else -1.0, lo, hi, xtol=1e-12)
+        out[j] = 0.5 * (first + last)
     return out
 
 
